@@ -1,0 +1,1 @@
+"""Vehicle-side flight stack: sim-link client, PID cascade, mixer, params, commander."""

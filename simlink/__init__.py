@@ -1,0 +1,1 @@
+"""Lockstep quadrotor simulator: batched dynamics, sensors, scenarios, and the sim-link server."""
