@@ -1,0 +1,177 @@
+"""The vehicle's per-step logic, between the sim link and the controllers. No sockets.
+
+:meth:`FlightStack.handle_sim_frame` is called once per received simulator frame and
+returns the HIL_ACTUATOR_CONTROLS to answer with. It owns the lockstep rules of SPEC §3:
+
+* the only clock is the frame's ``time_usec``;
+* a repeated ``time_usec`` (the simulator re-sent a frame whose answer was lost) is
+  answered with the same output, without integrating anything twice;
+* ``time_usec`` going backwards means the simulator restarted: controllers reset, and the
+  event is reported.
+
+Accepted param changes are applied here, at the start of a new step — the loop's one safe
+point (SPEC §11).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from autopilot.control import ControllerGains, FlightController, FlightSetpoint
+from autopilot.estimator import estimate_from_hil
+from simlink.geodesy import Home
+from simlink.scenario import Scenario
+from simlink.vehicle import NOMINAL, QuadrotorParams
+from simlink.wire import HilActuatorControls, HilSensor, HilStateQuaternion
+
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1
+DT_MIN_S = 1e-5
+DT_MAX_S = 0.05
+ZERO_CONTROLS = (0.0,) * 16
+
+LOG_COLUMNS = ("t_s", "roll_sp_rad", "pitch_sp_rad", "yaw_sp_rad", "altitude_sp_m",
+               "thrust_n", "torque_roll_nm", "torque_pitch_nm", "torque_yaw_nm",
+               "motor1", "motor2", "motor3", "motor4", "armed")
+
+if TYPE_CHECKING:
+    from autopilot.param_store import ParamStore
+
+
+@dataclass(frozen=True)
+class StackEvent:
+    """Something the GCS should hear about (sent as STATUSTEXT by the link layer)."""
+
+    severity: int      # MAV_SEVERITY
+    text: str
+
+
+class FlightStack:
+    """Estimator → set-point → PID cascade → mixer, one simulator step at a time."""
+
+    def __init__(self, params: ParamStore, scenario: Scenario | None = None,
+                 airframe: QuadrotorParams = NOMINAL, home: Home = Home(),
+                 log_steps: int = 0):
+        self.params = params
+        self.scenario = scenario
+        self.home = home
+        self.controller = FlightController(ControllerGains.from_params(params.values()), airframe)
+        self._applied_version = params.version
+        self.armed = False
+        self.setpoint: FlightSetpoint | None = None
+        self._scenario_sp = None
+        self.last_time_us: int | None = None
+        self._last_output = HilActuatorControls(0, ZERO_CONTROLS, 0,
+                                                HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+        self.last_estimate = None
+        self.events: list[StackEvent] = []
+        self.steps = 0
+        self.duplicates = 0
+        self.restarts = 0
+        self._log = np.zeros((log_steps, len(LOG_COLUMNS))) if log_steps else None
+        self._log_len = 0
+
+    # -- state changes ----------------------------------------------------------------
+    def arm(self) -> None:
+        if not self.armed:
+            self.controller.reset()
+            self.armed = True
+
+    def disarm(self) -> None:
+        self.armed = False
+        self.controller.reset()
+
+    def report(self, severity: int, text: str) -> None:
+        """Queue a STATUSTEXT-worthy event (MAV_SEVERITY, text) for the link layer."""
+        self.events.append(StackEvent(severity, text))
+
+    def _apply_params(self) -> None:
+        """The loop's safe point: take every accepted param change at once."""
+        if self.params.version != self._applied_version:
+            self.controller.set_gains(ControllerGains.from_params(self.params.values()))
+            self._applied_version = self.params.version
+
+    def _reset_for_restart(self) -> None:
+        self.controller.reset()
+        self.last_time_us = None
+        self.restarts += 1
+        self.armed = False
+        self.report(4, "Simulator restarted (time went backwards): controllers reset")
+
+    def _scenario_setpoint(self, t_s: float) -> FlightSetpoint | None:
+        sp = self.scenario.setpoint_at(t_s) if self.scenario is not None else None
+        if sp is None:
+            return self.setpoint
+        if self.setpoint is not None and self._scenario_sp is sp:
+            return self.setpoint
+        self._scenario_sp = sp
+        return FlightSetpoint(sp.mode, sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.altitude_m,
+                              sp.north_m, sp.east_m)
+
+    # -- the step ---------------------------------------------------------------------
+    def handle_sim_frame(self, state: HilStateQuaternion,
+                         sensor: HilSensor | None) -> HilActuatorControls:
+        t_us = state.time_usec
+        last = self.last_time_us
+        if last is not None:
+            if t_us == last:
+                self.duplicates += 1
+                return self._last_output
+            if t_us < last:
+                self._reset_for_restart()
+                last = None
+        if last is None:
+            dt_s = self.scenario.dt_s if self.scenario is not None else 0.001
+            if self.scenario is not None and self.scenario.auto_arm and t_us == 0:
+                self.arm()
+        else:
+            dt_s = min(max((t_us - last) * 1e-6, DT_MIN_S), DT_MAX_S)
+        self.last_time_us = t_us
+        self.steps += 1
+        self._apply_params()
+
+        est = estimate_from_hil(state, sensor, self.home)
+        self.last_estimate = est
+        self.setpoint = self._scenario_setpoint(t_us * 1e-6)
+        if self.setpoint is None:
+            # nothing to fly yet: hold where we are, level
+            self.setpoint = FlightSetpoint("position", 0.0, 0.0, est.euler_rad[2],
+                                           est.altitude_m, est.position_ned_m[0],
+                                           est.position_ned_m[1])
+        if self.armed:
+            out = self.controller.update(est, self.setpoint, dt_s)
+            motors = out.motors
+            if not all(math.isfinite(m) for m in motors):
+                # never hand a NaN to the motors; report it (cannot happen with finite input)
+                motors = (0.0, 0.0, 0.0, 0.0)
+                self.report(2, "Controller produced a non-finite output: motors cut")
+            controls = motors + ZERO_CONTROLS[4:]
+            mode = MAV_MODE_FLAG_SAFETY_ARMED
+            self._log_row(t_us, out.attitude_setpoint_rad, out.altitude_setpoint_m,
+                          out.thrust_n, out.torque_frd_nm, motors, 1.0)
+        else:
+            controls = ZERO_CONTROLS
+            mode = 0
+            sp = self.setpoint
+            self._log_row(t_us, (sp.roll_rad, sp.pitch_rad, sp.yaw_rad), sp.altitude_m, 0.0,
+                          (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), 0.0)
+        self._last_output = HilActuatorControls(t_us, controls, mode,
+                                                HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+        return self._last_output
+
+    def _log_row(self, t_us, att_sp, alt_sp, thrust, torques, motors, armed) -> None:
+        log = self._log
+        if log is not None and self._log_len < len(log):
+            log[self._log_len] = (t_us * 1e-6, *att_sp, alt_sp, thrust, *torques, *motors, armed)
+            self._log_len += 1
+
+    @property
+    def log(self) -> np.ndarray:
+        if self._log is None:
+            return np.zeros((0, len(LOG_COLUMNS)))
+        return self._log[:self._log_len]

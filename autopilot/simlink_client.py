@@ -1,0 +1,116 @@
+"""The autopilot's end of the lockstep sim link (SPEC §3), like PX4's simulator_mavlink.
+
+The autopilot sends HEARTBEAT to the simulator's port until frames arrive (the simulator
+answers to that source address); each frame — one datagram with HIL_STATE_QUATERNION and
+HIL_SENSOR — is handed to the :class:`FlightStack`, whose answer goes back as
+HIL_ACTUATOR_CONTROLS. No frame for ``stall_timeout_s`` of wall-clock time is a stalled
+simulator: reported once, heartbeats resume so a restarted simulator finds us again, and
+the GCS links keep being served by the caller's loop meanwhile.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.flight_stack import FlightStack
+from simlink.wire import (MSG_ID_HIL_SENSOR, MSG_ID_HIL_STATE_QUATERNION, FrameParser,
+                          Mavlink2Encoder)
+
+HEARTBEAT_PERIOD_S = 1.0
+STALL_TIMEOUT_S = 2.0
+
+
+@dataclass
+class SimLinkCounters:
+    frames: int = 0
+    replies: int = 0
+    incomplete: int = 0
+    foreign: int = 0
+    stalls: int = 0
+
+
+class SimLinkClient:
+    """Non-blocking: the owner selects on :attr:`sock` and calls :meth:`on_readable`."""
+
+    def __init__(self, stack: FlightStack, sim_address: tuple[str, int], system_id: int,
+                 component_id: int = 1, stall_timeout_s: float = STALL_TIMEOUT_S):
+        self.stack = stack
+        self.sim_address = sim_address
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.encoder = Mavlink2Encoder(system_id, component_id)
+        self.parser = FrameParser()
+        self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.counters = SimLinkCounters()
+        self.stall_timeout_s = stall_timeout_s
+        self.connected = False
+        self.stalled = False
+        self._last_frame_wall = 0.0
+        self._last_heartbeat_wall = -1e9
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def _send_heartbeat(self, now: float) -> None:
+        msg = self._mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                         0, 0, mavlink.MAV_STATE_STANDBY)
+        try:
+            self.sock.sendto(msg.pack(self._mav), self.sim_address)
+        except OSError:
+            pass   # simulator not up yet: the next heartbeat retries
+        self._last_heartbeat_wall = now
+
+    def on_idle(self, now: float) -> None:
+        """Heartbeats while unconnected, and stall detection (wall clock: link supervision)."""
+        if self.connected and not self.stalled and now - self._last_frame_wall > self.stall_timeout_s:
+            self.stalled = True
+            self.counters.stalls += 1
+            self.stack.report(4, "Simulator stalled: no sim frame for "
+                                 f"{self.stall_timeout_s:g} s, waiting for it")
+        if (not self.connected or self.stalled) and now - self._last_heartbeat_wall >= HEARTBEAT_PERIOD_S:
+            self._send_heartbeat(now)
+
+    def on_readable(self) -> None:
+        """Drain the socket: answer every complete sim frame."""
+        sock = self.sock
+        parse = self.parser.parse
+        stack = self.stack
+        while True:
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            state = sensor = None
+            for frame in parse(data):
+                if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
+                    state = frame.message
+                elif frame.msg_id == MSG_ID_HIL_SENSOR:
+                    sensor = frame.message
+                else:
+                    self.counters.foreign += 1
+            if state is None:
+                self.counters.incomplete += 1
+                continue
+            if sensor is not None and sensor.time_usec != state.time_usec:
+                sensor = None
+            self.counters.frames += 1
+            self._last_frame_wall = time.monotonic()
+            if not self.connected or self.stalled:
+                if self.stalled:
+                    stack.report(6, "Simulator link restored")
+                self.connected = True
+                self.stalled = False
+            reply = stack.handle_sim_frame(state, sensor)
+            try:
+                sock.sendto(self.encoder.encode_hil_actuator_controls(reply), addr)
+                self.counters.replies += 1
+            except OSError:
+                pass

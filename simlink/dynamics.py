@@ -1,0 +1,237 @@
+"""Nonlinear quadrotor dynamics of the paper's §2, corrected (SPEC §4), one code path for
+one vehicle or a batch of thousands.
+
+Frames are MAVLink's: world NED, body FRD, ZYX Euler angles (roll φ, pitch θ, yaw ψ).
+The paper writes the model with z up; expressed in NED the same equations read
+
+    ẍ = −(cφ sθ cψ + sφ sψ) U1/m                      eq. (2)
+    ÿ = −(cφ sθ sψ − sφ cψ) U1/m                      eq. (3), corrected (SPEC §4)
+    z̈ =  g − cφ cθ U1/m                               eq. (4)
+    φ̈ = ((Iy − Iz) θ̇ ψ̇ − Jr θ̇ Ω_r + l U2) / Ix       eq. (5), U2 = b(Ω4² − Ω2²)
+    θ̈ = ((Iz − Ix) φ̇ ψ̇ + Jr φ̇ Ω_r + l U3) / Iy       eq. (6), U3 = b(Ω1² − Ω3²)
+    ψ̈ = ((Ix − Iy) φ̇ θ̇ + U4) / Iz                    eq. (7), U4 = d(−Ω1² + Ω2² − Ω3² + Ω4²)
+
+with the gyroscopic residual Ω_r = −Ω1 + Ω2 − Ω3 + Ω4 (rotor speeds, eq. 12 corrected) and
+the thrust U1 = b ΣΩi² (eq. 8). The rotors follow their commanded speed with a first-order
+lag, Ω̇i = (Ω_cmd,i − Ωi)/τ_m. External disturbances enter additively on the input channels
+(paper §4.3): a force along the thrust axis (added to U1) and body torques.
+
+State layout (``STATE_SIZE`` = 16 components), each component a float (one vehicle) or a
+numpy array of shape (N,) (a batch; the state is then a (16, N) array):
+
+    0-2  position_ned_m     3-5  velocity_ned_m_s     6-8  euler_rad (roll, pitch, yaw)
+    9-11 euler_rate_rad_s   12-15 rotor_speed_rad_s
+
+The same functions serve both: they take an ``xp`` namespace providing ``sin`` and ``cos``
+(``math`` for floats, ``numpy`` for arrays) and only use arithmetic that both support.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from simlink.vehicle import QuadrotorParams
+
+STATE_SIZE = 16
+POS = slice(0, 3)
+VEL = slice(3, 6)
+EULER = slice(6, 9)
+EULER_RATE = slice(9, 12)
+ROTOR = slice(12, 16)
+
+
+class PlantConstants(NamedTuple):
+    """Flattened model constants; each a float, or an (N,) array for a batch."""
+
+    b: float | np.ndarray      # thrust coefficient, N s²
+    d: float | np.ndarray      # drag-torque coefficient, N m s²
+    l: float | np.ndarray      # arm length, m
+    m: float | np.ndarray      # mass, kg
+    g: float | np.ndarray      # gravity, m/s²
+    ixx: float | np.ndarray    # inertias, kg m²
+    iyy: float | np.ndarray
+    izz: float | np.ndarray
+    jr: float | np.ndarray     # rotor inertia, kg m²
+    tau_m: float | np.ndarray  # motor time constant, s
+    omega_max: float | np.ndarray  # rotor speed at full command, rad/s
+    eff1: float | np.ndarray   # per-motor efficiency (scales the commanded speed²)
+    eff2: float | np.ndarray
+    eff3: float | np.ndarray
+    eff4: float | np.ndarray
+
+    @classmethod
+    def from_params(cls, params: QuadrotorParams) -> "PlantConstants":
+        e1, e2, e3, e4 = params.motor_efficiency
+        return cls(params.thrust_coeff_n_s2, params.drag_coeff_nm_s2, params.arm_length_m,
+                   params.mass_kg, params.gravity_m_s2, params.inertia_xx_kg_m2,
+                   params.inertia_yy_kg_m2, params.inertia_zz_kg_m2, params.rotor_inertia_kg_m2,
+                   params.motor_time_constant_s, params.rotor_speed_max_rad_s,
+                   float(e1), float(e2), float(e3), float(e4))
+
+    @classmethod
+    def stack(cls, params: Sequence[QuadrotorParams]) -> "PlantConstants":
+        """Batch constants, one column per vehicle."""
+        rows = [cls.from_params(p) for p in params]
+        return cls(*(np.array(column, dtype=float) for column in zip(*rows)))
+
+
+def rotor_speed_command(motor_cmd, const: PlantConstants, xp=math):
+    """Commanded rotor speeds from normalized motor commands in [0, 1].
+
+    Thrust is linear in the command (Ω_cmd = Ω_max √(η u)), so the mixer's inverse of
+    eqs. (8)–(11) is linear too; a weaker motor (η < 1) spins slower at the same command.
+    Commands outside [0, 1] are saturated here, as an ESC would.
+    """
+    u1, u2, u3, u4 = motor_cmd
+    if xp is math:
+        u1 = min(max(u1, 0.0), 1.0)
+        u2 = min(max(u2, 0.0), 1.0)
+        u3 = min(max(u3, 0.0), 1.0)
+        u4 = min(max(u4, 0.0), 1.0)
+    else:
+        u1, u2, u3, u4 = (np.clip(u, 0.0, 1.0) for u in (u1, u2, u3, u4))
+    w = const.omega_max
+    sqrt = xp.sqrt
+    return (w * sqrt(const.eff1 * u1), w * sqrt(const.eff2 * u2),
+            w * sqrt(const.eff3 * u3), w * sqrt(const.eff4 * u4))
+
+
+def state_derivative(state, rotor_cmd, const: PlantConstants, wrench=(0.0, 0.0, 0.0, 0.0), xp=math):
+    """Time derivative of the 16-component state (eqs. 2–12 corrected, plus motor lag).
+
+    Parameters
+    ----------
+    state : sequence of 16 floats or (N,) arrays
+    rotor_cmd : 4 commanded rotor speeds, rad/s (held constant over the step)
+    const : PlantConstants
+    wrench : (thrust_force_n, roll_torque_nm, pitch_torque_nm, yaw_torque_nm) added to the
+        inputs (paper §4.3 disturbances)
+    xp : namespace with sin/cos (``math`` or ``numpy``)
+    """
+    (_x, _y, _z, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi, w1, w2, w3, w4) = state
+    b = const.b
+    w1s, w2s, w3s, w4s = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+    u1 = b * (w1s + w2s + w3s + w4s) + wrench[0]                  # eq. (8)
+    roll_torque = const.l * b * (w4s - w2s) + wrench[1]          # l·U2, eq. (9)
+    pitch_torque = const.l * b * (w1s - w3s) + wrench[2]         # l·U3, eq. (10)
+    yaw_torque = const.d * (-w1s + w2s - w3s + w4s) + wrench[3]  # U4, eq. (11)
+    omega_r = -w1 + w2 - w3 + w4                                 # eq. (12), speeds
+
+    sphi, cphi = xp.sin(phi), xp.cos(phi)
+    sth, cth = xp.sin(theta), xp.cos(theta)
+    spsi, cpsi = xp.sin(psi), xp.cos(psi)
+    thrust_acc = u1 / const.m
+    ax = -(cphi * sth * cpsi + sphi * spsi) * thrust_acc          # eq. (2)
+    ay = -(cphi * sth * spsi - sphi * cpsi) * thrust_acc          # eq. (3) corrected
+    az = const.g - cphi * cth * thrust_acc                        # eq. (4)
+
+    ixx, iyy, izz, jr = const.ixx, const.iyy, const.izz, const.jr
+    ddphi = ((iyy - izz) * dtheta * dpsi - jr * dtheta * omega_r + roll_torque) / ixx   # eq. (5)
+    ddtheta = ((izz - ixx) * dphi * dpsi + jr * dphi * omega_r + pitch_torque) / iyy  # eq. (6)
+    ddpsi = ((ixx - iyy) * dphi * dtheta + yaw_torque) / izz                           # eq. (7)
+
+    inv_tau = 1.0 / const.tau_m
+    c1, c2, c3, c4 = rotor_cmd
+    return (vx, vy, vz, ax, ay, az, dphi, dtheta, dpsi, ddphi, ddtheta, ddpsi,
+            (c1 - w1) * inv_tau, (c2 - w2) * inv_tau, (c3 - w3) * inv_tau, (c4 - w4) * inv_tau)
+
+
+def rk4_step(state, rotor_cmd, const: PlantConstants, dt_s: float,
+             wrench=(0.0, 0.0, 0.0, 0.0), xp=math):
+    """One classical Runge–Kutta 4 step with the inputs held over [t, t + dt].
+
+    Works on a list of 16 floats (``xp=math``) or a (16, N) array (``xp=numpy``), returning
+    the same kind.
+    """
+    half = 0.5 * dt_s
+    k1 = state_derivative(state, rotor_cmd, const, wrench, xp)
+    s2 = [s + half * k for s, k in zip(state, k1)]
+    k2 = state_derivative(s2, rotor_cmd, const, wrench, xp)
+    s3 = [s + half * k for s, k in zip(state, k2)]
+    k3 = state_derivative(s3, rotor_cmd, const, wrench, xp)
+    s4 = [s + dt_s * k for s, k in zip(state, k3)]
+    k4 = state_derivative(s4, rotor_cmd, const, wrench, xp)
+    sixth = dt_s / 6.0
+    new = [s + sixth * (a + 2.0 * bb + 2.0 * c + dd)
+           for s, a, bb, c, dd in zip(state, k1, k2, k3, k4)]
+    if xp is math:
+        return new
+    return np.stack(new)
+
+
+def apply_ground_contact(state: list) -> bool:
+    """Resting contact with a flat ground at z_ned = 0 (one vehicle, in place).
+
+    The vehicle cannot go below the ground: when it touches it with a downward velocity it
+    stops there, level, with no rates (a rigid, high-friction contact; no tunnelling at any
+    speed because the position is projected, not pushed by a spring). Returns True when in
+    contact.
+    """
+    if state[2] < 0.0 or (state[2] == 0.0 and state[5] < 0.0):
+        return False
+    state[2] = 0.0
+    state[3] = state[4] = state[5] = 0.0
+    state[6] = state[7] = 0.0
+    state[9] = state[10] = state[11] = 0.0
+    return True
+
+
+def apply_ground_contact_batch(state: np.ndarray) -> np.ndarray:
+    """Batch version of :func:`apply_ground_contact` on a (16, N) array; returns the contact mask."""
+    contact = (state[2] > 0.0) | ((state[2] == 0.0) & (state[5] >= 0.0))
+    if contact.any():
+        for row in (2, 3, 4, 5, 6, 7, 9, 10, 11):
+            state[row, contact] = 0.0
+    return contact
+
+
+def euler_rates_to_body_rates(phi, theta, dphi, dtheta, dpsi, xp=math):
+    """Body rates (p, q, r) in FRD from ZYX Euler angle rates."""
+    sphi, cphi = xp.sin(phi), xp.cos(phi)
+    sth, cth = xp.sin(theta), xp.cos(theta)
+    return (dphi - sth * dpsi,
+            cphi * dtheta + sphi * cth * dpsi,
+            -sphi * dtheta + cphi * cth * dpsi)
+
+
+def body_rates_to_euler_rates(phi, theta, p, q, r, xp=math):
+    """ZYX Euler angle rates from FRD body rates (singular at θ = ±90°, never flown)."""
+    sphi, cphi = xp.sin(phi), xp.cos(phi)
+    cth = xp.cos(theta)
+    tth = xp.sin(theta) / cth
+    return (p + (q * sphi + r * cphi) * tth,
+            q * cphi - r * sphi,
+            (q * sphi + r * cphi) / cth)
+
+
+def euler_to_quaternion(phi, theta, psi, xp=math):
+    """Quaternion (w, x, y, z) rotating FRD body vectors into NED (MAVLink convention)."""
+    cr, sr = xp.cos(0.5 * phi), xp.sin(0.5 * phi)
+    cp, sp = xp.cos(0.5 * theta), xp.sin(0.5 * theta)
+    cy, sy = xp.cos(0.5 * psi), xp.sin(0.5 * psi)
+    return (cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy)
+
+
+def quaternion_to_euler(qw, qx, qy, qz):
+    """ZYX Euler angles (roll, pitch, yaw) from a unit quaternion (w, x, y, z), one vehicle."""
+    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    sin_pitch = 2.0 * (qw * qy - qz * qx)
+    pitch = math.asin(max(-1.0, min(1.0, sin_pitch)))
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return roll, pitch, yaw
+
+
+def hover_state(altitude_m: float = 0.0, const: PlantConstants | None = None) -> list[float]:
+    """A state at rest at ``altitude_m`` (up) with the rotors at hover speed (if ``const``)."""
+    state = [0.0] * STATE_SIZE
+    state[2] = -altitude_m
+    if const is not None:
+        w_hover = math.sqrt(const.m * const.g / (4.0 * const.b))
+        state[12:16] = [w_hover] * 4
+    return state

@@ -1,0 +1,263 @@
+"""``quad-sim``: the lockstep simulator process (SPEC §2–3), like PX4's simulator_mavlink peer.
+
+Protocol, per physics step k (t_k = k·dt):
+
+1. The simulator binds UDP 127.0.0.1:4560 (+ instance) and waits for the autopilot's
+   first MAVLink frame (a HEARTBEAT); it then answers to that source address.
+2. It sends one datagram: HIL_STATE_QUATERNION + HIL_SENSOR, both stamped t_k.
+3. It waits for HIL_ACTUATOR_CONTROLS with ``time_usec == t_k``, applies it over
+   [t_k, t_k+1) and advances. Replies for other times are stale duplicates and are ignored.
+4. If no answer arrives within the re-send timeout (wall clock), it re-sends the same
+   datagram (the autopilot answers a repeated t_k without stepping twice), so a lost
+   datagram never deadlocks. A HEARTBEAT from a new address (an autopilot restart) switches
+   the peer.
+
+Wall-clock time is used only for those timeouts and for optional real-time pacing
+(``--speed-factor``); the physics sees simulated time only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import select
+import signal
+import socket
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from simlink.geodesy import Home
+from simlink.scenario import ScenarioError, load_scenario
+from simlink.simulator import RECORD_COLUMNS, Simulator
+from simlink.wire import MSG_ID_HIL_ACTUATOR_CONTROLS, FrameParser, Mavlink2Encoder
+
+SIM_PORT_BASE = 4560
+MSG_ID_HEARTBEAT = 0
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+RESEND_TIMEOUT_S = 0.05
+RESEND_TIMEOUT_MAX_S = 1.0   # back off while no autopilot answers at all
+SIM_COMPONENT_ID = 0         # PX4's simulator_mavlink talks to component 0 of its system
+
+
+@dataclass
+class LinkCounters:
+    datagrams_sent: int = 0
+    resends: int = 0
+    stale_replies: int = 0
+    foreign_frames: int = 0
+    bad_datagrams: int = 0
+    peer_changes: int = 0
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as handle:
+        json.dump(data, handle, indent=2, sort_keys=True)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(tmp, path)
+
+
+class SimLinkServer:
+    """UDP lockstep server around a :class:`Simulator`."""
+
+    def __init__(self, sim: Simulator, bind: tuple[str, int], system_id: int = 1,
+                 duration_s: float | None = None, speed_factor: float = 0.0,
+                 resend_timeout_s: float = RESEND_TIMEOUT_S, log=None):
+        self.sim = sim
+        self.duration_steps = None if duration_s is None else int(round(duration_s / sim.dt_s))
+        self.speed_factor = speed_factor
+        self.resend_timeout_s = resend_timeout_s
+        self.encoder = Mavlink2Encoder(system_id, SIM_COMPONENT_ID)
+        self.parser = FrameParser()
+        self.counters = LinkCounters()
+        self.peer: tuple[str, int] | None = None
+        self.stop_requested = False
+        self.log = log or (lambda text: print(f"quad-sim: {text}", file=sys.stderr, flush=True))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(bind)
+        self.address = self.sock.getsockname()
+        self.wall_start: float | None = None
+        self.wall_end: float | None = None
+
+    def close(self) -> None:
+        self.sock.close()
+
+    # -- receiving ---------------------------------------------------------------------
+    def _receive(self, timeout_s: float):
+        """One datagram's frames and its source, or (None, None) on timeout."""
+        ready, _, _ = select.select([self.sock], [], [], timeout_s)
+        if not ready:
+            return None, None
+        try:
+            data, addr = self.sock.recvfrom(65535)
+        except OSError:
+            return None, None
+        frames = self.parser.parse(data)
+        if not frames:
+            self.counters.bad_datagrams += 1
+        return frames, addr
+
+    def wait_for_autopilot(self) -> bool:
+        """Block until a MAVLink frame arrives; its source becomes the peer."""
+        while not self.stop_requested:
+            frames, addr = self._receive(0.2)
+            if frames:
+                self.peer = addr
+                self.log(f"autopilot connected from {addr[0]}:{addr[1]}")
+                return True
+        return False
+
+    # -- the lockstep loop -------------------------------------------------------------
+    def run(self) -> None:
+        if not self.wait_for_autopilot():
+            return
+        sim = self.sim
+        counters = self.counters
+        sock = self.sock
+        parse = self.parser.parse
+        self.wall_start = time.perf_counter()
+        pacing = self.speed_factor > 0.0
+        while not self.stop_requested:
+            if self.duration_steps is not None and sim.step_index >= self.duration_steps:
+                break
+            t_us = sim.time_usec
+            if pacing:
+                due = self.wall_start + sim.time_s / self.speed_factor
+                delay = due - time.perf_counter()
+                if delay > 0.0:
+                    time.sleep(delay)
+            datagram = self.encoder.encode_sim_datagram(*sim.measure())
+            sock.sendto(datagram, self.peer)
+            counters.datagrams_sent += 1
+            reply = None
+            timeout = self.resend_timeout_s
+            while reply is None and not self.stop_requested:
+                ready, _, _ = select.select([sock], [], [], timeout)
+                if not ready:
+                    counters.resends += 1
+                    sock.sendto(datagram, self.peer)
+                    timeout = min(timeout * 2.0, RESEND_TIMEOUT_MAX_S)
+                    continue
+                try:
+                    data, addr = sock.recvfrom(65535)
+                except OSError:
+                    continue
+                for frame in parse(data):
+                    if frame.msg_id == MSG_ID_HIL_ACTUATOR_CONTROLS and frame.message is not None:
+                        if frame.message.time_usec == t_us and addr == self.peer:
+                            reply = frame.message
+                        else:
+                            counters.stale_replies += 1
+                    elif frame.msg_id == MSG_ID_HEARTBEAT:
+                        if addr != self.peer:
+                            # a (re)started autopilot: talk to it and re-send this step
+                            self.peer = addr
+                            counters.peer_changes += 1
+                            self.log(f"autopilot now at {addr[0]}:{addr[1]}")
+                            sock.sendto(datagram, self.peer)
+                    else:
+                        counters.foreign_frames += 1
+            if reply is None:
+                break
+            armed = bool(reply.mode & MAV_MODE_FLAG_SAFETY_ARMED)
+            sim.step(reply.controls[:4], armed)
+        self.wall_end = time.perf_counter()
+
+    def result(self) -> dict:
+        wall = (self.wall_end or time.perf_counter()) - (self.wall_start or time.perf_counter())
+        sim_s = self.sim.step_index * self.sim.dt_s
+        return {
+            "scenario": self.sim.scenario.name,
+            "seed": self.sim.scenario.seed,
+            "dt_s": self.sim.dt_s,
+            "steps": self.sim.step_index,
+            "sim_time_s": sim_s,
+            "wall_time_s": wall,
+            "real_time_factor": sim_s / wall if wall > 0 else None,
+            "flight_sha256": self.sim.flight_sha256(),
+            "link": vars(self.counters) | {"parser": self.parser.counters()},
+        }
+
+
+def instance_port(base: int, instance: int) -> int:
+    return base + instance
+
+
+def build_arg_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="quad-sim", description="Lockstep quadrotor simulator speaking MAVLink HIL over UDP.")
+    parser.add_argument("--scenario", default="paper-step",
+                        help="shipped scenario name or YAML file (default: paper-step)")
+    parser.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="simulated seconds to run (default: the scenario's duration)")
+    parser.add_argument("--keep-running", action="store_true",
+                        help="keep stepping after the scenario's duration until stopped")
+    parser.add_argument("-i", "--instance", type=int, default=0,
+                        help="instance N: adds N to the port and the system id")
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (loopback)")
+    parser.add_argument("--port", type=int, default=None,
+                        help=f"UDP port to bind (default {SIM_PORT_BASE} + instance)")
+    parser.add_argument("--speed-factor", type=float, default=0.0,
+                        help="pace simulated time at this multiple of real time (0: as fast as "
+                             "the lockstep allows; PX4_SIM_SPEED_FACTOR)")
+    parser.add_argument("--home", default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
+    parser.add_argument("--out", default=None, help="folder for trajectory.npz and sim_result.json")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_arg_parser().parse_args(argv)
+    if args.instance < 0 or args.instance > 200:
+        print("quad-sim: --instance must be in [0, 200]", file=sys.stderr)
+        return 2
+    try:
+        scenario = load_scenario(args.scenario, seed=args.seed)
+        home = Home.parse(args.home) if args.home else Home()
+    except (ScenarioError, ValueError) as exc:
+        print(f"quad-sim: {exc}", file=sys.stderr)
+        return 2
+    duration = args.duration if args.duration is not None else scenario.duration_s
+    record_steps = int(round(duration / scenario.dt_s))
+    sim = Simulator(scenario, home=home, record_steps=record_steps)
+    port = args.port if args.port is not None else instance_port(SIM_PORT_BASE, args.instance)
+    try:
+        server = SimLinkServer(sim, (args.host, port), system_id=1 + args.instance,
+                               duration_s=None if args.keep_running else duration,
+                               speed_factor=args.speed_factor)
+    except OSError as exc:
+        print(f"quad-sim: cannot bind {args.host}:{port}: {exc}", file=sys.stderr)
+        return 1
+
+    def request_stop(_signum, _frame):
+        server.stop_requested = True
+
+    signal.signal(signal.SIGTERM, request_stop)
+    signal.signal(signal.SIGINT, request_stop)
+    # machine-readable for supervisors (quad-sitl) that asked for an ephemeral port
+    print(f"READY {server.address[0]} {server.address[1]}", flush=True)
+    server.log(f"listening on {server.address[0]}:{server.address[1]}, scenario "
+               f"{scenario.name}, seed {scenario.seed}, {duration:g} s at dt {scenario.dt_s:g} s")
+    try:
+        server.run()
+    finally:
+        server.close()
+        if args.out:
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            result = server.result()
+            np.savez(out / "trajectory.npz", record=sim.record, columns=np.array(RECORD_COLUMNS))
+            write_json_atomic(out / "sim_result.json", result)
+    server.log(f"done: {sim.step_index} steps")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

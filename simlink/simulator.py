@@ -1,0 +1,185 @@
+"""One simulated vehicle: physics, sensors, disturbances and the flight record. No I/O.
+
+The sim-link server (:mod:`simlink.server`) wraps this in UDP; the in-process runner uses it
+directly. Everything here is a function of the scenario and its seed, so the same inputs
+give a bit-identical trajectory.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+
+from simlink import dynamics
+from simlink.dynamics import PlantConstants
+from simlink.geodesy import Home, ned_to_geodetic_e7
+from simlink.scenario import PlantChange, Scenario
+from simlink.vehicle import NOMINAL, QuadrotorParams
+from simlink.wire import HilSensor, HilStateQuaternion
+
+GRAVITY_STD_M_S2 = 9.80665             # MAVLink's "mG" unit uses standard gravity
+EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)  # roughly Zurich, for the magnetometer
+HIL_SENSOR_ALL_FIELDS = 0x1FFF        # acc, gyro, mag (3 each), abs/diff pressure, p-alt, temp
+NOISE_BLOCK_STEPS = 4096
+NOISE_CHANNELS = 15                   # pos 3, euler 3, vel 3, gyro 3, accel 3
+
+RECORD_COLUMNS = (["t_s"]
+                  + ["north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
+                     "roll_rad", "pitch_rad", "yaw_rad",
+                     "roll_rate_rad_s", "pitch_rate_rad_s", "yaw_rate_rad_s",
+                     "rotor1_rad_s", "rotor2_rad_s", "rotor3_rad_s", "rotor4_rad_s"]
+                  + ["motor1", "motor2", "motor3", "motor4", "armed"]
+                  + ["dist_thrust_n", "dist_roll_nm", "dist_pitch_nm", "dist_yaw_nm"])
+
+
+def plant_constants(airframe: QuadrotorParams, change: PlantChange) -> PlantConstants:
+    return PlantConstants.from_params(airframe.with_variation(
+        change.mass_scale, change.inertia_scale, change.motor_efficiency))
+
+
+def _clamp_int(value: float, lo: int, hi: int) -> int:
+    if value != value:  # NaN: cannot happen for a finite state, but never crash the encoder
+        return 0
+    return int(max(lo, min(hi, round(value))))
+
+
+class Simulator:
+    """Physics and sensors of one vehicle stepping at the scenario's ``dt_s``."""
+
+    def __init__(self, scenario: Scenario, airframe: QuadrotorParams = NOMINAL,
+                 home: Home = Home(), record_steps: int | None = None):
+        self.scenario = scenario
+        self.airframe = airframe
+        self.home = home
+        self.dt_s = scenario.dt_s
+        self.dt_us = scenario.dt_us
+        self._plant_index = -1
+        self.const = plant_constants(airframe, scenario.plant[0])
+        self.step_index = 0
+        self.state = dynamics.hover_state(0.0, self.const if scenario.airborne else None)
+        self.state[0:3] = list(scenario.initial_position_ned_m)
+        self.state[6:9] = list(scenario.initial_euler_rad)
+        self.in_contact = False
+        if scenario.ground:
+            self.in_contact = dynamics.apply_ground_contact(self.state)
+        self._rng = np.random.Generator(np.random.PCG64(scenario.seed))
+        self._noise_block = np.empty((0, NOISE_CHANNELS))
+        self._noise_row = 0
+        self._noise_scale = np.array(
+            [scenario.noise.position_m] * 3 + [scenario.noise.attitude_rad] * 3
+            + [scenario.noise.velocity_m_s] * 3 + [scenario.noise.rate_rad_s] * 3
+            + [scenario.noise.accel_m_s2] * 3)
+        capacity = scenario.step_count if record_steps is None else record_steps
+        self._record = np.zeros((capacity, len(RECORD_COLUMNS)))
+        self._record_len = 0
+        self._last_motors = (0.0, 0.0, 0.0, 0.0)
+        self._last_wrench = (0.0, 0.0, 0.0, 0.0)
+
+    # -- time ------------------------------------------------------------------------
+    @property
+    def time_usec(self) -> int:
+        return self.step_index * self.dt_us
+
+    @property
+    def time_s(self) -> float:
+        return self.step_index * self.dt_s
+
+    # -- sensors ---------------------------------------------------------------------
+    def _noise(self) -> list[float]:
+        if self._noise_row >= len(self._noise_block):
+            self._noise_block = (self._rng.standard_normal((NOISE_BLOCK_STEPS, NOISE_CHANNELS))
+                                 * self._noise_scale)
+            self._noise_row = 0
+        row = self._noise_block[self._noise_row].tolist()
+        self._noise_row += 1
+        return row
+
+    def measure(self) -> tuple[HilStateQuaternion, HilSensor]:
+        """Measured state at the current time: truth plus the seeded noise model (§4)."""
+        s = self.state
+        n = self._noise()
+        roll, pitch, yaw = s[6] + n[3], s[7] + n[4], s[8] + n[5]
+        quat = dynamics.euler_to_quaternion(roll, pitch, yaw)
+        p, q, r = dynamics.euler_rates_to_body_rates(s[6], s[7], s[9], s[10], s[11])
+        p, q, r = p + n[9], q + n[10], r + n[11]
+        lat_e7, lon_e7, alt_mm = ned_to_geodetic_e7(s[0] + n[0], s[1] + n[1], s[2] + n[2],
+                                                    self.home)
+        # specific force in FRD: thrust (+ disturbance) along -z body; the ground's reaction
+        # when resting on it
+        if self.in_contact:
+            fx, fy, fz = self._rotate_ned_to_body(0.0, 0.0, -self.const.g)
+        else:
+            b = self.const.b
+            thrust = b * (s[12] ** 2 + s[13] ** 2 + s[14] ** 2 + s[15] ** 2) + self._last_wrench[0]
+            fx, fy, fz = 0.0, 0.0, -thrust / self.const.m
+        fx, fy, fz = fx + n[12], fy + n[13], fz + n[14]
+        mx, my, mz = self._rotate_ned_to_body(*EARTH_FIELD_NED_GAUSS)
+        alt_amsl = self.home.altitude_amsl_m - s[2]
+        pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
+        mg = 1000.0 / GRAVITY_STD_M_S2
+        t = self.time_usec
+        hsq = HilStateQuaternion(
+            t, quat, p, q, r, lat_e7, lon_e7, alt_mm,
+            _clamp_int((s[3] + n[6]) * 100.0, -32768, 32767),
+            _clamp_int((s[4] + n[7]) * 100.0, -32768, 32767),
+            _clamp_int((s[5] + n[8]) * 100.0, -32768, 32767),
+            0, 0,
+            _clamp_int(fx * mg, -32768, 32767), _clamp_int(fy * mg, -32768, 32767),
+            _clamp_int(fz * mg, -32768, 32767))
+        sensor = HilSensor(t, fx, fy, fz, p, q, r, mx, my, mz, pressure_hpa, 0.0, alt_amsl,
+                           15.0 - 0.0065 * alt_amsl, HIL_SENSOR_ALL_FIELDS, 0)
+        return hsq, sensor
+
+    def _rotate_ned_to_body(self, vn: float, ve: float, vd: float) -> tuple[float, float, float]:
+        """R^T v for the true attitude (ZYX Euler)."""
+        phi, theta, psi = self.state[6], self.state[7], self.state[8]
+        sphi, cphi = math.sin(phi), math.cos(phi)
+        sth, cth = math.sin(theta), math.cos(theta)
+        spsi, cpsi = math.sin(psi), math.cos(psi)
+        x = cth * cpsi * vn + cth * spsi * ve - sth * vd
+        y = ((sphi * sth * cpsi - cphi * spsi) * vn + (sphi * sth * spsi + cphi * cpsi) * ve
+             + sphi * cth * vd)
+        z = ((cphi * sth * cpsi + sphi * spsi) * vn + (cphi * sth * spsi - sphi * cpsi) * ve
+             + cphi * cth * vd)
+        return x, y, z
+
+    # -- physics ---------------------------------------------------------------------
+    def step(self, motors: tuple[float, float, float, float], armed: bool) -> None:
+        """Hold ``motors`` (normalized, [0, 1]) over [t_k, t_k + dt] and advance to t_k+1."""
+        t_s = self.time_s
+        change = self.scenario.plant_at(t_s)
+        if change is not self.scenario.plant[self._plant_index]:
+            self._plant_index = self.scenario.plant.index(change)
+            self.const = plant_constants(self.airframe, change)
+        if not armed:
+            motors = (0.0, 0.0, 0.0, 0.0)
+        else:
+            # a NaN command (never sent by a sane autopilot) reads as motor off
+            motors = tuple(0.0 if m != m else m for m in motors)
+        wrench = self.scenario.wrench_at(t_s)
+        self._last_motors = motors
+        self._last_wrench = wrench
+        if self._record_len < len(self._record):
+            self._record[self._record_len] = [t_s, *self.state, *motors, float(armed), *wrench]
+            self._record_len += 1
+        rotor_cmd = dynamics.rotor_speed_command(motors, self.const)
+        self.state = dynamics.rk4_step(self.state, rotor_cmd, self.const, self.dt_s, wrench)
+        if self.scenario.ground:
+            self.in_contact = dynamics.apply_ground_contact(self.state)
+        self.step_index += 1
+
+    # -- record ----------------------------------------------------------------------
+    @property
+    def record(self) -> np.ndarray:
+        """(steps, len(RECORD_COLUMNS)) truth trajectory: state at t_k and inputs over the step."""
+        return self._record[:self._record_len]
+
+    def flight_sha256(self) -> str:
+        return trajectory_sha256(self.record)
+
+
+def trajectory_sha256(record: np.ndarray) -> str:
+    """Hash of the recorded trajectory (float64, C order): equal iff bit-identical."""
+    return hashlib.sha256(np.ascontiguousarray(record, dtype=np.float64).tobytes()).hexdigest()
