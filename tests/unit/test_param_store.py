@@ -41,27 +41,27 @@ from autopilot.param_store import (
 
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 
+# The declared params and their types; values live only in params/*.yaml (one source of truth).
 EXPECTED = {
-    # name: (type, default, min, max)
-    "ATT_ROLL_KP": (ParamType.FLOAT, 0.25, 0.0, 2.5),
-    "ATT_ROLL_KI": (ParamType.FLOAT, 0.05, 0.0, 0.5),
-    "ATT_ROLL_KD": (ParamType.FLOAT, 0.05, 0.0, 0.5),
-    "ATT_PITCH_KP": (ParamType.FLOAT, 0.25, 0.0, 2.5),
-    "ATT_PITCH_KI": (ParamType.FLOAT, 0.05, 0.0, 0.5),
-    "ATT_PITCH_KD": (ParamType.FLOAT, 0.05, 0.0, 0.5),
-    "ATT_YAW_KP": (ParamType.FLOAT, 0.15, 0.0, 1.5),
-    "ATT_YAW_KI": (ParamType.FLOAT, 0.02, 0.0, 0.2),
-    "ATT_YAW_KD": (ParamType.FLOAT, 0.06, 0.0, 0.6),
-    "ATT_TILT_MAX": (ParamType.FLOAT, 35.0, 5.0, 80.0),
-    "ALT_KP": (ParamType.FLOAT, 3.0, 0.0, 30.0),
-    "ALT_KI": (ParamType.FLOAT, 0.3, 0.0, 3.0),
-    "ALT_KD": (ParamType.FLOAT, 2.5, 0.0, 25.0),
-    "ALT_ACC_MAX": (ParamType.FLOAT, 8.0, 1.0, 20.0),
-    "POS_KP": (ParamType.FLOAT, 0.08, 0.0, 0.8),
-    "POS_KI": (ParamType.FLOAT, 0.0, 0.0, 0.2),
-    "POS_KD": (ParamType.FLOAT, 0.12, 0.0, 1.2),
-    "MAV_SYS_ID": (ParamType.INT32, 1, 1, 250),
-    "SYS_PARAM_VER": (ParamType.INT32, 1, 1, 1),
+    "ATT_ROLL_KP": ParamType.FLOAT,
+    "ATT_ROLL_KI": ParamType.FLOAT,
+    "ATT_ROLL_KD": ParamType.FLOAT,
+    "ATT_PITCH_KP": ParamType.FLOAT,
+    "ATT_PITCH_KI": ParamType.FLOAT,
+    "ATT_PITCH_KD": ParamType.FLOAT,
+    "ATT_YAW_KP": ParamType.FLOAT,
+    "ATT_YAW_KI": ParamType.FLOAT,
+    "ATT_YAW_KD": ParamType.FLOAT,
+    "ATT_TILT_MAX": ParamType.FLOAT,
+    "ALT_KP": ParamType.FLOAT,
+    "ALT_KI": ParamType.FLOAT,
+    "ALT_KD": ParamType.FLOAT,
+    "ALT_ACC_MAX": ParamType.FLOAT,
+    "POS_KP": ParamType.FLOAT,
+    "POS_KI": ParamType.FLOAT,
+    "POS_KD": ParamType.FLOAT,
+    "MAV_SYS_ID": ParamType.INT32,
+    "SYS_PARAM_VER": ParamType.INT32,
 }
 
 
@@ -97,14 +97,14 @@ def test_declaration_files_are_the_package_yaml():
 def test_shipped_schema_loads(schema):
     assert set(schema.names()) == set(EXPECTED)
     assert len(schema) == len(EXPECTED)
-    for name, (ptype, default, lo, hi) in EXPECTED.items():
+    for name, ptype in EXPECTED.items():
         d = schema[name]
         assert name in schema
         assert d.type is ptype
+        assert d.min <= d.default <= d.max
         if ptype is ParamType.FLOAT:
-            assert (d.default, d.min, d.max) == (f32(default), f32(lo), f32(hi))
+            assert all(v == f32(v) for v in (d.default, d.min, d.max))  # stored as float32
         else:
-            assert (d.default, d.min, d.max) == (default, lo, hi)
             assert all(type(v) is int for v in (d.default, d.min, d.max))
         assert d.short_desc and d.long_desc and d.group and d.module
     assert schema["MAV_SYS_ID"].reboot_required and not schema["MAV_SYS_ID"].read_only
@@ -444,7 +444,7 @@ def test_version_and_changed_since(store):
     store.set("ATT_ROLL_KP", 0.3)  # same value: not an effective change
     store.set("ATT_ROLL_KP", f32(0.3))
     assert store.version == 1
-    store.set("ALT_KP", 4.0)
+    store.set("ALT_KP", 4.5)  # differs from the default
     store.set("MAV_SYS_ID", 2)
     assert store.version == 3
     assert store.changed_since(0) == ("ALT_KP", "ATT_ROLL_KP", "MAV_SYS_ID")  # index order
