@@ -19,6 +19,7 @@ import numpy as np
 from autopilot.flight_stack import LOG_COLUMNS, FlightStack
 from autopilot.param_store import ParamError, ParamSchema, ParamStore, load_file
 from autopilot.simlink_client import SimLinkClient
+from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
 from simlink.scenario import ScenarioError, load_scenario
 
@@ -115,6 +116,10 @@ def main(argv: list[str] | None = None) -> int:
             out = Path(args.out)
             out.mkdir(parents=True, exist_ok=True)
             np.savez(out / "autopilot_log.npz", log=stack.log, columns=np.array(LOG_COLUMNS))
+            write_json_atomic(out / "autopilot_result.json", {
+                "steps": stack.steps, "repeated_frames_answered": stack.duplicates,
+                "restarts": stack.restarts, "sim_link": vars(sim_link.counters),
+                "parser": sim_link.parser.counters()})
     print(f"quad-autopilot: stopped after {stack.steps} steps "
           f"({stack.duplicates} repeated frames answered, {stack.restarts} restarts)",
           file=sys.stderr, flush=True)

@@ -19,8 +19,6 @@ Wall-clock time is used only for those timeouts and for optional real-time pacin
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import select
 import signal
 import socket
@@ -31,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
 from simlink.scenario import ScenarioError, load_scenario
 from simlink.simulator import RECORD_COLUMNS, Simulator
@@ -52,15 +51,6 @@ class LinkCounters:
     foreign_frames: int = 0
     bad_datagrams: int = 0
     peer_changes: int = 0
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as handle:
-        json.dump(data, handle, indent=2, sort_keys=True)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
 
 
 class SimLinkServer:

@@ -107,9 +107,12 @@ _S_SENS = struct.Struct("<QfffffffffffffIB")
 # HIL_ACTUATOR_CONTROLS: time_usec, flags, controls[16], mode
 _S_ACT = struct.Struct("<QQ16fB")
 
-_LEN_HSQ = _S_HSQ.size  # 64
-_LEN_SENS = _S_SENS.size  # 65
-_LEN_ACT = _S_ACT.size  # 81
+_LEN_HSQ = _S_HSQ.size
+_LEN_SENS = _S_SENS.size
+_LEN_ACT = _S_ACT.size
+# FrameParser.parse inlines these sizes as literals (faster than global lookups).
+if (_LEN_HSQ, _LEN_SENS, _LEN_ACT) != (64, 65, 81):  # pragma: no cover
+    raise ImportError("unexpected MAVLink payload sizes")
 
 _CRC_PACK = struct.Struct("<H").pack
 _HDR_V2 = struct.Struct("<BBBBBBBHB")

@@ -1,0 +1,12 @@
+import pytest
+
+from procs import ProcessRegistry
+
+
+@pytest.fixture
+def procs():
+    registry = ProcessRegistry()
+    try:
+        yield registry
+    finally:
+        registry.cleanup()

@@ -1,0 +1,113 @@
+"""quad-sitl end to end: two real processes, lockstep over UDP MAVLink on loopback."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from autopilot.inprocess import fly_in_process
+from autopilot.param_store import ParamSchema, ParamStore
+from simlink.scenario import load_scenario
+from simlink.simulator import RECORD_COLUMNS, trajectory_sha256
+from simlink.vehicle import NOMINAL
+
+COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
+
+
+def load_outputs(out):
+    metrics = json.loads((out / "metrics.json").read_text())
+    with np.load(out / "timeseries.npz") as data:
+        truth = data["truth"]
+    return metrics, truth
+
+
+def test_paper_step_tracks_and_reports(procs, tmp_path):
+    """The default job: paper-step for 10 s, Table 3 printed, every output written."""
+    out = tmp_path / "run"
+    rc, stdout, stderr = procs.run_sitl([], out)
+    assert rc == 0, stderr
+    metrics, truth = load_outputs(out)
+    assert metrics["scenario"] == "paper-step" and metrics["tuner"] == "fixed"
+    assert metrics["duration_s"] == 10.0 and metrics["dt_s"] == 0.001
+    assert len(truth) == 10_000 and metrics["steps"] == 10_000
+    assert metrics["real_time_factor"] > 0.5
+    # steady state (last 0.5 s of the flight, after the last disturbance at 6 s): the
+    # issue's bounds, 5 cm in altitude and 0.01 rad on each angle
+    axes = metrics["axes"]
+    assert axes["altitude"]["sse"] < 0.05
+    for axis in ("roll", "pitch", "yaw"):
+        assert axes[axis]["sse"] < 0.01, (axis, axes[axis])
+    for axis in axes.values():
+        assert set(axis) == {"rise_time_s", "settling_time_s", "overshoot_pct", "sse", "rmse",
+                             "iae", "ise", "max_effort"}
+    # the vehicle actually got there (truth, not the autopilot's word for it)
+    assert abs(-truth[-1, COL["down_m"]] - 5.0) < 0.05
+    assert abs(truth[-1, COL["roll_rad"]] - math.radians(5.0)) < 0.01
+    # every rotor command within [0, 1], rotor speeds within the physical limit
+    motors = truth[:, COL["motor1"]:COL["motor4"] + 1]
+    assert motors.min() >= 0.0 and motors.max() <= 1.0
+    rotors = truth[:, COL["rotor1_rad_s"]:COL["rotor4_rad_s"] + 1]
+    assert rotors.max() <= NOMINAL.rotor_speed_max_rad_s + 1e-9
+    assert (truth[:, COL["armed"]] == 1.0).all()
+    # the Table 3 printout and the figure
+    assert "| Altitude z (m) |" in stdout and "real-time factor" in stdout
+    assert (out / "responses.png").stat().st_size > 10_000
+    assert metrics["link"]["resends"] == 0
+
+
+def test_same_seed_same_trajectory_other_seed_differs(procs, tmp_path):
+    shas = []
+    for run, seed in enumerate((7, 7, 8)):
+        out = tmp_path / f"run{run}"
+        rc, _, stderr = procs.run_sitl(["--seed", str(seed), "--duration", "2"], out)
+        assert rc == 0, stderr
+        metrics, truth = load_outputs(out)
+        assert metrics["seed"] == seed
+        assert metrics["flight_sha256"] == trajectory_sha256(truth)
+        shas.append(metrics["flight_sha256"])
+    assert shas[0] == shas[1]
+    assert shas[0] != shas[2]
+
+
+def test_two_process_flight_is_bit_identical_to_in_process(procs, tmp_path):
+    """The lockstep makes the UDP flight exactly the in-process one (same code, same bytes)."""
+    out = tmp_path / "run"
+    rc, _, stderr = procs.run_sitl(["--scenario", "takeoff-hold", "--duration", "3"], out)
+    assert rc == 0, stderr
+    metrics, truth = load_outputs(out)
+    scenario = load_scenario("takeoff-hold")
+    from dataclasses import replace
+    scenario = replace(scenario, duration_s=3.0)
+    sim, _ = fly_in_process(scenario, ParamStore(ParamSchema.load()))
+    assert metrics["flight_sha256"] == sim.flight_sha256()
+
+
+@pytest.mark.parametrize("instance", [3])
+def test_instances_offset_ports_and_system_id(procs, tmp_path, instance):
+    """-i N: sim port 4560+N and system id 1+N, so several SITLs run side by side."""
+    from pymavlink.dialects.v20 import common as mavlink
+    import socket
+    import sys
+
+    out = tmp_path / "run"
+    sim = procs.start([sys.executable, "-m", "simlink.server", "-i", str(instance),
+                       "--duration", "0.05", "--out", str(out)], tmp_path / "sim.log",
+                      stdout=__import__("subprocess").PIPE)
+    from procs import read_ready_port, wait_exit
+    assert read_ready_port(sim) == 4560 + instance
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.settimeout(5.0)
+    mav = mavlink.MAVLink(None, srcSystem=1 + instance, srcComponent=1)
+    sock.sendto(mav.heartbeat_encode(2, 12, 0, 0, 3).pack(mav), ("127.0.0.1", 4560 + instance))
+    data, _ = sock.recvfrom(65535)
+    parser = mavlink.MAVLink(None)
+    msgs = parser.parse_buffer(data)
+    assert [m.get_type() for m in msgs] == ["HIL_STATE_QUATERNION", "HIL_SENSOR"]
+    assert all(m.get_srcSystem() == 1 + instance for m in msgs)
+    assert msgs[0].time_usec == 0 and msgs[1].time_usec == 0
+    sim.terminate()
+    wait_exit(sim, 10)
+    sock.close()
