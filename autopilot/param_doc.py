@@ -27,6 +27,8 @@ def _cell(text: str) -> str:
 
 def _row(d: ParamDef) -> str:
     desc = f"**{_cell(d.short_desc)}**<br>{_cell(d.long_desc)}"
+    if d.values:
+        desc += "<br>Values: " + ", ".join(f"{v}: {_cell(label)}" for v, label in d.values)
     if d.read_only:
         desc += "<br>*Read-only.*"
     extras = [f"increment {d.format_value(d.increment)}"]

@@ -256,6 +256,7 @@ class ParamDef:
     group: str
     module: str
     index: int
+    values: tuple[tuple[int, str], ...] = ()   # allowed int32 values (empty: any in range)
 
     def format_value(self, value: int | float) -> str:
         """Human-readable value (shortest float32 text for FLOAT)."""
@@ -287,6 +288,7 @@ _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
 
 _REQUIRED_KEYS = ("description", "type", "default", "min", "max", "unit", "decimal", "increment")
 _OPTIONAL_KEYS = ("reboot_required", "read_only")
+_ENUM_KEY = "values"   # PX4 module.yaml: allowed int32 values and their labels
 
 
 def _is_number(v: Any) -> bool:
@@ -309,9 +311,9 @@ def _parse_definition(file: Path, module: str, group: str, name: Any, body: Any)
     missing = [k for k in _REQUIRED_KEYS if k not in body]
     if missing:
         raise fail(f"missing required field(s): {', '.join(missing)}")
-    unknown = sorted(str(k) for k in body if k not in _REQUIRED_KEYS + _OPTIONAL_KEYS)
+    unknown = sorted(str(k) for k in body if k not in _REQUIRED_KEYS + _OPTIONAL_KEYS + (_ENUM_KEY,))
     if unknown:
-        raise fail(f"unknown field(s): {', '.join(unknown)} (allowed: {', '.join(_REQUIRED_KEYS + _OPTIONAL_KEYS)})")
+        raise fail(f"unknown field(s): {', '.join(unknown)} (allowed: {', '.join(_REQUIRED_KEYS + _OPTIONAL_KEYS + (_ENUM_KEY,))})")
 
     desc = body["description"]
     if not isinstance(desc, dict):
@@ -367,6 +369,20 @@ def _parse_definition(file: Path, module: str, group: str, name: Any, body: Any)
     if ptype is ParamType.INT32 and not isinstance(increment, int):
         raise fail(f"int32 parameter needs an integer increment, got {increment!r}")
 
+    enum: tuple[tuple[int, str], ...] = ()
+    if _ENUM_KEY in body:
+        raw = body[_ENUM_KEY]
+        if ptype is not ParamType.INT32 or not isinstance(raw, dict) or not raw:
+            raise fail("values must be a non-empty mapping of int32 value -> label (int32 params only)")
+        for value, label in raw.items():
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise fail(f"values: {value!r} is not an integer in [{lo}, {hi}]")
+            if not isinstance(label, str) or not label:
+                raise fail(f"values: label of {value} must be a non-empty string")
+        if default not in raw:
+            raise fail(f"default {default} is not one of values {sorted(raw)}")
+        enum = tuple(sorted(raw.items()))
+
     flags = {}
     for key in _OPTIONAL_KEYS:
         v = body.get(key, False)
@@ -379,7 +395,7 @@ def _parse_definition(file: Path, module: str, group: str, name: Any, body: Any)
         decimal=decimal, increment=increment,
         short_desc=" ".join(desc["short"].split()), long_desc=" ".join(desc["long"].split()),
         reboot_required=flags["reboot_required"], read_only=flags["read_only"],
-        group=group, module=module, index=-1,
+        group=group, module=module, index=-1, values=enum,
     )
 
 
@@ -563,6 +579,9 @@ def _coerce(defn: ParamDef, value: Any, param_type: Any = None) -> int | float:
         i = int(x)
     if not defn.min <= i <= defn.max:
         raise ParamRangeError(f"{name}: value {i} is outside [{defn.min}, {defn.max}]", name, value)
+    if defn.values and i not in dict(defn.values):
+        allowed = ", ".join(f"{v} ({label})" for v, label in defn.values)
+        raise ParamRangeError(f"{name}: value {i} is not one of {allowed}", name, value)
     return i
 
 

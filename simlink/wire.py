@@ -294,7 +294,7 @@ class Mavlink2Encoder:
         _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]],
         _crcpack=_CRC_PACK,
     ) -> bytes:
-        payload = _pack(*msg).rstrip(b"\x00") or b"\x00"  # field order == wire order
+        payload = _pack(*msg[:]).rstrip(b"\x00") or b"\x00"  # msg[:] -> exact tuple: faster *-call
         seq = self.seq
         self.seq = (seq + 1) & 0xFF
         key = len(payload) << 8 | seq
@@ -351,7 +351,7 @@ class Mavlink2Encoder:
         p1 = _pack_hsq(
             t, q0, q1, q2, q3, rs, ps, ys, lat, lon, alt, vx, vy, vz, ias, tas, xa, ya, za
         ).rstrip(b"\x00") or b"\x00"
-        p2 = _pack_sens(*sensor).rstrip(b"\x00") or b"\x00"
+        p2 = _pack_sens(*sensor[:]).rstrip(b"\x00") or b"\x00"
         seq = self.seq
         self.seq = (seq + 2) & 0xFF
         key = len(p1) << 8 | seq
@@ -435,7 +435,7 @@ class FrameParser:
         d = datagram if type(datagram) is _bytes else _bytes(datagram)
         n = len(d)
         out: list[ParsedFrame] = []
-        pos = ok = 0
+        pos = 0
         while pos < n:
             if n - pos >= 12:
                 stx, plen, iflags, seq, sysid, compid, id_lo, id_hi = _hdr(d, pos)
@@ -491,12 +491,11 @@ class FrameParser:
                     if iflags:
                         self.signed_frames += 1
                     out.append(_tnew(ParsedFrame, (msg_id, sysid, compid, seq, msg, d[pos:end])))
-                    ok += 1
                     pos = end
                     continue
             # ---- not a complete-looking MAVLink 2 header: MAVLink 1, garbage, short tail
             pos = self._slow(d, pos, n, out)
-        self.frames_ok += ok
+        self.frames_ok += len(out)
         return out
 
     def _reject(self, counter: str) -> None:
@@ -537,7 +536,6 @@ class FrameParser:
             out.append(_tnew(ParsedFrame, (
                 msg_id, d[pos + 3], d[pos + 4], d[pos + 2], None, d[pos:end],
             )))
-            self.frames_ok += 1
             self.mavlink1_frames += 1
             return end
         if b0 == 0xFD:

@@ -11,7 +11,11 @@ datagram and the autopilot answers with one HIL_ACTUATOR_CONTROLS frame):
 
 pymavlink path: ``mav.<msg>_encode(...).pack(mav)`` (+ ``mav.seq`` increment, what
 ``send`` does minus the file write) and ``mav.parse_buffer(datagram)``.
-Fast path: ``Mavlink2Encoder.encode_*`` and ``FrameParser.parse``.
+Fast path: ``Mavlink2Encoder.encode_sim_datagram`` (the two sim frames in one call,
+byte-identical to ``encode_hil_state_quaternion(s) + encode_hil_sensor(x)``),
+``Mavlink2Encoder.encode_hil_actuator_controls`` and ``FrameParser.parse``.
+Note ``timeit`` disables the garbage collector while timing, which flatters the
+allocation-heavy pymavlink path a little; the speed-ups are therefore conservative.
 
 Timing is timeit-style: auto-calibrated loop count, best of N repeats, reported as
 microseconds per operation.  Before timing, the script checks that both paths produce
@@ -142,14 +146,13 @@ def build_cases():
     enc_ap = Mavlink2Encoder(AP_SYS, AP_COMP)
     rx_sim = FrameParser()
     rx_ap = FrameParser()
-    f_hsq = enc_sim.encode_hil_state_quaternion
-    f_sens = enc_sim.encode_hil_sensor
+    f_dgram = enc_sim.encode_sim_datagram  # == encode_hil_state_quaternion + encode_hil_sensor
     f_act = enc_ap.encode_hil_actuator_controls
     parse_sim = rx_sim.parse
     parse_ap = rx_ap.parse
 
     def fast_sim_encode():
-        return f_hsq(STATE) + f_sens(SENSOR)
+        return f_dgram(STATE, SENSOR)
 
     def fast_act_encode():
         return f_act(ACT)
@@ -167,7 +170,7 @@ def build_cases():
         return parse_ap(fast_act_frame)
 
     def fast_sim_both():
-        return parse_sim(f_hsq(STATE) + f_sens(SENSOR))
+        return parse_sim(f_dgram(STATE, SENSOR))
 
     def fast_act_both():
         return parse_ap(f_act(ACT))

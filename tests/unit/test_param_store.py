@@ -62,6 +62,14 @@ EXPECTED = {
     "POS_KD": ParamType.FLOAT,
     "MAV_SYS_ID": ParamType.INT32,
     "SYS_PARAM_VER": ParamType.INT32,
+    "COM_DL_LOSS_T": ParamType.FLOAT,
+    "COM_OF_LOSS_T": ParamType.FLOAT,
+    "COM_OBL_ACT": ParamType.INT32,
+    "COM_FS_HOLD_T": ParamType.FLOAT,
+    "COM_DISARM_LAND": ParamType.FLOAT,
+    "NAV_DLL_ACT": ParamType.INT32,
+    "MIS_TAKEOFF_ALT": ParamType.FLOAT,
+    "MPC_LAND_SPEED": ParamType.FLOAT,
 }
 
 
@@ -110,7 +118,7 @@ def test_shipped_schema_loads(schema):
     assert schema["MAV_SYS_ID"].reboot_required and not schema["MAV_SYS_ID"].read_only
     assert schema["SYS_PARAM_VER"].read_only
     assert not any(d.read_only or d.reboot_required for d in schema if d.module != "system")
-    assert {d.module for d in schema} == {"att_control", "alt_control", "pos_control", "system"}
+    assert {d.module for d in schema} == {"att_control", "alt_control", "pos_control", "system", "commander"}
 
 
 def test_index_order_is_alphabetical_and_stable(schema):
@@ -610,6 +618,8 @@ def test_export_format(store):
 
 
 def _in_range_value(d):
+    if d.values:
+        return st.sampled_from([v for v, _label in d.values])
     if d.type is ParamType.INT32:
         return st.integers(d.min, d.max)
     return st.floats(d.min, d.max, width=32)
@@ -796,3 +806,34 @@ def test_param_doc_contents_and_check(schema, tmp_path, capsys):
     out.write_text(text + "edited\n", encoding="utf-8")
     assert param_doc.main(["--check", "--output", str(out)]) == 1
     capsys.readouterr()
+
+
+def test_enumerated_int_values_are_enforced(store):
+    """values: in the YAML (PX4 module.yaml) restricts an INT32 to its listed values."""
+    assert dict(store.schema["NAV_DLL_ACT"].values) == {0: "Disabled", 1: "Hold", 3: "Land"}
+    before, version = store.get("NAV_DLL_ACT"), store.version
+    with pytest.raises(ParamRangeError, match="not one of"):
+        store.set("NAV_DLL_ACT", 2)   # in [min, max] but Return mode is not supported
+    assert store.get("NAV_DLL_ACT") == before and store.version == version
+    assert store.set("NAV_DLL_ACT", 3) == 3
+
+
+def test_enum_declaration_errors(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("""module_name: m
+parameters:
+  - group: G
+    definitions:
+      M_MODE:
+        description: {short: s, long: l}
+        type: int32
+        default: 2
+        min: 0
+        max: 3
+        unit: ""
+        decimal: 0
+        increment: 1
+        values: {0: Idle, 1: Run}
+""")
+    with pytest.raises(ParamDeclarationError, match="default 2 is not one of"):
+        ParamSchema.load([bad])
