@@ -50,6 +50,7 @@ class FlightSetpoint:
     altitude_m: float = 0.0
     north_m: float = 0.0
     east_m: float = 0.0
+    thrust_n: float | None = None   # offboard attitude + thrust: bypasses the altitude loop
 
 
 @dataclass(frozen=True)
@@ -155,8 +156,11 @@ class FlightController:
         acc_up = self.altitude.update(
             est.altitude_m, sp.altitude_m, dt_s, measurement_rate=-est.velocity_ned_m_s[2],
             limit=mixer_status.thrust_limited_high or mixer_status.thrust_limited_low)
-        tilt_cos = max(math.cos(roll) * math.cos(pitch), MIN_TILT_COSINE)
-        thrust_n = self.airframe.mass_kg * (self.airframe.gravity_m_s2 + acc_up) / tilt_cos
+        if sp.thrust_n is not None:
+            thrust_n = sp.thrust_n
+        else:
+            tilt_cos = max(math.cos(roll) * math.cos(pitch), MIN_TILT_COSINE)
+            thrust_n = self.airframe.mass_kg * (self.airframe.gravity_m_s2 + acc_up) / tilt_cos
 
         rp_limited = mixer_status.roll_pitch_limited
         torque_roll = self.roll.update(roll, roll_sp, dt_s, measurement_rate=droll, limit=rp_limited)

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.control import ControllerGains, FlightController, FlightSetpoint
+from autopilot.commander import Commander
+from autopilot.control import ControllerGains, FlightController
 from autopilot.estimator import estimate_from_hil
 from simlink.geodesy import Home
 from simlink.scenario import Scenario
@@ -52,39 +53,34 @@ class StackEvent:
 
 
 class FlightStack:
-    """Estimator → set-point → PID cascade → mixer, one simulator step at a time."""
+    """Estimator → commander (set-point) → PID cascade → mixer, one simulator step at a time."""
 
-    def __init__(self, params: ParamStore, scenario: Scenario | None = None,
+    def __init__(self, params: "ParamStore", scenario: Scenario | None = None,
                  airframe: QuadrotorParams = NOMINAL, home: Home = Home(),
                  log_steps: int = 0):
         self.params = params
         self.scenario = scenario
         self.home = home
+        self.airframe = airframe
         self.controller = FlightController(ControllerGains.from_params(params.values()), airframe)
         self._applied_version = params.version
-        self.armed = False
-        self.setpoint: FlightSetpoint | None = None
-        self._scenario_sp = None
+        self.events: list[StackEvent] = []
+        self.commander = Commander(params, scenario, self.report)
         self.last_time_us: int | None = None
         self._last_output = HilActuatorControls(0, ZERO_CONTROLS, 0,
                                                 HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
         self.last_estimate = None
-        self.events: list[StackEvent] = []
+        self.last_control = None
         self.steps = 0
         self.duplicates = 0
         self.restarts = 0
+        self._was_armed = False
         self._log = np.zeros((log_steps, len(LOG_COLUMNS))) if log_steps else None
         self._log_len = 0
 
-    # -- state changes ----------------------------------------------------------------
-    def arm(self) -> None:
-        if not self.armed:
-            self.controller.reset()
-            self.armed = True
-
-    def disarm(self) -> None:
-        self.armed = False
-        self.controller.reset()
+    @property
+    def armed(self) -> bool:
+        return self.commander.armed
 
     def report(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT-worthy event (MAV_SEVERITY, text) for the link layer."""
@@ -92,26 +88,17 @@ class FlightStack:
 
     def _apply_params(self) -> None:
         """The loop's safe point: take every accepted param change at once."""
-        if self.params.version != self._applied_version:
-            self.controller.set_gains(ControllerGains.from_params(self.params.values()))
-            self._applied_version = self.params.version
+        snapshot = self.params.snapshot()
+        if snapshot.version != self._applied_version:
+            self.controller.set_gains(ControllerGains.from_params(snapshot.values))
+            self._applied_version = snapshot.version
 
     def _reset_for_restart(self) -> None:
         self.controller.reset()
         self.last_time_us = None
         self.restarts += 1
-        self.armed = False
+        self.commander = Commander(self.params, self.scenario, self.report)
         self.report(4, "Simulator restarted (time went backwards): controllers reset")
-
-    def _scenario_setpoint(self, t_s: float) -> FlightSetpoint | None:
-        sp = self.scenario.setpoint_at(t_s) if self.scenario is not None else None
-        if sp is None:
-            return self.setpoint
-        if self.setpoint is not None and self._scenario_sp is sp:
-            return self.setpoint
-        self._scenario_sp = sp
-        return FlightSetpoint(sp.mode, sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.altitude_m,
-                              sp.north_m, sp.east_m)
 
     # -- the step ---------------------------------------------------------------------
     def handle_sim_frame(self, state: HilStateQuaternion,
@@ -127,8 +114,6 @@ class FlightStack:
                 last = None
         if last is None:
             dt_s = self.scenario.dt_s if self.scenario is not None else 0.001
-            if self.scenario is not None and self.scenario.auto_arm and t_us == 0:
-                self.arm()
         else:
             dt_s = min(max((t_us - last) * 1e-6, DT_MIN_S), DT_MAX_S)
         self.last_time_us = t_us
@@ -137,14 +122,17 @@ class FlightStack:
 
         est = estimate_from_hil(state, sensor, self.home)
         self.last_estimate = est
-        self.setpoint = self._scenario_setpoint(t_us * 1e-6)
-        if self.setpoint is None:
-            # nothing to fly yet: hold where we are, level
-            self.setpoint = FlightSetpoint("position", 0.0, 0.0, est.euler_rad[2],
-                                           est.altitude_m, est.position_ned_m[0],
-                                           est.position_ned_m[1])
-        if self.armed:
-            out = self.controller.update(est, self.setpoint, dt_s)
+        commander = self.commander
+        setpoint = commander.update(t_us, est)
+        if last is None and self.scenario is not None and self.scenario.auto_arm and t_us == 0:
+            commander.arm()
+            setpoint = commander.update(t_us, est)
+        if commander.armed != self._was_armed:
+            self.controller.reset()      # fresh integrators at every arming
+            self._was_armed = commander.armed
+        if commander.armed:
+            out = self.controller.update(est, setpoint, dt_s)
+            self.last_control = out
             motors = out.motors
             if not all(math.isfinite(m) for m in motors):
                 # never hand a NaN to the motors; report it (cannot happen with finite input)
@@ -157,9 +145,8 @@ class FlightStack:
         else:
             controls = ZERO_CONTROLS
             mode = 0
-            sp = self.setpoint
-            self._log_row(t_us, (sp.roll_rad, sp.pitch_rad, sp.yaw_rad), sp.altitude_m, 0.0,
-                          (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), 0.0)
+            self._log_row(t_us, (setpoint.roll_rad, setpoint.pitch_rad, setpoint.yaw_rad),
+                          setpoint.altitude_m, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), 0.0)
         self._last_output = HilActuatorControls(t_us, controls, mode,
                                                 HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
         return self._last_output

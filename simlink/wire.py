@@ -5,10 +5,16 @@ MAVLink 2 frames, ``HIL_STATE_QUATERNION`` (id 115) followed by ``HIL_SENSOR``
 (id 107), and the autopilot answers with one ``HIL_ACTUATOR_CONTROLS`` (id 93) frame.
 pymavlink's generic ``pack()`` / ``parse_buffer()`` spends most of its time in
 per-message object construction, header objects, generic field re-ordering and
-byte-at-a-time buffer management; that alone caps a pure-Python lockstep SITL far
-below the 20x real time we need.  This module is a specialised replacement for
-exactly those three messages that is proven byte-identical to pymavlink by
-``tests/unit/test_wire.py``:
+buffer management, which makes the codec a large share of every lockstep step.
+This module is a specialised replacement for exactly those three messages that is
+proven byte-identical to pymavlink by ``tests/unit/test_wire.py``; measure the
+speed-up with ``tools/bench_codec.py``.
+
+* ``Mavlink2Encoder`` -> ``bytes`` frames; ``encode_sim_datagram`` builds the
+  two-frame sim datagram in one call.
+* ``FrameParser.parse(datagram)`` -> ``list[ParsedFrame]``.
+
+Implementation notes:
 
 * Payloads are packed/unpacked with precompiled :class:`struct.Struct` objects
   whose formats are the MAVLink wire order (fields sorted by type size, extension
@@ -46,7 +52,8 @@ Receive side (:class:`FrameParser`):
 * Signatures are NOT verified (no key handling here): a signed frame is returned
   with the 13 signature bytes included in ``raw``, counted in ``signed_frames`` and
   flagged by ``ParsedFrame.signed``.  Verify with pymavlink if you need to.
-* ``parse`` never raises for any bytes-like input.  Every input byte ends up either
+* ``parse`` never raises for any bytes-like input (``bytes`` is used as is, other
+  buffers are copied once).  Every input byte ends up either
   in exactly one returned frame's ``raw`` or in ``bytes_skipped``, i.e.
   ``sum(len(f.raw)) + delta(bytes_skipped) == len(datagram)`` for every call.
 
@@ -212,6 +219,9 @@ class HilActuatorControls(NamedTuple):
 
 
 class ParsedFrame(NamedTuple):
+    """One valid frame.  ``message`` is the decoded NamedTuple for the three hot ids
+    (MAVLink 2 only), else None; ``raw`` is the complete frame for pymavlink."""
+
     msg_id: int
     system_id: int
     component_id: int

@@ -1,0 +1,318 @@
+"""Commander and navigator: arming, flight modes, set-point source, failsafes (SPEC §12).
+
+Pure: it is told the simulated time and the estimate every step, and it is handed the
+commands the links received. Every timeout is in simulated time. Modes and their PX4
+``custom_mode`` encoding (main mode << 16 | sub mode << 24), so PX4-aware clients
+(QGroundControl, MAVSDK, MAVProxy) show and set them by name:
+
+=========  ==================  ===========================================================
+mode       PX4 (main, sub)     set-point
+=========  ==================  ===========================================================
+hold       AUTO.LOITER (4, 3)  position and yaw captured on entry
+takeoff    AUTO.TAKEOFF (4, 2) climb above the entry point, then hold
+land       AUTO.LAND (4, 6)    descend at MPC_LAND_SPEED, disarm COM_DISARM_LAND after touchdown
+mission    AUTO.MISSION (4, 4) the scenario's schedule (a scripted flight)
+offboard   OFFBOARD (6, 0)     SET_ATTITUDE_TARGET / SET_POSITION_TARGET_LOCAL_NED
+position   POSCTL (3, 0)       alias of hold (what QGC's "Position" selects)
+=========  ==================  ===========================================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Callable
+
+from autopilot.control import FlightSetpoint, VehicleEstimate
+from simlink.scenario import Scenario
+
+PX4_MAIN_MODE_POSCTL = 3
+PX4_MAIN_MODE_AUTO = 4
+PX4_MAIN_MODE_OFFBOARD = 6
+PX4_SUB_MODE_AUTO_TAKEOFF = 2
+PX4_SUB_MODE_AUTO_LOITER = 3
+PX4_SUB_MODE_AUTO_MISSION = 4
+PX4_SUB_MODE_AUTO_LAND = 6
+
+MODES = {
+    "hold": (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER),
+    "takeoff": (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_TAKEOFF),
+    "land": (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LAND),
+    "mission": (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_MISSION),
+    "offboard": (PX4_MAIN_MODE_OFFBOARD, 0),
+    "position": (PX4_MAIN_MODE_POSCTL, 0),
+}
+MODE_BY_PX4 = {value: name for name, value in MODES.items()}
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_SEVERITY
+SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
+
+LANDED_ALTITUDE_M = 0.08
+LANDED_SPEED_M_S = 0.15
+TAKEOFF_REACHED_M = 0.15
+
+
+def px4_custom_mode(mode: str) -> int:
+    main, sub = MODES[mode]
+    return (main << 16) | (sub << 24)
+
+
+def mode_from_px4(custom_mode: int) -> str | None:
+    main = (custom_mode >> 16) & 0xFF
+    sub = (custom_mode >> 24) & 0xFF
+    if main != PX4_MAIN_MODE_AUTO:
+        sub = 0
+    return MODE_BY_PX4.get((main, sub))
+
+
+@dataclass(frozen=True)
+class OffboardTarget:
+    """Latest offboard set-point; None fields are held from the current state."""
+
+    t_us: int
+    roll_rad: float | None = None
+    pitch_rad: float | None = None
+    yaw_rad: float | None = None
+    thrust_n: float | None = None
+    altitude_m: float | None = None
+    north_m: float | None = None
+    east_m: float | None = None
+
+
+class Commander:
+    """Decides the mode, the set-point and whether the motors may run."""
+
+    def __init__(self, params, scenario: Scenario | None,
+                 report: Callable[[int, str], None]):
+        self.params = params
+        self.scenario = scenario
+        self.report = report
+        self.armed = False
+        self.mode = "mission" if scenario is not None and scenario.setpoints else "hold"
+        self.sim_link_alive = False
+        self.now_us = 0
+        self.estimate: VehicleEstimate | None = None
+        self.setpoint: FlightSetpoint | None = None
+        self._hold: FlightSetpoint | None = None
+        self._takeoff_alt_m = 0.0
+        self._land_start: tuple[int, float] | None = None
+        self._landed_since_us: int | None = None
+        self.offboard: OffboardTarget | None = None
+        self.gcs_heartbeat_us: int | None = None
+        self.failsafe: str | None = None
+        self._failsafe_since_us = 0
+        self._scenario_sp = None
+
+    # -- queries ----------------------------------------------------------------------
+    @property
+    def custom_mode(self) -> int:
+        return px4_custom_mode(self.mode)
+
+    def _param(self, name: str) -> float:
+        return self.params.get(name)
+
+    def landed(self) -> bool:
+        est = self.estimate
+        return (est is not None and est.altitude_m < LANDED_ALTITUDE_M
+                and abs(est.velocity_ned_m_s[2]) < LANDED_SPEED_M_S)
+
+    # -- commands (return MAV_RESULT) ---------------------------------------------------
+    def arm(self) -> int:
+        if self.armed:
+            return ACCEPTED
+        if not self.sim_link_alive or self.estimate is None:
+            self.report(SEV_CRITICAL, "Arming denied: no live simulator link")
+            return TEMPORARILY_REJECTED
+        if self.mode == "offboard" and not self._offboard_fresh():
+            self.report(SEV_CRITICAL, "Arming denied: offboard mode without set-points")
+            return TEMPORARILY_REJECTED
+        self.armed = True
+        self._landed_since_us = None
+        if self.mode in ("hold", "position"):
+            self._capture_hold()
+        self.report(SEV_INFO, f"Armed ({self.mode})")
+        return ACCEPTED
+
+    def disarm(self, force: bool = False) -> int:
+        if not self.armed:
+            return ACCEPTED
+        if not force and not self.landed():
+            self.report(SEV_CRITICAL, "Disarming denied: not landed (use force)")
+            return TEMPORARILY_REJECTED
+        self.armed = False
+        self.report(SEV_INFO, "Disarmed")
+        return ACCEPTED
+
+    def takeoff(self, altitude_amsl_m: float, home_amsl_m: float) -> int:
+        if not self.armed:
+            self.report(SEV_CRITICAL, "Takeoff denied: not armed")
+            return TEMPORARILY_REJECTED
+        if altitude_amsl_m is None or not math.isfinite(altitude_amsl_m):
+            rel = self._param("MIS_TAKEOFF_ALT")
+        else:
+            rel = altitude_amsl_m - home_amsl_m
+        if not 0.2 <= rel <= 500.0:
+            self.report(SEV_CRITICAL, f"Takeoff denied: altitude {rel:.1f} m above home out of range")
+            return DENIED
+        self._takeoff_alt_m = rel
+        self._enter("takeoff")
+        return ACCEPTED
+
+    def land(self) -> int:
+        if not self.armed:
+            self.report(SEV_WARNING, "Land rejected: not armed")
+            return TEMPORARILY_REJECTED
+        self._enter("land")
+        return ACCEPTED
+
+    def set_mode(self, mode: str) -> int:
+        if mode not in MODES:
+            return UNSUPPORTED
+        if mode == "mission" and (self.scenario is None or not self.scenario.setpoints):
+            self.report(SEV_CRITICAL, "Mission mode rejected: no scenario loaded")
+            return TEMPORARILY_REJECTED
+        if mode == "offboard" and not self._offboard_fresh():
+            self.report(SEV_CRITICAL, "Offboard mode rejected: no recent offboard set-point")
+            return TEMPORARILY_REJECTED
+        if mode == "takeoff":
+            return self.takeoff(float("nan"), 0.0)
+        if mode == "land" and not self.armed:
+            self.report(SEV_WARNING, "Land rejected: not armed")
+            return TEMPORARILY_REJECTED
+        self._enter(mode)
+        return ACCEPTED
+
+    def on_gcs_heartbeat(self) -> None:
+        self.gcs_heartbeat_us = self.now_us
+        if self.failsafe == "gcs link lost":
+            self.report(SEV_INFO, "GCS link regained")
+            self.failsafe = None
+
+    def on_offboard_target(self, target: OffboardTarget) -> None:
+        self.offboard = target
+        if self.failsafe == "offboard lost" and self.mode == "offboard":
+            self.failsafe = None
+
+    # -- per step -----------------------------------------------------------------------
+    def update(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
+        self.now_us = t_us
+        self.estimate = est
+        self.sim_link_alive = True
+        self._check_failsafes(t_us)
+        sp = self._mode_setpoint(t_us, est)
+        self.setpoint = sp
+        if self.armed and self.mode == "land":
+            self._land_detector(t_us)
+        return sp
+
+    def _enter(self, mode: str) -> None:
+        if mode == self.mode and mode != "takeoff":
+            return
+        self.mode = mode
+        if mode in ("hold", "position", "takeoff"):
+            self._capture_hold()
+        if mode == "land":
+            est = self.estimate
+            self._land_start = (self.now_us, est.altitude_m if est else 0.0)
+            self._landed_since_us = None
+        self.report(SEV_INFO, f"Mode: {mode}")
+
+    def _capture_hold(self) -> None:
+        est = self.estimate
+        if est is None:
+            self._hold = FlightSetpoint("position")
+            return
+        north, east, _ = est.position_ned_m
+        self._hold = FlightSetpoint("position", yaw_rad=est.euler_rad[2],
+                                    altitude_m=max(est.altitude_m, 0.0), north_m=north, east_m=east)
+
+    def _offboard_fresh(self) -> bool:
+        target = self.offboard
+        return (target is not None
+                and self.now_us - target.t_us <= self._param("COM_OF_LOSS_T") * 1e6)
+
+    def _mode_setpoint(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
+        mode = self.mode
+        if mode == "mission":
+            sp = self.scenario.setpoint_at(t_us * 1e-6)
+            if sp is None:
+                return self._hold_setpoint()
+            if sp is not self._scenario_sp or self.setpoint is None:
+                self._scenario_sp = sp
+                return FlightSetpoint(sp.mode, sp.roll_rad, sp.pitch_rad, sp.yaw_rad,
+                                      sp.altitude_m, sp.north_m, sp.east_m)
+            return self.setpoint
+        if mode == "takeoff":
+            hold = self._hold_setpoint()
+            if est.altitude_m >= self._takeoff_alt_m - TAKEOFF_REACHED_M:
+                self._hold = replace(hold, altitude_m=self._takeoff_alt_m)
+                self.mode = "hold"
+                self.report(SEV_INFO, f"Takeoff complete at {self._takeoff_alt_m:.1f} m: holding")
+                return self._hold
+            return replace(hold, altitude_m=self._takeoff_alt_m)
+        if mode == "land":
+            start_us, start_alt = self._land_start or (t_us, est.altitude_m)
+            descent = self._param("MPC_LAND_SPEED") * (t_us - start_us) * 1e-6
+            hold = self._hold_setpoint()
+            return replace(hold, altitude_m=max(start_alt - descent, -0.5))
+        if mode == "offboard":
+            return self._offboard_setpoint(est)
+        return self._hold_setpoint()
+
+    def _hold_setpoint(self) -> FlightSetpoint:
+        if self._hold is None:
+            self._capture_hold()
+        return self._hold
+
+    def _offboard_setpoint(self, est: VehicleEstimate) -> FlightSetpoint:
+        target = self.offboard
+        hold = self._hold_setpoint()
+        if target is None:
+            return hold
+        altitude = target.altitude_m if target.altitude_m is not None else hold.altitude_m
+        yaw = target.yaw_rad if target.yaw_rad is not None else hold.yaw_rad
+        if target.roll_rad is not None:
+            return FlightSetpoint("attitude", target.roll_rad, target.pitch_rad or 0.0, yaw,
+                                  altitude, thrust_n=target.thrust_n)
+        north = target.north_m if target.north_m is not None else hold.north_m
+        east = target.east_m if target.east_m is not None else hold.east_m
+        return FlightSetpoint("position", 0.0, 0.0, yaw, altitude, north, east)
+
+    def _land_detector(self, t_us: int) -> None:
+        if not self.landed():
+            self._landed_since_us = None
+            return
+        if self._landed_since_us is None:
+            self._landed_since_us = t_us
+            self.report(SEV_INFO, "Landing detected")
+        elif t_us - self._landed_since_us >= self._param("COM_DISARM_LAND") * 1e6:
+            self.armed = False
+            self.failsafe = None
+            self.report(SEV_INFO, "Disarmed after landing")
+
+    def _trigger(self, cause: str, action: int, t_us: int) -> None:
+        self.failsafe = cause
+        self._failsafe_since_us = t_us
+        if action == 3:
+            self.report(SEV_CRITICAL, f"Failsafe: {cause}, landing")
+            self._enter("land")
+        else:
+            self.report(SEV_CRITICAL, f"Failsafe: {cause}, holding position")
+            self._enter("hold")
+
+    def _check_failsafes(self, t_us: int) -> None:
+        if not self.armed:
+            return
+        if self.failsafe is None:
+            last_hb = self.gcs_heartbeat_us
+            dll_action = int(self._param("NAV_DLL_ACT"))
+            if (dll_action and last_hb is not None
+                    and t_us - last_hb > self._param("COM_DL_LOSS_T") * 1e6):
+                self._trigger("gcs link lost", dll_action, t_us)
+            elif self.mode == "offboard" and not self._offboard_fresh():
+                self._trigger("offboard lost", int(self._param("COM_OBL_ACT")), t_us)
+        elif self.mode == "hold" and t_us - self._failsafe_since_us > self._param("COM_FS_HOLD_T") * 1e6:
+            self.report(SEV_CRITICAL, f"Failsafe: {self.failsafe} for too long, landing")
+            self._enter("land")
