@@ -89,7 +89,9 @@ class ControlOutput:
 
 def wrap_pi(angle: float) -> float:
     """Angle wrapped to [−π, π)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+    wrapped = (angle + math.pi) % (2.0 * math.pi) - math.pi
+    # the modulo rounds up to 2π for angles within an ulp below −π: keep the interval half-open
+    return -math.pi if wrapped >= math.pi else wrapped
 
 
 MIN_TILT_COSINE = 0.5   # tilt compensation stops at 60°: beyond that thrust would explode

@@ -75,6 +75,7 @@ class FlightStack:
         self.duplicates = 0
         self.restarts = 0
         self._was_armed = False
+        self.sim_link_active = None    # set by the process: callable -> bool (link supervision)
         self._log = np.zeros((log_steps, len(LOG_COLUMNS))) if log_steps else None
         self._log_len = 0
 

@@ -17,6 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.flight_stack import LOG_COLUMNS, FlightStack
+from autopilot.gcs_link import (API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, GCS_REMOTE_PORT,
+                                GroundLinks, MavlinkEndpoint)
+from autopilot.tlog import TelemetryLog
 from autopilot.param_store import ParamError, ParamSchema, ParamStore, load_file
 from autopilot.simlink_client import SimLinkClient
 from simlink.atomic_io import write_json_atomic
@@ -44,39 +47,57 @@ def build_arg_parser() -> argparse.ArgumentParser:
                         help=f"simulator UDP port (default {SIM_PORT_BASE} + instance)")
     parser.add_argument("--home", default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
     parser.add_argument("--out", default=None, help="folder for the flight log (autopilot_log.npz)")
+    parser.add_argument("--param-file", default=None,
+                        help="persistent params (QGC format): loaded at start if present, "
+                             "rewritten atomically after every accepted PARAM_SET")
+    parser.add_argument("--gcs-port", type=int, default=None,
+                        help=f"GCS link bind port (default {GCS_BIND_PORT} + instance; 0 = any)")
+    parser.add_argument("--gcs-remote-port", type=int, default=GCS_REMOTE_PORT,
+                        help=f"GCS link default destination on 127.0.0.1 (default {GCS_REMOTE_PORT})")
+    parser.add_argument("--api-port", type=int, default=None,
+                        help=f"API link bind port (default {API_BIND_PORT} + instance; 0 = any)")
+    parser.add_argument("--api-remote-port", type=int, default=None,
+                        help=f"API link default destination (default {API_REMOTE_PORT} + instance)")
     return parser
 
 
 class Autopilot:
     """The process: param store, flight stack and links, driven by :meth:`run`."""
 
-    def __init__(self, stack: FlightStack, sim_link: SimLinkClient):
+    def __init__(self, stack: FlightStack, sim_link: SimLinkClient, links: GroundLinks):
         self.stack = stack
         self.sim_link = sim_link
+        self.links = links
         self.stop_requested = False
 
     def _drain_events(self) -> None:
         for event in self.stack.events:
             name = MAV_SEVERITY_NAMES[min(max(event.severity, 0), 7)]
             print(f"quad-autopilot: [{name}] {event.text}", file=sys.stderr, flush=True)
+            self.links.statustext(event.severity, event.text)
         self.stack.events.clear()
 
     def run(self) -> None:
         sim_sock = self.sim_link.sock
         on_sim = self.sim_link.on_readable
-        readers = [sim_sock]
+        endpoints = {e.sock: e for e in self.links.endpoints}
+        readers = [sim_sock, *endpoints]
         monotonic = time.monotonic
         last_idle = 0.0
         while not self.stop_requested:
-            ready, _, _ = select.select(readers, [], [], 0.1)
-            if ready:
-                on_sim()
+            ready, _, _ = select.select(readers, [], [], 0.02)
             now = monotonic()
-            if now - last_idle >= 0.05 or not ready:
+            for sock in ready:
+                if sock is sim_sock:
+                    on_sim()
+                else:
+                    self.links.poll(endpoints[sock], now)
+            if now - last_idle >= 0.01 or not ready:
                 last_idle = now
                 self.sim_link.on_idle(now)
                 if self.stack.events:
                     self._drain_events()
+                self.links.on_idle(now)
         self._drain_events()
 
 
@@ -89,8 +110,12 @@ def main(argv: list[str] | None = None) -> int:
         scenario = load_scenario(args.scenario) if args.scenario else None
         home = Home.parse(args.home) if args.home else Home()
         store = ParamStore(ParamSchema.load())
+        if args.param_file and Path(args.param_file).is_file():
+            load_file(store, args.param_file)
         if args.params:
             load_file(store, args.params)
+        # like PX4's rcS for instance N: the system id follows the instance
+        store.set("MAV_SYS_ID", 1 + args.instance)
     except (ScenarioError, ParamError, ValueError, OSError) as exc:
         print(f"quad-autopilot: {exc}", file=sys.stderr)
         return 2
@@ -98,8 +123,26 @@ def main(argv: list[str] | None = None) -> int:
     log_steps = scenario.step_count if scenario is not None else 0
     stack = FlightStack(store, scenario, home=home, log_steps=log_steps)
     sim_port = args.sim_port if args.sim_port is not None else SIM_PORT_BASE + args.instance
-    sim_link = SimLinkClient(stack, (args.sim_host, sim_port), system_id)
-    app = Autopilot(stack, sim_link)
+    try:
+        tlog = TelemetryLog(Path(args.out) / "flight.tlog", stack) if args.out else None
+        gcs = MavlinkEndpoint("gcs", ("127.0.0.1", GCS_BIND_PORT + args.instance
+                                      if args.gcs_port is None else args.gcs_port),
+                              ("127.0.0.1", args.gcs_remote_port), system_id, tlog=tlog)
+        api = MavlinkEndpoint("api", ("127.0.0.1", API_BIND_PORT + args.instance
+                                      if args.api_port is None else args.api_port),
+                              ("127.0.0.1", API_REMOTE_PORT + args.instance
+                               if args.api_remote_port is None else args.api_remote_port),
+                              system_id, tlog=tlog)
+    except OSError as exc:
+        print(f"quad-autopilot: cannot bind the GCS/API links: {exc}", file=sys.stderr)
+        return 1
+    links = GroundLinks(stack, store, [gcs, api], system_id, param_file=args.param_file)
+    sim_link = SimLinkClient(stack, (args.sim_host, sim_port), system_id,
+                             after_step=links.on_sim_step)
+    stack.sim_link_active = sim_link.active
+    app = Autopilot(stack, sim_link, links)
+    # machine-readable for supervisors and tests that asked for ephemeral ports
+    print(f"READY gcs {gcs.address[1]} api {api.address[1]}", flush=True)
 
     def request_stop(_signum, _frame):
         app.stop_requested = True
@@ -112,6 +155,10 @@ def main(argv: list[str] | None = None) -> int:
         app.run()
     finally:
         sim_link.close()
+        for endpoint in links.endpoints:
+            endpoint.close()
+        if tlog is not None:
+            tlog.close()
         if args.out:
             out = Path(args.out)
             out.mkdir(parents=True, exist_ok=True)

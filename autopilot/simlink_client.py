@@ -37,8 +37,10 @@ class SimLinkClient:
     """Non-blocking: the owner selects on :attr:`sock` and calls :meth:`on_readable`."""
 
     def __init__(self, stack: FlightStack, sim_address: tuple[str, int], system_id: int,
-                 component_id: int = 1, stall_timeout_s: float = STALL_TIMEOUT_S):
+                 component_id: int = 1, stall_timeout_s: float = STALL_TIMEOUT_S,
+                 after_step=None):
         self.stack = stack
+        self.after_step = after_step   # called with time_usec after every answered frame
         self.sim_address = sim_address
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -71,6 +73,7 @@ class SimLinkClient:
         if self.connected and not self.stalled and now - self._last_frame_wall > self.stall_timeout_s:
             self.stalled = True
             self.counters.stalls += 1
+            self.stack.commander.sim_link_alive = False
             self.stack.report(4, "Simulator stalled: no sim frame for "
                                  f"{self.stall_timeout_s:g} s, waiting for it")
         if (not self.connected or self.stalled) and now - self._last_heartbeat_wall >= HEARTBEAT_PERIOD_S:
@@ -114,3 +117,8 @@ class SimLinkClient:
                 self.counters.replies += 1
             except OSError:
                 pass
+            if self.after_step is not None:
+                self.after_step(state.time_usec)
+
+    def active(self) -> bool:
+        return self.connected and not self.stalled

@@ -58,6 +58,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
                         help="instance N: adds N to every port and to the system id")
     parser.add_argument("--sim-port", type=int, default=None,
                         help=f"simulator UDP port (default {SIM_PORT_BASE} + instance; 0 = any free port)")
+    parser.add_argument("--gcs-port", type=int, default=None,
+                        help="autopilot GCS link port (default 18570 + instance; 0 = any free port)")
+    parser.add_argument("--api-port", type=int, default=None,
+                        help="autopilot API link port (default 14580 + instance; 0 = any free port)")
     parser.add_argument("--speed-factor", type=float, default=None,
                         help="simulated/real time pacing (default: as fast as possible; 1 with --keep-running)")
     return parser
@@ -115,6 +119,20 @@ def _read_ready_port(sim: Child, timeout_s: float) -> int:
     raise SitlError("quad-sim did not report READY in time")
 
 
+def _read_ap_ports(autopilot: Child, timeout_s: float) -> tuple[int, int]:
+    """The autopilot prints ``READY gcs PORT api PORT`` once its links are bound."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        line = autopilot.proc.stdout.readline()
+        if line.startswith("READY "):
+            parts = line.split()
+            return int(parts[2]), int(parts[4])
+        if not line and autopilot.poll() is not None:
+            raise SitlError(f"quad-autopilot exited with {autopilot.poll()} at start-up:\n"
+                            f"{autopilot.tail()}")
+    raise SitlError("quad-autopilot did not report READY in time")
+
+
 def run_sitl(args: argparse.Namespace) -> dict:
     """Start, supervise and stop both processes; returns the metrics document."""
     if args.scenario is None:
@@ -147,13 +165,19 @@ def run_sitl(args: argparse.Namespace) -> dict:
         children.append(sim)
         port = _read_ready_port(sim, STARTUP_TIMEOUT_S)
         ap_argv = [sys.executable, "-m", "autopilot.main", "--scenario", str(scenario_path),
-                   "-i", str(args.instance), "--sim-port", str(port), "--out", str(out)]
+                   "-i", str(args.instance), "--sim-port", str(port), "--out", str(out),
+                   "--param-file", str(out / "params.params")]
         if args.params:
             ap_argv += ["--params", str(args.params)]
-        autopilot = Child("quad-autopilot", ap_argv, out)
+        for flag, value in (("--gcs-port", args.gcs_port), ("--api-port", args.api_port)):
+            if value is not None:
+                ap_argv += [flag, str(value)]
+        autopilot = Child("quad-autopilot", ap_argv, out, pipe_stdout=True)
         children.append(autopilot)
+        gcs_port, api_port = _read_ap_ports(autopilot, STARTUP_TIMEOUT_S)
         print(f"quad-sitl: {scenario.name} (seed {scenario.seed}, {duration:g} s), "
-              f"sim pid {sim.pid} on 127.0.0.1:{port}, autopilot pid {autopilot.pid}",
+              f"sim pid {sim.pid} on 127.0.0.1:{port}, autopilot pid {autopilot.pid} "
+              f"(GCS link udp 127.0.0.1:{gcs_port}, API link udp 127.0.0.1:{api_port})",
               file=sys.stderr, flush=True)
         wall_limit = time.monotonic() + STARTUP_TIMEOUT_S + (
             duration / speed * 2.0 if speed > 0 else 10.0 * duration)

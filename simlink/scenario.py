@@ -250,7 +250,10 @@ def parse_scenario(raw: Any, source: str = "<memory>") -> Scenario:
         raise ScenarioError(f"{source}: 'setpoints' and 'disturbances' must be lists")
     parsed_sp = tuple(sorted((_parse_setpoint(sp, f"{source}: setpoints[{i}]")
                               for i, sp in enumerate(setpoints)), key=lambda s: s.t_s))
-    plant = [_parse_plant(dict(raw.get("vehicle", {}) or {}, t_s=0.0), f"{source}: vehicle")]
+    vehicle = raw.get("vehicle", {}) or {}
+    if not isinstance(vehicle, dict):
+        raise ScenarioError(f"{source}: vehicle: a vehicle variation must be a mapping")
+    plant = [_parse_plant(dict(vehicle, t_s=0.0), f"{source}: vehicle")]
     changes = raw.get("vehicle_changes", []) or []
     if not isinstance(changes, list):
         raise ScenarioError(f"{source}: 'vehicle_changes' must be a list")

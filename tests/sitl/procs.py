@@ -38,7 +38,8 @@ class ProcessRegistry:
 
     def run_sitl(self, args: list[str], out: Path, timeout_s: float = 120.0):
         """Run ``quad-sitl`` to completion; returns (returncode, stdout, stderr)."""
-        argv = [sys.executable, "-m", "autopilot.sitl", "--sim-port", "0", "--out", str(out), *args]
+        argv = [sys.executable, "-m", "autopilot.sitl", "--sim-port", "0", "--gcs-port", "0",
+                "--api-port", "0", "--out", str(out), *args]
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 start_new_session=True)
         self.pids.add(proc.pid)

@@ -21,7 +21,8 @@ def fly(procs, tmp_path, name, to_sim: FaultPlan | None, to_ap: FaultPlan | None
     proxy = UdpFaultProxy(("127.0.0.1", port), to_sim or FaultPlan(), to_ap or FaultPlan())
     with proxy:
         ap = procs.start([sys.executable, "-m", "autopilot.main", "--scenario", "paper-step",
-                          "--sim-port", str(proxy.port), "--out", str(out)], out / "ap.log")
+                          "--sim-port", str(proxy.port), "--gcs-port", "0", "--api-port", "0",
+                          "--out", str(out)], out / "ap.log")
         assert wait_exit(sim, 60) == 0
         ap.terminate()
         assert wait_exit(ap, 10) == 0

@@ -1,0 +1,512 @@
+"""GCS and API links (SPEC §2, §10): MAVLink 2 over UDP to ground stations and APIs.
+
+Each :class:`MavlinkEndpoint` is one UDP socket, as PX4's mavlink instances: it binds a local
+port (18570 GCS / 14580 API, + instance), streams to a default remote port (14550 / 14540)
+and answers every peer that sends to it. pymavlink's generated codec encodes and decodes
+every byte. :class:`GroundLinks` holds the endpoints and implements the microservices:
+heartbeat, telemetry streams (rates settable with MAV_CMD_SET_MESSAGE_INTERVAL, on simulated
+time), the parameter protocol, commands, offboard set-points and an FTP NAK.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.commander import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED,
+                                 OffboardTarget, mode_from_px4)
+from autopilot.control import wrap_pi
+from autopilot.param_store import (ParamError, ParamStore, UnknownParamError,
+                                   decode_mavlink_value, encode_mavlink_value, save_atomic)
+from simlink.dynamics import quaternion_to_euler
+from simlink.geodesy import ned_to_geodetic_e7
+
+GCS_BIND_PORT, GCS_REMOTE_PORT = 18570, 14550
+API_BIND_PORT, API_REMOTE_PORT = 14580, 14540
+PEER_TIMEOUT_S = 10.0
+PARAM_BURST = 25           # PARAM_VALUEs per loop pass while a list download runs
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255   # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+
+# default streams, Hz (PX4's "normal" mavlink mode, roughly)
+DEFAULT_RATES_HZ = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+}
+
+
+@dataclass
+class Peer:
+    address: tuple[str, int]
+    last_seen_wall: float
+
+
+@dataclass
+class LinkCounters:
+    received: int = 0
+    sent: int = 0
+    bad_datagrams: int = 0
+    rejected_signature: int = 0
+
+
+class MavlinkEndpoint:
+    """One UDP MAVLink socket with its peers (every address that sent to us)."""
+
+    def __init__(self, name: str, bind: tuple[str, int], remote: tuple[str, int] | None,
+                 system_id: int, component_id: int = 1, tlog=None):
+        self.name = name
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        self.sock.bind(bind)
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+        self.remote = remote
+        self.peers: dict[tuple[str, int], Peer] = {}
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.counters = LinkCounters()
+        self.tlog = tlog
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def destinations(self) -> list[tuple[str, int]]:
+        dests = list(self.peers)
+        if self.remote is not None and self.remote not in self.peers:
+            dests.append(self.remote)
+        return dests
+
+    def send(self, msg, address: tuple[str, int] | None = None) -> None:
+        data = msg.pack(self.mav)
+        for dest in ([address] if address is not None else self.destinations()):
+            try:
+                self.sock.sendto(data, dest)
+                self.counters.sent += 1
+            except OSError:
+                pass    # nobody listening on the default port: UDP, that is fine
+        if self.tlog is not None:
+            self.tlog.write(data)
+
+    def receive(self, now_wall: float) -> list[tuple[object, tuple[str, int]]]:
+        out = []
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except Exception:    # a malformed datagram never reaches the vehicle logic
+                msgs = []
+            good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+            if not good:
+                self.counters.bad_datagrams += 1
+                continue
+            peer = self.peers.get(addr)
+            if peer is None:
+                self.peers[addr] = Peer(addr, now_wall)
+            else:
+                peer.last_seen_wall = now_wall
+            if self.tlog is not None:
+                for m in good:
+                    self.tlog.write(m.get_msgbuf())
+            self.counters.received += len(good)
+            out.extend((m, addr) for m in good)
+        for addr in [a for a, p in self.peers.items() if now_wall - p.last_seen_wall > PEER_TIMEOUT_S]:
+            del self.peers[addr]
+        return out
+
+
+@dataclass
+class ParamDownload:
+    endpoint: MavlinkEndpoint
+    address: tuple[str, int]
+    next_index: int = 0
+
+
+@dataclass
+class Streams:
+    intervals_us: dict[int, int] = field(default_factory=dict)
+    next_due_us: dict[int, int] = field(default_factory=dict)
+
+
+class GroundLinks:
+    """The vehicle's MAVLink microservices on the GCS and API endpoints."""
+
+    def __init__(self, stack, store: ParamStore, endpoints: list[MavlinkEndpoint],
+                 system_id: int, param_file=None, component_id: int = 1):
+        self.stack = stack
+        self.store = store
+        self.endpoints = endpoints
+        self.system_id = system_id
+        self.component_id = component_id
+        self.param_file = param_file
+        self.streams = Streams({mid: int(1e6 / hz) for mid, hz in DEFAULT_RATES_HZ.items()})
+        self._downloads: list[ParamDownload] = []
+        self._boot_wall: float | None = None
+        self._announced_version = store.version
+        self._last_wall_heartbeat = -1e9
+
+    # -- helpers ------------------------------------------------------------------------
+    @property
+    def mav(self):
+        return self.endpoints[0].mav
+
+    def _broadcast(self, msg) -> None:
+        for endpoint in self.endpoints:
+            endpoint.send(msg)
+
+    def _time_boot_ms(self) -> int:
+        return int(self.stack.last_time_us or 0) // 1000 & 0xFFFFFFFF
+
+    def _param_value_msg(self, name: str):
+        defn = self.store.schema[name]
+        value = encode_mavlink_value(defn, self.store.get(name))
+        return self.mav.param_value_encode(name.encode(), value, int(defn.type),
+                                           len(self.store.schema), defn.index)
+
+    def statustext(self, severity: int, text: str) -> None:
+        self._broadcast(self.mav.statustext_encode(severity, text[:50].encode()))
+
+    # -- outgoing ---------------------------------------------------------------------
+    def heartbeat(self):
+        commander = self.stack.commander
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if commander.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        state = mavlink.MAV_STATE_ACTIVE if commander.armed else mavlink.MAV_STATE_STANDBY
+        if commander.failsafe:
+            state = mavlink.MAV_STATE_CRITICAL
+        return self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                         base, commander.custom_mode, state)
+
+    def _stream_message(self, msg_id: int):
+        stack = self.stack
+        est = stack.last_estimate
+        t_ms = self._time_boot_ms()
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            return self.heartbeat()
+        if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
+            sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                       | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+                       | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+            drops = sum(e.counters.bad_datagrams for e in self.endpoints)
+            return self.mav.sys_status_encode(sensors, sensors, sensors, 0, 16800, -1, -1, 0,
+                                              min(drops, 65535), 0, 0, 0, 0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            home = stack.home
+            lat, lon, alt = ned_to_geodetic_e7(0.0, 0.0, 0.0, home)
+            return self.mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+                                                 0.0, 0.0, 0.0)
+        if est is None:
+            return None
+        roll, pitch, yaw = est.euler_rad
+        rates = est.euler_rate_rad_s
+        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
+            return self.mav.attitude_encode(t_ms, roll, pitch, yaw, *rates)
+        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            from simlink.dynamics import euler_to_quaternion
+            return self.mav.attitude_quaternion_encode(t_ms, *euler_to_quaternion(roll, pitch, yaw),
+                                                       *rates)
+        if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return self.mav.local_position_ned_encode(t_ms, *est.position_ned_m, *est.velocity_ned_m_s)
+        if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            n, e, d = est.position_ned_m
+            lat, lon, alt = ned_to_geodetic_e7(n, e, d, stack.home)
+            vn, ve, vd = (int(max(-32768, min(32767, v * 100))) for v in est.velocity_ned_m_s)
+            hdg = int(math.degrees(yaw) % 360.0 * 100) % 36000
+            return self.mav.global_position_int_encode(t_ms, lat, lon, alt, int(-d * 1000),
+                                                       vn, ve, vd, hdg)
+        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET:
+            sp = stack.commander.setpoint
+            ctl = stack.last_control
+            if sp is None:
+                return None
+            att = ctl.attitude_setpoint_rad if ctl is not None else (sp.roll_rad, sp.pitch_rad, sp.yaw_rad)
+            from simlink.dynamics import euler_to_quaternion
+            thrust = 0.0
+            if ctl is not None:
+                thrust = min(max(ctl.thrust_n / (4.0 * stack.controller.mixer.rotor_thrust_max_n), 0.0), 1.0)
+            return self.mav.attitude_target_encode(t_ms, 0b00000111, euler_to_quaternion(*att),
+                                                   0.0, 0.0, 0.0, thrust)
+        return None
+
+    def on_sim_step(self, t_us: int) -> None:
+        """Streams due at this simulated time (called after every sim frame)."""
+        due = self.streams.next_due_us
+        for msg_id, interval in self.streams.intervals_us.items():
+            if interval <= 0:
+                continue
+            next_t = due.get(msg_id)
+            if next_t is not None and t_us < next_t and next_t - t_us <= interval:
+                continue
+            due[msg_id] = t_us + interval
+            msg = self._stream_message(msg_id)
+            if msg is not None:
+                self._broadcast(msg)
+        self._announce_param_changes()
+
+    def _announce_param_changes(self) -> None:
+        version = self.store.version
+        if version != self._announced_version:
+            for name in self.store.changed_since(self._announced_version):
+                self._broadcast(self._param_value_msg(name))
+            self._announced_version = version
+
+    def on_idle(self, now_wall: float) -> None:
+        """Wall-clock duties: a heartbeat while the sim is not stepping; param downloads."""
+        sim_link = getattr(self.stack, "sim_link_active", None)
+        if (sim_link is None or not sim_link()) and now_wall - self._last_wall_heartbeat >= 1.0:
+            self._last_wall_heartbeat = now_wall
+            self._broadcast(self.heartbeat())
+        self._serve_param_downloads()
+        while self.stack.events:
+            event = self.stack.events.pop(0)
+            self.statustext(event.severity, event.text)
+
+    def _serve_param_downloads(self) -> None:
+        if not self._downloads:
+            return
+        schema = self.store.schema
+        for download in list(self._downloads):
+            end = min(download.next_index + PARAM_BURST, len(schema))
+            for index in range(download.next_index, end):
+                download.endpoint.send(self._param_value_msg(schema.by_index(index).name),
+                                       download.address)
+            download.next_index = end
+            if end >= len(schema):
+                self._downloads.remove(download)
+
+    # -- incoming ---------------------------------------------------------------------
+    def poll(self, endpoint: MavlinkEndpoint, now_wall: float) -> None:
+        for msg, addr in endpoint.receive(now_wall):
+            try:
+                self._handle(endpoint, msg, addr)
+            except Exception as exc:     # one bad message must not take the vehicle down
+                self.stack.report(3, f"Dropped {msg.get_type()}: {type(exc).__name__}")
+
+    def _for_us(self, msg) -> bool:
+        target_system = getattr(msg, "target_system", 0)
+        target_component = getattr(msg, "target_component", 0)
+        return (target_system in (0, self.system_id)
+                and target_component in (0, self.component_id, mavlink.MAV_COMP_ID_ALL))
+
+    def _handle(self, endpoint: MavlinkEndpoint, msg, addr) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            if msg.type == mavlink.MAV_TYPE_GCS or msg.get_srcComponent() != self.component_id:
+                self.stack.commander.on_gcs_heartbeat()
+            return
+        if not self._for_us(msg):
+            return
+        if kind == "PARAM_REQUEST_LIST":
+            self._downloads = [d for d in self._downloads if d.address != addr]
+            self._downloads.append(ParamDownload(endpoint, addr))
+            self._serve_param_downloads()
+        elif kind == "PARAM_REQUEST_READ":
+            self._param_read(endpoint, msg, addr)
+        elif kind == "PARAM_SET":
+            self._param_set(endpoint, msg, addr)
+        elif kind == "COMMAND_LONG":
+            self._command(endpoint, msg, addr)
+        elif kind == "SET_MODE":
+            result = self._set_mode(msg.base_mode, msg.custom_mode)
+            if result != ACCEPTED:
+                self.stack.report(4, "SET_MODE rejected")
+        elif kind == "SET_ATTITUDE_TARGET":
+            self._attitude_target(msg)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._position_target(msg)
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            self._ftp_nak(endpoint, msg, addr)
+
+    def _param_read(self, endpoint, msg, addr) -> None:
+        schema = self.store.schema
+        try:
+            if msg.param_index >= 0:
+                name = schema.by_index(msg.param_index).name
+            else:
+                name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+                schema[name.rstrip("\x00")]
+                name = name.rstrip("\x00")
+        except (UnknownParamError, KeyError, UnicodeDecodeError):
+            pid = msg.param_id.encode() if isinstance(msg.param_id, str) else msg.param_id
+            endpoint.send(self.mav.param_error_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                      pid[:16], msg.param_index,
+                                                      mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST), addr)
+            return
+        endpoint.send(self._param_value_msg(name), addr)
+
+    def _param_set(self, endpoint, msg, addr) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+        name = name.rstrip("\x00")
+        try:
+            defn = self.store.schema[name]
+            value = decode_mavlink_value(defn, msg.param_value, msg.param_type)
+            self.store.set(name, value, msg.param_type)
+        except ParamError as exc:
+            endpoint.send(self.mav.param_error_encode(
+                msg.get_srcSystem(), msg.get_srcComponent(), name.encode()[:16], -1,
+                exc.mav_error), addr)
+            self.stack.report(4, f"PARAM_SET {name} rejected: {exc}"[:50])
+            if name in self.store.schema:
+                endpoint.send(self._param_value_msg(name), addr)
+            return
+        if self.param_file is not None:
+            try:
+                save_atomic(self.store, self.param_file, self.system_id, self.component_id)
+            except OSError as exc:
+                self.stack.report(3, f"Param save failed: {exc}"[:50])
+        # the echo of the value in effect, to every GCS (as PX4 does)
+        self._announce_param_changes()
+        endpoint.send(self._param_value_msg(name), addr)
+
+    def _ack(self, endpoint, msg, addr, command: int, result: int, progress: int = 0) -> None:
+        endpoint.send(self.mav.command_ack_encode(command, result, progress, 0,
+                                                  msg.get_srcSystem(), msg.get_srcComponent()), addr)
+
+    def _set_mode(self, base_mode: float, custom_mode: int) -> int:
+        if not int(base_mode) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return UNSUPPORTED
+        mode = mode_from_px4(int(custom_mode))
+        if mode is None:
+            self.stack.report(4, f"Mode {custom_mode:#x} not supported")
+            return UNSUPPORTED
+        return self.stack.commander.set_mode(mode)
+
+    def _command(self, endpoint, msg, addr) -> None:
+        cmd = msg.command
+        commander = self.stack.commander
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = abs(p[1] - 21196.0) < 0.5
+            result = commander.arm() if p[0] > 0.5 else commander.disarm(force)
+        elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            result = commander.takeoff(p[6], self.stack.home.altitude_amsl_m)
+        elif cmd == mavlink.MAV_CMD_NAV_LAND:
+            result = commander.land()
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            main = 0 if math.isnan(p[1]) else int(p[1])
+            sub = 0 if math.isnan(p[2]) else int(p[2])
+            result = self._set_mode(p[0], (main << 16) | (sub << 24))
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(p[0], p[1])
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            result = self._request_message(endpoint, addr, p[0])
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            endpoint.send(self._autopilot_version(), addr)
+            result = ACCEPTED
+        else:
+            result = UNSUPPORTED
+        self._ack(endpoint, msg, addr, cmd, result)
+
+    def _set_interval(self, msg_id: float, interval_us: float) -> int:
+        if math.isnan(msg_id) or math.isnan(interval_us):
+            return DENIED
+        msg_id = int(msg_id)
+        if msg_id not in DEFAULT_RATES_HZ:
+            return UNSUPPORTED
+        if interval_us < 0:         # -1: stop the stream
+            self.streams.intervals_us[msg_id] = 0
+        elif interval_us == 0:      # 0: default rate
+            self.streams.intervals_us[msg_id] = int(1e6 / DEFAULT_RATES_HZ[msg_id])
+        else:
+            self.streams.intervals_us[msg_id] = max(int(interval_us), 1000)
+        self.streams.next_due_us.pop(msg_id, None)
+        return ACCEPTED
+
+    def _autopilot_version(self):
+        return self.mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0,
+                                                 [0] * 8, [0] * 8, [0] * 8, 0, 0,
+                                                 self.system_id)
+
+    def _request_message(self, endpoint, addr, msg_id: float) -> int:
+        if math.isnan(msg_id):
+            return DENIED
+        msg_id = int(msg_id)
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            msg = self._autopilot_version()
+        elif msg_id in DEFAULT_RATES_HZ:
+            msg = self._stream_message(msg_id)
+        else:
+            return UNSUPPORTED
+        if msg is None:
+            return TEMPORARILY_REJECTED
+        endpoint.send(msg, addr)
+        return ACCEPTED
+
+    def _attitude_target(self, msg) -> None:
+        q = tuple(msg.q)
+        if not all(math.isfinite(v) for v in q) or not 0.5 < math.sqrt(sum(v * v for v in q)) < 1.5:
+            self.stack.report(4, "SET_ATTITUDE_TARGET: invalid quaternion ignored")
+            return
+        ignore_thrust = bool(msg.type_mask & 64)
+        ignore_attitude = bool(msg.type_mask & 128)
+        if ignore_attitude:
+            return
+        roll, pitch, yaw = quaternion_to_euler(*q)
+        thrust_n = None
+        if not ignore_thrust:
+            if not math.isfinite(msg.thrust) or not 0.0 <= msg.thrust <= 1.0:
+                self.stack.report(4, "SET_ATTITUDE_TARGET: thrust outside [0, 1] ignored")
+                return
+            thrust_n = msg.thrust * 4.0 * self.stack.controller.mixer.rotor_thrust_max_n
+        previous = self.stack.commander.offboard
+        altitude = previous.altitude_m if previous is not None else None
+        self.stack.commander.on_offboard_target(OffboardTarget(
+            int(self.stack.last_time_us or 0), roll, pitch, wrap_pi(yaw), thrust_n, altitude))
+
+    def _position_target(self, msg) -> None:
+        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
+            self.stack.report(4, "SET_POSITION_TARGET_LOCAL_NED: only MAV_FRAME_LOCAL_NED")
+            return
+        mask = msg.type_mask
+        north = None if mask & 1 else msg.x
+        east = None if mask & 2 else msg.y
+        altitude = None if mask & 4 else -msg.z
+        yaw = None if mask & 1024 else msg.yaw
+        values = [v for v in (north, east, altitude, yaw) if v is not None]
+        if not all(math.isfinite(v) for v in values):
+            self.stack.report(4, "SET_POSITION_TARGET_LOCAL_NED: non-finite value ignored")
+            return
+        previous = self.stack.commander.offboard
+        keep_attitude = previous is not None and previous.roll_rad is not None and north is None
+        self.stack.commander.on_offboard_target(OffboardTarget(
+            int(self.stack.last_time_us or 0),
+            previous.roll_rad if keep_attitude else None,
+            previous.pitch_rad if keep_attitude else None,
+            yaw if yaw is not None else (previous.yaw_rad if previous else None),
+            previous.thrust_n if keep_attitude else None,
+            altitude, north, east))
+
+    def _ftp_nak(self, endpoint, msg, addr) -> None:
+        """No FTP server: NAK every request (error 1 FAIL) so clients fall back at once."""
+        payload = bytes(msg.payload)
+        if len(payload) < 12:
+            return
+        seq = struct.unpack_from("<H", payload, 0)[0]
+        session = payload[2]
+        opcode = payload[3]
+        reply = bytearray(251)
+        struct.pack_into("<HBBBBB", reply, 0, (seq + 1) & 0xFFFF, session, 129, 1, opcode, 0)
+        reply[12] = 1     # ERR_FAIL: the protocol is not supported here
+        endpoint.send(self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(),
+                                                             msg.get_srcComponent(), reply), addr)

@@ -1,0 +1,187 @@
+"""The autopilot as a MAVLink vehicle for ground stations: real processes, pymavlink GCS."""
+
+from __future__ import annotations
+
+import math
+import struct
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from autopilot.param_store import ParamSchema, ParamStore, import_qgc
+from gcs_vehicle import Vehicle
+
+MAV = mavutil.mavlink
+N_PARAMS = len(ParamSchema.load())
+
+
+@pytest.fixture
+def vehicle(procs, tmp_path):
+    return Vehicle(procs, tmp_path / "vehicle")
+
+
+def test_heartbeat_declares_px4_quadrotor(vehicle):
+    hb = vehicle.recv("HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1)
+    assert hb is not None
+    assert hb.get_srcComponent() == 1
+    assert hb.autopilot == MAV.MAV_AUTOPILOT_PX4 and hb.type == MAV.MAV_TYPE_QUADROTOR
+    assert hb.base_mode & MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
+    # PX4 custom_mode: AUTO (4) / LOITER (3) — on the ground, disarmed, waiting
+    assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 3
+
+
+def test_param_list_is_complete_and_indexed(vehicle):
+    assert vehicle.recv("HEARTBEAT", 5) is not None
+    t0 = time.perf_counter()
+    vehicle.gcs.mav.param_request_list_send(1, 1)
+    seen = {}
+    while len(seen) < N_PARAMS:
+        msg = vehicle.recv("PARAM_VALUE", 3, heartbeat=False)
+        assert msg is not None, f"only {len(seen)} of {N_PARAMS} params arrived"
+        assert msg.param_count == N_PARAMS
+        seen[msg.param_index] = msg.param_id
+    elapsed = time.perf_counter() - t0
+    assert sorted(seen) == list(range(N_PARAMS))
+    assert list(seen[i] for i in range(N_PARAMS)) == sorted(seen.values())  # PX4: sorted names
+    print(f"param list: {N_PARAMS} params in {elapsed * 1000:.1f} ms")
+
+
+def test_param_read_by_name_and_index_int_bytewise(vehicle):
+    vehicle.gcs.mav.param_request_read_send(1, 1, b"ALT_KP", -1)
+    msg = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ALT_KP")
+    assert msg is not None and msg.param_type == MAV.MAV_PARAM_TYPE_REAL32
+    index = msg.param_index
+    vehicle.gcs.mav.param_request_read_send(1, 1, b"", index)
+    again = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_index == index)
+    assert again.param_id == "ALT_KP" and again.param_value == msg.param_value
+    # INT32 is bytewise-encoded in the float field (PX4 convention, declared in capabilities)
+    vehicle.gcs.mav.param_request_read_send(1, 1, b"MAV_SYS_ID", -1)
+    sysid = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "MAV_SYS_ID")
+    assert sysid.param_type == MAV.MAV_PARAM_TYPE_INT32
+    assert struct.unpack("<i", struct.pack("<f", sysid.param_value))[0] == 1
+    vehicle.gcs.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
+    err = vehicle.recv("PARAM_ERROR", 3)
+    assert err is not None and err.error == MAV.MAV_PARAM_ERROR_DOES_NOT_EXIST
+
+
+def _value(vehicle, name):
+    vehicle.gcs.mav.param_request_read_send(1, 1, name.encode(), -1)
+    return vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == name).param_value
+
+
+@pytest.mark.parametrize("name, value, ptype, error", [
+    ("NO_SUCH_PARAM", 1.0, 9, "DOES_NOT_EXIST"),
+    ("ALT_KP", float("nan"), 9, "VALUE_OUT_OF_RANGE"),
+    ("ALT_KP", float("inf"), 9, "VALUE_OUT_OF_RANGE"),
+    ("ALT_KP", 1e6, 9, "VALUE_OUT_OF_RANGE"),
+    ("ALT_KP", -1.0, 9, "VALUE_OUT_OF_RANGE"),
+    ("ALT_KP", 3.0, 6, "TYPE_MISMATCH"),
+    ("SYS_PARAM_VER", struct.unpack("<f", struct.pack("<i", 2))[0], 6, "READ_ONLY"),
+    ("NAV_DLL_ACT", struct.unpack("<f", struct.pack("<i", 2))[0], 6, "VALUE_OUT_OF_RANGE"),
+])
+def test_param_set_errors_change_nothing(vehicle, name, value, ptype, error):
+    before = None if name == "NO_SUCH_PARAM" else _value(vehicle, name)
+    vehicle.param_set(name, value, ptype)
+    err = vehicle.recv("PARAM_ERROR", 3, lambda m: m.param_id == name)
+    assert err is not None
+    code = getattr(MAV, f"MAV_PARAM_ERROR_{error}", 7)   # TYPE_MISMATCH (7) is newer than pymavlink
+    assert err.error == code
+    if before is not None:
+        # the unchanged value is re-sent, and it really is unchanged
+        echo = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == name)
+        assert struct.pack("<f", echo.param_value) == struct.pack("<f", before)
+        assert struct.pack("<f", _value(vehicle, name)) == struct.pack("<f", before)
+    # the vehicle is still alive and flying its loop
+    assert vehicle.recv("HEARTBEAT", 3) is not None
+
+
+def test_param_set_echoes_and_persists_across_restart(vehicle):
+    vehicle.param_set("ATT_ROLL_KP", 0.31)
+    echo = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_ROLL_KP")
+    assert echo is not None and echo.param_value == pytest.approx(0.31, abs=1e-7)
+    store = ParamStore(ParamSchema.load())
+    import_qgc(store, vehicle.param_file)
+    assert store.get("ATT_ROLL_KP") == pytest.approx(0.31, abs=1e-7)
+    vehicle.stop_autopilot()
+    vehicle.start_autopilot()
+    assert _value(vehicle, "ATT_ROLL_KP") == pytest.approx(0.31, abs=1e-7)
+
+
+def test_commands_arm_takeoff_land(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    assert vehicle.recv("HEARTBEAT", 5) is not None
+    ack = vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7))
+    assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED      # not armed yet
+    assert vehicle.command(12345).result == MAV.MAV_RESULT_UNSUPPORTED
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
+    hb = vehicle.recv("HEARTBEAT", 3, lambda m: m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb is not None
+    # NaN altitude = MIS_TAKEOFF_ALT (2.5 m), as MAVSDK sends it
+    assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.wait_altitude(2.5, 0.2, 20) is not None
+    assert vehicle.command(MAV.MAV_CMD_NAV_LAND).result == MAV.MAV_RESULT_ACCEPTED
+    landed = vehicle.recv("HEARTBEAT", 30,
+                          lambda m: not m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert landed is not None, "did not land and disarm"
+    text = vehicle.recv("STATUSTEXT", 1)
+    assert text is None or text.text
+
+
+def test_arming_refused_without_sim_link(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v", with_sim=False)
+    ack = vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED
+    text = vehicle.recv("STATUSTEXT", 3, lambda m: "Arming denied" in m.text)
+    assert text is not None and text.severity == MAV.MAV_SEVERITY_CRITICAL
+
+
+def test_message_interval_request_message_and_capabilities(vehicle):
+    # the requested message comes first, then the COMMAND_ACK
+    vehicle.gcs.mav.command_long_send(1, 1, MAV.MAV_CMD_REQUEST_MESSAGE, 0,
+                                      MAV.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    version = vehicle.recv("AUTOPILOT_VERSION", 3)
+    ack = vehicle.recv("COMMAND_ACK", 3)
+    assert ack.command == MAV.MAV_CMD_REQUEST_MESSAGE and ack.result == MAV.MAV_RESULT_ACCEPTED
+    for cap in (MAV.MAV_PROTOCOL_CAPABILITY_MAVLINK2,
+                MAV.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+                MAV.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET):
+        assert version.capabilities & cap
+    assert vehicle.command(MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == MAV.MAV_RESULT_ACCEPTED
+    # stop ATTITUDE, then it no longer arrives; restore it at 50 Hz
+    ack = vehicle.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, -1)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    time.sleep(0.3)
+    while vehicle.gcs.recv_match(type="ATTITUDE", blocking=False) is not None:
+        pass
+    assert vehicle.recv("ATTITUDE", 1.0) is None
+    ack = vehicle.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 20000)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.recv("ATTITUDE", 3) is not None
+    assert vehicle.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 99999, 1000).result == MAV.MAV_RESULT_UNSUPPORTED
+
+
+def test_ftp_is_answered_with_nak(vehicle):
+    payload = bytearray(251)
+    struct.pack_into("<HBBBBB", payload, 0, 7, 0, 15, 0, 0, 0)   # OpenFileRO
+    vehicle.gcs.mav.file_transfer_protocol_send(0, 1, 1, payload)
+    reply = vehicle.recv("FILE_TRANSFER_PROTOCOL", 3)
+    assert reply is not None
+    seq, _session, opcode, _size, req_opcode = struct.unpack_from("<HBBBB", bytes(reply.payload))
+    assert seq == 8 and opcode == 129 and req_opcode == 15     # NAK of OpenFileRO
+
+
+def test_tlog_is_readable_by_mavlogdump(vehicle):
+    assert vehicle.recv("ATTITUDE", 5) is not None
+    vehicle.stop_autopilot()
+    tlog = vehicle.workdir / "flight.tlog"
+    out = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types",
+                          "HEARTBEAT,ATTITUDE", str(tlog)],
+                         capture_output=True, text=True, timeout=60)
+    if out.returncode != 0 or not out.stdout:
+        script = [p for p in sys.path if p.endswith("site-packages")]
+        pytest.fail(f"mavlogdump failed: {out.stderr[-500:]}")
+    assert "HEARTBEAT" in out.stdout and "ATTITUDE" in out.stdout
