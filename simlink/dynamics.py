@@ -7,11 +7,14 @@ The paper writes the model with z up; expressed in NED the same equations read
     ẍ = −(cφ sθ cψ + sφ sψ) U1/m                      eq. (2)
     ÿ = −(cφ sθ sψ − sφ cψ) U1/m                      eq. (3), corrected (SPEC §4)
     z̈ =  g − cφ cθ U1/m                               eq. (4)
-    φ̈ = ((Iy − Iz) θ̇ ψ̇ − Jr θ̇ Ω_r + l U2) / Ix       eq. (5), U2 = b(Ω4² − Ω2²)
-    θ̈ = ((Iz − Ix) φ̇ ψ̇ + Jr φ̇ Ω_r + l U3) / Iy       eq. (6), U3 = b(Ω1² − Ω3²)
+    φ̈ = ((Iy − Iz) θ̇ ψ̇ + Jr θ̇ Ω_r + l U2) / Ix       eq. (5), U2 = b(Ω4² − Ω2²)
+    θ̈ = ((Iz − Ix) φ̇ ψ̇ − Jr φ̇ Ω_r + l U3) / Iy       eq. (6), U3 = b(Ω1² − Ω3²)
     ψ̈ = ((Ix − Iy) φ̇ θ̇ + U4) / Iz                    eq. (7), U4 = d(−Ω1² + Ω2² − Ω3² + Ω4²)
 
 with the gyroscopic residual Ω_r = −Ω1 + Ω2 − Ω3 + Ω4 (rotor speeds, eq. 12 corrected) and
+the gyroscopic terms' signs flipped from the paper's z-up writing: in FRD, rotors 1/3
+(clockwise seen from above) spin about +z, so the rotor momentum is h = −Jr Ω_r ẑ and the
+torque −ω × h = (+Jr q Ω_r, −Jr p Ω_r, 0) (Newton–Euler, checked in the tests), and
 the thrust U1 = b ΣΩi² (eq. 8). The rotors follow their commanded speed with a first-order
 lag, Ω̇i = (Ω_cmd,i − Ωi)/τ_m. External disturbances enter additively on the input channels
 (paper §4.3): a force along the thrust axis (added to U1) and body torques.
@@ -129,8 +132,8 @@ def state_derivative(state, rotor_cmd, const: PlantConstants, wrench=(0.0, 0.0, 
     az = const.g - cphi * cth * thrust_acc                        # eq. (4)
 
     ixx, iyy, izz, jr = const.ixx, const.iyy, const.izz, const.jr
-    ddphi = ((iyy - izz) * dtheta * dpsi - jr * dtheta * omega_r + roll_torque) / ixx   # eq. (5)
-    ddtheta = ((izz - ixx) * dphi * dpsi + jr * dphi * omega_r + pitch_torque) / iyy  # eq. (6)
+    ddphi = ((iyy - izz) * dtheta * dpsi + jr * dtheta * omega_r + roll_torque) / ixx   # eq. (5), FRD
+    ddtheta = ((izz - ixx) * dphi * dpsi - jr * dphi * omega_r + pitch_torque) / iyy  # eq. (6), FRD
     ddpsi = ((ixx - iyy) * dphi * dtheta + yaw_torque) / izz                           # eq. (7)
 
     inv_tau = 1.0 / const.tau_m

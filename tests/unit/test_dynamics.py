@@ -329,10 +329,6 @@ def test_rotor_torques_are_arm_cross_thrust():
     assert d[10] == pytest.approx(torque[1] / C.iyy, rel=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "gyroscopic sign: with the spin directions implied by eq. (11) (rotors 1/3 CW, 2/4 CCW "
-    "seen from above), Newton-Euler gives +Jr·q·Ω_r on roll and -Jr·p·Ω_r on pitch; "
-    "dynamics.py has the opposite signs (paper eqs. 5-6 copied literally). Decision for the lead."))
 def test_gyroscopic_term_matches_newton_euler():
     # Spin direction s_i (+1 = rotor angular velocity along +z_FRD, i.e. CW seen from above)
     # from the model's own yaw reaction: yaw torque of rotor i = -s_i d Ω_i².
