@@ -1,0 +1,68 @@
+#!/usr/bin/env python3
+"""Param protocol timings on loopback: full PARAM_REQUEST_LIST download and PARAM_SET round trip.
+
+Starts a simulator + autopilot (ephemeral ports, ground-idle), talks to it as a pymavlink GCS,
+and prints median/max wall times. Usage: python tools/bench_params.py [--sets N] [--lists N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sitl"))
+
+from gcs_vehicle import Vehicle  # noqa: E402  (the same process harness the tests use)
+from procs import ProcessRegistry  # noqa: E402
+
+from autopilot.param_store import ParamSchema  # noqa: E402
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sets", type=int, default=50)
+    parser.add_argument("--lists", type=int, default=5)
+    args = parser.parse_args()
+    count = len(ParamSchema.load())
+    registry = ProcessRegistry()
+    try:
+        vehicle = Vehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
+        set_times = []
+        for i in range(args.sets):
+            value = 0.25 + 0.001 * (i % 10 + 1)
+            t0 = time.perf_counter()
+            vehicle.param_set("ATT_ROLL_KP", value)
+            echo = vehicle.recv("PARAM_VALUE", 2, lambda m, v=value: m.param_id == "ATT_ROLL_KP"
+                                and abs(m.param_value - v) < 1e-6, heartbeat=False)
+            if echo is None:
+                print("PARAM_SET echo lost", file=sys.stderr)
+                return 1
+            set_times.append(time.perf_counter() - t0)
+        list_times = []
+        for _ in range(args.lists):
+            t0 = time.perf_counter()
+            vehicle.gcs.mav.param_request_list_send(1, 1)
+            seen = set()
+            while len(seen) < count:
+                msg = vehicle.recv("PARAM_VALUE", 2, heartbeat=False)
+                if msg is None:
+                    print(f"list download incomplete: {len(seen)}/{count}", file=sys.stderr)
+                    return 1
+                seen.add(msg.param_index)
+            list_times.append(time.perf_counter() - t0)
+        print(f"| benchmark | median | max | runs |\n|---|---|---|---|\n"
+              f"| PARAM_REQUEST_LIST ({count} params) | {statistics.median(list_times) * 1e3:.1f} ms "
+              f"| {max(list_times) * 1e3:.1f} ms | {args.lists} |\n"
+              f"| PARAM_SET → PARAM_VALUE echo | {statistics.median(set_times) * 1e3:.2f} ms "
+              f"| {max(set_times) * 1e3:.2f} ms | {args.sets} |")
+    finally:
+        registry.cleanup()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
