@@ -36,11 +36,14 @@ def test_offboard_loss_holds_then_lands(procs, tmp_path):
     target()
     ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
     assert ack.result == MAV.MAV_RESULT_ACCEPTED
-    for _ in range(20):
+    # keep streaming until a HEARTBEAT shows OFFBOARD (main mode 6)
+    in_offboard = False
+    for _ in range(100):
         target()
-        vehicle.recv("HEARTBEAT", 0.05)
-    hb = vehicle.recv("HEARTBEAT", 3, lambda m: (m.custom_mode >> 16) & 0xFF == 6)
-    assert hb is not None, "not in offboard"
+        if vehicle.recv("HEARTBEAT", 0.05, lambda m: (m.custom_mode >> 16) & 0xFF == 6):
+            in_offboard = True
+            break
+    assert in_offboard, "not in offboard"
     # stop streaming: after COM_OF_LOSS_T (1 s simulated) the failsafe holds, then lands
     text = vehicle.recv("STATUSTEXT", 10, lambda m: "offboard lost" in m.text)
     assert text is not None and text.severity == MAV.MAV_SEVERITY_CRITICAL
