@@ -24,9 +24,9 @@ from autopilot.param_store import ParamError, ParamSchema, ParamStore, load_file
 from autopilot.simlink_client import SimLinkClient
 from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
+from simlink.server import SIM_PORT_BASE
 from simlink.scenario import ScenarioError, load_scenario
 
-SIM_PORT_BASE = 4560
 MAV_SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO",
                       "DEBUG")
 

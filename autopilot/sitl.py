@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.flight_report import axis_metrics, markdown_table, plot_responses
+from simlink.server import SIM_PORT_BASE
 from simlink.scenario import ScenarioError, load_scenario, resolve_scenario_path
 from simlink.simulator import trajectory_sha256
 
-SIM_PORT_BASE = 4560
 TUNERS = ("fixed",)
 STARTUP_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 5.0
