@@ -22,7 +22,7 @@ from autopilot.commander import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED,
 from autopilot.control import wrap_pi
 from autopilot.param_store import (ParamError, ParamStore, UnknownParamError,
                                    decode_mavlink_value, encode_mavlink_value, save_atomic)
-from simlink.dynamics import quaternion_to_euler
+from simlink.dynamics import euler_to_quaternion, quaternion_to_euler
 from simlink.geodesy import ned_to_geodetic_e7
 
 GCS_BIND_PORT, GCS_REMOTE_PORT = 18570, 14550
@@ -223,7 +223,6 @@ class GroundLinks:
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             return self.mav.attitude_encode(t_ms, roll, pitch, yaw, *rates)
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            from simlink.dynamics import euler_to_quaternion
             return self.mav.attitude_quaternion_encode(t_ms, *euler_to_quaternion(roll, pitch, yaw),
                                                        *rates)
         if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
@@ -241,7 +240,6 @@ class GroundLinks:
             if sp is None:
                 return None
             att = ctl.attitude_setpoint_rad if ctl is not None else (sp.roll_rad, sp.pitch_rad, sp.yaw_rad)
-            from simlink.dynamics import euler_to_quaternion
             thrust = 0.0
             if ctl is not None:
                 thrust = min(max(ctl.thrust_n / (4.0 * stack.controller.mixer.rotor_thrust_max_n), 0.0), 1.0)
