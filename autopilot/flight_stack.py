@@ -28,10 +28,9 @@ from autopilot.estimator import estimate_from_hil
 from simlink.geodesy import Home
 from simlink.scenario import Scenario
 from simlink.vehicle import NOMINAL, QuadrotorParams
-from simlink.wire import HilActuatorControls, HilSensor, HilStateQuaternion
+from simlink.wire import (HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP, MAV_MODE_FLAG_SAFETY_ARMED,
+                          HilActuatorControls, HilSensor, HilStateQuaternion)
 
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1
 DT_MIN_S = 1e-5
 DT_MAX_S = 0.05
 ZERO_CONTROLS = (0.0,) * 16

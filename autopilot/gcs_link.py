@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.commander import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED,
+from autopilot.commander import (ACCEPTED, DENIED, TEMPORARILY_REJECTED, UNSUPPORTED,
                                  OffboardTarget, mode_from_px4)
 from autopilot.control import wrap_pi
 from autopilot.param_store import (ParamError, ParamStore, UnknownParamError,

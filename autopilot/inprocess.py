@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from autopilot.flight_stack import MAV_MODE_FLAG_SAFETY_ARMED, FlightStack
+from autopilot.flight_stack import FlightStack
 from simlink.geodesy import Home
 from simlink.scenario import Scenario
 from simlink.simulator import Simulator
 from simlink.vehicle import NOMINAL, QuadrotorParams
-from simlink.wire import (MSG_ID_HIL_ACTUATOR_CONTROLS, MSG_ID_HIL_SENSOR,
+from simlink.wire import (MAV_MODE_FLAG_SAFETY_ARMED, MSG_ID_HIL_ACTUATOR_CONTROLS,
+                          MSG_ID_HIL_SENSOR,
                           MSG_ID_HIL_STATE_QUATERNION,
                           FrameParser, Mavlink2Encoder)
 

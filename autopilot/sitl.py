@@ -26,6 +26,7 @@ import numpy as np
 
 from autopilot.flight_report import axis_metrics, markdown_table, plot_responses
 from simlink.server import SIM_PORT_BASE
+from simlink.ready import ReadyTimeout, read_ready
 from simlink.scenario import ScenarioError, load_scenario, resolve_scenario_path
 from simlink.simulator import trajectory_sha256
 
@@ -107,30 +108,11 @@ class Child:
             return ""
 
 
-def _read_ready_port(sim: Child, timeout_s: float) -> int:
-    """The simulator prints ``READY host port`` once bound."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = sim.proc.stdout.readline()
-        if line.startswith("READY "):
-            return int(line.split()[2])
-        if not line and sim.poll() is not None:
-            raise SitlError(f"quad-sim exited with {sim.poll()} before binding:\n{sim.tail()}")
-    raise SitlError("quad-sim did not report READY in time")
-
-
-def _read_ap_ports(autopilot: Child, timeout_s: float) -> tuple[int, int]:
-    """The autopilot prints ``READY gcs PORT api PORT`` once its links are bound."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = autopilot.proc.stdout.readline()
-        if line.startswith("READY "):
-            parts = line.split()
-            return int(parts[2]), int(parts[4])
-        if not line and autopilot.poll() is not None:
-            raise SitlError(f"quad-autopilot exited with {autopilot.poll()} at start-up:\n"
-                            f"{autopilot.tail()}")
-    raise SitlError("quad-autopilot did not report READY in time")
+def _ready_words(child: Child) -> list[str]:
+    try:
+        return read_ready(child.proc, STARTUP_TIMEOUT_S)
+    except ReadyTimeout as exc:
+        raise SitlError(f"{child.name} did not start ({exc}):\n{child.tail()}") from exc
 
 
 def run_sitl(args: argparse.Namespace) -> dict:
@@ -163,7 +145,7 @@ def run_sitl(args: argparse.Namespace) -> dict:
     try:
         sim = Child("quad-sim", sim_argv, out, pipe_stdout=True)
         children.append(sim)
-        port = _read_ready_port(sim, STARTUP_TIMEOUT_S)
+        port = int(_ready_words(sim)[1])
         ap_argv = [sys.executable, "-m", "autopilot.main", "--scenario", str(scenario_path),
                    "-i", str(args.instance), "--sim-port", str(port), "--out", str(out),
                    "--param-file", str(out / "params.params")]
@@ -174,7 +156,8 @@ def run_sitl(args: argparse.Namespace) -> dict:
                 ap_argv += [flag, str(value)]
         autopilot = Child("quad-autopilot", ap_argv, out, pipe_stdout=True)
         children.append(autopilot)
-        gcs_port, api_port = _read_ap_ports(autopilot, STARTUP_TIMEOUT_S)
+        words = _ready_words(autopilot)
+        gcs_port, api_port = int(words[1]), int(words[3])
         print(f"quad-sitl: {scenario.name} (seed {scenario.seed}, {duration:g} s), "
               f"sim pid {sim.pid} on 127.0.0.1:{port}, autopilot pid {autopilot.pid} "
               f"(GCS link udp 127.0.0.1:{gcs_port}, API link udp 127.0.0.1:{api_port})",

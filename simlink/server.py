@@ -33,11 +33,10 @@ from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
 from simlink.scenario import ScenarioError, load_scenario
 from simlink.simulator import RECORD_COLUMNS, Simulator
-from simlink.wire import MSG_ID_HIL_ACTUATOR_CONTROLS, FrameParser, Mavlink2Encoder
+from simlink.wire import (MAV_MODE_FLAG_SAFETY_ARMED, MSG_ID_HEARTBEAT,
+                          MSG_ID_HIL_ACTUATOR_CONTROLS, FrameParser, Mavlink2Encoder)
 
 SIM_PORT_BASE = 4560
-MSG_ID_HEARTBEAT = 0
-MAV_MODE_FLAG_SAFETY_ARMED = 128
 RESEND_TIMEOUT_S = 0.05
 RESEND_TIMEOUT_MAX_S = 1.0   # back off while no autopilot answers at all
 SIM_COMPONENT_ID = 0         # PX4's simulator_mavlink talks to component 0 of its system

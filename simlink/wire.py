@@ -93,9 +93,14 @@ HEADER_LEN_V2 = 10
 HEADER_LEN_V1 = 6
 SIGNATURE_LEN = 13
 
+MSG_ID_HEARTBEAT = 0
 MSG_ID_HIL_ACTUATOR_CONTROLS = 93
 MSG_ID_HIL_SENSOR = 107
 MSG_ID_HIL_STATE_QUATERNION = 115
+
+# sim-link protocol values (SPEC §3): HIL_ACTUATOR_CONTROLS.mode bit and flags bit
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1
 
 #: CRC_EXTRA of the hot messages (checked against pymavlink in the unit tests).
 CRC_EXTRA = {

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import subprocess
 import sys
 import time
@@ -11,18 +10,13 @@ from pathlib import Path
 from pymavlink import mavutil
 
 from procs import ProcessRegistry, read_ready_port
+from simlink.ready import read_ready
 
 
 def read_autopilot_ports(proc: subprocess.Popen, timeout_s: float = 20.0) -> tuple[int, int]:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if line.startswith("READY "):
-            parts = line.split()
-            return int(parts[2]), int(parts[4])
-        if not line and proc.poll() is not None:
-            raise RuntimeError(f"quad-autopilot exited with {proc.returncode}")
-    raise TimeoutError("quad-autopilot did not report READY")
+    """quad-autopilot prints ``READY gcs PORT api PORT`` once its links are bound."""
+    words = read_ready(proc, timeout_s)
+    return int(words[1]), int(words[3])
 
 
 class Vehicle:

@@ -10,6 +10,8 @@ import sys
 import time
 from pathlib import Path
 
+from simlink.ready import read_ready
+
 PID_PATTERN = re.compile(r"(?:sim|autopilot) pid (\d+)")
 
 
@@ -72,14 +74,7 @@ class ProcessRegistry:
 
 def read_ready_port(proc: subprocess.Popen, timeout_s: float = 20.0) -> int:
     """quad-sim prints ``READY host port`` on stdout once bound."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if line.startswith("READY "):
-            return int(line.split()[2])
-        if not line and proc.poll() is not None:
-            raise RuntimeError(f"quad-sim exited with {proc.returncode}")
-    raise TimeoutError("quad-sim did not report READY")
+    return int(read_ready(proc, timeout_s)[1])
 
 
 def wait_exit(proc: subprocess.Popen, timeout_s: float) -> int:

@@ -182,6 +182,5 @@ def test_tlog_is_readable_by_mavlogdump(vehicle):
                           "HEARTBEAT,ATTITUDE", str(tlog)],
                          capture_output=True, text=True, timeout=60)
     if out.returncode != 0 or not out.stdout:
-        script = [p for p in sys.path if p.endswith("site-packages")]
         pytest.fail(f"mavlogdump failed: {out.stderr[-500:]}")
     assert "HEARTBEAT" in out.stdout and "ATTITUDE" in out.stdout

@@ -1,0 +1,36 @@
+"""The ``READY ...`` start-up line: how a supervisor learns the ports a child actually bound.
+
+``quad-sim`` prints ``READY HOST PORT``; ``quad-autopilot`` prints ``READY gcs PORT api PORT``
+on stdout once bound (ports may be ephemeral, ``0`` on the command line). The supervisor
+(``quad-sitl``, the tests) reads that line with a real timeout, never blocking on a child
+that hangs before printing it.
+"""
+
+from __future__ import annotations
+
+import select
+import subprocess
+import time
+
+
+class ReadyTimeout(RuntimeError):
+    """The child exited, or printed no READY line in time."""
+
+
+def read_ready(proc: subprocess.Popen, timeout_s: float) -> list[str]:
+    """Words after ``READY`` on the child's stdout (opened in text mode, line buffered)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise ReadyTimeout(f"pid {proc.pid} printed no READY line in {timeout_s:g} s")
+        readable, _, _ = select.select([proc.stdout], [], [], min(remaining, 0.2))
+        if readable:
+            line = proc.stdout.readline()
+            if line.startswith("READY "):
+                return line.split()[1:]
+            if not line:
+                proc.wait(5)
+                raise ReadyTimeout(f"pid {proc.pid} exited with {proc.returncode} before READY")
+        elif proc.poll() is not None:
+            raise ReadyTimeout(f"pid {proc.pid} exited with {proc.returncode} before READY")
