@@ -11,14 +11,17 @@ time), the parameter protocol, commands, offboard set-points and an FTP NAK.
 from __future__ import annotations
 
 import math
+import os
 import socket
 import struct
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.commander import (ACCEPTED, DENIED, TEMPORARILY_REJECTED, UNSUPPORTED,
                                  OffboardTarget, mode_from_px4)
+from autopilot import signing
 from autopilot.control import wrap_pi
 from autopilot.param_store import (ParamError, ParamStore, UnknownParamError,
                                    decode_mavlink_value, encode_mavlink_value, save_atomic)
@@ -28,6 +31,7 @@ from simlink.geodesy import ned_to_geodetic_e7
 GCS_BIND_PORT, GCS_REMOTE_PORT = 18570, 14550
 API_BIND_PORT, API_REMOTE_PORT = 14580, 14540
 PEER_TIMEOUT_S = 10.0
+SIGNING_REPORT_PERIOD_S = 5.0
 PARAM_BURST = 25           # PARAM_VALUEs per loop pass while a list download runs
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255   # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
 
@@ -68,7 +72,8 @@ class MavlinkEndpoint:
     """One UDP MAVLink socket with its peers (every address that sent to us)."""
 
     def __init__(self, name: str, bind: tuple[str, int], remote: tuple[str, int] | None,
-                 system_id: int, component_id: int = 1, tlog=None):
+                 system_id: int, component_id: int = 1, tlog=None,
+                 signing_key: bytes | None = None, link_id: int = 0):
         self.name = name
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -80,8 +85,18 @@ class MavlinkEndpoint:
         self.peers: dict[tuple[str, int], Peer] = {}
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
+        self.link_id = link_id
+        signing.configure(self.mav, signing_key, link_id)
         self.counters = LinkCounters()
         self.tlog = tlog
+
+    @property
+    def signing_counters(self) -> signing.SigningCounters:
+        return self.mav.signing_counters
+
+    @property
+    def signed(self) -> bool:
+        return self.mav.signing.secret_key is not None
 
     def close(self) -> None:
         self.sock.close()
@@ -164,6 +179,9 @@ class GroundLinks:
         self._boot_wall: float | None = None
         self._announced_version = store.version
         self._last_wall_heartbeat = -1e9
+        self._reported_rejections = 0
+        self._last_rejection_report = -1e9
+        self.signing_key_file = None      # where SETUP_SIGNING persists a rotated key
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -276,9 +294,29 @@ class GroundLinks:
             self._last_wall_heartbeat = now_wall
             self._broadcast(self.heartbeat())
         self._serve_param_downloads()
+        self._report_signing(now_wall)
         while self.stack.events:
             event = self.stack.events.pop(0)
             self.statustext(event.severity, event.text)
+
+    def signing_rejections(self) -> dict[str, int]:
+        totals = {"unsigned_rejected": 0, "bad_signature": 0, "replayed": 0, "accepted": 0}
+        for endpoint in self.endpoints:
+            for key in totals:
+                totals[key] += getattr(endpoint.signing_counters, key)
+        return totals
+
+    def _report_signing(self, now_wall: float) -> None:
+        """Rate-limited STATUSTEXT (every 5 s at most) when messages were dropped."""
+        if now_wall - self._last_rejection_report < SIGNING_REPORT_PERIOD_S:
+            return
+        totals = self.signing_rejections()
+        rejected = totals["unsigned_rejected"] + totals["bad_signature"] + totals["replayed"]
+        if rejected > self._reported_rejections:
+            self._last_rejection_report = now_wall
+            self._reported_rejections = rejected
+            self.statustext(4, f"Signing: dropped {totals['unsigned_rejected']} unsigned, "
+                               f"{totals['bad_signature']} bad, {totals['replayed']} replayed")
 
     def _serve_param_downloads(self) -> None:
         if not self._downloads:
@@ -335,6 +373,8 @@ class GroundLinks:
             self._position_target(msg)
         elif kind == "FILE_TRANSFER_PROTOCOL":
             self._ftp_nak(endpoint, msg, addr)
+        elif kind == "SETUP_SIGNING":
+            self._setup_signing(endpoint, msg)
 
     def _param_read(self, endpoint, msg, addr) -> None:
         schema = self.store.schema
@@ -495,6 +535,26 @@ class GroundLinks:
             previous.thrust_n if keep_attitude else None,
             altitude, north, east))
 
+    def _setup_signing(self, endpoint, msg) -> None:
+        """Key rotation: accepted only over a link already authenticated by the current key.
+
+        Without a configured key anybody on the network could install one, so the message
+        is refused then (ArduPilot accepts it only over USB, for the same reason). An all-zero
+        key with a zero timestamp disables signing, as the message definition says.
+        """
+        if not endpoint.signed or not msg.get_signed():
+            self.stack.report(4, "SETUP_SIGNING refused: link not authenticated")
+            return
+        key = bytes(msg.secret_key)
+        new_key = None if not any(key) and msg.initial_timestamp == 0 else key
+        for each in self.endpoints:
+            signing.configure(each.mav, new_key, each.link_id)
+            if new_key is not None:
+                each.mav.signing.timestamp = max(each.mav.signing.timestamp, msg.initial_timestamp)
+        if self.signing_key_file is not None and new_key is not None:
+            write_key_atomic(self.signing_key_file, new_key)
+        self.stack.report(5, "Signing key updated" if new_key else "Signing disabled")
+
     def _ftp_nak(self, endpoint, msg, addr) -> None:
         """No FTP server: NAK every request (error 1 FAIL) so clients fall back at once."""
         payload = bytes(msg.payload)
@@ -508,3 +568,16 @@ class GroundLinks:
         reply[12] = 1     # ERR_FAIL: the protocol is not supported here
         endpoint.send(self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(),
                                                              msg.get_srcComponent(), reply), addr)
+
+
+def write_key_atomic(path, key: bytes) -> None:
+    """Persist a signing key (temp file, fsync, rename; owner-only permissions)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        os.write(fd, key)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)

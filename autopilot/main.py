@@ -21,6 +21,7 @@ from autopilot.gcs_link import (API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, G
                                 GroundLinks, MavlinkEndpoint)
 from autopilot.tlog import TelemetryLog
 from autopilot.param_store import ParamError, ParamSchema, ParamStore, load_file
+from autopilot.signing import SigningKeyError, load_key
 from autopilot.simlink_client import SimLinkClient
 from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
@@ -50,6 +51,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--param-file", default=None,
                         help="persistent params (QGC format): loaded at start if present, "
                              "rewritten atomically after every accepted PARAM_SET")
+    parser.add_argument("--signing-key", default=None,
+                        help="MAVLink 2 signing key file (32 raw bytes or 64 hex chars): "
+                             "unsigned/wrongly signed/replayed messages are then dropped "
+                             "(HEARTBEAT excepted); SETUP_SIGNING key rotations are saved to it")
     parser.add_argument("--gcs-port", type=int, default=None,
                         help=f"GCS link bind port (default {GCS_BIND_PORT} + instance; 0 = any)")
     parser.add_argument("--gcs-remote-port", type=int, default=GCS_REMOTE_PORT,
@@ -109,6 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scenario = load_scenario(args.scenario) if args.scenario else None
         home = Home.parse(args.home) if args.home else Home()
+        signing_key = load_key(args.signing_key) if args.signing_key else None
         store = ParamStore(ParamSchema.load())
         if args.param_file and Path(args.param_file).is_file():
             load_file(store, args.param_file)
@@ -116,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
             load_file(store, args.params)
         # like PX4's rcS for instance N: the system id follows the instance
         store.set("MAV_SYS_ID", 1 + args.instance)
-    except (ScenarioError, ParamError, ValueError, OSError) as exc:
+    except (ScenarioError, ParamError, SigningKeyError, ValueError, OSError) as exc:
         print(f"quad-autopilot: {exc}", file=sys.stderr)
         return 2
     system_id = 1 + args.instance
@@ -127,16 +133,18 @@ def main(argv: list[str] | None = None) -> int:
         tlog = TelemetryLog(Path(args.out) / "flight.tlog", stack) if args.out else None
         gcs = MavlinkEndpoint("gcs", ("127.0.0.1", GCS_BIND_PORT + args.instance
                                       if args.gcs_port is None else args.gcs_port),
-                              ("127.0.0.1", args.gcs_remote_port), system_id, tlog=tlog)
+                              ("127.0.0.1", args.gcs_remote_port), system_id, tlog=tlog,
+                              signing_key=signing_key, link_id=0)
         api = MavlinkEndpoint("api", ("127.0.0.1", API_BIND_PORT + args.instance
                                       if args.api_port is None else args.api_port),
                               ("127.0.0.1", API_REMOTE_PORT + args.instance
                                if args.api_remote_port is None else args.api_remote_port),
-                              system_id, tlog=tlog)
+                              system_id, tlog=tlog, signing_key=signing_key, link_id=1)
     except OSError as exc:
         print(f"quad-autopilot: cannot bind the GCS/API links: {exc}", file=sys.stderr)
         return 1
     links = GroundLinks(stack, store, [gcs, api], system_id, param_file=args.param_file)
+    links.signing_key_file = args.signing_key
     sim_link = SimLinkClient(stack, (args.sim_host, sim_port), system_id,
                              after_step=links.on_sim_step)
     stack.sim_link_active = sim_link.active
@@ -166,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
             write_json_atomic(out / "autopilot_result.json", {
                 "steps": stack.steps, "repeated_frames_answered": stack.duplicates,
                 "restarts": stack.restarts, "sim_link": vars(sim_link.counters),
+                "signing": links.signing_rejections(),
                 "parser": sim_link.parser.counters()})
     print(f"quad-autopilot: stopped after {stack.steps} steps "
           f"({stack.duplicates} repeated frames answered, {stack.restarts} restarts)",

@@ -1,0 +1,130 @@
+"""MAVLink 2 message signing for the GCS/API links (SPEC §12).
+
+With a 32-byte key configured, every incoming message must carry a valid signature with a
+timestamp newer than the last one seen on its (link id, system, component) stream;
+unsigned, wrongly signed and replayed messages are dropped and counted. HEARTBEAT is the
+one exception (as the MAVLink signing guide allows), so a GCS without the key still sees
+the vehicle and the vehicle still sees it. Outgoing messages are signed.
+
+pymavlink does the framing; its ``check_signature`` is replaced on our instances by
+:func:`check_signature_strict`, which verifies the hash *before* it believes the timestamp:
+pymavlink's version records a stream's timestamp first, so one forged frame with a far
+future timestamp would make every genuine frame of that stream look like a replay.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+import time
+import types
+from dataclasses import dataclass
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mavlink
+
+KEY_BYTES = 32
+MAVLINK_EPOCH_UNIX_S = 1420070400          # 2015-01-01, the signing timestamp's epoch
+_TIMESTAMP = struct.Struct("<IH")
+NEW_STREAM_TOLERANCE = 6000 * 1000          # 1 minute in 10 µs units (MAVLink guide)
+
+
+class SigningKeyError(ValueError):
+    """The key file is missing or not 32 bytes (raw) / 64 hex characters."""
+
+
+def load_key(path: str | Path) -> bytes:
+    """A key file holds 32 raw bytes or 64 hexadecimal characters (whitespace ignored)."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise SigningKeyError(f"cannot read signing key {path}: {exc.strerror}") from exc
+    if len(raw) == KEY_BYTES:
+        return raw
+    text = raw.decode("ascii", "replace").strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != KEY_BYTES:
+        raise SigningKeyError(f"signing key {path} must be {KEY_BYTES} raw bytes or "
+                              f"{2 * KEY_BYTES} hex characters")
+    return key
+
+
+def now_timestamp() -> int:
+    """Signing timestamp (10 µs units since 2015) from the wall clock, as the protocol says."""
+    return int((time.time() - MAVLINK_EPOCH_UNIX_S) * 100_000)
+
+
+@dataclass
+class SigningCounters:
+    accepted: int = 0
+    unsigned_rejected: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+
+    @property
+    def rejected(self) -> int:
+        return self.unsigned_rejected + self.bad_signature + self.replayed
+
+
+def check_signature_strict(self, msgbuf, src_system: int, src_component: int) -> bool:
+    """Bound to a pymavlink MAVLink instance: hash first, then the timestamp rules."""
+    signing = self.signing
+    counters: SigningCounters = self.signing_counters
+    digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+    if digest != bytes(msgbuf[-6:]):
+        counters.bad_signature += 1
+        self.signing_last_failed = True
+        return False
+    low, high = _TIMESTAMP.unpack(bytes(msgbuf[-12:-6]))
+    timestamp = low + (high << 32)
+    stream = (msgbuf[-13], src_system, src_component)
+    last = signing.stream_timestamps.get(stream)
+    if last is not None:
+        if timestamp <= last:
+            counters.replayed += 1
+            self.signing_last_failed = True
+            return False
+    elif timestamp + NEW_STREAM_TOLERANCE < signing.timestamp:
+        counters.replayed += 1           # a "new" stream from the past: a replay too
+        self.signing_last_failed = True
+        return False
+    signing.stream_timestamps[stream] = timestamp
+    signing.timestamp = max(signing.timestamp, timestamp)
+    counters.accepted += 1
+    return True
+
+
+def _allow_unsigned(mav, msg_id: int) -> bool:
+    """pymavlink asks this for unsigned frames and for frames whose signature failed."""
+    failed_signature = mav.signing_last_failed
+    mav.signing_last_failed = False
+    if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+        return True
+    if not failed_signature:
+        mav.signing_counters.unsigned_rejected += 1   # (a failed one is already counted)
+    return False
+
+
+def configure(mav, key: bytes | None, link_id: int) -> None:
+    """Enable (or, with None, disable) signing on a pymavlink ``MAVLink`` instance."""
+    if not hasattr(mav, "signing_counters"):
+        mav.signing_counters = SigningCounters()
+        mav.signing_last_failed = False
+    signing = mav.signing
+    if key is None:
+        signing.secret_key = None
+        signing.sign_outgoing = False
+        signing.allow_unsigned_callback = None
+        return
+    if len(key) != KEY_BYTES:
+        raise SigningKeyError(f"a signing key is {KEY_BYTES} bytes, got {len(key)}")
+    signing.secret_key = bytes(key)
+    signing.link_id = link_id
+    signing.sign_outgoing = True
+    signing.timestamp = max(getattr(signing, "timestamp", 0), now_timestamp())
+    signing.stream_timestamps = {}
+    signing.allow_unsigned_callback = _allow_unsigned
+    mav.check_signature = types.MethodType(check_signature_strict, mav)
