@@ -1,0 +1,82 @@
+"""A gain set by a GCS mid-flight reaches the running loops: the same attitude step flies
+measurably differently before and after the PARAM_SET (SPEC §11)."""
+
+from __future__ import annotations
+
+import math
+
+from pymavlink import mavutil
+
+from gcs_vehicle import Vehicle
+from simlink.dynamics import euler_to_quaternion
+
+MAV = mavutil.mavlink
+IGNORE_RATES_AND_THRUST = 0b0100_0111          # body rates ignored (1|2|4), thrust ignored (64)
+Z_ONLY = 0b0000_1111_1111_1011                  # position target: only z used
+
+
+def send_targets(vehicle: Vehicle, roll_rad: float) -> None:
+    vehicle.gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED, Z_ONLY,
+                                                       0, 0, -2.5, 0, 0, 0, 0, 0, 0, 0, 0)
+    vehicle.gcs.mav.set_attitude_target_send(0, 1, 1, IGNORE_RATES_AND_THRUST,
+                                             euler_to_quaternion(roll_rad, 0.0, 0.0), 0, 0, 0, 0.5)
+
+
+def fly_roll_step(vehicle: Vehicle, step_rad: float, hold_s: float) -> list[tuple[float, float]]:
+    """Command roll 0 → step for ``hold_s`` of simulated time; (t_s, roll) from ATTITUDE."""
+    samples = []
+    start_ms = None
+    while True:
+        send_targets(vehicle, step_rad)
+        msg = vehicle.recv("ATTITUDE", 1.0)
+        if msg is None:
+            continue
+        start_ms = msg.time_boot_ms if start_ms is None else start_ms
+        t = (msg.time_boot_ms - start_ms) * 1e-3
+        samples.append((t, msg.roll))
+        if t >= hold_s:
+            break
+    # back to level for the next step
+    t_end = None
+    while True:
+        send_targets(vehicle, 0.0)
+        msg = vehicle.recv("ATTITUDE", 1.0)
+        if msg is None:
+            continue
+        t_end = msg.time_boot_ms if t_end is None else t_end
+        if (msg.time_boot_ms - t_end) * 1e-3 > 1.5 and abs(msg.roll) < math.radians(0.5):
+            return samples
+
+
+def time_to_fraction(samples, step_rad: float, fraction: float) -> float:
+    for t, roll in samples:
+        if roll >= fraction * step_rad:
+            return t
+    return math.inf
+
+
+def test_param_set_mid_flight_changes_the_response(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=2.0)
+    ack = vehicle.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 5000)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED                   # 200 Hz of simulated time
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.wait_altitude(2.5, 0.2, 20) is not None
+    for _ in range(5):
+        send_targets(vehicle, 0.0)
+    assert vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                           6).result == MAV.MAV_RESULT_ACCEPTED
+    step = math.radians(10.0)
+    before = time_to_fraction(fly_roll_step(vehicle, step, 1.0), step, 0.63)
+
+    vehicle.param_set("ATT_ROLL_KP", 0.06)       # from the default 0.25: a much softer loop
+    echo = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_ROLL_KP")
+    assert echo is not None and abs(echo.param_value - 0.06) < 1e-6
+    after = time_to_fraction(fly_roll_step(vehicle, step, 1.0), step, 0.63)
+
+    # Kp/Ix drops from 33 to 8 s^-2, so the loop's natural frequency halves: the 63 % time
+    # of the same step (timed from the first sample after the command, set-point latency
+    # included) grows by well over 1.3x (measured 0.28 s before, 0.69 s after)
+    print(f"63 % of a 10 deg roll step: {before:.3f} s before, {after:.3f} s after")
+    assert math.isfinite(before) and before < 0.5
+    assert after > 1.3 * before, (before, after)
