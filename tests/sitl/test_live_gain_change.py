@@ -8,7 +8,7 @@ import math
 from pymavlink import mavutil
 
 from gcs_vehicle import Vehicle
-from simlink.dynamics import euler_to_quaternion
+from simlink.dynamics import euler_to_quaternion, quaternion_to_euler
 
 MAV = mavutil.mavlink
 IGNORE_RATES_AND_THRUST = 0b0100_0111          # body rates ignored (1|2|4), thrust ignored (64)
@@ -36,7 +36,12 @@ def fly_roll_step(vehicle: Vehicle, step_rad: float, hold_s: float) -> list[tupl
         samples.append((t, msg.roll))
         if t >= hold_s:
             break
-    # back to level for the next step
+    level_out(vehicle)
+    return samples
+
+
+def level_out(vehicle: Vehicle) -> None:
+    """Command level flight until 1.5 s of simulated time passed and the roll is < 0.5 deg."""
     t_end = None
     while True:
         send_targets(vehicle, 0.0)
@@ -45,7 +50,7 @@ def fly_roll_step(vehicle: Vehicle, step_rad: float, hold_s: float) -> list[tupl
             continue
         t_end = msg.time_boot_ms if t_end is None else t_end
         if (msg.time_boot_ms - t_end) * 1e-3 > 1.5 and abs(msg.roll) < math.radians(0.5):
-            return samples
+            return
 
 
 def time_to_fraction(samples, step_rad: float, fraction: float) -> float:
@@ -68,6 +73,13 @@ def test_param_set_mid_flight_changes_the_response(procs, tmp_path):
                            6).result == MAV.MAV_RESULT_ACCEPTED
     step = math.radians(10.0)
     before = time_to_fraction(fly_roll_step(vehicle, step, 1.0), step, 0.63)
+    # ATTITUDE_TARGET echoes what is being tracked (offboard attitude, thrust from altitude hold)
+    for _ in range(3):
+        send_targets(vehicle, step)
+    target = vehicle.recv("ATTITUDE_TARGET", 3, lambda m: abs(
+        quaternion_to_euler(*m.q)[0] - step) < 1e-3)
+    assert target is not None and 0.2 < target.thrust < 0.8
+    level_out(vehicle)
 
     vehicle.param_set("ATT_ROLL_KP", 0.06)       # from the default 0.25: a much softer loop
     echo = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_ROLL_KP")
