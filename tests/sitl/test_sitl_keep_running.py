@@ -1,0 +1,83 @@
+"""`quad-sitl --keep-running` without a scenario behaves like `make px4_sitl`: on the ground,
+disarmed, waiting for a GCS to arm, take off and land; Ctrl-C stops both processes."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import signal
+import sys
+import time
+
+from pymavlink import mavutil
+
+from procs import kill_pid
+
+MAV = mavutil.mavlink
+
+
+def wait_for(pattern: str, path, timeout_s: float = 30.0) -> re.Match:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        match = re.search(pattern, path.read_text() if path.exists() else "")
+        if match:
+            return match
+        time.sleep(0.05)
+    raise AssertionError(f"{pattern!r} not in {path}:\n{path.read_text() if path.exists() else ''}")
+
+
+def recv(conn, kind, timeout_s, condition=lambda m: True):
+    deadline = time.monotonic() + timeout_s
+    next_hb = 0.0
+    while time.monotonic() < deadline:
+        if time.monotonic() > next_hb:
+            conn.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            next_hb = time.monotonic() + 0.5
+        msg = conn.recv_match(type=kind, blocking=True, timeout=0.1)
+        if msg is not None and condition(msg):
+            return msg
+    return None
+
+
+def command(conn, cmd, *params):
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(1, 1, cmd, 0, *p)
+    return recv(conn, "COMMAND_ACK", 5, lambda m: m.command == cmd)
+
+
+def test_keep_running_waits_on_the_ground_for_a_gcs(procs, tmp_path):
+    log = tmp_path / "sitl.log"
+    sitl = procs.start([sys.executable, "-m", "autopilot.sitl", "--keep-running", "--sim-port", "0",
+                        "--gcs-port", "0", "--api-port", "0", "--speed-factor", "3",
+                        "--out", str(tmp_path / "out")], log)
+    match = wait_for(r"sim pid (\d+) .* autopilot pid (\d+) \(GCS link udp 127\.0\.0\.1:(\d+)", log)
+    sim_pid, ap_pid, gcs_port = (int(g) for g in match.groups())
+    procs.pids.update({sim_pid, ap_pid})
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{gcs_port}", source_system=255,
+                                      source_component=190)
+    try:
+        hb = recv(conn, "HEARTBEAT", 10)
+        assert hb is not None and not hb.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
+        pos = recv(conn, "LOCAL_POSITION_NED", 10)
+        assert pos is not None and abs(pos.z) < 0.05             # on the ground
+        assert command(conn, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
+        assert command(conn, MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
+        assert recv(conn, "LOCAL_POSITION_NED", 20, lambda m: -m.z > 2.3) is not None
+        assert command(conn, MAV.MAV_CMD_NAV_LAND).result == MAV.MAV_RESULT_ACCEPTED
+        assert recv(conn, "HEARTBEAT", 40,
+                    lambda m: not m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED) is not None
+    finally:
+        conn.close()
+    # Ctrl-C: quad-sitl stops both children by PID and exits 0
+    os.kill(sitl.pid, signal.SIGINT)
+    assert sitl.wait(20) == 0
+    for pid in (sim_pid, ap_pid):
+        try:
+            os.kill(pid, 0)
+            alive = True
+        except ProcessLookupError:
+            alive = False
+        if alive:
+            kill_pid(pid)
+        assert not alive, f"child {pid} survived quad-sitl"
