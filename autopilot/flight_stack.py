@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from autopilot.autotune import SmescAutotune
 from autopilot.commander import Commander
 from autopilot.control import ControllerGains, FlightController
 from autopilot.estimator import estimate_from_hil
@@ -31,6 +32,7 @@ from simlink.vehicle import NOMINAL, QuadrotorParams
 from simlink.wire import (HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP, MAV_MODE_FLAG_SAFETY_ARMED,
                           HilActuatorControls, HilSensor, HilStateQuaternion)
 
+AUTOTUNE_MIN_ALTITUDE_M = 0.5   # SMESC pauses below this (take-off, landing, on the ground)
 DT_MIN_S = 1e-5
 DT_MAX_S = 0.05
 ZERO_CONTROLS = (0.0,) * 16
@@ -62,7 +64,7 @@ class FlightStack:
         self.home = home
         self.airframe = airframe
         self.controller = FlightController(ControllerGains.from_params(params.values()), airframe)
-        self._applied_version = params.version
+        self._applied_version = -1     # the first step applies the params as loaded
         self.events: list[StackEvent] = []
         self.commander = Commander(params, scenario, self.report)
         self.last_time_us: int | None = None
@@ -75,6 +77,8 @@ class FlightStack:
         self.restarts = 0
         self._was_armed = False
         self.sim_link_active = None    # set by the process: callable -> bool (link supervision)
+        self.autotune: SmescAutotune | None = None
+        self.finished_autotune: SmescAutotune | None = None   # the last session, for reports
         self._log = np.zeros((log_steps, len(LOG_COLUMNS))) if log_steps else None
         self._log_len = 0
 
@@ -86,12 +90,36 @@ class FlightStack:
         """Queue a STATUSTEXT-worthy event (MAV_SEVERITY, text) for the link layer."""
         self.events.append(StackEvent(severity, text))
 
-    def _apply_params(self) -> None:
+    def _apply_params(self, t_us: int) -> None:
         """The loop's safe point: take every accepted param change at once."""
         snapshot = self.params.snapshot()
-        if snapshot.version != self._applied_version:
-            self.controller.set_gains(ControllerGains.from_params(snapshot.values))
-            self._applied_version = snapshot.version
+        if snapshot.version == self._applied_version:
+            return
+        self._applied_version = snapshot.version
+        enabled = bool(snapshot.values["SMESC_EN"])
+        if enabled and self.autotune is None:
+            self.autotune = SmescAutotune(self.params, t_us, self.report)
+            self.report(5, f"SMESC started on {', '.join(self.autotune.axes)}")
+        elif not enabled and self.autotune is not None:
+            self._end_autotune()
+        snapshot = self.params.snapshot()     # the tuner may have written gains
+        self.controller.set_gains(ControllerGains.from_params(snapshot.values))
+        self._applied_version = snapshot.version
+
+    def end_autotune(self) -> None:
+        """Stop a running session on its best gains (at shutdown, or SMESC_EN = 0)."""
+        if self.autotune is not None:
+            self._end_autotune()
+
+    def _end_autotune(self) -> None:
+        self.autotune.finish()
+        self.finished_autotune = self.autotune
+        self.autotune = None
+        if self.params.get("SMESC_EN"):
+            self.params.set("SMESC_EN", 0)
+
+    def autotune_session(self) -> SmescAutotune | None:
+        return self.autotune or self.finished_autotune
 
     def _reset_for_restart(self) -> None:
         self.controller.reset()
@@ -118,7 +146,7 @@ class FlightStack:
             dt_s = min(max((t_us - last) * 1e-6, DT_MIN_S), DT_MAX_S)
         self.last_time_us = t_us
         self.steps += 1
-        self._apply_params()
+        self._apply_params(t_us)
 
         est = estimate_from_hil(state, sensor, self.home)
         self.last_estimate = est
@@ -130,6 +158,9 @@ class FlightStack:
         if commander.armed != self._was_armed:
             self.controller.reset()      # fresh integrators at every arming
             self._was_armed = commander.armed
+        tuner = self.autotune
+        if tuner is not None:
+            setpoint = tuner.excite(t_us, setpoint)
         if commander.armed:
             out = self.controller.update(est, setpoint, dt_s)
             self.last_control = out
@@ -142,6 +173,12 @@ class FlightStack:
             mode = MAV_MODE_FLAG_SAFETY_ARMED
             self._log_row(t_us, out.attitude_setpoint_rad, out.altitude_setpoint_m,
                           out.thrust_n, out.torque_frd_nm, motors, 1.0)
+            if tuner is not None:
+                flying = (commander.failsafe is None and not commander.landed()
+                          and est.altitude_m > AUTOTUNE_MIN_ALTITUDE_M)
+                tuner.observe(t_us, dt_s, self.controller, flying)
+                if tuner.finished:
+                    self._end_autotune()
         else:
             controls = ZERO_CONTROLS
             mode = 0

@@ -47,4 +47,5 @@ def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorPa
         assert frame.msg_id == MSG_ID_HIL_ACTUATOR_CONTROLS
         controls = frame.message
         sim.step(controls.controls[:4], bool(controls.mode & MAV_MODE_FLAG_SAFETY_ARMED))
+    stack.end_autotune()     # as the process does when it stops: keep the best gains
     return sim, stack

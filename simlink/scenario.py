@@ -46,7 +46,11 @@ class Setpoint:
 
 @dataclass(frozen=True)
 class Disturbance:
-    """An additive input disturbance (paper §4.3), active on [t_s, t_s + duration_s)."""
+    """An additive input disturbance (paper §4.3), active on [t_s, t_s + duration_s).
+
+    With ``repeat_s`` > 0 it recurs every ``repeat_s`` seconds from ``t_s`` on (a train of
+    gusts, e.g. one per SMESC evaluation window).
+    """
 
     t_s: float
     duration_s: float
@@ -54,6 +58,14 @@ class Disturbance:
     roll_nm: float = 0.0
     pitch_nm: float = 0.0
     yaw_nm: float = 0.0
+    repeat_s: float = 0.0
+
+    def active(self, t_s: float) -> bool:
+        if t_s < self.t_s:
+            return False
+        if self.repeat_s <= 0.0:
+            return t_s < self.t_s + self.duration_s
+        return math.fmod(t_s - self.t_s, self.repeat_s) < self.duration_s
 
 
 @dataclass(frozen=True)
@@ -117,7 +129,7 @@ class Scenario:
         """Sum of the disturbances active at ``t_s`` (thrust N, roll/pitch/yaw N m)."""
         thrust = roll = pitch = yaw = 0.0
         for dist in self.disturbances:
-            if dist.t_s <= t_s < dist.t_s + dist.duration_s:
+            if dist.active(t_s):
                 thrust += dist.thrust_n
                 roll += dist.roll_nm
                 pitch += dist.pitch_nm
@@ -177,15 +189,20 @@ def _parse_setpoint(raw: Any, where: str) -> Setpoint:
 def _parse_disturbance(raw: Any, where: str) -> Disturbance:
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: a disturbance must be a mapping")
-    _check_keys(raw, {"t_s", "duration_s", "thrust_n", "roll_nm", "pitch_nm", "yaw_nm"}, where)
-    return Disturbance(
+    _check_keys(raw, {"t_s", "duration_s", "thrust_n", "roll_nm", "pitch_nm", "yaw_nm",
+                      "repeat_s"}, where)
+    dist = Disturbance(
         t_s=_number(raw, "t_s", 0.0, where, 0.0),
         duration_s=_number(raw, "duration_s", 0.1, where, 0.0, 1e4),
         thrust_n=_number(raw, "thrust_n", 0.0, where, -100.0, 100.0),
         roll_nm=_number(raw, "roll_nm", 0.0, where, -10.0, 10.0),
         pitch_nm=_number(raw, "pitch_nm", 0.0, where, -10.0, 10.0),
         yaw_nm=_number(raw, "yaw_nm", 0.0, where, -10.0, 10.0),
+        repeat_s=_number(raw, "repeat_s", 0.0, where, 0.0, 1e4),
     )
+    if 0.0 < dist.repeat_s < dist.duration_s:
+        raise ScenarioError(f"{where}: repeat_s {dist.repeat_s} is shorter than duration_s")
+    return dist
 
 
 def _parse_plant(raw: Any, where: str) -> PlantChange:

@@ -70,6 +70,19 @@ EXPECTED = {
     "NAV_DLL_ACT": ParamType.INT32,
     "MIS_TAKEOFF_ALT": ParamType.FLOAT,
     "MPC_LAND_SPEED": ParamType.FLOAT,
+    "SMESC_EN": ParamType.INT32,
+    "SMESC_AXES": ParamType.INT32,
+    "SMESC_K": ParamType.FLOAT,
+    "SMESC_BETA": ParamType.FLOAT,
+    "SMESC_RHO": ParamType.FLOAT,
+    "SMESC_EPS": ParamType.FLOAT,
+    "SMESC_LAW": ParamType.INT32,
+    "SMESC_WIN_T": ParamType.FLOAT,
+    "SMESC_EXC_ATT": ParamType.FLOAT,
+    "SMESC_EXC_ALT": ParamType.FLOAT,
+    "SMESC_N_UPD": ParamType.INT32,
+    "SMESC_SPAN": ParamType.FLOAT,
+    "SMESC_DIV_RAT": ParamType.FLOAT,
 }
 
 
@@ -118,7 +131,7 @@ def test_shipped_schema_loads(schema):
     assert schema["MAV_SYS_ID"].reboot_required and not schema["MAV_SYS_ID"].read_only
     assert schema["SYS_PARAM_VER"].read_only
     assert not any(d.read_only or d.reboot_required for d in schema if d.module != "system")
-    assert {d.module for d in schema} == {"att_control", "alt_control", "pos_control", "system", "commander"}
+    assert {d.module for d in schema} == {"att_control", "alt_control", "pos_control", "system", "commander", "smesc"}
 
 
 def test_index_order_is_alphabetical_and_stable(schema):

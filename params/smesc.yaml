@@ -1,0 +1,190 @@
+# SMESC online gain adaptation (SPEC §6, the paper's §3). The tuner works on log-gains and
+# log-cost, so K, beta and rho are scale-free and one set serves every axis (paper Table 2).
+module_name: smesc
+parameters:
+  - group: SMESC Autotune
+    definitions:
+      SMESC_EN:
+        description:
+          short: Enable SMESC gain adaptation
+          long: >-
+            1 starts an adaptation session (also MAV_CMD_DO_AUTOTUNE_ENABLE), 0 stops it and
+            keeps the best gains found. Adaptation pauses while disarmed, landed, in a
+            failsafe or when the axis saturates the motors. The session ends by itself after
+            SMESC_N_UPD updates per axis.
+        type: int32
+        default: 0
+        min: 0
+        max: 1
+        unit: ""
+        decimal: 0
+        increment: 1
+        values:
+          0: Disabled
+          1: Enabled
+      SMESC_AXES:
+        description:
+          short: Axes SMESC adapts
+          long: >-
+            Bitmask of the loops whose Kp/Ki/Kd are adapted: 1 roll, 2 pitch, 4 yaw,
+            8 altitude.
+        type: int32
+        default: 15
+        min: 1
+        max: 15
+        unit: ""
+        decimal: 0
+        increment: 1
+      SMESC_K:
+        description:
+          short: SMESC adaptation gain K
+          long: >-
+            Log-gain step per update at full switching (0.1 = gains move up to ~10 % per
+            update). Paper Table 2: 0.1.
+        type: float
+        default: 0.1
+        min: 0.001
+        max: 1.0
+        unit: ""
+        decimal: 3
+        increment: 0.01
+      SMESC_BETA:
+        description:
+          short: SMESC switching width beta
+          long: >-
+            Width of the sliding-mode switching in log-cost units (the period of the
+            switching functions in S is 2 beta). Must exceed the noise on ln J.
+            Paper Table 2: 0.05.
+        type: float
+        default: 0.05
+        min: 0.001
+        max: 2.0
+        unit: ""
+        decimal: 3
+        increment: 0.005
+      SMESC_RHO:
+        description:
+          short: SMESC descent rate rho
+          long: >-
+            How fast the target g falls, in log-cost per update (0.02 = "J should fall 2 %
+            per update"). Sliding needs K |grad ln J| > rho; rho/K sets the final accuracy.
+            Paper Table 2: 0.02.
+        type: float
+        default: 0.02
+        min: 0.0001
+        max: 1.0
+        unit: ""
+        decimal: 4
+        increment: 0.005
+      SMESC_EPS:
+        description:
+          short: SMESC boundary layer
+          long: >-
+            sigma(x) = sat(x / eps) applied to the switching functions: below 1 the
+            phase-shifted functions become square-like, which is what lets three of them
+            span every direction of the 3 gains (pure sinusoids span only a plane); above 0
+            it removes the chattering of a pure sign.
+        type: float
+        default: 0.3
+        min: 0.01
+        max: 1.0
+        unit: ""
+        decimal: 2
+        increment: 0.05
+      SMESC_LAW:
+        description:
+          short: SMESC update law
+          long: >-
+            0 classic sliding-mode ESC with phase-shifted periodic switching (SPEC §6).
+            1 the paper's literal eq. (20), theta_dot = K sat(S/beta) on every gain, kept to
+            show in experiments that it cannot optimize.
+        type: int32
+        default: 0
+        min: 0
+        max: 1
+        unit: ""
+        decimal: 0
+        increment: 1
+        values:
+          0: Classic SM-ESC
+          1: Paper eq. (20)
+      SMESC_WIN_T:
+        description:
+          short: SMESC evaluation window
+          long: >-
+            Length of one excitation period. After each gain change one window is flown to
+            let the change settle, the next one is measured: its normalized ISE (eq. 15) is
+            the cost J of the update.
+        type: float
+        default: 2.0
+        min: 0.5
+        max: 20.0
+        unit: s
+        decimal: 1
+        increment: 0.5
+      SMESC_EXC_ATT:
+        description:
+          short: SMESC attitude excitation
+          long: >-
+            Size of the excitation steps SMESC adds to the roll/pitch/yaw set-points: the
+            set-point sits at +A/2 in odd windows and -A/2 in even ones (a zero-mean square
+            wave of period 2 SMESC_WIN_T, one step per window), as PX4's autotune injects
+            steps. The error is divided by it, so J is dimensionless.
+        type: float
+        default: 5.0
+        min: 0.5
+        max: 20.0
+        unit: deg
+        decimal: 1
+        increment: 0.5
+      SMESC_EXC_ALT:
+        description:
+          short: SMESC altitude excitation
+          long: >-
+            Size of the excitation steps added to the altitude set-point (as SMESC_EXC_ATT).
+        type: float
+        default: 0.5
+        min: 0.05
+        max: 5.0
+        unit: m
+        decimal: 2
+        increment: 0.05
+      SMESC_N_UPD:
+        description:
+          short: SMESC updates per session
+          long: >-
+            The session ends after this many gain updates per axis, keeping the best gains
+            seen (each update takes two windows).
+        type: int32
+        default: 15
+        min: 1
+        max: 1000
+        unit: ""
+        decimal: 0
+        increment: 1
+      SMESC_SPAN:
+        description:
+          short: SMESC gain span
+          long: >-
+            Adapted gains stay within [initial / span, initial x span], and always inside
+            each gain's own param min/max.
+        type: float
+        default: 5.0
+        min: 1.1
+        max: 100.0
+        unit: ""
+        decimal: 1
+        increment: 0.5
+      SMESC_DIV_RAT:
+        description:
+          short: SMESC divergence guard
+          long: >-
+            A window costing more than this many times the best cost seen reverts the axis
+            to its best gains.
+        type: float
+        default: 2.0
+        min: 1.05
+        max: 100.0
+        unit: ""
+        decimal: 2
+        increment: 0.1
