@@ -230,16 +230,20 @@ class SmescAutotune:
         self.report(5, f"SMESC done after {self.updates} updates: best gains applied")
 
     def summary(self) -> dict:
-        """The ``smesc`` object of metrics.json."""
+        """The ``smesc`` object of metrics.json (non-finite numbers become None: strict JSON)."""
+        def clean(values):
+            return [v if math.isfinite(v) else None for v in values]
+
         out = {}
         for axis, record in self.records.items():
             out[axis] = {
                 "gains_initial": list(record.gains_initial),
                 "gains_final": [float(self.store.get(n)) for n in GAIN_PARAMS[axis]],
-                "cost_history": record.cost_history,
+                "cost_history": clean(record.cost_history),
                 "time_s": record.time_history_s,
-                "g_history": [math.exp(g) for g in record.g_history],
-                "s_history": record.s_history,
+                "g_history": clean([math.exp(g) if math.isfinite(g) else math.nan
+                                    for g in record.g_history]),
+                "s_history": clean(record.s_history),
                 "gains_history": [list(g) for g in record.gains_history],
                 "best_cost": self.axes[axis].best_cost if math.isfinite(self.axes[axis].best_cost) else None,
                 "reverts": record.reverts,

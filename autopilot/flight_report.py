@@ -153,3 +153,46 @@ def plot_responses(record: np.ndarray, scenario: Scenario, path, title: str = ""
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def smesc_table(smesc: dict) -> str:
+    """Per axis: cost J of the first and best windows, and the gains before and after."""
+    lines = ["| Axis | updates | J first | J best | J best / first | Kp, Ki, Kd initial "
+             "| Kp, Ki, Kd tuned | reverts |",
+             "|---|---|---|---|---|---|---|---|"]
+    for axis in AXES:
+        entry = smesc.get(axis)
+        if entry is None:
+            continue
+        costs = [c for c in entry["cost_history"] if c is not None]
+        first = costs[0] if costs else None
+        best = entry.get("best_cost")
+        ratio = f"{best / first:.2f}" if first and best else "—"
+        fmt = lambda gains: ", ".join(f"{g:.4g}" for g in gains)   # noqa: E731
+        lines.append(f"| {axis} | {len(costs)} | {first if first is None else f'{first:.3g}'} "
+                     f"| {best if best is None else f'{best:.3g}'} | {ratio} "
+                     f"| {fmt(entry['gains_initial'])} | {fmt(entry['gains_final'])} "
+                     f"| {entry['reverts']} |")
+    return "\n".join(lines)
+
+
+def plot_smesc_costs(smesc: dict, path) -> None:
+    """The paper's Fig. 5: the cost J of every measured window over time, per axis."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for axis in AXES:
+        entry = smesc.get(axis)
+        if entry and entry["cost_history"]:
+            costs = [np.nan if c is None else c for c in entry["cost_history"]]
+            ax.plot(entry["time_s"], costs, marker="o", label=axis)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("J (normalized ISE per window, eq. 15)")
+    ax.set_title("SMESC: cost of each measured window")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

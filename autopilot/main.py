@@ -20,7 +20,7 @@ from autopilot.flight_stack import LOG_COLUMNS, FlightStack
 from autopilot.gcs_link import (API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, GCS_REMOTE_PORT,
                                 GroundLinks, MavlinkEndpoint)
 from autopilot.tlog import TelemetryLog
-from autopilot.param_store import ParamError, ParamSchema, ParamStore, load_file
+from autopilot.param_store import ParamError, ParamSchema, ParamStore, load_file, save_atomic
 from autopilot.signing import SigningKeyError, load_key
 from autopilot.simlink_client import SimLinkClient
 from simlink.atomic_io import write_json_atomic
@@ -48,6 +48,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
                         help=f"simulator UDP port (default {SIM_PORT_BASE} + instance)")
     parser.add_argument("--home", default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
     parser.add_argument("--out", default=None, help="folder for the flight log (autopilot_log.npz)")
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="set a param at start-up, after --param-file and --params "
+                             "(repeatable), like `param set` in PX4's start-up scripts")
     parser.add_argument("--param-file", default=None,
                         help="persistent params (QGC format): loaded at start if present, "
                              "rewritten atomically after every accepted PARAM_SET")
@@ -120,6 +123,13 @@ def main(argv: list[str] | None = None) -> int:
             load_file(store, args.param_file)
         if args.params:
             load_file(store, args.params)
+        for assignment in args.param:
+            name, sep, text = assignment.partition("=")
+            if not sep:
+                raise ValueError(f"--param needs NAME=VALUE, got {assignment!r}")
+            value = float(text)
+            store.set(name.strip(), int(value) if value.is_integer() and
+                      store.schema[name.strip()].type.name == "INT32" else value)
         # like PX4's rcS for instance N: the system id follows the instance
         store.set("MAV_SYS_ID", 1 + args.instance)
     except (ScenarioError, ParamError, SigningKeyError, ValueError, OSError) as exc:
@@ -162,6 +172,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         app.run()
     finally:
+        stack.end_autotune()          # a session cut short keeps its best gains
+        if args.param_file:
+            try:
+                save_atomic(store, args.param_file, system_id, 1)
+            except OSError as exc:
+                print(f"quad-autopilot: cannot save params: {exc}", file=sys.stderr)
         sim_link.close()
         for endpoint in links.endpoints:
             endpoint.close()
@@ -171,6 +187,10 @@ def main(argv: list[str] | None = None) -> int:
             out = Path(args.out)
             out.mkdir(parents=True, exist_ok=True)
             np.savez(out / "autopilot_log.npz", log=stack.log, columns=np.array(LOG_COLUMNS))
+            session = stack.autotune_session()
+            if session is not None:
+                write_json_atomic(out / "smesc.json", session.summary())
+                save_atomic(store, out / "tuned.params", system_id, 1)
             write_json_atomic(out / "autopilot_result.json", {
                 "steps": stack.steps, "repeated_frames_answered": stack.duplicates,
                 "restarts": stack.restarts, "sim_link": vars(sim_link.counters),

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -24,13 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.flight_report import axis_metrics, markdown_table, plot_responses
+from autopilot.flight_report import (axis_metrics, markdown_table, plot_responses,
+                                     plot_smesc_costs, smesc_table)
 from simlink.server import SIM_PORT_BASE
 from simlink.ready import ReadyTimeout, read_ready
 from simlink.scenario import ScenarioError, load_scenario, resolve_scenario_path
 from simlink.simulator import trajectory_sha256
 
-TUNERS = ("fixed",)
+TUNERS = ("smesc", "fixed")
 STARTUP_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 5.0
 
@@ -48,8 +50,15 @@ def build_arg_parser() -> argparse.ArgumentParser:
                              "--keep-running and no scenario: ground-idle)")
     parser.add_argument("--duration", type=float, default=None,
                         help="simulated seconds (default: the scenario's)")
-    parser.add_argument("--tuner", choices=TUNERS, default="fixed",
-                        help="gain tuner: fixed (the params as loaded)")
+    parser.add_argument("--tuner", choices=TUNERS, default="smesc",
+                        help="where the gains come from: smesc (default: a SMESC tuning flight "
+                             "first, then the scenario flown with the tuned gains, written to "
+                             "OUT/tuned.params) or fixed (the params as loaded)")
+    parser.add_argument("--tune-scenario", default="smesc-tune",
+                        help="scenario of the SMESC tuning flight (default: smesc-tune)")
+    parser.add_argument("--tune-duration", type=float, default=None,
+                        help="simulated seconds of the SMESC tuning flight (default: the tuning "
+                             "scenario's, 60 s)")
     parser.add_argument("--seed", type=int, default=None, help="noise seed (default: the scenario's)")
     parser.add_argument("--params", default=None, help="QGroundControl .params file for the autopilot")
     parser.add_argument("--out", default="sitl-out", help="output folder (default: ./sitl-out)")
@@ -116,7 +125,7 @@ def _ready_words(child: Child) -> list[str]:
 
 
 def run_sitl(args: argparse.Namespace) -> dict:
-    """Start, supervise and stop both processes; returns the metrics document."""
+    """Run the requested tuner's flights; returns the metrics document of the last flight."""
     if args.scenario is None:
         args.scenario = "ground-idle" if args.keep_running else "paper-step"
     scenario_path = resolve_scenario_path(args.scenario)
@@ -124,15 +133,48 @@ def run_sitl(args: argparse.Namespace) -> dict:
     duration = args.duration if args.duration is not None else scenario.duration_s
     if duration <= 0.0:
         raise SitlError("--duration must be positive")
-    speed = args.speed_factor if args.speed_factor is not None else (1.0 if args.keep_running else 0.0)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    sim_port = args.sim_port if args.sim_port is not None else SIM_PORT_BASE + args.instance
+    params = args.params
+    smesc_doc = None
+    if args.tuner == "smesc":
+        # 1. the tuning flight: SMESC adapts online on its own scenario (excitation + gusts)
+        tune_path = resolve_scenario_path(args.tune_scenario)
+        tune_scenario = load_scenario(tune_path)
+        tune_duration = args.tune_duration if args.tune_duration is not None else tune_scenario.duration_s
+        tune_out = out / "smesc-tune"
+        print(f"quad-sitl: SMESC tuning flight: {tune_scenario.name} "
+              f"(seed {tune_scenario.seed}, {tune_duration:g} s)", file=sys.stderr, flush=True)
+        _fly(args, tune_path, tune_scenario, tune_duration, tune_out, params,
+             ["SMESC_EN=1"], keep_running=False, speed=0.0)
+        smesc_doc = json.loads((tune_out / "smesc.json").read_text())
+        shutil.copyfile(tune_out / "tuned.params", out / "tuned.params")
+        params = out / "tuned.params"
+        plot_smesc_costs(smesc_doc, out / "smesc_cost.png")
+    # 2. the flight itself, with the gains the tuner produced (fixed: as loaded)
+    speed = args.speed_factor if args.speed_factor is not None else (1.0 if args.keep_running else 0.0)
+    _fly(args, scenario_path, scenario, duration, out, params, [], args.keep_running, speed)
+    doc = write_report(out, scenario, duration, args.tuner)
+    if smesc_doc is not None:
+        doc["smesc"] = smesc_doc
+        doc["smesc_tuning"] = {"scenario": tune_scenario.name, "seed": tune_scenario.seed,
+                               "duration_s": tune_duration}
+        (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    return doc
 
+
+def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params,
+         param_sets: list[str], keep_running: bool, speed: float) -> None:
+    """Start, supervise and stop both processes for one flight, outputs in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    sim_port = args.sim_port if args.sim_port is not None else SIM_PORT_BASE + args.instance
+    param_file = out / "params.params"
+    if not keep_running and param_file.exists():
+        param_file.unlink()    # a scripted flight starts from the declared defaults (+ --params)
     sim_argv = [sys.executable, "-m", "simlink.server", "--scenario", str(scenario_path),
                 "--seed", str(scenario.seed), "--duration", str(duration), "-i", str(args.instance),
                 "--port", str(sim_port), "--speed-factor", str(speed), "--out", str(out)]
-    if args.keep_running:
+    if keep_running:
         sim_argv.append("--keep-running")
     children: list[Child] = []
     interrupted = False
@@ -148,9 +190,11 @@ def run_sitl(args: argparse.Namespace) -> dict:
         port = int(_ready_words(sim)[1])
         ap_argv = [sys.executable, "-m", "autopilot.main", "--scenario", str(scenario_path),
                    "-i", str(args.instance), "--sim-port", str(port), "--out", str(out),
-                   "--param-file", str(out / "params.params")]
-        if args.params:
-            ap_argv += ["--params", str(args.params)]
+                   "--param-file", str(param_file)]
+        if params:
+            ap_argv += ["--params", str(params)]
+        for assignment in param_sets:
+            ap_argv += ["--param", assignment]
         for flag, value in (("--gcs-port", args.gcs_port), ("--api-port", args.api_port)):
             if value is not None:
                 ap_argv += [flag, str(value)]
@@ -175,7 +219,7 @@ def run_sitl(args: argparse.Namespace) -> dict:
             if autopilot.poll() is not None:
                 raise SitlError(f"quad-autopilot exited with {autopilot.poll()} during the "
                                 f"flight:\n{autopilot.tail()}")
-            if not args.keep_running and time.monotonic() > wall_limit:
+            if not keep_running and time.monotonic() > wall_limit:
                 raise SitlError("the flight did not finish in time (lockstep stalled?)\n"
                                 f"sim: {sim.tail(5)}\nautopilot: {autopilot.tail(5)}")
             time.sleep(0.02)
@@ -184,7 +228,8 @@ def run_sitl(args: argparse.Namespace) -> dict:
             child.stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    return write_report(out, scenario, duration, args.tuner)
+    if interrupted and not keep_running:
+        raise SitlError("interrupted")
 
 
 def write_report(out: Path, scenario, duration: float, tuner: str) -> dict:
@@ -235,6 +280,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     title = (f"{doc['scenario']} — tuner {doc['tuner']}, seed {doc['seed']}, "
              f"{doc['duration_s']:g} s at dt {doc['dt_s'] * 1000:g} ms")
+    if "smesc" in doc:
+        tuning = doc["smesc_tuning"]
+        print(f"**SMESC tuning flight — {tuning['scenario']}, seed {tuning['seed']}, "
+              f"{tuning['duration_s']:g} s** (gains in tuned.params, costs in smesc_cost.png)\n")
+        print(smesc_table(doc["smesc"]) + "\n")
     print(markdown_table(doc["axes"], title))
     rtf = doc["real_time_factor"]
     print(f"\nreal-time factor: {rtf:.1f}x   flight_sha256: {doc['flight_sha256'][:16]}…"

@@ -27,7 +27,7 @@ def load_outputs(out):
 def test_paper_step_tracks_and_reports(procs, tmp_path):
     """The default job: paper-step for 10 s, Table 3 printed, every output written."""
     out = tmp_path / "run"
-    rc, stdout, stderr = procs.run_sitl([], out)
+    rc, stdout, stderr = procs.run_sitl(["--tuner", "fixed"], out)
     assert rc == 0, stderr
     metrics, truth = load_outputs(out)
     assert metrics["scenario"] == "paper-step" and metrics["tuner"] == "fixed"
@@ -62,7 +62,8 @@ def test_same_seed_same_trajectory_other_seed_differs(procs, tmp_path):
     shas = []
     for run, seed in enumerate((7, 7, 8)):
         out = tmp_path / f"run{run}"
-        rc, _, stderr = procs.run_sitl(["--seed", str(seed), "--duration", "2"], out)
+        rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", str(seed), "--duration", "2"],
+                                       out)
         assert rc == 0, stderr
         metrics, truth = load_outputs(out)
         assert metrics["seed"] == seed
@@ -75,7 +76,8 @@ def test_same_seed_same_trajectory_other_seed_differs(procs, tmp_path):
 def test_two_process_flight_is_bit_identical_to_in_process(procs, tmp_path):
     """The lockstep makes the UDP flight exactly the in-process one (same code, same bytes)."""
     out = tmp_path / "run"
-    rc, _, stderr = procs.run_sitl(["--scenario", "takeoff-hold", "--duration", "3"], out)
+    rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--scenario", "takeoff-hold",
+                                    "--duration", "3"], out)
     assert rc == 0, stderr
     metrics, truth = load_outputs(out)
     scenario = load_scenario("takeoff-hold")

@@ -1,0 +1,75 @@
+"""SMESC through the real processes (SPEC §6, issue: SMESC online gain adaptation)."""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+
+from pymavlink import mavutil
+
+from autopilot.param_store import ParamSchema, ParamStore, import_qgc
+from gcs_vehicle import Vehicle
+
+MAV = mavutil.mavlink
+AXES = ("roll", "pitch", "yaw", "altitude")
+
+
+def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
+    """The main job: a 60 s SMESC tuning flight, then paper-step flown with the tuned gains.
+    Flown again *fixed* on a seed neither flight used (99), they must give a lower ISE than
+    the default gains on at least three of the four axes."""
+    tuned_run = tmp_path / "smesc"
+    rc, stdout, stderr = procs.run_sitl([], tuned_run, timeout_s=300)
+    assert rc == 0, stderr
+    metrics = json.loads((tuned_run / "metrics.json").read_text())
+    assert metrics["tuner"] == "smesc" and metrics["smesc_tuning"]["duration_s"] == 60.0
+    for axis in AXES:
+        entry = metrics["smesc"][axis]
+        assert len(entry["cost_history"]) >= 10            # 60 s / (2 windows of 2 s)
+        assert len(entry["gains_initial"]) == len(entry["gains_final"]) == 3
+    assert "| roll |" in stdout and "J best" in stdout
+    tuned = tuned_run / "tuned.params"
+    store = ParamStore(ParamSchema.load())
+    import_qgc(store, tuned)                                 # loadable, every value valid
+    assert store.get("SMESC_EN") == 0
+
+    ise = {}
+    for label, args in (("default", []), ("tuned", ["--params", str(tuned)])):
+        out = tmp_path / label
+        rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", "99", *args], out)
+        assert rc == 0, stderr
+        axes = json.loads((out / "metrics.json").read_text())["axes"]
+        ise[label] = {axis: axes[axis]["ise"] for axis in AXES}
+    better = [axis for axis in AXES if ise["tuned"][axis] < ise["default"][axis]]
+    print("validation ISE (seed 99):", ise)
+    assert len(better) >= 3, ise
+
+
+def test_autotune_command_changes_live_params_a_gcs_sees(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    ack = vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 1)
+    assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED     # on the ground
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.wait_altitude(2.5, 0.2, 20) is not None
+    ack = vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 1, 1)    # roll only
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    enabled = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "SMESC_EN")
+    assert enabled is not None and struct.unpack("<i", struct.pack("<f", enabled.param_value))[0] == 1
+    # the tuner's live outputs: J/g/S per update, and the adapted gains as PARAM_VALUEs
+    cost = vehicle.recv("NAMED_VALUE_FLOAT", 20, lambda m: m.name == "SM_R_J")
+    assert cost is not None and cost.value > 0.0
+    gain = vehicle.recv("PARAM_VALUE", 20, lambda m: m.param_id in ("ATT_ROLL_KP", "ATT_ROLL_KI",
+                                                                   "ATT_ROLL_KD"))
+    assert gain is not None
+    ack = vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 1, 1)
+    assert ack.result == MAV.MAV_RESULT_IN_PROGRESS and 0 < ack.progress <= 100
+    assert vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 0).result == MAV.MAV_RESULT_ACCEPTED
+    stopped = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "SMESC_EN"
+                           and struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 0)
+    assert stopped is not None
+    # only the roll gains were adapted (SMESC_AXES = 1)
+    vehicle.gcs.mav.param_request_read_send(1, 1, b"ATT_PITCH_KP", -1)
+    pitch = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_PITCH_KP")
+    assert abs(pitch.param_value - 0.25) < 1e-6
