@@ -149,10 +149,16 @@ class Commander:
         if not self.armed:
             self.report(SEV_CRITICAL, "Takeoff denied: not armed")
             return TEMPORARILY_REJECTED
+        minimum = self._param("MIS_TAKEOFF_ALT")
         if altitude_amsl_m is None or not math.isfinite(altitude_amsl_m):
-            rel = self._param("MIS_TAKEOFF_ALT")
+            rel = minimum
         else:
             rel = altitude_amsl_m - home_amsl_m
+            # as PX4's navigator: a target below home + MIS_TAKEOFF_ALT is raised to it (MAVProxy's
+            # ``takeoff 2`` sends 2 m AMSL)
+            if rel < minimum - 0.1:
+                self.report(SEV_CRITICAL, f"Using minimum takeoff altitude: {minimum:.2f} m")
+            rel = max(rel, minimum)
         if not 0.2 <= rel <= 500.0:
             self.report(SEV_CRITICAL, f"Takeoff denied: altitude {rel:.1f} m above home out of range")
             return DENIED

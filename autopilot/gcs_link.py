@@ -51,6 +51,8 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
     mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
 }
 
 
@@ -225,15 +227,23 @@ class GroundLinks:
         if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
             sensors = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                        | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
-                       | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)
+                       | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                       | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+            health = sensors
+            commander = stack.commander
+            if not (commander.sim_link_alive and commander.estimate is not None):
+                health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK    # as PX4: arming would be denied
             drops = sum(e.counters.bad_datagrams for e in self.endpoints)
-            return self.mav.sys_status_encode(sensors, sensors, sensors, 0, 16800, -1, -1, 0,
+            return self.mav.sys_status_encode(sensors, sensors, health, 0, 16800, -1, -1, 0,
                                               min(drops, 65535), 0, 0, 0, 0)
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             home = stack.home
             lat, lon, alt = ned_to_geodetic_e7(0.0, 0.0, 0.0, home)
             return self.mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
                                                  0.0, 0.0, 0.0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED,
+                                                      self._landed_state())
         if est is None:
             return None
         roll, pitch, yaw = est.euler_rad
@@ -252,6 +262,17 @@ class GroundLinks:
             hdg = int(math.degrees(yaw) % 360.0 * 100) % 36000
             return self.mav.global_position_int_encode(t_ms, lat, lon, alt, int(-d * 1000),
                                                        vn, ve, vd, hdg)
+        if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
+            # the simulated receiver: the position estimate with a 3D fix (what MAVSDK's and
+            # QGroundControl's GPS indicators read)
+            n, e, d = est.position_ned_m
+            lat, lon, alt = ned_to_geodetic_e7(n, e, d, stack.home)
+            vn, ve, _ = est.velocity_ned_m_s
+            cog = int(math.degrees(math.atan2(ve, vn)) % 360.0 * 100) % 36000
+            return self.mav.gps_raw_int_encode(int(stack.last_time_us or 0),
+                                               mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon, alt, 100,
+                                               100, int(min(math.hypot(vn, ve) * 100, 65534)),
+                                               cog, 10)
         if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET:
             sp = stack.commander.setpoint
             ctl = stack.last_control
@@ -265,8 +286,27 @@ class GroundLinks:
                                                    0.0, 0.0, 0.0, thrust)
         return None
 
+    def _landed_state(self) -> int:
+        commander = self.stack.commander
+        if not commander.armed:
+            return mavlink.MAV_LANDED_STATE_ON_GROUND
+        if commander.mode == "takeoff":
+            return mavlink.MAV_LANDED_STATE_TAKEOFF
+        if commander.landed():
+            return mavlink.MAV_LANDED_STATE_ON_GROUND
+        if commander.mode == "land":
+            return mavlink.MAV_LANDED_STATE_LANDING
+        return mavlink.MAV_LANDED_STATE_IN_AIR
+
     def on_sim_step(self, t_us: int) -> None:
         """Streams due at this simulated time (called after every sim frame)."""
+        session = self.stack.autotune_session()
+        if session is not None and session.telemetry:
+            # SMESC's per-axis J, g, S after each update, for live convergence plots
+            for value in session.telemetry:
+                self._broadcast(self.mav.named_value_float_encode(
+                    value.t_us // 1000 & 0xFFFFFFFF, value.name.encode(), value.value))
+            session.telemetry.clear()
         due = self.streams.next_due_us
         for msg_id, interval in self.streams.intervals_us.items():
             if interval <= 0:
@@ -452,9 +492,40 @@ class GroundLinks:
         elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             endpoint.send(self._autopilot_version(), addr)
             result = ACCEPTED
+        elif cmd == mavlink.MAV_CMD_DO_AUTOTUNE_ENABLE:
+            result, progress = self._autotune(p[0], p[1])
+            self._ack(endpoint, msg, addr, cmd, result, progress)
+            return
         else:
             result = UNSUPPORTED
         self._ack(endpoint, msg, addr, cmd, result)
+
+    def _autotune(self, enable: float, axes: float) -> tuple[int, int]:
+        """MAV_CMD_DO_AUTOTUNE_ENABLE: param1 1/0 starts/stops SMESC; param2 an axis bitmask
+        (roll 1, pitch 2, yaw 4, altitude 8; 0 or NaN keeps SMESC_AXES). Goes through the
+        params (SMESC_EN, SMESC_AXES), the one source of truth. While a session runs, a repeated
+        enable answers IN_PROGRESS with the session's progress in percent."""
+        if math.isnan(enable):
+            return DENIED, 0
+        session = self.stack.autotune
+        if enable < 0.5:
+            if self.store.get("SMESC_EN"):
+                self.store.set("SMESC_EN", 0)
+            return ACCEPTED, 100 if session is not None else 0
+        if session is not None:
+            return mavlink.MAV_RESULT_IN_PROGRESS, session.progress_pct
+        commander = self.stack.commander
+        if not commander.armed or commander.landed():
+            self.stack.report(4, "Autotune rejected: not flying")
+            return TEMPORARILY_REJECTED, 0
+        try:
+            if not math.isnan(axes) and int(axes) != 0:
+                self.store.set("SMESC_AXES", int(axes))
+            self.store.set("SMESC_EN", 1)
+        except (ParamError, ValueError, OverflowError) as exc:
+            self.stack.report(4, f"Autotune rejected: {exc}"[:50])
+            return DENIED, 0
+        return ACCEPTED, 0
 
     def _set_interval(self, msg_id: float, interval_us: float) -> int:
         if math.isnan(msg_id) or math.isnan(interval_us):
