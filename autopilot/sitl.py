@@ -50,10 +50,11 @@ def build_arg_parser() -> argparse.ArgumentParser:
                              "--keep-running and no scenario: ground-idle)")
     parser.add_argument("--duration", type=float, default=None,
                         help="simulated seconds (default: the scenario's)")
-    parser.add_argument("--tuner", choices=TUNERS, default="smesc",
-                        help="where the gains come from: smesc (default: a SMESC tuning flight "
-                             "first, then the scenario flown with the tuned gains, written to "
-                             "OUT/tuned.params) or fixed (the params as loaded)")
+    parser.add_argument("--tuner", choices=TUNERS, default=None,
+                        help="where the gains come from: smesc (the default for a scripted "
+                             "flight: a SMESC tuning flight first, then the scenario flown with "
+                             "the tuned gains, written to OUT/tuned.params) or fixed (the params "
+                             "as loaded; the default for --keep-running without --scenario)")
     parser.add_argument("--tune-scenario", default="smesc-tune",
                         help="scenario of the SMESC tuning flight (default: smesc-tune)")
     parser.add_argument("--tune-duration", type=float, default=None,
@@ -126,6 +127,8 @@ def _ready_words(child: Child) -> list[str]:
 
 def run_sitl(args: argparse.Namespace) -> dict:
     """Run the requested tuner's flights; returns the metrics document of the last flight."""
+    if args.tuner is None:
+        args.tuner = "fixed" if args.keep_running and args.scenario is None else "smesc"
     if args.scenario is None:
         args.scenario = "ground-idle" if args.keep_running else "paper-step"
     scenario_path = resolve_scenario_path(args.scenario)

@@ -101,7 +101,8 @@ parameters:
           short: Take-off altitude
           long: >-
             Altitude above home that MAV_CMD_NAV_TAKEOFF climbs to when its
-            altitude parameter is NaN (as MAVSDK sends it).
+            altitude parameter is NaN (as MAVSDK sends it), and the minimum take-off
+            altitude: a lower requested altitude is raised to it, as PX4's navigator does.
         type: float
         default: 2.5
         min: 0.5

@@ -23,7 +23,8 @@ class Vehicle:
     """quad-sim (keep running) + quad-autopilot on ephemeral ports; ``gcs`` is a mavutil link."""
 
     def __init__(self, procs: ProcessRegistry, workdir: Path, scenario: str = "ground-idle",
-                 speed_factor: float = 0.0, with_sim: bool = True, extra_ap_args=()):
+                 speed_factor: float = 0.0, with_sim: bool = True, extra_ap_args=(),
+                 api_remote_port: int | None = None):
         self.procs = procs
         self.workdir = workdir
         workdir.mkdir(parents=True, exist_ok=True)
@@ -34,6 +35,9 @@ class Vehicle:
         if with_sim:
             self.start_sim(speed_factor)
         self.extra_ap_args = list(extra_ap_args)
+        if api_remote_port is not None:
+            # where the API link streams (PX4: 14540 + N, MAVSDK's udpin port)
+            self.extra_ap_args += ["--api-remote-port", str(api_remote_port)]
         self.start_autopilot()
 
     def start_sim(self, speed_factor: float = 0.0) -> None:
