@@ -30,7 +30,7 @@ from simlink.geodesy import ned_to_geodetic_e7
 
 GCS_BIND_PORT, GCS_REMOTE_PORT = 18570, 14550
 API_BIND_PORT, API_REMOTE_PORT = 14580, 14540
-PEER_TIMEOUT_S = 10.0
+PEER_TIMEOUT_S = 5.0        # a peer silent this long (5 missed 1 Hz heartbeats) is dropped
 SIGNING_REPORT_PERIOD_S = 5.0
 PARAM_BURST = 25           # PARAM_VALUEs per loop pass while a list download runs
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255   # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
@@ -182,6 +182,7 @@ class GroundLinks:
         self._announced_version = store.version
         self._last_wall_heartbeat = -1e9
         self._reported_rejections = 0
+        self._statustext_id = 0
         self._last_rejection_report = -1e9
         self.signing_key_file = None      # where SETUP_SIGNING persists a rotated key
 
@@ -204,7 +205,17 @@ class GroundLinks:
                                            len(self.store.schema), defn.index)
 
     def statustext(self, severity: int, text: str) -> None:
-        self._broadcast(self.mav.statustext_encode(severity, text[:50].encode()))
+        """STATUSTEXT; a text over 50 bytes goes out in chunks (MAVLink 2 ``id``/``chunk_seq``)."""
+        data = text.encode("utf-8", "replace")
+        if len(data) <= 50:
+            self._broadcast(self.mav.statustext_encode(severity, data))
+            return
+        self._statustext_id = self._statustext_id % 65535 + 1
+        chunks = [data[i:i + 50] for i in range(0, len(data), 50)]
+        if len(data) % 50 == 0:
+            chunks.append(b"")        # an exact multiple of 50 ends with an empty chunk
+        for seq, chunk in enumerate(chunks):
+            self._broadcast(self.mav.statustext_encode(severity, chunk, self._statustext_id, seq))
 
     # -- outgoing ---------------------------------------------------------------------
     def heartbeat(self):

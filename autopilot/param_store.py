@@ -74,6 +74,9 @@ __all__ = [
     "decode_mavlink_value",
     "round_float32",
     "format_qgc",
+    "format_qgc_entries",
+    "parse_qgc_entries",
+    "QgcEntry",
     "export_qgc",
     "import_qgc",
     "ImportReport",
@@ -811,32 +814,113 @@ def _firmware_version() -> str:
         return "0.1.0"
 
 
-def _qgc_value_text(defn: ParamDef, value: int | float) -> str:
-    if defn.type is ParamType.INT32:
-        return str(int(value))
-    # repr of the float32 value widened to double: float(text) gives back the
-    # exact same number, so import restores it bit for bit.
-    return repr(float(value))
-
-
 def format_qgc(store: ParamStore, system_id: int = 1, component_id: int = 1) -> str:
     """Every value in effect as QGroundControl ``.params`` text."""
+    values = store.values()
+    return format_qgc_entries(((d.name, values[d.name], int(d.type)) for d in store.schema),
+                              system_id, component_id)
+
+
+#: MAV_PARAM_TYPE values whose ``.params`` text is an integer (UINT8 .. INT64)
+_QGC_INT_TYPES = frozenset(range(1, 9))
+#: MAV_PARAM_TYPE REAL32, REAL64
+_QGC_FLOAT_TYPES = frozenset((9, 10))
+
+
+@dataclass(frozen=True)
+class QgcEntry:
+    """One data line of a ``.params`` file, read without a schema (a ground station's view)."""
+
+    system_id: int
+    component_id: int
+    name: str
+    value: int | float
+    param_type: int    #: MAV_PARAM_TYPE
+    lineno: int = 0
+
+
+def format_qgc_entries(entries: Iterable[tuple[str, int | float, int]], system_id: int = 1,
+                       component_id: int = 1, version: str | None = None) -> str:
+    """``.params`` text from ``(name, value, MAV_PARAM_TYPE)`` rows, no schema needed.
+
+    :func:`format_qgc` is this over a store's schema; a ground station uses it directly
+    on the values a vehicle sent. FLOAT values are written as the repr of the float32
+    widened to double, so reading the text back gives the same float32.
+    """
     for label, v in (("system_id", system_id), ("component_id", component_id)):
         if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255:
             raise ValueError(f"{label} must be an integer in 0..255, got {v!r}")
-    values = store.values()
     lines = [
         f"# Onboard parameters for Vehicle {system_id}",
         "#",
         "# Stack: PX4 Pro",
         "# Vehicle: Multi-Rotor",
-        f"# Version: {_firmware_version()}",
+        f"# Version: {_firmware_version() if version is None else version}",
         "#",
         _QGC_COLUMNS,
     ]
-    for d in store.schema:
-        lines.append(f"{system_id}\t{component_id}\t{d.name}\t{_qgc_value_text(d, values[d.name])}\t{int(d.type)}")
+    for name, value, param_type in entries:
+        param_type = int(param_type)
+        if param_type in _QGC_INT_TYPES:
+            text = str(int(value))
+        elif param_type in _QGC_FLOAT_TYPES:
+            text = repr(float(value))
+        else:
+            raise ValueError(f"{name}: unsupported MAV_PARAM_TYPE {param_type}")
+        lines.append(f"{system_id}\t{component_id}\t{name}\t{text}\t{param_type}")
     return "\n".join(lines) + "\n"
+
+
+def parse_qgc_entries(path_or_file: PathLike | IO[str] | IO[bytes]) -> list[QgcEntry]:
+    """Read a ``.params`` file without a schema; every line is checked for form only.
+
+    Raises :class:`ParamFileError` listing every bad line (wrong field count, ids outside
+    0..255, a bad name, a type that is not a MAV_PARAM_TYPE this format carries, a value
+    that is not of that type, a name listed twice). Whether the names exist and the values
+    are in range is for the vehicle (or :func:`import_qgc`) to say.
+    """
+    text, source = _read_text(path_or_file)
+    entries: list[QgcEntry] = []
+    problems: list[ImportProblem] = []
+    seen: dict[str, int] = {}
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if not line or line.startswith("#"):
+            continue
+        fields = line.split()
+        try:
+            if len(fields) != 5:
+                raise ValueError(f"expected 5 fields (Vehicle-Id Component-Id Name Value Type), "
+                                 f"got {len(fields)}")
+            sys_text, comp_text, name, value_text, type_text = fields
+            for label, field_text in (("Vehicle-Id", sys_text), ("Component-Id", comp_text)):
+                if not field_text.isdigit() or not 0 <= int(field_text) <= 255:
+                    raise ValueError(f"{label} {field_text!r} is not an integer in 0..255")
+            if len(name) > NAME_MAX_LEN:
+                raise ValueError(f"name {name!r} is longer than {NAME_MAX_LEN} characters")
+            if not type_text.isdigit() or int(type_text) not in _QGC_INT_TYPES | _QGC_FLOAT_TYPES:
+                raise ValueError(f"Type {type_text!r} is not a MAV_PARAM_TYPE")
+            param_type = int(type_text)
+            if param_type in _QGC_INT_TYPES:
+                try:
+                    value: int | float = int(value_text)
+                except ValueError:
+                    raise ValueError(f"{name} has integer type {param_type} but value "
+                                     f"{value_text!r} is not an integer") from None
+            else:
+                try:
+                    value = float(value_text)
+                except ValueError:
+                    raise ValueError(f"{name} is a float but value {value_text!r} is not a number") from None
+            if name in seen:
+                raise ValueError(f"{name} already set on line {seen[name]}")
+            seen[name] = lineno
+            entries.append(QgcEntry(int(sys_text), int(comp_text), name, value, param_type, lineno))
+        except ValueError as exc:
+            problems.append(ImportProblem(lineno, raw, str(exc)))
+    if problems:
+        raise ParamFileError(source, problems)
+    return entries
 
 
 def export_qgc(store: ParamStore, path_or_file: PathLike | IO[str], system_id: int = 1,

@@ -184,3 +184,15 @@ def test_tlog_is_readable_by_mavlogdump(vehicle):
     if out.returncode != 0 or not out.stdout:
         pytest.fail(f"mavlogdump failed: {out.stderr[-500:]}")
     assert "HEARTBEAT" in out.stdout and "ATTITUDE" in out.stdout
+
+
+def test_long_statustext_is_sent_in_chunks(procs, tmp_path):
+    """Texts over 50 bytes are split with MAVLink 2 id/chunk_seq (as PX4 does), not cut."""
+    vehicle = Vehicle(procs, tmp_path / "v")
+    expected = "Offboard mode rejected: no recent offboard set-point"      # 52 bytes
+    ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+    assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED
+    first = vehicle.recv("STATUSTEXT", 5, lambda m: m.text == expected[:50])
+    assert first is not None and first.id != 0 and first.chunk_seq == 0
+    rest = vehicle.recv("STATUSTEXT", 3, lambda m: m.id == first.id and m.chunk_seq == 1)
+    assert rest is not None and first.text + rest.text == expected

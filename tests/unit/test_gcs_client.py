@@ -1,0 +1,133 @@
+"""quad-gcs pieces that need no vehicle: value encoding, .params text, modes, CLI usage errors."""
+
+from __future__ import annotations
+
+import io
+import math
+import struct
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot import gcs_cli
+from autopilot.gcs_client import (Telemetry, _ParamSetExact, coerce_param_value,
+                                  decode_param_bytes, encode_param_bytes, euler_to_quaternion,
+                                  format_param_value, raw_param_value, resolve_mode)
+from autopilot.param_store import (ParamFileError, ParamSchema, ParamStore, format_qgc,
+                                   format_qgc_entries, parse_qgc_entries)
+from simlink.dynamics import euler_to_quaternion as sim_euler_to_quaternion
+from simlink.dynamics import quaternion_to_euler
+
+INT32, REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
+
+
+@given(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(-3.1, 3.1))
+def test_quaternion_is_the_vehicles_convention(roll, pitch, yaw):
+    q = euler_to_quaternion(roll, pitch, yaw)
+    assert q == pytest.approx(sim_euler_to_quaternion(roll, pitch, yaw), abs=1e-12)
+    assert quaternion_to_euler(*q) == pytest.approx((roll, pitch, yaw), abs=1e-9)
+
+
+@given(st.integers(-2**31, 2**31 - 1))
+def test_int32_param_set_bytes_are_exact_on_the_wire(value):
+    """Even the int32 patterns that are signalling NaNs as a float32 reach the wire intact."""
+    sender = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    raw = encode_param_bytes(value, INT32)
+    frame = _ParamSetExact(raw, 1, 1, b"NAV_DLL_ACT", INT32).pack(sender)
+    msg = mavlink.MAVLink(None).decode(bytearray(frame))
+    assert msg.get_type() == "PARAM_SET" and msg.param_id == "NAV_DLL_ACT"
+    assert decode_param_bytes(raw_param_value(msg), msg.param_type) == value
+
+
+def test_signalling_nan_pattern_explicitly():
+    value = -8388607                              # 0xFF800001: a float32 signalling NaN
+    raw = encode_param_bytes(value, INT32)
+    assert raw == struct.pack("<i", value)
+    frame = _ParamSetExact(raw, 1, 1, b"X", INT32).pack(mavlink.MAVLink(None))
+    assert raw in frame
+
+
+def test_float_values_and_text():
+    assert decode_param_bytes(encode_param_bytes("0.31", REAL32), REAL32) == struct.unpack(
+        "<f", struct.pack("<f", 0.31))[0]
+    assert format_param_value(struct.unpack("<f", struct.pack("<f", 0.31))[0], REAL32) == "0.31"
+    assert format_param_value(3, INT32) == "3"
+    assert format_param_value(float("nan"), REAL32) == "nan"
+    assert math.isnan(decode_param_bytes(encode_param_bytes("nan", REAL32), REAL32))
+
+
+@pytest.mark.parametrize("value, ptype, message", [
+    ("abc", REAL32, "is not a number"),
+    ("1.5", INT32, "is not an integer"),
+    ("x", INT32, "is not an integer"),
+    (True, INT32, "is not a number"),
+    (2**31, INT32, "does not fit"),
+    ("1e39", REAL32, "outside the float32 range"),
+])
+def test_bad_values_are_value_errors(value, ptype, message):
+    with pytest.raises(ValueError, match=message):
+        encode_param_bytes(value, ptype, "P")
+
+
+def test_integer_text_forms():
+    assert coerce_param_value("3", INT32) == 3
+    assert coerce_param_value("3.0", INT32) == 3
+    assert coerce_param_value("0x10", INT32) == 16
+    assert coerce_param_value(" -2 ", INT32) == -2
+
+
+def test_qgc_entries_round_trip_the_vehicles_format():
+    store = ParamStore(ParamSchema.load())
+    text = format_qgc(store, 3, 1)
+    entries = parse_qgc_entries(io.StringIO(text))
+    assert [(e.name, e.value, e.param_type) for e in entries] == [
+        (d.name, store.get(d.name), int(d.type)) for d in store.schema]
+    assert all(e.system_id == 3 and e.component_id == 1 for e in entries)
+    assert format_qgc_entries(((e.name, e.value, e.param_type) for e in entries), 3, 1) == text
+
+
+def test_qgc_parse_lists_every_bad_line():
+    text = ("# comment\n1\t1\tA\t1.0\t9\n1\t1\tB\t1.5\t6\n1 1 C 2\n1\t1\tA\t2.0\t9\n"
+            "300\t1\tD\t1\t6\n1\t1\tE\t1\t99\n")
+    with pytest.raises(ParamFileError) as info:
+        parse_qgc_entries(io.StringIO(text))
+    assert [p.lineno for p in info.value.problems] == [3, 4, 5, 6, 7]
+
+
+def test_modes_by_our_name_and_px4s():
+    assert resolve_mode("hold") == "hold"
+    assert resolve_mode("AUTO.LOITER") == "hold"
+    assert resolve_mode("Offboard") == "offboard"
+    assert resolve_mode("POSCTL") == "position"
+    with pytest.raises(ValueError, match="unknown mode 'bogus'"):
+        resolve_mode("bogus")
+
+
+def test_telemetry_line_groups_gains():
+    t = Telemetry(12.5, "hold", True, 1.0, -2.0, 90.0, 0.5, -0.25, -2.0,
+                  {"ATT_ROLL_KP": 0.25, "ATT_ROLL_KI": 0.05, "ATT_ROLL_KD": 0.05, "ALT_KP": 4.0})
+    line = t.line()
+    assert line.startswith("t=12.50s mode=hold ARMED roll=  +1.00 pitch=  -2.00 yaw= +90.00 deg")
+    assert "alt=  +2.00 m" in line
+    assert "gains(P/I/D) roll=0.25/0.05/0.05 alt=4.0/-/-" in line
+
+
+@pytest.mark.parametrize("argv", [
+    ["mode", "bogus"],
+    ["--timeout", "0", "arm"],
+    ["takeoff", "nan"],
+    ["attitude", "--roll", "95", "--pitch", "0", "--yaw", "0"],
+    ["watch", "--count", "0"],
+    ["param", "set", "ALT_KP"],
+    ["fly"],
+])
+def test_cli_usage_errors_exit_2_before_connecting(argv, capsys):
+    assert gcs_cli.main(["--connect", "udpout:127.0.0.1:9", *argv]) == 2
+    assert capsys.readouterr().err.strip()
+
+
+def test_cli_help_exits_0(capsys):
+    assert gcs_cli.main(["--help"]) == 0
+    assert "param list" in gcs_cli.__doc__ and "quad-gcs" in capsys.readouterr().out
