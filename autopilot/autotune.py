@@ -207,6 +207,8 @@ class SmescAutotune:
                                TelemetryValue(t_us, f"{prefix}_S", step.s)]
             for name, value in zip(GAIN_PARAMS[axis], gains):
                 new_values[name] = value
+        if not new_values:
+            return                       # every axis discarded: no update happened
         self.updates += 1
         self._write_gains(new_values)
         if self.updates >= self.max_updates:

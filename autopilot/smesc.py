@@ -49,7 +49,7 @@ class SmescConfig:
     gain_k: float = 0.1             # K (paper Table 2)
     beta: float = 0.05              # β (paper Table 2)
     rho: float = 0.02               # ρ (paper Table 2)
-    boundary_eps: float = 0.5       # ε of σ(x) = sat(x/ε)
+    boundary_eps: float = 0.3       # ε of σ(x) = sat(x/ε) (SMESC_EPS default)
     law: str = "classic"
     resync: bool = True
     resync_beta: float = 4.0        # re-sync g when S > resync_beta · β
@@ -62,6 +62,9 @@ class SmescConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        if self.resync_beta < 3.0:
+            # below 3β a re-sync can fire on every update (and below 1 it would raise S)
+            raise ValueError(f"resync_beta must be >= 3, got {self.resync_beta!r}")
         if not (math.isfinite(self.divergence_ratio) and self.divergence_ratio > 1.0):
             raise ValueError(f"divergence_ratio must be > 1, got {self.divergence_ratio!r}")
 
@@ -111,11 +114,15 @@ class SmescAxis:
 
     @property
     def gains(self) -> tuple[float, ...]:
-        return tuple(math.exp(t) for t in self.theta)
+        return self._to_gains(self.theta)
 
     @property
     def best_gains(self) -> tuple[float, ...]:
-        return tuple(math.exp(t) for t in self.best_theta)
+        return self._to_gains(self.best_theta)
+
+    def _to_gains(self, theta: list[float]) -> tuple[float, ...]:
+        # exp(log(x)) can differ from x by an ulp: clamp so a gain on its bound stays inside
+        return tuple(min(max(math.exp(t), lo), hi) for t, lo, hi in zip(theta, self.lower, self.upper))
 
     def _clamp(self) -> None:
         self.theta = [min(max(t, lo), hi) for t, lo, hi in zip(self.theta, self._log_lo, self._log_hi)]
