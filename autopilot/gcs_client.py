@@ -287,6 +287,7 @@ class Telemetry:
     down_m: float | None
     gains: dict[str, int | float]
     system_status: int | None = None
+    smesc: dict[str, float] = field(default_factory=dict)
 
     @property
     def altitude_m(self) -> float | None:
@@ -312,6 +313,10 @@ class Telemetry:
             parts.append("gains(P/I/D)")
             parts.extend(f"{loop}={g.get('P', '-')}/{g.get('I', '-')}/{g.get('D', '-')}"
                          for loop, g in groups.items())
+        if self.smesc:
+            # SMESC per-axis cost J, target g and sliding variable S (last update)
+            parts.append("smesc")
+            parts.extend(f"{name[3:]}={value:.4g}" for name, value in sorted(self.smesc.items()))
         return " ".join(parts)
 
 
@@ -324,6 +329,7 @@ class VehicleState:
     local_position: object = None
     home: object = None
     heard_at: float | None = None
+    smesc: dict = field(default_factory=dict)    # latest SMESC NAMED_VALUE_FLOATs (SM_R_J, ...)
 
 
 def default_url(instance: int = 0) -> str:
@@ -556,6 +562,8 @@ class GcsClient:
             self.statustexts.append((now, msg.severity, msg.text))
         elif kind == "PARAM_VALUE":
             self.params[msg.param_id] = self._param_from(msg)
+        elif kind == "NAMED_VALUE_FLOAT" and msg.name.startswith("SM_"):
+            state.smesc[msg.name] = msg.value
 
     @staticmethod
     def _param_from(msg) -> Param:
@@ -876,7 +884,7 @@ class GcsClient:
             None if att is None else math.degrees(att.pitch),
             None if att is None else math.degrees(att.yaw),
             None if pos is None else pos.x, None if pos is None else pos.y,
-            None if pos is None else pos.z, gains, s.system_status)
+            None if pos is None else pos.z, gains, s.system_status, dict(s.smesc))
 
     def watch(self, interval_s: float = 0.5, gains: bool = True) -> Iterator[Telemetry]:
         """Snapshots every ``interval_s``; gains are read once, then follow PARAM_VALUE

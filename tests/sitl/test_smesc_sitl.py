@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import struct
+import subprocess
+import sys
 
 from pymavlink import mavutil
 
@@ -63,6 +65,12 @@ def test_autotune_command_changes_live_params_a_gcs_sees(procs, tmp_path):
     gain = vehicle.recv("PARAM_VALUE", 20, lambda m: m.param_id in ("ATT_ROLL_KP", "ATT_ROLL_KI",
                                                                    "ATT_ROLL_KD"))
     assert gain is not None
+    # `quad-gcs watch` shows the tuner's J, g, S beside the live gains
+    watch = subprocess.run([sys.executable, "-m", "autopilot.gcs_cli", "--connect",
+                            f"udpout:127.0.0.1:{vehicle.gcs_port}", "watch", "--count", "8",
+                            "--interval", "0.5"], capture_output=True, text=True, timeout=60)
+    assert watch.returncode == 0, watch.stderr
+    assert "smesc" in watch.stdout and "R_J=" in watch.stdout and "roll=" in watch.stdout
     ack = vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 1, 1)
     assert ack.result == MAV.MAV_RESULT_IN_PROGRESS and 0 < ack.progress <= 100
     assert vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 0).result == MAV.MAV_RESULT_ACCEPTED
