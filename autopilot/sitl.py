@@ -32,7 +32,7 @@ from simlink.ready import ReadyTimeout, read_ready
 from simlink.scenario import ScenarioError, load_scenario, resolve_scenario_path
 from simlink.simulator import trajectory_sha256
 
-TUNERS = ("smesc", "fixed")
+TUNERS = ("smesc", "pso", "fixed")
 STARTUP_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 5.0
 
@@ -53,8 +53,12 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--tuner", choices=TUNERS, default=None,
                         help="where the gains come from: smesc (the default for a scripted "
                              "flight: a SMESC tuning flight first, then the scenario flown with "
-                             "the tuned gains, written to OUT/tuned.params) or fixed (the params "
-                             "as loaded; the default for --keep-running without --scenario)")
+                             "the tuned gains, written to OUT/tuned.params), pso (quad-tune pso "
+                             "offline on the scenario first, gains in OUT/pso.params) or fixed "
+                             "(the params as loaded; the default for --keep-running without "
+                             "--scenario)")
+    parser.add_argument("--pso-swarm", type=int, default=30, help="PSO particles (--tuner pso)")
+    parser.add_argument("--pso-iters", type=int, default=50, help="PSO iterations (--tuner pso)")
     parser.add_argument("--tune-scenario", default="smesc-tune",
                         help="scenario of the SMESC tuning flight (default: smesc-tune)")
     parser.add_argument("--tune-duration", type=float, default=None,
@@ -154,6 +158,20 @@ def run_sitl(args: argparse.Namespace) -> dict:
         shutil.copyfile(tune_out / "tuned.params", out / "tuned.params")
         params = out / "tuned.params"
         plot_smesc_costs(smesc_doc, out / "smesc_cost.png")
+    elif args.tuner == "pso":
+        # offline PSO on the batched dynamics, same scenario and cost; seeds disjoint from
+        # the evaluation flight's
+        target = out / "pso.params"
+        argv = [sys.executable, "-m", "autopilot.tune_cli", "pso", "--scenario", str(scenario_path),
+                "--seed", str(scenario.seed + 1000), "--swarm", str(args.pso_swarm),
+                "--iters", str(args.pso_iters), "--out", str(target)]
+        if args.params:
+            argv += ["--base-params", str(args.params)]
+        print(f"quad-sitl: PSO {args.pso_swarm} x {args.pso_iters} on {scenario.name}",
+              file=sys.stderr, flush=True)
+        if subprocess.run(argv).returncode != 0 or not target.is_file():
+            raise SitlError("quad-tune pso failed")
+        params = target
     # 2. the flight itself, with the gains the tuner produced (fixed: as loaded)
     speed = args.speed_factor if args.speed_factor is not None else (1.0 if args.keep_running else 0.0)
     _fly(args, scenario_path, scenario, duration, out, params, [], args.keep_running, speed)
