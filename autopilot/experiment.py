@@ -10,6 +10,7 @@ What is flown (seed ``--seed`` for every evaluation flight, never used by a tuni
   gains fixed;
 * ``pso``      — ``quad-tune pso`` on ``paper-step`` (the evaluation scenario with its
   disturbances: PSO optimizes exactly the reported cost, SMESC never sees it), then flown;
+* ``smesc_long`` — the same with 5 minutes of tuning (75 updates) instead of 60 s;
 * ``smesc_eq20`` — the same SMESC flight with the paper's literal eq. (20) (``SMESC_LAW=1``);
 * Tables 3–4 and Figs. 6–8 on ``paper-step-nodist`` (noise, no disturbance: the paper's
   comparative study), Fig. 9 on ``paper-step`` (the §4.3 disturbances);
@@ -196,6 +197,9 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
     pso_params = _run_pso(out, "paper-step", seed + 1000, swarm, iters, 4.0 if quick else None)
     fly("pso", "--tuner", "fixed", "--params", str(pso_params), "--scenario", "paper-step-nodist",
         "--seed", str(seed), *eval_duration)
+    long_tune = _params_file(out / "smesc-long.params", SMESC_N_UPD=75)
+    fly("smesc_long", "--tuner", "smesc", "--params", str(long_tune), "--scenario", "paper-step-nodist",
+        "--seed", str(seed), "--tune-duration", "24" if quick else "300", *eval_duration)
     eq20 = _params_file(out / "eq20.params", SMESC_LAW=1)
     fly("smesc_eq20", "--tuner", "smesc", "--params", str(eq20), "--scenario", "paper-step-nodist",
         "--seed", str(seed), *tune, *eval_duration)
@@ -226,9 +230,11 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
         markdown_table(results["smesc"]["axes"], "Table 3 — SMESC-tuned PID on paper-step-nodist "
                        f"(seed {seed})") + "\n\n"
         + markdown_table(results["default"]["axes"], "For reference: the default gains") + "\n")
-    (out / "table4.md").write_text("**Table 4 — SMESC vs PSO (paper-step-nodist, seed "
-                                   f"{seed})**\n\n" + table4(results["smesc"]["axes"],
-                                                             results["pso"]["axes"]) + "\n")
+    (out / "table4.md").write_text(
+        f"**Table 4 — SMESC (60 s of online tuning) vs PSO (paper-step-nodist, seed {seed})**\n\n"
+        + table4(results["smesc"]["axes"], results["pso"]["axes"]) + "\n\n"
+        + f"**The same with 5 min of online tuning (SMESC_N_UPD = 75)**\n\n"
+        + table4(results["smesc_long"]["axes"], results["pso"]["axes"]) + "\n")
     (out / "robustness.md").write_text("**Robustness — changed vehicles, paper disturbances (seed "
                                        f"{seed})**\n\n" + robustness_table(robustness) + "\n")
     plot_smesc_costs(results["smesc"]["smesc"], out / "fig5_cost.png")
@@ -246,7 +252,8 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
     summary["disturbance"] = {name: doc["axes"] for name, doc in disturbance.items()}
     summary["robustness"] = {variant: {k: v["axes"] for k, v in entry.items()}
                              for variant, entry in robustness.items()}
-    summary["smesc_tuning"] = {name: results[name]["smesc"] for name in ("smesc", "smesc_eq20")}
+    summary["smesc_tuning"] = {name: results[name]["smesc"]
+                               for name in ("smesc", "smesc_long", "smesc_eq20")}
     summary["settings"] = {"seed": seed, "pso_swarm": swarm, "pso_iters": iters, "quick": quick}
     (out / "results.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return summary

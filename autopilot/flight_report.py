@@ -54,12 +54,25 @@ def _clean(value: float) -> float | None:
     return None if value is None or not math.isfinite(value) else float(value)
 
 
+def disturbance_starts(scenario: Scenario, end_s: float) -> list[tuple[float, float]]:
+    """(start, duration) of every disturbance occurrence up to ``end_s`` (repeats expanded)."""
+    starts = []
+    for dist in scenario.disturbances:
+        t = dist.t_s
+        while t <= end_s:
+            starts.append((t, dist.duration_s))
+            if dist.repeat_s <= 0.0:
+                break
+            t += dist.repeat_s
+    return sorted(starts)
+
+
 def flight_windows(scenario: Scenario, end_s: float) -> tuple[float, float, float]:
     """(step time, transient end, flight-window end) for the scenario's first set-point."""
     first = scenario.setpoints[0]
     later = [sp.t_s for sp in scenario.setpoints[1:] if sp.t_s > first.t_s]
     window_end = min([end_s] + later)
-    dists = [d.t_s for d in scenario.disturbances if first.t_s < d.t_s < window_end]
+    dists = [t for t, _ in disturbance_starts(scenario, window_end) if first.t_s < t < window_end]
     transient_end = min([window_end] + dists)
     return first.t_s, transient_end, window_end
 
@@ -143,9 +156,9 @@ def plot_responses(record: np.ndarray, scenario: Scenario, path, title: str = ""
         axes[row, 0].set_ylabel(f"{axis} ({unit})")
         axes[row, 1].plot(time_s, effort, color="tab:red")
         axes[row, 1].set_ylabel(f"effort ({EFFORT_UNITS[axis]})")
-        for dist in scenario.disturbances:
+        for start, length in disturbance_starts(scenario, float(time_s[-1]) if len(time_s) else 0.0):
             for col in (0, 1):
-                axes[row, col].axvspan(dist.t_s, dist.t_s + dist.duration_s, color="0.85")
+                axes[row, col].axvspan(start, start + length, color="0.85")
     axes[0, 0].legend(loc="lower right")
     axes[-1, 0].set_xlabel("time (s)")
     axes[-1, 1].set_xlabel("time (s)")
