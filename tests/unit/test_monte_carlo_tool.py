@@ -1,0 +1,26 @@
+"""The Monte Carlo tool's building blocks: seeded plant changes and one flown run."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
+
+import monte_carlo  # noqa: E402
+
+
+def test_plant_change_is_seeded_and_in_range():
+    assert monte_carlo.plant_change(5, 3.0) == monte_carlo.plant_change(5, 3.0)
+    for seed in range(50):
+        change, label = monte_carlo.plant_change(seed, 3.0)
+        assert change.t_s == 3.0
+        assert 1.0 <= change.mass_scale <= 1.5
+        assert all(0.7 <= e <= 1.0 for e in change.motor_efficiency)
+        assert label
+
+
+def test_one_adversarial_run_keeps_gains_in_bounds():
+    result = monte_carlo.fly_one((1001, 10.0, True, True))
+    assert result["gains_in_bounds"]
+    assert result["smesc"] and isinstance(result["violation"], bool)
