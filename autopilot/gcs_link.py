@@ -33,6 +33,8 @@ API_BIND_PORT, API_REMOTE_PORT = 14580, 14540
 PEER_TIMEOUT_S = 5.0        # a peer silent this long (5 missed 1 Hz heartbeats) is dropped
 SIGNING_REPORT_PERIOD_S = 5.0
 PARAM_BURST = 25           # PARAM_VALUEs per loop pass while a list download runs
+MAX_DATAGRAMS_PER_POLL = 64   # a flood on one link cannot starve the sim link (lockstep)
+DROP_REPORT_PERIOD_S = 5.0    # at most one "dropped datagrams" STATUSTEXT per this period
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255   # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
 
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
@@ -66,8 +68,9 @@ class Peer:
 class LinkCounters:
     received: int = 0
     sent: int = 0
-    bad_datagrams: int = 0
+    bad_datagrams: int = 0       # datagrams holding no valid MAVLink message: dropped
     rejected_signature: int = 0
+    failed_messages: int = 0     # valid messages whose handler raised (dropped, reported)
 
 
 class MavlinkEndpoint:
@@ -121,16 +124,23 @@ class MavlinkEndpoint:
             self.tlog.write(data)
 
     def receive(self, now_wall: float) -> list[tuple[object, tuple[str, int]]]:
+        """Messages of up to MAX_DATAGRAMS_PER_POLL queued datagrams, with their sources."""
         out = []
-        while True:
+        mav = self.mav
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError:
                 break
+            # every datagram is parsed on its own: a partial frame left by one peer's datagram
+            # must not swallow the start of the next datagram (maybe another peer's)
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
             try:
-                msgs = self.mav.parse_buffer(data) or []
+                msgs = mav.parse_buffer(data) or []
             except Exception:    # a malformed datagram never reaches the vehicle logic
                 msgs = []
             good = [m for m in msgs if m.get_type() != "BAD_DATA"]
@@ -184,7 +194,10 @@ class GroundLinks:
         self._reported_rejections = 0
         self._statustext_id = 0
         self._last_rejection_report = -1e9
+        self._reported_drops = 0
+        self._last_drop_report = -1e9
         self.signing_key_file = None      # where SETUP_SIGNING persists a rotated key
+        self.sim_link = None              # the SimLinkClient, whose dropped datagrams count too
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -244,8 +257,10 @@ class GroundLinks:
             commander = stack.commander
             if not (commander.sim_link_alive and commander.estimate is not None):
                 health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK    # as PX4: arming would be denied
-            drops = sum(e.counters.bad_datagrams for e in self.endpoints)
-            return self.mav.sys_status_encode(sensors, sensors, health, 0, 16800, -1, -1, 0,
+            drops, received = self.dropped_datagrams()
+            # drop_rate_comm in c% of all datagrams received, errors_comm the count
+            rate = 10000 * drops // max(drops + received, 1)
+            return self.mav.sys_status_encode(sensors, sensors, health, 0, 16800, -1, -1, rate,
                                               min(drops, 65535), 0, 0, 0, 0)
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             home = stack.home
@@ -326,7 +341,12 @@ class GroundLinks:
             if next_t is not None and t_us < next_t and next_t - t_us <= interval:
                 continue
             due[msg_id] = t_us + interval
-            msg = self._stream_message(msg_id)
+            try:
+                msg = self._stream_message(msg_id)
+            except (ValueError, OverflowError):
+                # a non-finite estimate (a NaN in a sim frame) has no integer encoding: skip
+                # this sample rather than take the process, and the lockstep, down
+                msg = None
             if msg is not None:
                 self._broadcast(msg)
         self._announce_param_changes()
@@ -346,6 +366,7 @@ class GroundLinks:
             self._broadcast(self.heartbeat())
         self._serve_param_downloads()
         self._report_signing(now_wall)
+        self._report_drops(now_wall)
         while self.stack.events:
             event = self.stack.events.pop(0)
             self.statustext(event.severity, event.text)
@@ -369,6 +390,34 @@ class GroundLinks:
             self.statustext(4, f"Signing: dropped {totals['unsigned_rejected']} unsigned, "
                                f"{totals['bad_signature']} bad, {totals['replayed']} replayed")
 
+    def dropped_datagrams(self) -> tuple[int, int]:
+        """(datagrams dropped, datagrams used) over the GCS/API links and the sim link."""
+        drops = sum(e.counters.bad_datagrams for e in self.endpoints)
+        used = sum(e.counters.received for e in self.endpoints)
+        if self.sim_link is not None:
+            drops += self.sim_link.counters.dropped_datagrams
+            used += self.sim_link.counters.frames
+        return drops, used
+
+    def drop_summary(self) -> str:
+        """``Drops: gcs N api N sim N fail N`` (one STATUSTEXT, up to 6-digit counts)."""
+        parts = [f"{e.name} {e.counters.bad_datagrams}" for e in self.endpoints]
+        if self.sim_link is not None:
+            parts.append(f"sim {self.sim_link.counters.dropped_datagrams}")
+        failed = sum(e.counters.failed_messages for e in self.endpoints)
+        return f"Drops: {' '.join(parts)} fail {failed}"
+
+    def _report_drops(self, now_wall: float) -> None:
+        """Rate-limited STATUSTEXT (every 5 s at most) when datagrams were dropped."""
+        if now_wall - self._last_drop_report < DROP_REPORT_PERIOD_S:
+            return
+        drops = self.dropped_datagrams()[0] + sum(e.counters.failed_messages
+                                                  for e in self.endpoints)
+        if drops > self._reported_drops:
+            self._last_drop_report = now_wall
+            self._reported_drops = drops
+            self.statustext(4, self.drop_summary())
+
     def _serve_param_downloads(self) -> None:
         if not self._downloads:
             return
@@ -388,6 +437,7 @@ class GroundLinks:
             try:
                 self._handle(endpoint, msg, addr)
             except Exception as exc:     # one bad message must not take the vehicle down
+                endpoint.counters.failed_messages += 1
                 self.stack.report(3, f"Dropped {msg.get_type()}: {type(exc).__name__}")
 
     def _for_us(self, msg) -> bool:
@@ -487,15 +537,21 @@ class GroundLinks:
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             force = abs(p[1] - 21196.0) < 0.5
-            result = commander.arm() if p[0] > 0.5 else commander.disarm(force)
+            if not (math.isfinite(p[0]) and round(p[0]) in (0, 1)):
+                result = DENIED        # as PX4: param1 must be 0 (disarm) or 1 (arm)
+            else:
+                result = commander.arm() if round(p[0]) == 1 else commander.disarm(force)
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             result = commander.takeoff(p[6], self.stack.home.altitude_amsl_m)
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
             result = commander.land()
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            main = 0 if math.isnan(p[1]) else int(p[1])
-            sub = 0 if math.isnan(p[2]) else int(p[2])
-            result = self._set_mode(p[0], (main << 16) | (sub << 24))
+            if not math.isfinite(p[0]) or not all(math.isnan(v) or 0 <= v < 256 for v in p[1:3]):
+                result = DENIED
+            else:
+                main = 0 if math.isnan(p[1]) else int(p[1])
+                sub = 0 if math.isnan(p[2]) else int(p[2])
+                result = self._set_mode(p[0], (main << 16) | (sub << 24))
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(p[0], p[1])
         elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
@@ -516,7 +572,7 @@ class GroundLinks:
         (roll 1, pitch 2, yaw 4, altitude 8; 0 or NaN keeps SMESC_AXES). Goes through the
         params (SMESC_EN, SMESC_AXES), the one source of truth. While a session runs, a repeated
         enable answers IN_PROGRESS with the session's progress in percent."""
-        if math.isnan(enable):
+        if not (math.isfinite(enable) and round(enable) in (0, 1)):
             return DENIED, 0
         session = self.stack.autotune
         if enable < 0.5:
@@ -529,6 +585,8 @@ class GroundLinks:
         if not commander.armed or commander.landed():
             self.stack.report(4, "Autotune rejected: not flying")
             return TEMPORARILY_REJECTED, 0
+        if math.isinf(axes):
+            return DENIED, 0
         try:
             if not math.isnan(axes) and int(axes) != 0:
                 self.store.set("SMESC_AXES", int(axes))
@@ -539,7 +597,7 @@ class GroundLinks:
         return ACCEPTED, 0
 
     def _set_interval(self, msg_id: float, interval_us: float) -> int:
-        if math.isnan(msg_id) or math.isnan(interval_us):
+        if not (math.isfinite(msg_id) and math.isfinite(interval_us)):
             return DENIED
         msg_id = int(msg_id)
         if msg_id not in DEFAULT_RATES_HZ:
@@ -559,7 +617,7 @@ class GroundLinks:
                                                  self.system_id)
 
     def _request_message(self, endpoint, addr, msg_id: float) -> int:
-        if math.isnan(msg_id):
+        if not math.isfinite(msg_id):
             return DENIED
         msg_id = int(msg_id)
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:

@@ -20,7 +20,8 @@ from autopilot.flight_stack import LOG_COLUMNS, FlightStack
 from autopilot.gcs_link import (API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, GCS_REMOTE_PORT,
                                 GroundLinks, MavlinkEndpoint)
 from autopilot.tlog import TelemetryLog
-from autopilot.param_store import ParamError, ParamSchema, ParamStore, load_file, save_atomic
+from autopilot.param_store import (ParamError, ParamSchema, ParamStore,
+                                   discard_interrupted_saves, load_file, save_atomic)
 from autopilot.signing import SigningKeyError, load_key
 from autopilot.simlink_client import SimLinkClient
 from simlink.atomic_io import write_json_atomic
@@ -119,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         home = Home.parse(args.home) if args.home else Home()
         signing_key = load_key(args.signing_key) if args.signing_key else None
         store = ParamStore(ParamSchema.load())
+        if args.param_file:
+            discard_interrupted_saves(args.param_file)    # left by a kill mid-save
         if args.param_file and Path(args.param_file).is_file():
             load_file(store, args.param_file)
         if args.params:
@@ -158,9 +161,12 @@ def main(argv: list[str] | None = None) -> int:
     sim_link = SimLinkClient(stack, (args.sim_host, sim_port), system_id,
                              after_step=links.on_sim_step)
     stack.sim_link_active = sim_link.active
+    links.sim_link = sim_link
     app = Autopilot(stack, sim_link, links)
-    # machine-readable for supervisors and tests that asked for ephemeral ports
-    print(f"READY gcs {gcs.address[1]} api {api.address[1]}", flush=True)
+    # machine-readable for supervisors and tests that asked for ephemeral ports (and the
+    # sim-link socket's own ephemeral port, for tests that fuzz it)
+    print(f"READY gcs {gcs.address[1]} api {api.address[1]} sim {sim_link.sock.getsockname()[1]}",
+          flush=True)
 
     def request_stop(_signum, _frame):
         app.stop_requested = True
@@ -195,6 +201,7 @@ def main(argv: list[str] | None = None) -> int:
                 "steps": stack.steps, "repeated_frames_answered": stack.duplicates,
                 "restarts": stack.restarts, "sim_link": vars(sim_link.counters),
                 "signing": links.signing_rejections(),
+                "links": {e.name: vars(e.counters) for e in links.endpoints},
                 "parser": sim_link.parser.counters()})
     print(f"quad-autopilot: stopped after {stack.steps} steps "
           f"({stack.duplicates} repeated frames answered, {stack.restarts} restarts)",

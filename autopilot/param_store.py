@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import glob
 import math
 import numbers
 import os
@@ -83,6 +84,7 @@ __all__ = [
     "ImportProblem",
     "ParamFileError",
     "save_atomic",
+    "discard_interrupted_saves",
     "load_file",
     "NAME_MAX_LEN",
 ]
@@ -1122,6 +1124,25 @@ def save_atomic(store: ParamStore, path: PathLike, system_id: int = 1, component
             pass
         raise
     _fsync_dir(directory)
+
+
+def discard_interrupted_saves(path: PathLike) -> int:
+    """Remove the temporary files of interrupted :func:`save_atomic` calls for ``path``.
+
+    A process killed mid-save (SIGKILL, power loss) cannot remove its own temp file; ``path``
+    itself is intact either way. Call at start-up, before anything saves. Returns how many
+    were removed.
+    """
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    removed = 0
+    for tmp in directory.glob(f".{glob.escape(path.name)}.*.tmp"):
+        try:
+            tmp.unlink()
+            removed += 1
+        except OSError:
+            pass
+    return removed
 
 
 def load_file(store: ParamStore, path: PathLike) -> ImportReport:

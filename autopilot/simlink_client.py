@@ -6,6 +6,13 @@ HIL_SENSOR — is handed to the :class:`FlightStack`, whose answer goes back as
 HIL_ACTUATOR_CONTROLS. No frame for ``stall_timeout_s`` of wall-clock time is a stalled
 simulator: reported once, heartbeats resume so a restarted simulator finds us again, and
 the GCS links keep being served by the caller's loop meanwhile.
+
+Only datagrams from the simulator's address are sim frames; anything else reaching this
+socket is counted (``foreign_source``) and dropped. While the link is live, a frame older
+than the last step is a late (delayed or reordered) datagram and is dropped (``late``): the
+simulator is not waiting for it. A simulator restart always goes through a stall first (a
+new simulator waits for our heartbeat, which we send only while stalled), so a backwards
+``time_usec`` after a stall is a restart and reaches the flight stack, which resets.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from simlink.wire import (MSG_ID_HIL_SENSOR, MSG_ID_HIL_STATE_QUATERNION, FrameP
 
 HEARTBEAT_PERIOD_S = 1.0
 STALL_TIMEOUT_S = 2.0
+MAX_DATAGRAMS_PER_WAKEUP = 64   # a flood on this socket cannot starve the GCS links
 
 
 @dataclass
@@ -31,6 +39,12 @@ class SimLinkCounters:
     incomplete: int = 0
     foreign: int = 0
     stalls: int = 0
+    foreign_source: int = 0   # datagrams from an address other than the simulator's
+    late: int = 0             # frames older than the last step while the link was live
+
+    @property
+    def dropped_datagrams(self) -> int:
+        return self.incomplete + self.foreign_source + self.late
 
 
 class SimLinkClient:
@@ -41,7 +55,12 @@ class SimLinkClient:
                  after_step=None):
         self.stack = stack
         self.after_step = after_step   # called with time_usec after every answered frame
-        self.sim_address = sim_address
+        # numeric, as recvfrom reports it (sim frames are accepted from this address only)
+        try:
+            host = socket.gethostbyname(sim_address[0])
+        except OSError:
+            host = sim_address[0]
+        self.sim_address = (host, int(sim_address[1]))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind(("127.0.0.1", 0))
@@ -84,13 +103,17 @@ class SimLinkClient:
         sock = self.sock
         parse = self.parser.parse
         stack = self.stack
-        while True:
+        counters = self.counters
+        for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
             try:
                 data, addr = sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
                 return
+            if addr != self.sim_address:
+                counters.foreign_source += 1
+                continue
             state = sensor = None
             for frame in parse(data):
                 if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
@@ -104,6 +127,10 @@ class SimLinkClient:
                 continue
             if sensor is not None and sensor.time_usec != state.time_usec:
                 sensor = None
+            last = stack.last_time_us
+            if not self.stalled and last is not None and state.time_usec < last:
+                counters.late += 1
+                continue
             self.counters.frames += 1
             self._last_frame_wall = time.monotonic()
             if not self.connected or self.stalled:

@@ -1,7 +1,8 @@
 """The ``READY ...`` start-up line: how a supervisor learns the ports a child actually bound.
 
-``quad-sim`` prints ``READY HOST PORT``; ``quad-autopilot`` prints ``READY gcs PORT api PORT``
-on stdout once bound (ports may be ephemeral, ``0`` on the command line). The supervisor
+``quad-sim`` prints ``READY HOST PORT``; ``quad-autopilot`` prints ``READY gcs PORT api PORT
+sim PORT`` (the last: its sim-link socket's ephemeral port) on stdout once bound (ports may be
+ephemeral, ``0`` on the command line). The supervisor
 (``quad-sitl``, the tests) reads that line with a real timeout, never blocking on a child
 that hangs before printing it.
 """

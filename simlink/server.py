@@ -9,8 +9,11 @@ Protocol, per physics step k (t_k = k·dt):
    [t_k, t_k+1) and advances. Replies for other times are stale duplicates and are ignored.
 4. If no answer arrives within the re-send timeout (wall clock), it re-sends the same
    datagram (the autopilot answers a repeated t_k without stepping twice), so a lost
-   datagram never deadlocks. A HEARTBEAT from a new address (an autopilot restart) switches
-   the peer.
+   datagram never deadlocks. The re-send timer is a wall-clock deadline, so a flood of
+   foreign datagrams cannot postpone it.
+5. Datagrams from any other address are counted (``foreign_datagrams``) and ignored, except a
+   HEARTBEAT from a new address once the peer has been silent for ``PEER_SWITCH_SILENCE_S``
+   (an autopilot restart): that switches the peer. A live autopilot cannot be displaced.
 
 Wall-clock time is used only for those timeouts and for optional real-time pacing
 (``--speed-factor``); the physics sees simulated time only.
@@ -40,6 +43,7 @@ SIM_PORT_BASE = 4560
 RESEND_TIMEOUT_S = 0.05
 RESEND_TIMEOUT_MAX_S = 1.0   # back off while no autopilot answers at all
 SIM_COMPONENT_ID = 0         # PX4's simulator_mavlink talks to component 0 of its system
+PEER_SWITCH_SILENCE_S = 0.5  # a HEARTBEAT from elsewhere takes over only after this much silence
 
 
 @dataclass
@@ -50,6 +54,8 @@ class LinkCounters:
     foreign_frames: int = 0
     bad_datagrams: int = 0
     peer_changes: int = 0
+    foreign_datagrams: int = 0   # from an address other than the peer: ignored
+    refused_peer_claims: int = 0  # HEARTBEATs from elsewhere while the peer was live
 
 
 class SimLinkServer:
@@ -94,10 +100,10 @@ class SimLinkServer:
         return frames, addr
 
     def wait_for_autopilot(self) -> bool:
-        """Block until a MAVLink frame arrives; its source becomes the peer."""
+        """Block until a HEARTBEAT arrives; its source becomes the peer."""
         while not self.stop_requested:
             frames, addr = self._receive(0.2)
-            if frames:
+            if frames and any(f.msg_id == MSG_ID_HEARTBEAT for f in frames):
                 self.peer = addr
                 self.log(f"autopilot connected from {addr[0]}:{addr[1]}")
                 return True
@@ -112,6 +118,7 @@ class SimLinkServer:
         sock = self.sock
         parse = self.parser.parse
         self.wall_start = time.perf_counter()
+        peer_heard = self.wall_start     # wall time of the peer's last frame
         pacing = self.speed_factor > 0.0
         while not self.stop_requested:
             if self.duration_steps is not None and sim.step_index >= self.duration_steps:
@@ -127,37 +134,52 @@ class SimLinkServer:
             counters.datagrams_sent += 1
             reply = None
             timeout = self.resend_timeout_s
+            resend_at = time.perf_counter() + timeout
             while reply is None and not self.stop_requested:
-                ready, _, _ = select.select([sock], [], [], timeout)
-                if not ready:
+                ready, _, _ = select.select([sock], [], [], max(resend_at - time.perf_counter(), 0.0))
+                if time.perf_counter() >= resend_at:
                     counters.resends += 1
                     sock.sendto(datagram, self.peer)
                     timeout = min(timeout * 2.0, RESEND_TIMEOUT_MAX_S)
+                    resend_at = time.perf_counter() + timeout
+                if not ready:
                     continue
                 try:
                     data, addr = sock.recvfrom(65535)
                 except OSError:
                     continue
+                if addr != self.peer:
+                    counters.foreign_datagrams += 1
+                    if self._peer_claim(parse(data), addr, peer_heard):
+                        sock.sendto(datagram, self.peer)   # re-send this step to the new peer
+                        peer_heard = time.perf_counter()
+                    continue
                 for frame in parse(data):
                     if frame.msg_id == MSG_ID_HIL_ACTUATOR_CONTROLS and frame.message is not None:
-                        if frame.message.time_usec == t_us and addr == self.peer:
+                        peer_heard = time.perf_counter()
+                        if frame.message.time_usec == t_us:
                             reply = frame.message
                         else:
                             counters.stale_replies += 1
-                    elif frame.msg_id == MSG_ID_HEARTBEAT:
-                        if addr != self.peer:
-                            # a (re)started autopilot: talk to it and re-send this step
-                            self.peer = addr
-                            counters.peer_changes += 1
-                            self.log(f"autopilot now at {addr[0]}:{addr[1]}")
-                            sock.sendto(datagram, self.peer)
-                    else:
+                    elif frame.msg_id != MSG_ID_HEARTBEAT:
                         counters.foreign_frames += 1
             if reply is None:
                 break
             armed = bool(reply.mode & MAV_MODE_FLAG_SAFETY_ARMED)
             sim.step(reply.controls[:4], armed)
         self.wall_end = time.perf_counter()
+
+    def _peer_claim(self, frames, addr, peer_heard: float) -> bool:
+        """A HEARTBEAT from ``addr`` while the peer is silent: a restarted autopilot, switch."""
+        if not any(f.msg_id == MSG_ID_HEARTBEAT for f in frames):
+            return False
+        if time.perf_counter() - peer_heard < PEER_SWITCH_SILENCE_S:
+            self.counters.refused_peer_claims += 1
+            return False
+        self.peer = addr
+        self.counters.peer_changes += 1
+        self.log(f"autopilot now at {addr[0]}:{addr[1]}")
+        return True
 
     def result(self) -> dict:
         wall = (self.wall_end or time.perf_counter()) - (self.wall_start or time.perf_counter())
@@ -198,6 +220,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
                         help="pace simulated time at this multiple of real time (0: as fast as "
                              "the lockstep allows; PX4_SIM_SPEED_FACTOR)")
     parser.add_argument("--home", default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
+    parser.add_argument("--resend-timeout", type=float, default=RESEND_TIMEOUT_S,
+                        help=f"wall seconds without an answer before a frame is re-sent "
+                             f"(default {RESEND_TIMEOUT_S:g}; doubles up to {RESEND_TIMEOUT_MAX_S:g})")
     parser.add_argument("--out", default=None, help="folder for trajectory.npz and sim_result.json")
     return parser
 
@@ -206,6 +231,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_arg_parser().parse_args(argv)
     if args.instance < 0 or args.instance > 200:
         print("quad-sim: --instance must be in [0, 200]", file=sys.stderr)
+        return 2
+    if not 0.0 < args.resend_timeout <= RESEND_TIMEOUT_MAX_S:
+        print(f"quad-sim: --resend-timeout must be in (0, {RESEND_TIMEOUT_MAX_S:g}]", file=sys.stderr)
         return 2
     try:
         scenario = load_scenario(args.scenario, seed=args.seed)
@@ -220,7 +248,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server = SimLinkServer(sim, (args.host, port), system_id=1 + args.instance,
                                duration_s=None if args.keep_running else duration,
-                               speed_factor=args.speed_factor)
+                               speed_factor=args.speed_factor,
+                               resend_timeout_s=args.resend_timeout)
     except OSError as exc:
         print(f"quad-sim: cannot bind {args.host}:{port}: {exc}", file=sys.stderr)
         return 1
@@ -244,7 +273,9 @@ def main(argv: list[str] | None = None) -> int:
             result = server.result()
             np.savez(out / "trajectory.npz", record=sim.record, columns=np.array(RECORD_COLUMNS))
             write_json_atomic(out / "sim_result.json", result)
-    server.log(f"done: {sim.step_index} steps")
+    c = server.counters
+    server.log(f"done: {sim.step_index} steps, {c.resends} re-sends, {c.stale_replies} stale "
+               f"replies, {c.foreign_datagrams} foreign datagrams ignored")
     return 0
 
 

@@ -13,10 +13,11 @@ from procs import ProcessRegistry, read_ready_port
 from simlink.ready import read_ready
 
 
-def read_autopilot_ports(proc: subprocess.Popen, timeout_s: float = 20.0) -> tuple[int, int]:
-    """quad-autopilot prints ``READY gcs PORT api PORT`` once its links are bound."""
+def read_autopilot_ports(proc: subprocess.Popen, timeout_s: float = 20.0) -> tuple[int, int, int]:
+    """quad-autopilot prints ``READY gcs PORT api PORT sim PORT`` once its sockets are bound
+    (the last is its own sim-link socket's ephemeral port)."""
     words = read_ready(proc, timeout_s)
-    return int(words[1]), int(words[3])
+    return int(words[1]), int(words[3]), int(words[5])
 
 
 class Vehicle:
@@ -53,7 +54,7 @@ class Vehicle:
              "--gcs-port", "0", "--api-port", "0", "--param-file", str(self.param_file),
              "--out", str(self.workdir), *self.extra_ap_args],
             self.workdir / "ap.log", stdout=subprocess.PIPE)
-        self.gcs_port, self.api_port = read_autopilot_ports(self.autopilot)
+        self.gcs_port, self.api_port, self.ap_sim_port = read_autopilot_ports(self.autopilot)
         self.gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{self.gcs_port}",
                                               source_system=255, source_component=190,
                                               dialect="common")
@@ -67,6 +68,11 @@ class Vehicle:
         self.gcs.close()
         self.autopilot.terminate()
         self.autopilot.wait(10)
+
+    def drain(self) -> None:
+        """Discard what queued up while nobody read this socket (e.g. during a subprocess)."""
+        while self.gcs.recv_match(blocking=False) is not None:
+            pass
 
     def heartbeat(self) -> None:
         self.gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS,

@@ -71,6 +71,7 @@ def test_autotune_command_changes_live_params_a_gcs_sees(procs, tmp_path):
                             "--interval", "0.5"], capture_output=True, text=True, timeout=60)
     assert watch.returncode == 0, watch.stderr
     assert "smesc" in watch.stdout and "R_J=" in watch.stdout and "roll=" in watch.stdout
+    vehicle.drain()     # telemetry queued while quad-gcs ran would hide the next COMMAND_ACK
     ack = vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 1, 1)
     assert ack.result == MAV.MAV_RESULT_IN_PROGRESS and 0 < ack.progress <= 100
     assert vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 0).result == MAV.MAV_RESULT_ACCEPTED

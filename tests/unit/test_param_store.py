@@ -37,6 +37,7 @@ from autopilot.param_store import (
     load_file,
     round_float32,
     save_atomic,
+    discard_interrupted_saves,
 )
 
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
@@ -793,6 +794,20 @@ def test_crash_during_save_leaves_previous_file(store, tmp_path, monkeypatch, vi
     restored = ParamStore(store.schema)
     load_file(restored, path)
     assert restored.get("ALT_KP") == 3.5 and restored.get("POS_KP") == store.schema["POS_KP"].default
+
+
+def test_temp_files_of_killed_saves_are_discarded(store, tmp_path):
+    # SIGKILL mid-save leaves the temp file behind (no except clause runs); the next start
+    # removes such files, and only those
+    path = tmp_path / "p[1].params"
+    save_atomic(store, path)
+    (tmp_path / f".{path.name}.abc123.tmp").write_text("half a snap")
+    (tmp_path / f".{path.name}.xyz.tmp").write_text("")
+    (tmp_path / ".other.params.abc.tmp").write_text("not ours")
+    assert discard_interrupted_saves(path) == 2
+    assert _leftovers(tmp_path, path) == [tmp_path / ".other.params.abc.tmp"]
+    load_file(ParamStore(store.schema), path)
+    assert discard_interrupted_saves(tmp_path / "absent" / "x.params") == 0
 
 
 # ---------------------------------------------------------------------------

@@ -1,0 +1,95 @@
+"""Random sim-link faults (SPEC §3): loss, duplication, reordering and delay are invisible.
+
+paper-step (10 s, seed 1, default gains: what ``quad-sitl --tuner fixed`` flies) through the
+fault proxy. Lockstep means the simulator never steps without the answer for the current step,
+so faults can only cost wall time: the trajectory must be bit-identical to the fault-free run
+and the steady state within the issue's bounds (SSE < 0.05 m altitude, < 0.01 rad per angle).
+
+The faulty flights run the simulator with a 5 ms re-send timeout (``--resend-timeout``) so
+~1000 losses cost seconds, not the 50 s they would at the default 50 ms (the clean flight keeps
+the default: at 5 ms, a slow step now and then is re-sent needlessly, which is harmless).
+
+Delay is the interesting fault: a datagram held longer than the re-send timeout arrives after
+the simulator has re-sent it, been answered and moved on, so the autopilot sees a frame older
+than its last step. That once read as a simulator restart (controllers reset, commander reset,
+disarmed in flight); the sim-link client now drops such late frames while the link is live
+(counted as ``late``) and treats a backwards time as a restart only after a stall.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from autopilot.flight_report import axis_metrics
+from procs import read_ready_port, wait_exit
+from simlink.scenario import load_scenario
+from udp_fault_proxy import FaultPlan, UdpFaultProxy
+
+DURATION_S = 10.0
+BOUNDS = {"altitude": 0.05, "roll": 0.01, "pitch": 0.01, "yaw": 0.01}
+
+
+def fly(procs, tmp_path, name, to_sim: FaultPlan, to_ap: FaultPlan, resend_timeout_s=0.005):
+    out = tmp_path / name
+    out.mkdir()
+    sim = procs.start([sys.executable, "-m", "simlink.server", "--scenario", "paper-step",
+                       "--port", "0", "--duration", str(DURATION_S), "--seed", "1",
+                       "--resend-timeout", str(resend_timeout_s), "--out", str(out)],
+                      out / "sim.log", stdout=subprocess.PIPE)
+    port = read_ready_port(sim)
+    with UdpFaultProxy(("127.0.0.1", port), to_sim, to_ap) as proxy:
+        ap = procs.start([sys.executable, "-m", "autopilot.main", "--scenario", "paper-step",
+                          "--sim-port", str(proxy.port), "--gcs-port", "0", "--api-port", "0",
+                          "--out", str(out)], out / "ap.log")
+        assert wait_exit(sim, 50) == 0
+        ap.terminate()
+        assert wait_exit(ap, 10) == 0
+    sim_result = json.loads((out / "sim_result.json").read_text())
+    ap_result = json.loads((out / "autopilot_result.json").read_text())
+    with np.load(out / "trajectory.npz") as data:
+        axes = axis_metrics(data["record"], load_scenario("paper-step"))
+    print(f"\n{name}: proxy {proxy.stats}\n  sim link {sim_result['link']}\n  autopilot "
+          f"{ap_result['sim_link']}, restarts {ap_result['restarts']}, repeated frames answered "
+          f"{ap_result['repeated_frames_answered']}\n  SSE " +
+          ", ".join(f"{axis} {axes[axis]['sse']:.3g}" for axis in BOUNDS) +
+          f"\n  wall {sim_result['wall_time_s']:.1f} s, sha256 {sim_result['flight_sha256'][:16]}")
+    return sim_result, ap_result, axes, proxy.stats
+
+
+def check(result, ap_result, axes, clean_sha):
+    assert result["steps"] == int(DURATION_S * 1000)
+    for axis, bound in BOUNDS.items():
+        assert axes[axis]["sse"] < bound, (axis, axes[axis])
+    assert ap_result["restarts"] == 0
+    assert result["flight_sha256"] == clean_sha
+
+
+def test_random_faults_are_invisible_to_the_flight(procs, tmp_path):
+    clean, clean_ap, clean_axes, _ = fly(procs, tmp_path, "clean", FaultPlan(), FaultPlan(),
+                                         resend_timeout_s=0.05)
+    assert clean["link"]["resends"] == 0
+    check(clean, clean_ap, clean_axes, clean["flight_sha256"])
+
+    # 5 % loss each way (seeded): ~1000 re-sends, the same flight
+    lossy, lossy_ap, lossy_axes, stats = fly(procs, tmp_path, "loss5",
+                                             FaultPlan(loss=0.05, seed=11),
+                                             FaultPlan(loss=0.05, seed=12))
+    assert stats.to_sim.dropped > 300 and stats.to_autopilot.dropped > 300
+    assert lossy["link"]["resends"] >= stats.to_sim.dropped + stats.to_autopilot.dropped - 1
+    check(lossy, lossy_ap, lossy_axes, clean["flight_sha256"])
+
+    # everything at once: loss, duplicates, reordering, and delays of up to 6x the re-send
+    # timeout (late frames: older than the autopilot's last step when they arrive)
+    plan = dict(loss=0.02, duplicate=0.03, reorder=0.03, delay=0.02, delay_s=(0.001, 0.03))
+    mixed, mixed_ap, mixed_axes, stats = fly(procs, tmp_path, "mixed",
+                                             FaultPlan(seed=21, **plan), FaultPlan(seed=22, **plan))
+    for direction in (stats.to_sim, stats.to_autopilot):
+        assert direction.dropped > 100 and direction.duplicated > 100
+        assert direction.reordered > 100 and direction.delayed > 100
+    assert mixed_ap["sim_link"]["late"] > 0           # delayed frames did arrive late
+    assert mixed["link"]["stale_replies"] > 0         # and duplicated / delayed replies too
+    check(mixed, mixed_ap, mixed_axes, clean["flight_sha256"])

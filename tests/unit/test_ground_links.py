@@ -1,0 +1,102 @@
+"""GroundLinks against absurd input, on loopback sockets with no simulator process (SPEC §10-12).
+
+Found by the fuzz test (tests/sitl/test_fuzz_links.py): each of these once crashed the
+autopilot, went unanswered, lost a peer's message or acted on a non-finite parameter.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.flight_stack import FlightStack
+from autopilot.gcs_link import GroundLinks, MavlinkEndpoint
+from autopilot.param_store import ParamSchema, ParamStore
+from simlink.wire import HilStateQuaternion
+
+NAN, INF = float("nan"), float("inf")
+
+
+@pytest.fixture
+def links():
+    store = ParamStore(ParamSchema.load())
+    stack = FlightStack(store)
+    endpoint = MavlinkEndpoint("gcs", ("127.0.0.1", 0), None, 1)
+    ground = GroundLinks(stack, store, [endpoint], 1)
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(0.1)
+    yield ground, endpoint, gcs
+    gcs.close()
+    endpoint.close()
+
+
+def exchange(ground, endpoint, gcs, *datagrams, expect=None):
+    """Send datagrams from ``gcs``, let the links poll, return what came back (parsed)."""
+    for data in datagrams:
+        gcs.sendto(data, endpoint.address)
+    time.sleep(0.02)
+    ground.poll(endpoint, time.monotonic())
+    parser = mavlink.MAVLink(None)
+    out = []
+    try:
+        while True:
+            out += parser.parse_buffer(gcs.recv(65535)) or []
+    except (TimeoutError, socket.timeout):
+        pass
+    return [m for m in out if expect is None or m.get_type() == expect]
+
+
+def test_nan_estimate_skips_telemetry_instead_of_crashing(links):
+    ground, _, _ = links
+    nan_state = HilStateQuaternion(1000, (NAN, NAN, NAN, NAN), NAN, NAN, NAN, 0, 0, 0,
+                                   0, 0, 0, 0, 0, 0, 0, 0)
+    ground.stack.handle_sim_frame(nan_state, None)
+    ground.on_sim_step(1000)          # GLOBAL_POSITION_INT's heading was int(NaN): ValueError
+
+
+def test_partial_frame_does_not_swallow_the_next_datagram(links):
+    ground, endpoint, gcs = links
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    request = mav.param_request_read_encode(1, 1, b"ALT_KP", -1).pack(mav)
+    values = exchange(ground, endpoint, gcs, b"\xfd\xff\x00", request, expect="PARAM_VALUE")
+    assert [m.param_id for m in values] == ["ALT_KP"]
+    assert endpoint.counters.bad_datagrams == 1
+
+
+@pytest.mark.parametrize("command, params", [
+    (176, (NAN,) * 7), (176, (INF,) * 7), (176, (1, 1e9, 0, 0, 0, 0, 0)),
+    (511, (INF, INF, 0, 0, 0, 0, 0)), (511, (0, INF, 0, 0, 0, 0, 0)),
+    (512, (INF,) * 7), (400, (INF,) * 7), (400, (NAN, 21196, 0, 0, 0, 0, 0)),
+    (212, (INF, NAN, 0, 0, 0, 0, 0)), (212, (1e9, 0, 0, 0, 0, 0, 0)),
+])
+def test_non_finite_command_params_are_denied_and_acknowledged(links, command, params):
+    ground, endpoint, gcs = links
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    frame = mav.command_long_encode(1, 1, command, 0, *params).pack(mav)
+    acks = exchange(ground, endpoint, gcs, frame, expect="COMMAND_ACK")
+    assert [(a.command, a.result) for a in acks] == [(command, mavlink.MAV_RESULT_DENIED)]
+    assert ground.store.get("SMESC_EN") == 0 and ground.stack.autotune is None
+    assert not ground.stack.commander.armed
+    assert ground.streams.intervals_us[mavlink.MAVLINK_MSG_ID_HEARTBEAT] == 1_000_000
+    assert sum(e.counters.failed_messages for e in ground.endpoints) == 0
+
+
+def test_drop_summary_is_rate_limited(links):
+    ground, endpoint, gcs = links
+    exchange(ground, endpoint, gcs, b"garbage", b"\xfe\x01")
+    sent = []
+    ground.statustext = lambda severity, text: sent.append(text)
+    ground.on_idle(100.0)
+    ground.on_idle(101.0)                      # nothing new, and within 5 s: silent
+    exchange(ground, endpoint, gcs, b"more garbage")
+    ground.on_idle(102.0)                      # new drops, but within 5 s: still silent
+    ground.on_idle(105.5)
+    assert sent == ["Drops: gcs 2 fail 0", "Drops: gcs 3 fail 0"]
+    status = ground._stream_message(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
+    assert status.errors_comm == 3 and status.drop_rate_comm == 10000   # nothing good yet
+    assert math.isfinite(status.drop_rate_comm)
