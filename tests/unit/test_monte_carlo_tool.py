@@ -24,3 +24,16 @@ def test_one_adversarial_run_keeps_gains_in_bounds():
     result = monte_carlo.fly_one((1001, 10.0, True, True))
     assert result["gains_in_bounds"]
     assert result["smesc"] and isinstance(result["violation"], bool)
+
+
+def test_small_campaign_reports_violation_rates_side_by_side():
+    """The CI-sized campaign: the tool runs end to end and prints both rates."""
+    import subprocess
+
+    tool = Path(__file__).resolve().parents[2] / "tools" / "monte_carlo.py"
+    done = subprocess.run([sys.executable, str(tool), "--runs", "3", "--duration", "12",
+                           "--workers", "1"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "SMESC off: envelope violations" in done.stdout
+    row = [line for line in done.stdout.splitlines() if line.startswith("| 3 × 12 s")]
+    assert row and "| all |" in row[0]          # adapted gains stayed within bounds
