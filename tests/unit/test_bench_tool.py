@@ -1,0 +1,21 @@
+"""tools/bench.py runs end to end in its smoke mode (benchmarks are not timed tests: the
+figures are only printed; this checks the tool works and reports every row)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+
+def test_bench_quick_json_has_every_row():
+    tool = Path(__file__).resolve().parents[2] / "tools" / "bench.py"
+    done = subprocess.run([sys.executable, str(tool), "--quick", "--json"], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = json.loads(done.stdout)
+    names = " ".join(r["benchmark"] for r in rows)
+    for expected in ("lockstep SITL", "codec", "batch", "PSO", "param list", "PARAM_SET", "RSS"):
+        assert expected in names
+    assert all(r["figure"] not in (None, "") for r in rows)

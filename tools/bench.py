@@ -1,0 +1,204 @@
+#!/usr/bin/env python3
+"""Every performance benchmark in one table, each figure beside its target and the comparison
+measured in the same run (issue "Performance and scale").
+
+    python tools/bench.py            # the full run (~2 min; PSO 30 x 50 alone is ~50 s)
+    python tools/bench.py --quick    # a smoke run: tiny sizes, figures not meaningful
+    python tools/bench.py --json     # machine-readable
+
+Rows: lockstep SITL real-time factor (two processes over UDP) vs the same flight in-process;
+MAVLink codec fast path vs pymavlink; batch closed-loop runs/s vs the same runs one at a time,
+and 1 vs 2 workers; PSO 30 x 50 wall time; param list download and PARAM_SET round trip;
+peak RSS of the simulator and the autopilot during a flight. These are measurements on the
+machine that runs them, not assertions: the "met" column compares them to the targets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sitl"))
+
+import bench_codec  # noqa: E402
+
+from autopilot import batch_eval  # noqa: E402
+from autopilot.inprocess import fly_in_process  # noqa: E402
+from autopilot.param_store import ParamSchema, ParamStore  # noqa: E402
+from simlink.scenario import load_scenario  # noqa: E402
+
+
+def lockstep(duration_s: float) -> dict:
+    out = Path(tempfile.mkdtemp(prefix="bench-sitl-"))
+    subprocess.run([sys.executable, "-m", "autopilot.sitl", "--tuner", "fixed", "--duration",
+                    str(duration_s), "--out", str(out), "--sim-port", "0", "--gcs-port", "0",
+                    "--api-port", "0"], check=True, capture_output=True)
+    rtf_sitl = json.loads((out / "metrics.json").read_text())["real_time_factor"]
+    scenario = replace(load_scenario("paper-step"), duration_s=duration_s)
+    t0 = time.perf_counter()
+    fly_in_process(scenario, ParamStore(ParamSchema.load()))
+    rtf_inproc = duration_s / (time.perf_counter() - t0)
+    return {"sitl": rtf_sitl, "inprocess": rtf_inproc}
+
+
+def peak_rss(duration_s: float) -> dict:
+    """VmHWM of both processes, read from /proc just before the flight ends."""
+    out = Path(tempfile.mkdtemp(prefix="bench-rss-"))
+    sim = subprocess.Popen([sys.executable, "-m", "simlink.server", "--port", "0", "--duration",
+                            str(duration_s), "--out", str(out)], stdout=subprocess.PIPE,
+                           stderr=subprocess.DEVNULL, text=True)
+    try:
+        port = int(sim.stdout.readline().split()[2])
+        ap = subprocess.Popen([sys.executable, "-m", "autopilot.main", "--scenario", "paper-step",
+                               "--sim-port", str(port), "--gcs-port", "0", "--api-port", "0"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        peaks = {"sim": 0, "autopilot": 0}
+        try:
+            while sim.poll() is None:
+                for name, proc in (("sim", sim), ("autopilot", ap)):
+                    try:
+                        for line in Path(f"/proc/{proc.pid}/status").read_text().splitlines():
+                            if line.startswith("VmHWM:"):
+                                peaks[name] = max(peaks[name], int(line.split()[1]) // 1024)
+                    except OSError:
+                        pass
+                time.sleep(0.05)
+        finally:
+            ap.terminate()
+            ap.wait(10)
+    finally:
+        if sim.poll() is None:
+            sim.kill()
+        sim.wait()
+    return peaks
+
+
+def batch(n: int, scalar_runs: int, duration_s: float) -> dict:
+    scenario = replace(load_scenario("paper-step"), duration_s=duration_s)
+    seeds = batch_eval.independent_seeds(1, n)
+    result = batch_eval.evaluate(scenario, seeds=seeds)
+    batch_rate = n / result.wall_time_s
+    result2 = batch_eval.evaluate(scenario, seeds=seeds, workers=2)
+    two_rate = n / result2.wall_time_s
+    t0 = time.perf_counter()
+    for i in range(scalar_runs):
+        batch_eval.evaluate(scenario, seeds=seeds[i:i + 1])
+    scalar_rate = scalar_runs / (time.perf_counter() - t0)
+    scale = 10.0 / duration_s        # express as 10 s runs per second
+    return {"batch": batch_rate / scale, "scalar": scalar_rate / scale, "two_workers": two_rate / scale}
+
+
+def pso(swarm: int, iters: int, duration_s: float | None) -> float:
+    target = Path(tempfile.mkdtemp(prefix="bench-pso-")) / "pso.params"
+    argv = [sys.executable, "-m", "autopilot.tune_cli", "pso", "--swarm", str(swarm), "--iters",
+            str(iters), "--out", str(target), "--quiet"]
+    if duration_s is not None:
+        argv += ["--duration", str(duration_s)]
+    t0 = time.perf_counter()
+    subprocess.run(argv, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def params(sets: int, lists: int) -> dict:
+    import statistics
+
+    from gcs_vehicle import Vehicle
+    from procs import ProcessRegistry
+
+    count = len(ParamSchema.load())
+    registry = ProcessRegistry()
+    try:
+        vehicle = Vehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
+        set_times, list_times = [], []
+        for i in range(sets):
+            value = 0.25 + 0.001 * (i % 10 + 1)
+            t0 = time.perf_counter()
+            vehicle.param_set("ATT_ROLL_KP", value)
+            vehicle.recv("PARAM_VALUE", 2, lambda m, v=value: m.param_id == "ATT_ROLL_KP"
+                         and abs(m.param_value - v) < 1e-6, heartbeat=False)
+            set_times.append(time.perf_counter() - t0)
+        for _ in range(lists):
+            vehicle.drain()
+            t0 = time.perf_counter()
+            vehicle.gcs.mav.param_request_list_send(1, 1)
+            seen = set()
+            while len(seen) < count:
+                msg = vehicle.recv("PARAM_VALUE", 2, heartbeat=False)
+                if msg is None:
+                    break
+                seen.add(msg.param_index)
+            list_times.append(time.perf_counter() - t0)
+        return {"set_ms": statistics.median(set_times) * 1e3,
+                "list_ms": statistics.median(list_times) * 1e3, "count": count}
+    finally:
+        registry.cleanup()
+
+
+def codec(quick: bool) -> dict:
+    cases, _, _ = bench_codec.build_cases()
+    target, repeats = (0.01, 3) if quick else (0.2, 5)
+    pm = fast = 0.0
+    for name, pm_fn, fast_fn, _frames in cases:
+        if name in ("sim datagram enc+dec", "actuator enc+dec"):
+            pm += bench_codec.measure(pm_fn, target, repeats)
+            fast += bench_codec.measure(fast_fn, target, repeats)
+    return {"pymavlink_us": pm * 1e6, "fast_us": fast * 1e6}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smoke run: tiny sizes")
+    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    args = parser.parse_args(argv)
+    q = args.quick
+    rows = []
+
+    def row(name, figure, unit, target, met, comparison):
+        rows.append({"benchmark": name, "figure": figure, "unit": unit, "target": target,
+                     "met": met, "comparison": comparison})
+
+    ls = lockstep(1.0 if q else 10.0)
+    row("lockstep SITL, dt 1 ms, 2 processes", round(ls["sitl"], 1), "x real time", ">= 20",
+        ls["sitl"] >= 20, f"in-process, same code: {ls['inprocess']:.1f}x")
+    cd = codec(q)
+    row("sim-link codec per step (enc+dec)", round(cd["fast_us"], 2), "us", "(lever)",
+        None, f"pymavlink: {cd['pymavlink_us']:.1f} us ({cd['pymavlink_us'] / cd['fast_us']:.1f}x)")
+    b = batch(64 if q else 1000, 2 if q else 20, 1.0 if q else 10.0)
+    row("batch closed-loop 10 s runs", round(b["batch"], 1), "runs/s", ">= 100", b["batch"] >= 100,
+        f"one at a time: {b['scalar']:.1f} runs/s ({b['batch'] / b['scalar']:.0f}x; target >= 20x); "
+        f"2 workers: {b['two_workers']:.1f} runs/s")
+    t_pso = pso(6 if q else 30, 2 if q else 50, 1.0 if q else None)
+    row(f"PSO {'6 x 2 (1 s flights)' if q else '30 x 50'} on paper-step", round(t_pso, 1), "s",
+        "< 60", t_pso < 60, "")
+    pr = params(5 if q else 50, 2 if q else 5)
+    row(f"param list download ({pr['count']} params)", round(pr["list_ms"], 1), "ms", "< 100",
+        pr["list_ms"] < 100, "")
+    row("PARAM_SET round trip", round(pr["set_ms"], 2), "ms", "< 5", pr["set_ms"] < 5, "median")
+    rss = peak_rss(2.0 if q else 10.0)
+    row("peak RSS during a flight", f"sim {rss['sim']}, autopilot {rss['autopilot']}", "MB",
+        "< 150 each", max(rss.values()) < 150, "")
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print("| benchmark | figure | unit | target | met | measured beside it |")
+        print("|---|---|---|---|---|---|")
+        for r in rows:
+            met = "—" if r["met"] is None else ("yes" if r["met"] else "NO")
+            print(f"| {r['benchmark']} | {r['figure']} | {r['unit']} | {r['target']} | {met} "
+                  f"| {r['comparison']} |")
+        if q:
+            print("\n(--quick: smoke sizes; the figures are not the benchmark)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
