@@ -38,7 +38,7 @@ import yaml
 from autopilot import sitl
 from autopilot.flight_report import AXES, EFFORT_UNITS, axis_signals, markdown_table, plot_smesc_costs
 from autopilot.param_store import ParamSchema, ParamStore, save_atomic
-from simlink.scenario import load_scenario, resolve_scenario_path
+from simlink.scenario import resolve_scenario_path
 
 VARIANTS = {
     "mass +30 %": {"mass_scale": 1.3},
@@ -233,7 +233,7 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
     (out / "table4.md").write_text(
         f"**Table 4 — SMESC (60 s of online tuning) vs PSO (paper-step-nodist, seed {seed})**\n\n"
         + table4(results["smesc"]["axes"], results["pso"]["axes"]) + "\n\n"
-        + f"**The same with 5 min of online tuning (SMESC_N_UPD = 75)**\n\n"
+        + "**The same with 5 min of online tuning (SMESC_N_UPD = 75)**\n\n"
         + table4(results["smesc_long"]["axes"], results["pso"]["axes"]) + "\n")
     (out / "robustness.md").write_text("**Robustness — changed vehicles, paper disturbances (seed "
                                        f"{seed})**\n\n" + robustness_table(robustness) + "\n")
