@@ -49,6 +49,39 @@ def lockstep(duration_s: float) -> dict:
     return {"sitl": rtf_sitl, "inprocess": rtf_inproc}
 
 
+def udp_ceiling(steps: int) -> float:
+    """Raw UDP ping-pong between two processes, sim-link sizes, select() like the SITL: the
+    real-time factor no two-process lockstep can exceed on this machine."""
+    import os
+    import select
+    import socket
+
+    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    a.bind(("127.0.0.1", 0))
+    b.bind(("127.0.0.1", 0))
+    pid = os.fork()
+    if pid == 0:
+        try:
+            for _ in range(steps):
+                select.select([b], [], [], 2.0)
+                data, _addr = b.recvfrom(2048)
+                b.sendto(data[:93], a.getsockname())
+        finally:
+            os._exit(0)
+    frame = b"x" * 152            # HIL_STATE_QUATERNION + HIL_SENSOR; the reply is 93 bytes
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        a.sendto(frame, b.getsockname())
+        select.select([a], [], [], 2.0)
+        a.recvfrom(2048)
+    elapsed = time.perf_counter() - t0
+    os.waitpid(pid, 0)
+    a.close()
+    b.close()
+    return steps * 1e-3 / elapsed
+
+
 def peak_rss(duration_s: float) -> dict:
     """VmHWM of both processes, read from /proc just before the flight ends."""
     out = Path(tempfile.mkdtemp(prefix="bench-rss-"))
@@ -166,8 +199,10 @@ def main(argv: list[str] | None = None) -> int:
                      "met": met, "comparison": comparison})
 
     ls = lockstep(1.0 if q else 10.0)
+    ceiling = udp_ceiling(1000 if q else 10000)
     row("lockstep SITL, dt 1 ms, 2 processes", round(ls["sitl"], 1), "x real time", ">= 20",
-        ls["sitl"] >= 20, f"in-process, same code: {ls['inprocess']:.1f}x")
+        ls["sitl"] >= 20, f"in-process, same code: {ls['inprocess']:.1f}x; raw UDP ping-pong "
+        f"of the same sizes (the ceiling here): {ceiling:.1f}x")
     cd = codec(q)
     row("sim-link codec per step (enc+dec)", round(cd["fast_us"], 2), "us", "(lever)",
         None, f"pymavlink: {cd['pymavlink_us']:.1f} us ({cd['pymavlink_us'] / cd['fast_us']:.1f}x)")
