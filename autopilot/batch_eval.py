@@ -714,7 +714,7 @@ def evaluate(scenario: Scenario, gains: Mapping[str, np.ndarray] | None = None,
              seeds: int | Sequence[int] | np.ndarray | None = None,
              plant: PlantVariation | None = None, *, airframe: QuadrotorParams = NOMINAL,
              record: bool = False, record_every: int = 1, integrator: str = "fused",
-             workers: int = 1) -> BatchResult:
+             workers: int = 1, executor=None) -> BatchResult:
     """Fly N vehicles through ``scenario`` and score each with the normalized ISE (eq. 15).
 
     Parameters
@@ -791,13 +791,16 @@ def evaluate(scenario: Scenario, gains: Mapping[str, np.ndarray] | None = None,
                          f"(> {MAX_RECORD_BYTES / 2**30:.1f}); raise record_every")
 
     workers = (os.cpu_count() or 1) if workers == 0 else int(workers)
-    if workers > 1 and n > 1:
-        parts = np.array_split(np.arange(n), min(workers, n))
+    if (workers > 1 or executor is not None) and n > 1:
+        parts = np.array_split(np.arange(n), min(max(workers, 1), n))
         jobs = [(scenario, {a: full_gains[a][p] for a in AXES}, base, seed_vec[p],
                  None if plant is None else plant.take(p), airframe, record, record_every,
                  integrator) for p in parts]
-        with ProcessPoolExecutor(len(jobs)) as pool:
-            results = list(pool.map(_evaluate_job, jobs))
+        if executor is not None:        # a local pool or a Dask cluster (autopilot.executors)
+            results = list(executor.map(_evaluate_job, jobs))
+        else:
+            with ProcessPoolExecutor(len(jobs)) as pool:
+                results = list(pool.map(_evaluate_job, jobs))
         result = _concatenate(results)
     else:
         result = _simulate(scenario, full_gains, base, seed_vec, plant, airframe, record,

@@ -259,11 +259,14 @@ def _float32(values, low, high) -> np.ndarray:
 def tune_gains(scenario: Scenario, base_params: Mapping[str, float],
                bounds: Mapping[str, tuple[np.ndarray, np.ndarray]],
                config: PsoConfig = PsoConfig(), axes: Sequence[str] | None = None,
-               workers: int = 1, progress: ProgressFn | None = None) -> TuneResult:
+               workers: int = 1, progress: ProgressFn | None = None,
+               executor=None) -> TuneResult:
     """PSO of the PID gains of ``axes`` (default: the axes ``bounds`` covers) on ``scenario``.
 
     ``base_params`` holds every other param and the starting gains (particle 0 of each
-    swarm); the result's gains are what a ``.params`` file should carry.
+    swarm); the result's gains are what a ``.params`` file should carry. ``executor`` (a
+    ``concurrent.futures`` executor from :func:`autopilot.executors.open_executor`) runs each
+    iteration's batch split in ``workers`` parts on a local pool or a Dask cluster.
     """
     started = time.perf_counter()
     axes = tuple(bounds) if axes is None else tuple(axes)
@@ -280,7 +283,7 @@ def tune_gains(scenario: Scenario, base_params: Mapping[str, float],
 
     def objective(log_gains: np.ndarray, iteration: int, seed: int) -> np.ndarray:
         flown = {axis: np.exp(log_gains[j]) for j, axis in enumerate(axes)}
-        result = evaluate(scenario, flown, base, seeds=seed, workers=workers)
+        result = evaluate(scenario, flown, base, seeds=seed, workers=workers, executor=executor)
         return np.stack([result.ise[axis] for axis in axes])
 
     found = minimize(objective, log_lo, log_hi, config, initial=initial, progress=progress)

@@ -31,6 +31,7 @@ import numpy as np
 import yaml
 
 from autopilot.batch_eval import AXES, GAIN_PARAMS
+from autopilot.executors import open_executor
 from autopilot.param_store import (
     ParamError,
     ParamSchema,
@@ -91,6 +92,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
                      help="override the scenario's duration, s (short runs for smoke tests)")
     pso.add_argument("--workers", type=int, default=1,
                      help="processes per batch (1; 0 = all CPUs; pays off for large swarms)")
+    pso.add_argument("--executor", default=None, metavar="local|dask://HOST:PORT",
+                     help="run each iteration's batch on a local process pool or a Dask "
+                          "cluster (split in --workers parts; default: in this process)")
     pso.add_argument("--json", default=None, metavar="FILE",
                      help="also write the result (gains, ISE, history) as JSON")
     pso.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -137,7 +141,12 @@ def run_pso(args, stderr: TextIO, stdout: TextIO) -> int:
         stderr.write(f"quad-tune pso: {scenario.name} ({scenario.duration_s:g} s), swarm "
                      f"{config.swarm_size} x {config.iterations} iterations, axes "
                      f"{', '.join(axes)}\n")
-    result = tune_gains(scenario, store.values(), bounds, config, axes, args.workers, progress)
+    if args.executor is None:
+        result = tune_gains(scenario, store.values(), bounds, config, axes, args.workers, progress)
+    else:
+        with open_executor(args.executor, max(args.workers, 1)) as executor:
+            result = tune_gains(scenario, store.values(), bounds, config, axes,
+                                max(args.workers, 1), progress, executor=executor)
 
     apply_gains(store, result.gains)
     out = Path(args.out)

@@ -20,12 +20,12 @@ import json
 import math
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 import numpy as np
 
 from autopilot.autotune import GAIN_PARAMS
+from autopilot.executors import open_executor
 from autopilot.inprocess import fly_in_process
 from autopilot.param_store import ParamSchema, ParamStore
 from simlink.scenario import PlantChange, load_scenario
@@ -89,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=30.0, help="simulated s per run")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--executor", default="local", metavar="local|dask://HOST:PORT",
+                        help="where the runs fly: a local process pool or a Dask cluster")
     parser.add_argument("--adversarial", action="store_true", default=True,
                         help="SMESC_K = 1, SMESC_BETA = 0.001 (default)")
     parser.add_argument("--paper-settings", dest="adversarial", action="store_false",
@@ -100,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(args.seed + i, args.duration, on, args.adversarial)
             for i in range(args.runs) for on in (False, True)]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(args.workers) as pool:
+    with open_executor(args.executor, args.workers) as pool:
         results = list(pool.map(fly_one, jobs))
     wall = time.perf_counter() - t0
     off = [r for r in results if not r["smesc"]]
