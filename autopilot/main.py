@@ -55,6 +55,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--param-file", default=None,
                         help="persistent params (QGC format): loaded at start if present, "
                              "rewritten atomically after every accepted PARAM_SET")
+    parser.add_argument("--busy-poll-ms", type=float, default=1.0,
+                        help="poll the sim link this long for the next frame before sleeping in "
+                             "select (0: always select); trades CPU for lockstep speed")
     parser.add_argument("--signing-key", default=None,
                         help="MAVLink 2 signing key file (32 raw bytes or 64 hex chars): "
                              "unsigned/wrongly signed/replayed messages are then dropped "
@@ -73,7 +76,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
 class Autopilot:
     """The process: param store, flight stack and links, driven by :meth:`run`."""
 
-    def __init__(self, stack: FlightStack, sim_link: SimLinkClient, links: GroundLinks):
+    def __init__(self, stack: FlightStack, sim_link: SimLinkClient, links: GroundLinks,
+                 busy_poll_s: float = 0.0):
+        self.busy_poll_s = busy_poll_s
         self.stack = stack
         self.sim_link = sim_link
         self.links = links
@@ -93,8 +98,22 @@ class Autopilot:
         readers = [sim_sock, *endpoints]
         monotonic = time.monotonic
         last_idle = 0.0
+        perf = time.perf_counter
+        spin_s = self.busy_poll_s
+        active = self.sim_link.active
         while not self.stop_requested:
-            ready, _, _ = select.select(readers, [], [], 0.02)
+            timeout = 0.02
+            if spin_s > 0.0 and active():
+                # lockstep at full speed: wait for the next sim frame by polling for up to
+                # spin_s (a select() wake-up costs more than a whole step here), then serve
+                # the GCS links with a zero-timeout select
+                spin_end = perf() + spin_s
+                while not on_sim():
+                    if perf() >= spin_end:
+                        break
+                else:
+                    timeout = 0.0
+            ready, _, _ = select.select(readers, [], [], timeout)
             now = monotonic()
             for sock in ready:
                 if sock is sim_sock:
@@ -162,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
                              after_step=links.on_sim_step)
     stack.sim_link_active = sim_link.active
     links.sim_link = sim_link
-    app = Autopilot(stack, sim_link, links)
+    app = Autopilot(stack, sim_link, links, busy_poll_s=args.busy_poll_ms * 1e-3)
     # machine-readable for supervisors and tests that asked for ephemeral ports (and the
     # sim-link socket's own ephemeral port, for tests that fuzz it)
     print(f"READY gcs {gcs.address[1]} api {api.address[1]} sim {sim_link.sock.getsockname()[1]}",

@@ -98,8 +98,9 @@ class SimLinkClient:
         if (not self.connected or self.stalled) and now - self._last_heartbeat_wall >= HEARTBEAT_PERIOD_S:
             self._send_heartbeat(now)
 
-    def on_readable(self) -> None:
-        """Drain the socket: answer every complete sim frame."""
+    def on_readable(self) -> int:
+        """Drain the socket: answer every complete sim frame; returns how many were answered."""
+        before = self.counters.replies
         sock = self.sock
         parse = self.parser.parse
         stack = self.stack
@@ -108,9 +109,9 @@ class SimLinkClient:
             try:
                 data, addr = sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
-                return
+                return self.counters.replies - before
             except OSError:
-                return
+                return self.counters.replies - before
             if addr != self.sim_address:
                 counters.foreign_source += 1
                 continue
@@ -146,6 +147,7 @@ class SimLinkClient:
                 pass
             if self.after_step is not None:
                 self.after_step(state.time_usec)
+        return self.counters.replies - before
 
     def active(self) -> bool:
         return self.connected and not self.stalled

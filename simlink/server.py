@@ -63,8 +63,10 @@ class SimLinkServer:
 
     def __init__(self, sim: Simulator, bind: tuple[str, int], system_id: int = 1,
                  duration_s: float | None = None, speed_factor: float = 0.0,
-                 resend_timeout_s: float = RESEND_TIMEOUT_S, log=None):
+                 resend_timeout_s: float = RESEND_TIMEOUT_S, log=None,
+                 busy_poll_s: float = 0.0):
         self.sim = sim
+        self.busy_poll_s = busy_poll_s   # poll this long for the answer before select()
         self.duration_steps = None if duration_s is None else int(round(duration_s / sim.dt_s))
         self.speed_factor = speed_factor
         self.resend_timeout_s = resend_timeout_s
@@ -77,6 +79,7 @@ class SimLinkServer:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind(bind)
+        self.sock.setblocking(False)
         self.address = self.sock.getsockname()
         self.wall_start: float | None = None
         self.wall_end: float | None = None
@@ -134,18 +137,23 @@ class SimLinkServer:
             counters.datagrams_sent += 1
             reply = None
             timeout = self.resend_timeout_s
-            resend_at = time.perf_counter() + timeout
+            now = time.perf_counter()
+            resend_at = now + timeout
+            spin_end = now + self.busy_poll_s
             while reply is None and not self.stop_requested:
-                ready, _, _ = select.select([sock], [], [], max(resend_at - time.perf_counter(), 0.0))
-                if time.perf_counter() >= resend_at:
-                    counters.resends += 1
-                    sock.sendto(datagram, self.peer)
-                    timeout = min(timeout * 2.0, RESEND_TIMEOUT_MAX_S)
-                    resend_at = time.perf_counter() + timeout
-                if not ready:
-                    continue
                 try:
                     data, addr = sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    now = time.perf_counter()
+                    if now >= resend_at:
+                        counters.resends += 1
+                        sock.sendto(datagram, self.peer)
+                        timeout = min(timeout * 2.0, RESEND_TIMEOUT_MAX_S)
+                        resend_at = now + timeout
+                    if now < spin_end:
+                        continue          # poll: cheaper than a select() wake-up per step
+                    select.select([sock], [], [], max(resend_at - now, 0.0))
+                    continue
                 except OSError:
                     continue
                 if addr != self.peer:
@@ -223,6 +231,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--resend-timeout", type=float, default=RESEND_TIMEOUT_S,
                         help=f"wall seconds without an answer before a frame is re-sent "
                              f"(default {RESEND_TIMEOUT_S:g}; doubles up to {RESEND_TIMEOUT_MAX_S:g})")
+    parser.add_argument("--busy-poll-ms", type=float, default=1.0,
+                        help="poll for the autopilot's answer this long before sleeping in "
+                             "select (0: always select); trades CPU for lockstep speed")
     parser.add_argument("--out", default=None, help="folder for trajectory.npz and sim_result.json")
     return parser
 
@@ -249,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
         server = SimLinkServer(sim, (args.host, port), system_id=1 + args.instance,
                                duration_s=None if args.keep_running else duration,
                                speed_factor=args.speed_factor,
-                               resend_timeout_s=args.resend_timeout)
+                               resend_timeout_s=args.resend_timeout,
+                               busy_poll_s=args.busy_poll_ms * 1e-3)
     except OSError as exc:
         print(f"quad-sim: cannot bind {args.host}:{port}: {exc}", file=sys.stderr)
         return 1
