@@ -55,9 +55,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--param-file", default=None,
                         help="persistent params (QGC format): loaded at start if present, "
                              "rewritten atomically after every accepted PARAM_SET")
-    parser.add_argument("--busy-poll-ms", type=float, default=1.0,
+    parser.add_argument("--busy-poll-ms", type=float, default=0.0,
                         help="poll the sim link this long for the next frame before sleeping in "
-                             "select (0: always select); trades CPU for lockstep speed")
+                             "select (default 0: always select); trades a core for lockstep speed — "
+                             "quad-sitl sets 1 ms for unpaced scripted flights")
     parser.add_argument("--signing-key", default=None,
                         help="MAVLink 2 signing key file (32 raw bytes or 64 hex chars): "
                              "unsigned/wrongly signed/replayed messages are then dropped "

@@ -197,6 +197,11 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
                 "--port", str(sim_port), "--speed-factor", str(speed), "--out", str(out)]
     if keep_running:
         sim_argv.append("--keep-running")
+    # an unpaced scripted flight is CPU-bound lockstep: poll for the peer's datagram instead
+    # of sleeping in select (a wake-up costs more than a step here); paced or GCS sessions
+    # sleep, leaving the cores to the ground stations
+    busy_poll = ["--busy-poll-ms", "1"] if speed == 0.0 and not keep_running else []
+    sim_argv += busy_poll
     children: list[Child] = []
     interrupted = False
 
@@ -216,6 +221,7 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
             ap_argv += ["--params", str(params)]
         for assignment in param_sets:
             ap_argv += ["--param", assignment]
+        ap_argv += busy_poll
         for flag, value in (("--gcs-port", args.gcs_port), ("--api-port", args.api_port)):
             if value is not None:
                 ap_argv += [flag, str(value)]

@@ -231,9 +231,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--resend-timeout", type=float, default=RESEND_TIMEOUT_S,
                         help=f"wall seconds without an answer before a frame is re-sent "
                              f"(default {RESEND_TIMEOUT_S:g}; doubles up to {RESEND_TIMEOUT_MAX_S:g})")
-    parser.add_argument("--busy-poll-ms", type=float, default=1.0,
+    parser.add_argument("--busy-poll-ms", type=float, default=0.0,
                         help="poll for the autopilot's answer this long before sleeping in "
-                             "select (0: always select); trades CPU for lockstep speed")
+                             "select (default 0: always select); trades a core for lockstep speed — "
+                             "quad-sitl sets 1 ms for unpaced scripted flights")
     parser.add_argument("--out", default=None, help="folder for trajectory.npz and sim_result.json")
     return parser
 
