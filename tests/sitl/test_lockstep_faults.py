@@ -2,33 +2,14 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 
-from procs import read_ready_port, wait_exit
-from udp_fault_proxy import FaultPlan, UdpFaultProxy
+from udp_fault_proxy import FaultPlan, fly_through_proxy
 
 
 def fly(procs, tmp_path, name, to_sim: FaultPlan | None, to_ap: FaultPlan | None,
         duration_s: float = 2.0):
-    out = tmp_path / name
-    out.mkdir()
-    sim = procs.start([sys.executable, "-m", "simlink.server", "--port", "0", "--duration",
-                       str(duration_s), "--seed", "3", "--out", str(out)],
-                      out / "sim.log", stdout=subprocess.PIPE)
-    port = read_ready_port(sim)
-    proxy = UdpFaultProxy(("127.0.0.1", port), to_sim or FaultPlan(), to_ap or FaultPlan())
-    with proxy:
-        ap = procs.start([sys.executable, "-m", "autopilot.main", "--scenario", "paper-step",
-                          "--sim-port", str(proxy.port), "--gcs-port", "0", "--api-port", "0",
-                          "--out", str(out)], out / "ap.log")
-        assert wait_exit(sim, 60) == 0
-        ap.terminate()
-        assert wait_exit(ap, 10) == 0
-    sim_result = json.loads((out / "sim_result.json").read_text())
-    ap_result = json.loads((out / "autopilot_result.json").read_text())
-    return sim_result, ap_result, proxy.stats
+    return fly_through_proxy(procs, tmp_path / name, to_sim or FaultPlan(), to_ap or FaultPlan(),
+                             duration_s, seed=3)
 
 
 def test_drops_and_duplicates_change_nothing(procs, tmp_path):

@@ -18,16 +18,12 @@ disarmed in flight); the sim-link client now drops such late frames while the li
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 
 import numpy as np
 
 from autopilot.flight_report import axis_metrics
-from procs import read_ready_port, wait_exit
 from simlink.scenario import load_scenario
-from udp_fault_proxy import FaultPlan, UdpFaultProxy
+from udp_fault_proxy import FaultPlan, fly_through_proxy
 
 DURATION_S = 10.0
 BOUNDS = {"altitude": 0.05, "roll": 0.01, "pitch": 0.01, "yaw": 0.01}
@@ -35,29 +31,16 @@ BOUNDS = {"altitude": 0.05, "roll": 0.01, "pitch": 0.01, "yaw": 0.01}
 
 def fly(procs, tmp_path, name, to_sim: FaultPlan, to_ap: FaultPlan, resend_timeout_s=0.005):
     out = tmp_path / name
-    out.mkdir()
-    sim = procs.start([sys.executable, "-m", "simlink.server", "--scenario", "paper-step",
-                       "--port", "0", "--duration", str(DURATION_S), "--seed", "1",
-                       "--resend-timeout", str(resend_timeout_s), "--out", str(out)],
-                      out / "sim.log", stdout=subprocess.PIPE)
-    port = read_ready_port(sim)
-    with UdpFaultProxy(("127.0.0.1", port), to_sim, to_ap) as proxy:
-        ap = procs.start([sys.executable, "-m", "autopilot.main", "--scenario", "paper-step",
-                          "--sim-port", str(proxy.port), "--gcs-port", "0", "--api-port", "0",
-                          "--out", str(out)], out / "ap.log")
-        assert wait_exit(sim, 50) == 0
-        ap.terminate()
-        assert wait_exit(ap, 10) == 0
-    sim_result = json.loads((out / "sim_result.json").read_text())
-    ap_result = json.loads((out / "autopilot_result.json").read_text())
+    sim_result, ap_result, stats = fly_through_proxy(procs, out, to_sim, to_ap, DURATION_S, seed=1,
+                                                     resend_timeout_s=resend_timeout_s)
     with np.load(out / "trajectory.npz") as data:
         axes = axis_metrics(data["record"], load_scenario("paper-step"))
-    print(f"\n{name}: proxy {proxy.stats}\n  sim link {sim_result['link']}\n  autopilot "
+    print(f"\n{name}: proxy {stats}\n  sim link {sim_result['link']}\n  autopilot "
           f"{ap_result['sim_link']}, restarts {ap_result['restarts']}, repeated frames answered "
           f"{ap_result['repeated_frames_answered']}\n  SSE " +
           ", ".join(f"{axis} {axes[axis]['sse']:.3g}" for axis in BOUNDS) +
           f"\n  wall {sim_result['wall_time_s']:.1f} s, sha256 {sim_result['flight_sha256'][:16]}")
-    return sim_result, ap_result, axes, proxy.stats
+    return sim_result, ap_result, axes, stats
 
 
 def check(result, ap_result, axes, clean_sha):

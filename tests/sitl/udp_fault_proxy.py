@@ -152,3 +152,31 @@ class UdpFaultProxy:
                 elif self._autopilot is not None:
                     self._forward(data, self.front, self._autopilot, self.plans["to_autopilot"],
                                   self.stats.to_autopilot, "to_autopilot")
+
+
+def fly_through_proxy(procs, out, to_sim: FaultPlan, to_ap: FaultPlan, duration_s: float,
+                      seed: int, resend_timeout_s: float | None = None):
+    """quad-sim + quad-autopilot (paper-step) with this proxy between them; both results."""
+    import json
+    import subprocess
+    import sys
+
+    from procs import read_ready_port, wait_exit
+
+    out.mkdir(parents=True, exist_ok=True)
+    argv = [sys.executable, "-m", "simlink.server", "--scenario", "paper-step", "--port", "0",
+            "--duration", str(duration_s), "--seed", str(seed), "--out", str(out)]
+    if resend_timeout_s is not None:
+        argv += ["--resend-timeout", str(resend_timeout_s)]
+    sim = procs.start(argv, out / "sim.log", stdout=subprocess.PIPE)
+    port = read_ready_port(sim)
+    with UdpFaultProxy(("127.0.0.1", port), to_sim, to_ap) as proxy:
+        ap = procs.start([sys.executable, "-m", "autopilot.main", "--scenario", "paper-step",
+                          "--sim-port", str(proxy.port), "--gcs-port", "0", "--api-port", "0",
+                          "--out", str(out)], out / "ap.log")
+        assert wait_exit(sim, 60) == 0
+        ap.terminate()
+        assert wait_exit(ap, 10) == 0
+    sim_result = json.loads((out / "sim_result.json").read_text())
+    ap_result = json.loads((out / "autopilot_result.json").read_text())
+    return sim_result, ap_result, proxy.stats
