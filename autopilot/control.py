@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Mapping, NamedTuple
 
 from autopilot.mixer import MixerStatus, QuadMixer
 from autopilot.pid import Pid, PidGains, PidStatus
@@ -24,9 +24,8 @@ POSITION_LOOP_PERIOD_US = 20_000   # 50 Hz outer loop (paper §4.1)
 AXES = ("roll", "pitch", "yaw", "altitude")
 
 
-@dataclass(frozen=True)
-class VehicleEstimate:
-    """What the controllers see (NED/FRD, SI units)."""
+class VehicleEstimate(NamedTuple):
+    """What the controllers see (NED/FRD, SI units). One per step, hence a NamedTuple."""
 
     timestamp_us: int
     position_ned_m: tuple[float, float, float]
@@ -77,8 +76,9 @@ class ControllerGains:
         return getattr(self, axis)
 
 
-@dataclass(frozen=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
+    """The cascade's result for one step."""
+
     motors: tuple[float, float, float, float]
     thrust_n: float
     torque_frd_nm: tuple[float, float, float]

@@ -36,6 +36,7 @@ AUTOTUNE_MIN_ALTITUDE_M = 0.5   # SMESC pauses below this (take-off, landing, on
 DT_MIN_S = 1e-5
 DT_MAX_S = 0.05
 ZERO_CONTROLS = (0.0,) * 16
+_isfinite = math.isfinite
 
 LOG_COLUMNS = ("t_s", "roll_sp_rad", "pitch_sp_rad", "yaw_sp_rad", "altitude_sp_m",
                "thrust_n", "torque_roll_nm", "torque_pitch_nm", "torque_yaw_nm",
@@ -81,6 +82,7 @@ class FlightStack:
         self.finished_autotune: SmescAutotune | None = None   # the last session, for reports
         self._log = np.zeros((log_steps, len(LOG_COLUMNS))) if log_steps else None
         self._log_len = 0
+        self._pending = None           # the last step's finish_step work, not yet done
 
     @property
     def armed(self) -> bool:
@@ -92,6 +94,8 @@ class FlightStack:
 
     def _apply_params(self, t_us: int) -> None:
         """The loop's safe point: take every accepted param change at once."""
+        if self.params.version == self._applied_version:
+            return
         snapshot = self.params.snapshot()
         if snapshot.version == self._applied_version:
             return
@@ -108,6 +112,7 @@ class FlightStack:
 
     def end_autotune(self) -> None:
         """Stop a running session on its best gains (at shutdown, or SMESC_EN = 0)."""
+        self.finish_step()
         if self.autotune is not None:
             self._end_autotune()
 
@@ -131,6 +136,23 @@ class FlightStack:
     # -- the step ---------------------------------------------------------------------
     def handle_sim_frame(self, state: HilStateQuaternion,
                          sensor: HilSensor | None) -> HilActuatorControls:
+        """One lockstep step: the answer to this frame, with the step's bookkeeping done."""
+        reply = self.control_step(state, sensor)
+        self.finish_step()
+        return reply
+
+    def control_step(self, state: HilStateQuaternion,
+                     sensor: HilSensor | None) -> HilActuatorControls:
+        """The lockstep's critical path: estimate → set-point → cascade → motor commands.
+
+        The process sends the answer right away and calls :meth:`finish_step` while the
+        simulator integrates (logging, SMESC's cost accounting and gain updates), so that
+        work overlaps with the simulator's instead of adding to every step. Nothing of
+        ``finish_step`` feeds this step's answer, and it always runs before the next frame
+        is handled, so the results are those of :meth:`handle_sim_frame`.
+        """
+        if self._pending is not None:
+            self.finish_step()
         t_us = state.time_usec
         last = self.last_time_us
         if last is not None:
@@ -165,28 +187,43 @@ class FlightStack:
             out = self.controller.update(est, setpoint, dt_s)
             self.last_control = out
             motors = out.motors
-            if not all(math.isfinite(m) for m in motors):
+            m1, m2, m3, m4 = motors
+            if not (_isfinite(m1) and _isfinite(m2) and _isfinite(m3) and _isfinite(m4)):
                 # never hand a NaN to the motors; report it (cannot happen with finite input)
                 motors = (0.0, 0.0, 0.0, 0.0)
                 self.report(2, "Controller produced a non-finite output: motors cut")
             controls = motors + ZERO_CONTROLS[4:]
             mode = MAV_MODE_FLAG_SAFETY_ARMED
-            self._log_row(t_us, out.attitude_setpoint_rad, out.altitude_setpoint_m,
-                          out.thrust_n, out.torque_frd_nm, motors, 1.0)
-            if tuner is not None:
-                flying = (commander.failsafe is None and not commander.landed()
-                          and est.altitude_m > AUTOTUNE_MIN_ALTITUDE_M)
-                tuner.observe(t_us, dt_s, self.controller, flying)
-                if tuner.finished:
-                    self._end_autotune()
+            self._pending = (t_us, dt_s, est, setpoint, out, motors)
         else:
             controls = ZERO_CONTROLS
             mode = 0
-            self._log_row(t_us, (setpoint.roll_rad, setpoint.pitch_rad, setpoint.yaw_rad),
-                          setpoint.altitude_m, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), 0.0)
+            self._pending = (t_us, dt_s, est, setpoint, None, None)
         self._last_output = HilActuatorControls(t_us, controls, mode,
                                                 HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
         return self._last_output
+
+    def finish_step(self) -> None:
+        """The step's work off the critical path: the log row, SMESC's observation."""
+        pending = self._pending
+        if pending is None:
+            return
+        self._pending = None
+        t_us, dt_s, est, setpoint, out, motors = pending
+        if out is None:
+            self._log_row(t_us, (setpoint.roll_rad, setpoint.pitch_rad, setpoint.yaw_rad),
+                          setpoint.altitude_m, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), 0.0)
+            return
+        self._log_row(t_us, out.attitude_setpoint_rad, out.altitude_setpoint_m,
+                      out.thrust_n, out.torque_frd_nm, motors, 1.0)
+        tuner = self.autotune
+        if tuner is not None:
+            commander = self.commander
+            flying = (commander.failsafe is None and not commander.landed()
+                      and est.altitude_m > AUTOTUNE_MIN_ALTITUDE_M)
+            tuner.observe(t_us, dt_s, self.controller, flying)
+            if tuner.finished:
+                self._end_autotune()
 
     def _log_row(self, t_us, att_sp, alt_sp, thrust, torques, motors, armed) -> None:
         log = self._log

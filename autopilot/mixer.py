@@ -17,14 +17,13 @@ yaw gets what headroom remains. The per-axis flags feed the PIDs' anti-windup.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from simlink.vehicle import QuadrotorParams
 
 
-@dataclass(frozen=True)
-class MixerStatus:
-    """Which demands were cut on the last mix (for anti-windup and telemetry)."""
+class MixerStatus(NamedTuple):
+    """Which demands were cut on the last mix (for anti-windup and telemetry; one per step)."""
 
     roll_pitch_limited: bool = False
     yaw_limited: bool = False

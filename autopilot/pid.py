@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 
 @dataclass(frozen=True)
@@ -28,9 +29,12 @@ class PidGains:
     kd: float
 
 
-@dataclass(frozen=True)
-class PidStatus:
-    """Terms of the last update, output units except ``error``."""
+class PidStatus(NamedTuple):
+    """Terms of the last update, output units except ``error``.
+
+    A NamedTuple rather than a frozen dataclass: one is made per loop per step, and a
+    tuple is several times cheaper to build.
+    """
 
     error: float = 0.0
     p_term: float = 0.0

@@ -139,12 +139,14 @@ class SimLinkClient:
                     stack.report(6, "Simulator link restored")
                 self.connected = True
                 self.stalled = False
-            reply = stack.handle_sim_frame(state, sensor)
+            reply = stack.control_step(state, sensor)
             try:
                 sock.sendto(self.encoder.encode_hil_actuator_controls(reply), addr)
                 self.counters.replies += 1
             except OSError:
                 pass
+            # the simulator is integrating now: do the step's bookkeeping meanwhile
+            stack.finish_step()
             if self.after_step is not None:
                 self.after_step(state.time_usec)
         return self.counters.replies - before

@@ -165,6 +165,94 @@ def rk4_step(state, rotor_cmd, const: PlantConstants, dt_s: float,
     return np.stack(new)
 
 
+class ScalarRk4:
+    """:func:`rk4_step` for one vehicle (``xp=math``), bit-identical and about twice as fast.
+
+    The lockstep SITL steps a single vehicle through Python floats, where the generic code
+    pays for attribute look-ups, tuples and list comprehensions more than for arithmetic.
+    This is the same arithmetic in the same order (so the same IEEE-754 results, checked
+    by the tests against :func:`rk4_step`), with the constants bound once per plant phase
+    and the four stages unrolled. Only products the generic code also forms first are
+    precomputed (``l * b``, ``Iy - Iz``, ``1 / tau``...): floating-point operations are not
+    associative, so nothing else is folded.
+    """
+
+    __slots__ = ("const", "_k")
+
+    def __init__(self, const: PlantConstants):
+        self.const = const
+        self._k = (const.b, const.l * const.b, const.d, const.m, const.g, const.ixx, const.iyy,
+                   const.izz, const.jr, const.iyy - const.izz, const.izz - const.ixx,
+                   const.ixx - const.iyy, 1.0 / const.tau_m)
+
+    def step(self, state, rotor_cmd, dt_s: float, wrench=(0.0, 0.0, 0.0, 0.0),
+             _sin=math.sin, _cos=math.cos) -> list[float]:
+        b, lb, d, m, g, ixx, iyy, izz, jr, iyy_izz, izz_ixx, ixx_iyy, inv_tau = self._k
+        f0, f1, f2, f3 = wrench
+        c1, c2, c3, c4 = rotor_cmd
+
+        def deriv(vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi, w1, w2, w3, w4):
+            # state_derivative's expressions, term for term
+            w1s, w2s, w3s, w4s = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+            u1 = b * (w1s + w2s + w3s + w4s) + f0
+            roll_torque = lb * (w4s - w2s) + f1
+            pitch_torque = lb * (w1s - w3s) + f2
+            yaw_torque = d * (-w1s + w2s - w3s + w4s) + f3
+            omega_r = -w1 + w2 - w3 + w4
+            sphi, cphi = _sin(phi), _cos(phi)
+            sth, cth = _sin(theta), _cos(theta)
+            spsi, cpsi = _sin(psi), _cos(psi)
+            thrust_acc = u1 / m
+            return (-(cphi * sth * cpsi + sphi * spsi) * thrust_acc,
+                    -(cphi * sth * spsi - sphi * cpsi) * thrust_acc,
+                    g - cphi * cth * thrust_acc,
+                    (iyy_izz * dtheta * dpsi + jr * dtheta * omega_r + roll_torque) / ixx,
+                    (izz_ixx * dphi * dpsi - jr * dphi * omega_r + pitch_torque) / iyy,
+                    (ixx_iyy * dphi * dtheta + yaw_torque) / izz,
+                    (c1 - w1) * inv_tau, (c2 - w2) * inv_tau, (c3 - w3) * inv_tau,
+                    (c4 - w4) * inv_tau)
+
+        x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4 = state
+        h = 0.5 * dt_s
+        # k1 (the kinematic rows' derivatives are the state's own rates)
+        a1 = deriv(vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4)
+        # stage 2 at s + h k1
+        vx2, vy2, vz2 = vx + h * a1[0], vy + h * a1[1], vz + h * a1[2]
+        dphi2, dth2, dpsi2 = dphi + h * a1[3], dth + h * a1[4], dpsi + h * a1[5]
+        a2 = deriv(vx2, vy2, vz2, phi + h * dphi, th + h * dth, psi + h * dpsi,
+                   dphi2, dth2, dpsi2, w1 + h * a1[6], w2 + h * a1[7], w3 + h * a1[8],
+                   w4 + h * a1[9])
+        # stage 3 at s + h k2
+        vx3, vy3, vz3 = vx + h * a2[0], vy + h * a2[1], vz + h * a2[2]
+        dphi3, dth3, dpsi3 = dphi + h * a2[3], dth + h * a2[4], dpsi + h * a2[5]
+        a3 = deriv(vx3, vy3, vz3, phi + h * dphi2, th + h * dth2, psi + h * dpsi2,
+                   dphi3, dth3, dpsi3, w1 + h * a2[6], w2 + h * a2[7], w3 + h * a2[8],
+                   w4 + h * a2[9])
+        # stage 4 at s + dt k3
+        vx4, vy4, vz4 = vx + dt_s * a3[0], vy + dt_s * a3[1], vz + dt_s * a3[2]
+        dphi4, dth4, dpsi4 = dphi + dt_s * a3[3], dth + dt_s * a3[4], dpsi + dt_s * a3[5]
+        a4 = deriv(vx4, vy4, vz4, phi + dt_s * dphi3, th + dt_s * dth3, psi + dt_s * dpsi3,
+                   dphi4, dth4, dpsi4, w1 + dt_s * a3[6], w2 + dt_s * a3[7],
+                   w3 + dt_s * a3[8], w4 + dt_s * a3[9])
+        k = dt_s / 6.0
+        return [x + k * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4),
+                y + k * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
+                z + k * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4),
+                vx + k * (a1[0] + 2.0 * a2[0] + 2.0 * a3[0] + a4[0]),
+                vy + k * (a1[1] + 2.0 * a2[1] + 2.0 * a3[1] + a4[1]),
+                vz + k * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2]),
+                phi + k * (dphi + 2.0 * dphi2 + 2.0 * dphi3 + dphi4),
+                th + k * (dth + 2.0 * dth2 + 2.0 * dth3 + dth4),
+                psi + k * (dpsi + 2.0 * dpsi2 + 2.0 * dpsi3 + dpsi4),
+                dphi + k * (a1[3] + 2.0 * a2[3] + 2.0 * a3[3] + a4[3]),
+                dth + k * (a1[4] + 2.0 * a2[4] + 2.0 * a3[4] + a4[4]),
+                dpsi + k * (a1[5] + 2.0 * a2[5] + 2.0 * a3[5] + a4[5]),
+                w1 + k * (a1[6] + 2.0 * a2[6] + 2.0 * a3[6] + a4[6]),
+                w2 + k * (a1[7] + 2.0 * a2[7] + 2.0 * a3[7] + a4[7]),
+                w3 + k * (a1[8] + 2.0 * a2[8] + 2.0 * a3[8] + a4[8]),
+                w4 + k * (a1[9] + 2.0 * a2[9] + 2.0 * a3[9] + a4[9])]
+
+
 def apply_ground_contact(state: list) -> bool:
     """Resting contact with a flat ground at z_ned = 0 (one vehicle, in place).
 

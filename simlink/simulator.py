@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from array import array
 
 import numpy as np
 
@@ -22,6 +23,7 @@ from simlink.wire import HilSensor, HilStateQuaternion
 GRAVITY_STD_M_S2 = 9.80665             # MAVLink's "mG" unit uses standard gravity
 EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)  # roughly Zurich, for the magnetometer
 HIL_SENSOR_ALL_FIELDS = 0x1FFF        # acc, gyro, mag (3 each), abs/diff pressure, p-alt, temp
+MG_PER_M_S2 = 1000.0 / GRAVITY_STD_M_S2
 NOISE_BLOCK_STEPS = 4096
 NOISE_CHANNELS = 15                   # pos 3, euler 3, vel 3, gyro 3, accel 3
 
@@ -57,6 +59,7 @@ class Simulator:
         self.dt_us = scenario.dt_us
         self._plant_index = -1
         self.const = plant_constants(airframe, scenario.plant[0])
+        self._rk4 = dynamics.ScalarRk4(self.const)
         self.step_index = 0
         self.state = dynamics.hover_state(0.0, self.const if scenario.airborne else None)
         self.state[0:3] = list(scenario.initial_position_ned_m)
@@ -71,8 +74,10 @@ class Simulator:
             [scenario.noise.position_m] * 3 + [scenario.noise.attitude_rad] * 3
             + [scenario.noise.velocity_m_s] * 3 + [scenario.noise.rate_rad_s] * 3
             + [scenario.noise.accel_m_s2] * 3)
-        capacity = scenario.step_count if record_steps is None else record_steps
-        self._record = np.zeros((capacity, len(RECORD_COLUMNS)))
+        # the record grows row by row in a flat float64 array (an append is far cheaper
+        # than a numpy row assignment), up to its capacity
+        self._record_capacity = scenario.step_count if record_steps is None else record_steps
+        self._record = array("d")
         self._record_len = 0
         self._last_motors = (0.0, 0.0, 0.0, 0.0)
         self._last_wrench = (0.0, 0.0, 0.0, 0.0)
@@ -96,54 +101,63 @@ class Simulator:
         self._noise_row += 1
         return row
 
-    def measure(self) -> tuple[HilStateQuaternion, HilSensor]:
+    def measure(self, _sin=math.sin, _cos=math.cos) -> tuple[HilStateQuaternion, HilSensor]:
         """Measured state at the current time: truth plus the seeded noise model (§4)."""
         s = self.state
         n = self._noise()
         roll, pitch, yaw = s[6] + n[3], s[7] + n[4], s[8] + n[5]
         quat = dynamics.euler_to_quaternion(roll, pitch, yaw)
-        p, q, r = dynamics.euler_rates_to_body_rates(s[6], s[7], s[9], s[10], s[11])
-        p, q, r = p + n[9], q + n[10], r + n[11]
+        # the true attitude's sines and cosines, shared by the body rates and both rotations
+        phi, theta, psi = s[6], s[7], s[8]
+        sphi, cphi = _sin(phi), _cos(phi)
+        sth, cth = _sin(theta), _cos(theta)
+        spsi, cpsi = _sin(psi), _cos(psi)
+        dphi, dtheta, dpsi = s[9], s[10], s[11]
+        # dynamics.euler_rates_to_body_rates, with the trig above
+        p = dphi - sth * dpsi + n[9]
+        q = cphi * dtheta + sphi * cth * dpsi + n[10]
+        r = -sphi * dtheta + cphi * cth * dpsi + n[11]
         lat_e7, lon_e7, alt_mm = ned_to_geodetic_e7(s[0] + n[0], s[1] + n[1], s[2] + n[2],
                                                     self.home)
+        # R^T v for the true attitude (ZYX Euler), the expressions of the rotation matrix's
+        # rows written out so that a zero component keeps its sign
+        r00, r01 = cth * cpsi, cth * spsi
+        r10 = sphi * sth * cpsi - cphi * spsi
+        r11 = sphi * sth * spsi + cphi * cpsi
+        r12 = sphi * cth
+        r20 = cphi * sth * cpsi + sphi * spsi
+        r21 = cphi * sth * spsi - sphi * cpsi
+        r22 = cphi * cth
         # specific force in FRD: thrust (+ disturbance) along -z body; the ground's reaction
         # when resting on it
         if self.in_contact:
-            fx, fy, fz = self._rotate_ned_to_body(0.0, 0.0, -self.const.g)
+            up = -self.const.g
+            fx = r00 * 0.0 + r01 * 0.0 - sth * up
+            fy = r10 * 0.0 + r11 * 0.0 + r12 * up
+            fz = r20 * 0.0 + r21 * 0.0 + r22 * up
         else:
             b = self.const.b
             thrust = b * (s[12] ** 2 + s[13] ** 2 + s[14] ** 2 + s[15] ** 2) + self._last_wrench[0]
             fx, fy, fz = 0.0, 0.0, -thrust / self.const.m
         fx, fy, fz = fx + n[12], fy + n[13], fz + n[14]
-        mx, my, mz = self._rotate_ned_to_body(*EARTH_FIELD_NED_GAUSS)
+        en, ee, ed = EARTH_FIELD_NED_GAUSS
+        mx = r00 * en + r01 * ee - sth * ed
+        my = r10 * en + r11 * ee + r12 * ed
+        mz = r20 * en + r21 * ee + r22 * ed
         alt_amsl = self.home.altitude_amsl_m - s[2]
         pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
-        mg = 1000.0 / GRAVITY_STD_M_S2
-        t = self.time_usec
+        t = self.step_index * self.dt_us
         hsq = HilStateQuaternion(
             t, quat, p, q, r, lat_e7, lon_e7, alt_mm,
             _clamp_int((s[3] + n[6]) * 100.0, -32768, 32767),
             _clamp_int((s[4] + n[7]) * 100.0, -32768, 32767),
             _clamp_int((s[5] + n[8]) * 100.0, -32768, 32767),
             0, 0,
-            _clamp_int(fx * mg, -32768, 32767), _clamp_int(fy * mg, -32768, 32767),
-            _clamp_int(fz * mg, -32768, 32767))
+            _clamp_int(fx * MG_PER_M_S2, -32768, 32767), _clamp_int(fy * MG_PER_M_S2, -32768, 32767),
+            _clamp_int(fz * MG_PER_M_S2, -32768, 32767))
         sensor = HilSensor(t, fx, fy, fz, p, q, r, mx, my, mz, pressure_hpa, 0.0, alt_amsl,
                            15.0 - 0.0065 * alt_amsl, HIL_SENSOR_ALL_FIELDS, 0)
         return hsq, sensor
-
-    def _rotate_ned_to_body(self, vn: float, ve: float, vd: float) -> tuple[float, float, float]:
-        """R^T v for the true attitude (ZYX Euler)."""
-        phi, theta, psi = self.state[6], self.state[7], self.state[8]
-        sphi, cphi = math.sin(phi), math.cos(phi)
-        sth, cth = math.sin(theta), math.cos(theta)
-        spsi, cpsi = math.sin(psi), math.cos(psi)
-        x = cth * cpsi * vn + cth * spsi * ve - sth * vd
-        y = ((sphi * sth * cpsi - cphi * spsi) * vn + (sphi * sth * spsi + cphi * cpsi) * ve
-             + sphi * cth * vd)
-        z = ((cphi * sth * cpsi + sphi * spsi) * vn + (cphi * sth * spsi - sphi * cpsi) * ve
-             + cphi * cth * vd)
-        return x, y, z
 
     # -- physics ---------------------------------------------------------------------
     def step(self, motors: tuple[float, float, float, float], armed: bool) -> None:
@@ -153,6 +167,7 @@ class Simulator:
         if change is not self.scenario.plant[self._plant_index]:
             self._plant_index = self.scenario.plant.index(change)
             self.const = plant_constants(self.airframe, change)
+            self._rk4 = dynamics.ScalarRk4(self.const)
         if not armed:
             motors = (0.0, 0.0, 0.0, 0.0)
         else:
@@ -161,11 +176,16 @@ class Simulator:
         wrench = self.scenario.wrench_at(t_s)
         self._last_motors = motors
         self._last_wrench = wrench
-        if self._record_len < len(self._record):
-            self._record[self._record_len] = [t_s, *self.state, *motors, float(armed), *wrench]
+        if self._record_len < self._record_capacity:
+            record = self._record
+            record.append(t_s)
+            record.extend(self.state)
+            record.extend(motors)
+            record.append(float(armed))
+            record.extend(wrench)
             self._record_len += 1
         rotor_cmd = dynamics.rotor_speed_command(motors, self.const)
-        self.state = dynamics.rk4_step(self.state, rotor_cmd, self.const, self.dt_s, wrench)
+        self.state = self._rk4.step(self.state, rotor_cmd, self.dt_s, wrench)
         if self.scenario.ground:
             self.in_contact = dynamics.apply_ground_contact(self.state)
         self.step_index += 1
@@ -174,7 +194,8 @@ class Simulator:
     @property
     def record(self) -> np.ndarray:
         """(steps, len(RECORD_COLUMNS)) truth trajectory: state at t_k and inputs over the step."""
-        return self._record[:self._record_len]
+        return np.frombuffer(self._record, dtype=np.float64).reshape(
+            self._record_len, len(RECORD_COLUMNS)).copy()
 
     def flight_sha256(self) -> str:
         return trajectory_sha256(self.record)

@@ -10,7 +10,7 @@ i.e. 50 steps per window.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import pytest
 
@@ -249,7 +249,7 @@ def test_saturated_window_is_discarded(saturated_steps, discarded, flag, axes_hi
 
     def saturate(k, i):
         # the measured window 1, its first `saturated_steps` steps
-        return replace(MixerStatus(), **{flag: k == 1 and i < saturated_steps})
+        return MixerStatus()._replace(**{flag: k == 1 and i < saturated_steps})
 
     fly(session, ctrl, range(2), saturate=saturate)
     summary = session.summary()
@@ -266,7 +266,7 @@ def test_saturated_window_is_discarded(saturated_steps, discarded, flag, axes_hi
     store2 = make_store()
     session2 = SmescAutotune(store2, START_US)
     fly(session2, FakeController(store2), range(2),
-        saturate=lambda k, i: replace(MixerStatus(), **{flag: k == 0}))
+        saturate=lambda k, i: MixerStatus()._replace(**{flag: k == 0}))
     assert all(session2.axes[a].updates == 1 for a in AXES)
 
 

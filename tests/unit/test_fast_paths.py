@@ -1,0 +1,150 @@
+"""The single-vehicle fast paths are bit-identical to the reference code they replace.
+
+The lockstep SITL's speed comes partly from hand-unrolled scalar code (``ScalarRk4``, the
+simulator's ``measure`` with shared trigonometry). These tests hold them to the generic
+code exactly — equal floats, equal MAVLink bytes — not approximately: the SITL's
+determinism and its bit-identity with the in-process runner rest on it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from simlink import dynamics as dyn
+from simlink.dynamics import PlantConstants, ScalarRk4
+from simlink.geodesy import ned_to_geodetic_e7
+from simlink.scenario import load_scenario
+from simlink.simulator import (EARTH_FIELD_NED_GAUSS, GRAVITY_STD_M_S2, HIL_SENSOR_ALL_FIELDS,
+                               Simulator, _clamp_int)
+from simlink.vehicle import NOMINAL, QuadrotorParams
+from simlink.wire import HilSensor, HilStateQuaternion, Mavlink2Encoder
+
+PROP = settings(derandomize=True, database=None, deadline=None, max_examples=300)
+AIRFRAMES = [NOMINAL, QuadrotorParams(inertia_yy_kg_m2=8.1e-3, mass_kg=0.9),
+             NOMINAL.with_variation(1.3, 0.7, (0.8, 1.0, 1.0, 0.9))]
+
+finite = st.floats(-50.0, 50.0, allow_nan=False, allow_infinity=False)
+angle = st.floats(-3.2, 3.2, allow_nan=False, allow_infinity=False)
+rotor = st.floats(0.0, 400.0, allow_nan=False, allow_infinity=False)
+
+
+# --------------------------------------------------------------------------- ScalarRk4
+@PROP
+@given(pos=st.lists(finite, min_size=6, max_size=6), att=st.lists(angle, min_size=3, max_size=3),
+       rates=st.lists(finite, min_size=3, max_size=3),
+       rotors=st.lists(rotor, min_size=4, max_size=4), cmd=st.lists(rotor, min_size=4, max_size=4),
+       wrench=st.lists(st.floats(-2.0, 2.0), min_size=4, max_size=4),
+       airframe=st.sampled_from(AIRFRAMES), dt=st.sampled_from([1e-3, 2e-3, 5e-4]))
+def test_scalar_rk4_is_bit_identical_to_rk4_step(pos, att, rates, rotors, cmd, wrench,
+                                                airframe, dt):
+    state = pos + att + rates + rotors
+    const = PlantConstants.from_params(airframe)
+    expected = dyn.rk4_step(list(state), tuple(cmd), const, dt, tuple(wrench))
+    got = ScalarRk4(const).step(state, tuple(cmd), dt, tuple(wrench))
+    assert got == expected            # float ==, element by element: bit-identical
+    assert [math.copysign(1.0, v) for v in got] == [math.copysign(1.0, v) for v in expected]
+
+
+def test_scalar_rk4_over_a_long_trajectory():
+    # 5000 chained steps with a varying command: any difference would compound
+    const = PlantConstants.from_params(NOMINAL)
+    fast = ScalarRk4(const)
+    rng = np.random.default_rng(3)
+    a = b = dyn.hover_state(2.0, const)
+    for k in range(5000):
+        cmd = tuple(float(v) for v in rng.uniform(250.0, 320.0, 4))
+        wrench = (0.8, 0.1, 0.1, 0.02) if 2000 <= k < 2100 else (0.0, 0.0, 0.0, 0.0)
+        a = dyn.rk4_step(a, cmd, const, 1e-3, wrench)
+        b = fast.step(b, cmd, 1e-3, wrench)
+    assert a == b
+
+
+# --------------------------------------------------------------------------- measure()
+def reference_measure(sim: Simulator):
+    """``Simulator.measure`` as first written, on the generic helpers (the reference)."""
+    def rotate_ned_to_body(vn, ve, vd):
+        phi, theta, psi = sim.state[6], sim.state[7], sim.state[8]
+        sphi, cphi = math.sin(phi), math.cos(phi)
+        sth, cth = math.sin(theta), math.cos(theta)
+        spsi, cpsi = math.sin(psi), math.cos(psi)
+        x = cth * cpsi * vn + cth * spsi * ve - sth * vd
+        y = ((sphi * sth * cpsi - cphi * spsi) * vn + (sphi * sth * spsi + cphi * cpsi) * ve
+             + sphi * cth * vd)
+        z = ((cphi * sth * cpsi + sphi * spsi) * vn + (cphi * sth * spsi - sphi * cpsi) * ve
+             + cphi * cth * vd)
+        return x, y, z
+
+    s = sim.state
+    n = sim._noise()
+    roll, pitch, yaw = s[6] + n[3], s[7] + n[4], s[8] + n[5]
+    quat = dyn.euler_to_quaternion(roll, pitch, yaw)
+    p, q, r = dyn.euler_rates_to_body_rates(s[6], s[7], s[9], s[10], s[11])
+    p, q, r = p + n[9], q + n[10], r + n[11]
+    lat_e7, lon_e7, alt_mm = ned_to_geodetic_e7(s[0] + n[0], s[1] + n[1], s[2] + n[2], sim.home)
+    if sim.in_contact:
+        fx, fy, fz = rotate_ned_to_body(0.0, 0.0, -sim.const.g)
+    else:
+        thrust = (sim.const.b * (s[12] ** 2 + s[13] ** 2 + s[14] ** 2 + s[15] ** 2)
+                  + sim._last_wrench[0])
+        fx, fy, fz = 0.0, 0.0, -thrust / sim.const.m
+    fx, fy, fz = fx + n[12], fy + n[13], fz + n[14]
+    mx, my, mz = rotate_ned_to_body(*EARTH_FIELD_NED_GAUSS)
+    alt_amsl = sim.home.altitude_amsl_m - s[2]
+    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
+    mg = 1000.0 / GRAVITY_STD_M_S2
+    t = sim.time_usec
+    hsq = HilStateQuaternion(
+        t, quat, p, q, r, lat_e7, lon_e7, alt_mm,
+        _clamp_int((s[3] + n[6]) * 100.0, -32768, 32767),
+        _clamp_int((s[4] + n[7]) * 100.0, -32768, 32767),
+        _clamp_int((s[5] + n[8]) * 100.0, -32768, 32767),
+        0, 0,
+        _clamp_int(fx * mg, -32768, 32767), _clamp_int(fy * mg, -32768, 32767),
+        _clamp_int(fz * mg, -32768, 32767))
+    sensor = HilSensor(t, fx, fy, fz, p, q, r, mx, my, mz, pressure_hpa, 0.0, alt_amsl,
+                       15.0 - 0.0065 * alt_amsl, HIL_SENSOR_ALL_FIELDS, 0)
+    return hsq, sensor
+
+
+def _pair(scenario):
+    return Simulator(scenario), Simulator(scenario)
+
+
+def _same(a, b):
+    """Equal values and equal MAVLink bytes (so -0.0 vs 0.0 would show)."""
+    ma, mb = a, b
+    assert ma == mb
+    enc_a, enc_b = Mavlink2Encoder(1, 0), Mavlink2Encoder(1, 0)
+    assert enc_a.encode_sim_datagram(*ma) == enc_b.encode_sim_datagram(*mb)
+
+
+@pytest.mark.parametrize("name", ["paper-step", "takeoff-hold", "ground-idle"])
+@pytest.mark.parametrize("noise", [True, False], ids=["noisy", "noise-free"])
+def test_measure_is_bit_identical_to_the_reference(name, noise):
+    scenario = load_scenario(name)
+    if not noise:
+        scenario = replace(scenario, noise=replace(scenario.noise, position_m=0.0,
+                                                   attitude_rad=0.0, velocity_m_s=0.0,
+                                                   rate_rad_s=0.0, accel_m_s2=0.0))
+    fast, ref = _pair(scenario)
+    rng = np.random.default_rng(5)
+    in_contact_seen = airborne_seen = 0
+    for k in range(1500):
+        _same(fast.measure(), reference_measure(ref))
+        in_contact_seen += fast.in_contact
+        airborne_seen += not fast.in_contact
+        # a command sequence that rests on the ground, lifts off and tilts
+        base = 0.0 if k < 300 else (0.62 if k < 900 else 0.5)
+        motors = tuple(float(min(max(base + 0.05 * v, 0.0), 1.0)) for v in rng.standard_normal(4))
+        fast.step(motors, armed=True)
+        ref.step(motors, armed=True)
+    assert np.array_equal(fast.record, ref.record)
+    if scenario.ground:
+        assert in_contact_seen > 0      # the ground-contact branch was compared too
+    assert airborne_seen > 0
