@@ -36,6 +36,7 @@ AUTOTUNE_MIN_ALTITUDE_M = 0.5   # SMESC pauses below this (take-off, landing, on
 DT_MIN_S = 1e-5
 DT_MAX_S = 0.05
 ZERO_CONTROLS = (0.0,) * 16
+UNUSED_CONTROLS = ZERO_CONTROLS[4:]   # HIL_ACTUATOR_CONTROLS has 16 channels; 4 motors
 _isfinite = math.isfinite
 
 LOG_COLUMNS = ("t_s", "roll_sp_rad", "pitch_sp_rad", "yaw_sp_rad", "altitude_sp_m",
@@ -168,7 +169,8 @@ class FlightStack:
             dt_s = min(max((t_us - last) * 1e-6, DT_MIN_S), DT_MAX_S)
         self.last_time_us = t_us
         self.steps += 1
-        self._apply_params(t_us)
+        if self.params.version != self._applied_version:
+            self._apply_params(t_us)
 
         est = estimate_from_hil(state, sensor, self.home)
         self.last_estimate = est
@@ -192,7 +194,7 @@ class FlightStack:
                 # never hand a NaN to the motors; report it (cannot happen with finite input)
                 motors = (0.0, 0.0, 0.0, 0.0)
                 self.report(2, "Controller produced a non-finite output: motors cut")
-            controls = motors + ZERO_CONTROLS[4:]
+            controls = motors + UNUSED_CONTROLS
             mode = MAV_MODE_FLAG_SAFETY_ARMED
             self._pending = (t_us, dt_s, est, setpoint, out, motors)
         else:

@@ -8,7 +8,6 @@ wall clock, which never reaches the controllers.
 from __future__ import annotations
 
 import argparse
-import select
 import signal
 import sys
 import time
@@ -26,6 +25,7 @@ from autopilot.signing import SigningKeyError, load_key
 from autopilot.simlink_client import SimLinkClient
 from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
+from simlink.readiness import Readiness
 from simlink.server import SIM_PORT_BASE
 from simlink.scenario import ScenarioError, load_scenario
 
@@ -94,39 +94,43 @@ class Autopilot:
 
     def run(self) -> None:
         sim_sock = self.sim_link.sock
+        sim_fd = sim_sock.fileno()
         on_sim = self.sim_link.on_readable
-        endpoints = {e.sock: e for e in self.links.endpoints}
-        readers = [sim_sock, *endpoints]
+        endpoints = {e.sock.fileno(): e for e in self.links.endpoints}
+        readiness = Readiness([sim_sock, *(e.sock for e in self.links.endpoints)])
+        any_ready, wait_ready = readiness.any_ready, readiness.ready
         monotonic = time.monotonic
         last_idle = 0.0
         perf = time.perf_counter
         spin_s = self.busy_poll_s
         active = self.sim_link.active
-        while not self.stop_requested:
-            timeout = 0.02
-            if spin_s > 0.0 and active():
-                # lockstep at full speed: wait for the next sim frame by polling for up to
-                # spin_s (a select() wake-up costs more than a whole step here), then serve
-                # the GCS links with a zero-timeout select
-                spin_end = perf() + spin_s
-                while not on_sim():
-                    if perf() >= spin_end:
-                        break
-                else:
-                    timeout = 0.0
-            ready, _, _ = select.select(readers, [], [], timeout)
-            now = monotonic()
-            for sock in ready:
-                if sock is sim_sock:
-                    on_sim()
-                else:
-                    self.links.poll(endpoints[sock], now)
-            if now - last_idle >= 0.01 or not ready:
-                last_idle = now
-                self.sim_link.on_idle(now)
-                if self.stack.events:
-                    self._drain_events()
-                self.links.on_idle(now)
+        try:
+            while not self.stop_requested:
+                timeout = 0.02
+                if spin_s > 0.0 and active():
+                    # lockstep at full speed: wait for the next datagram by polling for up to
+                    # spin_s (a wake-up from a blocking wait costs more than a whole step)
+                    spin_end = perf() + spin_s
+                    while not any_ready():
+                        if perf() >= spin_end:
+                            break
+                    else:
+                        timeout = 0.0
+                ready = wait_ready(timeout)
+                now = monotonic()
+                if sim_fd in ready:
+                    on_sim()              # the lockstep's critical path first
+                for fd in ready:
+                    if fd != sim_fd:
+                        self.links.poll(endpoints[fd], now)
+                if now - last_idle >= 0.01 or not ready:
+                    last_idle = now
+                    self.sim_link.on_idle(now)
+                    if self.stack.events:
+                        self._drain_events()
+                    self.links.on_idle(now)
+        finally:
+            readiness.close()
         self._drain_events()
 
 
@@ -220,6 +224,8 @@ def main(argv: list[str] | None = None) -> int:
             write_json_atomic(out / "autopilot_result.json", {
                 "steps": stack.steps, "repeated_frames_answered": stack.duplicates,
                 "restarts": stack.restarts, "sim_link": vars(sim_link.counters),
+                # the autopilot's share of a lockstep step: frame received -> answer sent
+                "answer_wall_us": 1e6 * sim_link.answer_s / max(sim_link.counters.replies, 1),
                 "signing": links.signing_rejections(),
                 "links": {e.name: vars(e.counters) for e in links.endpoints},
                 "parser": sim_link.parser.counters()})

@@ -83,8 +83,11 @@ class QuadMixer:
         u3 = c - p - y
         u4 = c + r + y
         # numerical guard only: the policy above already keeps every motor in range
-        return (min(max(u1, 0.0), 1.0), min(max(u2, 0.0), 1.0),
-                min(max(u3, 0.0), 1.0), min(max(u4, 0.0), 1.0))
+        # (comparisons rather than min/max calls: the same results, NaN included, and cheaper)
+        return (0.0 if u1 < 0.0 else (1.0 if u1 > 1.0 else u1),
+                0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2),
+                0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3),
+                0.0 if u4 < 0.0 else (1.0 if u4 > 1.0 else u4))
 
     def thrust_n(self, motors: tuple[float, float, float, float]) -> float:
         """Collective thrust the commands produce on the nominal airframe (for logs)."""

@@ -73,6 +73,7 @@ class SimLinkClient:
         self.connected = False
         self.stalled = False
         self._last_frame_wall = 0.0
+        self.answer_s = 0.0      # wall time from receiving frames to sending their answers
         self._last_heartbeat_wall = -1e9
 
     def close(self) -> None:
@@ -101,8 +102,10 @@ class SimLinkClient:
     def on_readable(self) -> int:
         """Drain the socket: answer every complete sim frame; returns how many were answered."""
         before = self.counters.replies
+        perf = time.perf_counter
         sock = self.sock
         parse = self.parser.parse
+        parse_sim_frame = self.parser.parse_sim_frame
         stack = self.stack
         counters = self.counters
         for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
@@ -112,17 +115,22 @@ class SimLinkClient:
                 return self.counters.replies - before
             except OSError:
                 return self.counters.replies - before
+            received_at = perf()
             if addr != self.sim_address:
                 counters.foreign_source += 1
                 continue
-            state = sensor = None
-            for frame in parse(data):
-                if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
-                    state = frame.message
-                elif frame.msg_id == MSG_ID_HIL_SENSOR:
-                    sensor = frame.message
-                else:
-                    self.counters.foreign += 1
+            pair = parse_sim_frame(data)     # the usual datagram, decoded directly
+            if pair is not None:
+                state, sensor = pair
+            else:
+                state = sensor = None
+                for frame in parse(data):
+                    if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
+                        state = frame.message
+                    elif frame.msg_id == MSG_ID_HIL_SENSOR:
+                        sensor = frame.message
+                    else:
+                        counters.foreign += 1
             if state is None:
                 self.counters.incomplete += 1
                 continue
@@ -145,6 +153,7 @@ class SimLinkClient:
                 self.counters.replies += 1
             except OSError:
                 pass
+            self.answer_s += perf() - received_at
             # the simulator is integrating now: do the step's bookkeeping meanwhile
             stack.finish_step()
             if self.after_step is not None:

@@ -177,13 +177,25 @@ class ScalarRk4:
     associative, so nothing else is folded.
     """
 
-    __slots__ = ("const", "_k")
+    __slots__ = ("_k", "_rotor", "const")
 
     def __init__(self, const: PlantConstants):
         self.const = const
+        self._rotor = (const.omega_max, const.eff1, const.eff2, const.eff3, const.eff4)
         self._k = (const.b, const.l * const.b, const.d, const.m, const.g, const.ixx, const.iyy,
                    const.izz, const.jr, const.iyy - const.izz, const.izz - const.ixx,
                    const.ixx - const.iyy, 1.0 / const.tau_m)
+
+    def rotor_command(self, motor_cmd, _sqrt=math.sqrt) -> tuple[float, float, float, float]:
+        """:func:`rotor_speed_command` for floats (the same saturation and expressions)."""
+        w, e1, e2, e3, e4 = self._rotor
+        u1, u2, u3, u4 = motor_cmd
+        # min(max(u, 0), 1) as comparisons: equal results, NaN and -0.0 included
+        u1 = 0.0 if u1 < 0.0 else (1.0 if u1 > 1.0 else u1)
+        u2 = 0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2)
+        u3 = 0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)
+        u4 = 0.0 if u4 < 0.0 else (1.0 if u4 > 1.0 else u4)
+        return w * _sqrt(e1 * u1), w * _sqrt(e2 * u2), w * _sqrt(e3 * u3), w * _sqrt(e4 * u4)
 
     def step(self, state, rotor_cmd, dt_s: float, wrench=(0.0, 0.0, 0.0, 0.0),
              _sin=math.sin, _cos=math.cos) -> list[float]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 EARTH_RADIUS_M = 6_371_000.0
 
@@ -30,22 +31,30 @@ class Home:
             raise ValueError(f"home out of range: {text!r}")
         return cls(lat, lon, alt)
 
+    # computed once per home, not per sample (the same expressions: bit-identical results)
+    @cached_property
+    def cos_latitude(self) -> float:
+        return math.cos(math.radians(self.latitude_deg))
+
+    @cached_property
+    def east_m_per_rad(self) -> float:
+        """Metres of easting per radian of longitude at home."""
+        return EARTH_RADIUS_M * self.cos_latitude
+
 
 def ned_to_geodetic_e7(north_m: float, east_m: float, down_m: float,
                        home: Home) -> tuple[int, int, int]:
     """(lat degE7, lon degE7, alt mm AMSL), the integer units of MAVLink position fields."""
     lat = home.latitude_deg + math.degrees(north_m / EARTH_RADIUS_M)
-    lon = home.longitude_deg + math.degrees(
-        east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg))))
-    return (int(round(lat * 1e7)), int(round(lon * 1e7)),
-            int(round((home.altitude_amsl_m - down_m) * 1000.0)))
+    lon = home.longitude_deg + math.degrees(east_m / home.east_m_per_rad)
+    return (round(lat * 1e7), round(lon * 1e7),            # round() of a float is an int
+            round((home.altitude_amsl_m - down_m) * 1000.0))
 
 
 def geodetic_e7_to_ned(lat_e7: int, lon_e7: int, alt_mm: int,
                        home: Home) -> tuple[float, float, float]:
     """Inverse of :func:`ned_to_geodetic_e7` (to the 1e-7 deg / 1 mm resolution of the wire)."""
     north = math.radians(lat_e7 * 1e-7 - home.latitude_deg) * EARTH_RADIUS_M
-    east = (math.radians(lon_e7 * 1e-7 - home.longitude_deg)
-            * EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg)))
+    east = math.radians(lon_e7 * 1e-7 - home.longitude_deg) * EARTH_RADIUS_M * home.cos_latitude
     down = home.altitude_amsl_m - alt_mm * 1e-3
     return north, east, down

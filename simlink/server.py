@@ -34,6 +34,7 @@ import numpy as np
 
 from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
+from simlink.readiness import Readiness
 from simlink.scenario import ScenarioError, load_scenario
 from simlink.simulator import RECORD_COLUMNS, Simulator
 from simlink.wire import (MAV_MODE_FLAG_SAFETY_ARMED, MSG_ID_HEARTBEAT,
@@ -81,10 +82,13 @@ class SimLinkServer:
         self.sock.bind(bind)
         self.sock.setblocking(False)
         self.address = self.sock.getsockname()
+        self.readiness = Readiness([self.sock])
         self.wall_start: float | None = None
+        self.wait_s = 0.0     # wall time spent waiting for the autopilot's answers
         self.wall_end: float | None = None
 
     def close(self) -> None:
+        self.readiness.close()
         self.sock.close()
 
     # -- receiving ---------------------------------------------------------------------
@@ -120,51 +124,74 @@ class SimLinkServer:
         counters = self.counters
         sock = self.sock
         parse = self.parser.parse
-        self.wall_start = time.perf_counter()
+        parse_answer = self.parser.parse_actuator_controls
+        any_ready, wait_ready = self.readiness.any_ready, self.readiness.ready
+        perf = time.perf_counter
+        measure, encode, step = sim.measure, self.encoder.encode_sim_datagram, sim.step
+        commit_record = sim.commit_record
+        self.wall_start = perf()
         peer_heard = self.wall_start     # wall time of the peer's last frame
         pacing = self.speed_factor > 0.0
+        end_step = self.duration_steps
+        wait_s = 0.0
         while not self.stop_requested:
-            if self.duration_steps is not None and sim.step_index >= self.duration_steps:
+            if end_step is not None and sim.step_index >= end_step:
                 break
             t_us = sim.time_usec
             if pacing:
                 due = self.wall_start + sim.time_s / self.speed_factor
-                delay = due - time.perf_counter()
+                delay = due - perf()
                 if delay > 0.0:
                     time.sleep(delay)
-            datagram = self.encoder.encode_sim_datagram(*sim.measure())
-            sock.sendto(datagram, self.peer)
+            datagram = encode(*measure())
+            peer = self.peer
+            sock.sendto(datagram, peer)
             counters.datagrams_sent += 1
+            commit_record()       # bookkeeping while the autopilot computes
             reply = None
             timeout = self.resend_timeout_s
-            now = time.perf_counter()
+            now = sent_at = perf()
             resend_at = now + timeout
             spin_end = now + self.busy_poll_s
             while reply is None and not self.stop_requested:
+                if spin_end > now:
+                    # poll for the answer: a wake-up from a blocking wait costs more than a step
+                    while not any_ready() and perf() < spin_end:
+                        pass
                 try:
                     data, addr = sock.recvfrom(65535)
                 except (BlockingIOError, InterruptedError):
-                    now = time.perf_counter()
+                    now = perf()
                     if now >= resend_at:
                         counters.resends += 1
                         sock.sendto(datagram, self.peer)
                         timeout = min(timeout * 2.0, RESEND_TIMEOUT_MAX_S)
                         resend_at = now + timeout
-                    if now < spin_end:
-                        continue          # poll: cheaper than a select() wake-up per step
-                    select.select([sock], [], [], max(resend_at - now, 0.0))
+                    wait_ready(max(resend_at - now, 1e-4))
+                    now = perf()
                     continue
                 except OSError:
                     continue
-                if addr != self.peer:
-                    counters.foreign_datagrams += 1
-                    if self._peer_claim(parse(data), addr, peer_heard):
-                        sock.sendto(datagram, self.peer)   # re-send this step to the new peer
-                        peer_heard = time.perf_counter()
+                if addr != peer:
+                    if addr == self.peer:      # the peer changed on an earlier datagram
+                        peer = addr
+                    else:
+                        counters.foreign_datagrams += 1
+                        if self._peer_claim(parse(data), addr, peer_heard):
+                            sock.sendto(datagram, self.peer)   # re-send this step to the new peer
+                            peer_heard = perf()
+                        continue
+                answer = parse_answer(data)       # the usual datagram, decoded directly
+                if answer is not None:
+                    peer_heard = perf()
+                    if answer.time_usec == t_us:
+                        reply = answer
+                    else:
+                        counters.stale_replies += 1
                     continue
                 for frame in parse(data):
                     if frame.msg_id == MSG_ID_HIL_ACTUATOR_CONTROLS and frame.message is not None:
-                        peer_heard = time.perf_counter()
+                        peer_heard = perf()
                         if frame.message.time_usec == t_us:
                             reply = frame.message
                         else:
@@ -173,8 +200,9 @@ class SimLinkServer:
                         counters.foreign_frames += 1
             if reply is None:
                 break
-            armed = bool(reply.mode & MAV_MODE_FLAG_SAFETY_ARMED)
-            sim.step(reply.controls[:4], armed)
+            wait_s += peer_heard - sent_at
+            step(reply.controls[:4], bool(reply.mode & MAV_MODE_FLAG_SAFETY_ARMED))
+        self.wait_s += wait_s
         self.wall_end = time.perf_counter()
 
     def _peer_claim(self, frames, addr, peer_heard: float) -> bool:
@@ -200,6 +228,11 @@ class SimLinkServer:
             "sim_time_s": sim_s,
             "wall_time_s": wall,
             "real_time_factor": sim_s / wall if wall > 0 else None,
+            # where a step's wall time goes: the simulator's own work vs waiting for the
+            # answer (the autopilot's work plus both link hops)
+            "step_wall_us": {
+                "simulator": 1e6 * (wall - self.wait_s) / max(self.sim.step_index, 1),
+                "waiting_for_autopilot": 1e6 * self.wait_s / max(self.sim.step_index, 1)},
             "flight_sha256": self.sim.flight_sha256(),
             "link": vars(self.counters) | {"parser": self.parser.counters()},
         }

@@ -41,10 +41,12 @@ def plant_constants(airframe: QuadrotorParams, change: PlantChange) -> PlantCons
         change.mass_scale, change.inertia_scale, change.motor_efficiency))
 
 
-def _clamp_int(value: float, lo: int, hi: int) -> int:
+def _int16(value: float) -> int:
+    """``value`` rounded and clamped to int16 (the HIL message fields)."""
     if value != value:  # NaN: cannot happen for a finite state, but never crash the encoder
         return 0
-    return int(max(lo, min(hi, round(value))))
+    r = round(value)
+    return -32768 if r < -32768 else (32767 if r > 32767 else r)
 
 
 class Simulator:
@@ -79,6 +81,7 @@ class Simulator:
         self._record_capacity = scenario.step_count if record_steps is None else record_steps
         self._record = array("d")
         self._record_len = 0
+        self._pending_row = None     # (t_s, state, motors, armed, wrench) not yet in _record
         self._last_motors = (0.0, 0.0, 0.0, 0.0)
         self._last_wrench = (0.0, 0.0, 0.0, 0.0)
 
@@ -149,12 +152,9 @@ class Simulator:
         t = self.step_index * self.dt_us
         hsq = HilStateQuaternion(
             t, quat, p, q, r, lat_e7, lon_e7, alt_mm,
-            _clamp_int((s[3] + n[6]) * 100.0, -32768, 32767),
-            _clamp_int((s[4] + n[7]) * 100.0, -32768, 32767),
-            _clamp_int((s[5] + n[8]) * 100.0, -32768, 32767),
-            0, 0,
-            _clamp_int(fx * MG_PER_M_S2, -32768, 32767), _clamp_int(fy * MG_PER_M_S2, -32768, 32767),
-            _clamp_int(fz * MG_PER_M_S2, -32768, 32767))
+            _int16((s[3] + n[6]) * 100.0), _int16((s[4] + n[7]) * 100.0),
+            _int16((s[5] + n[8]) * 100.0), 0, 0,
+            _int16(fx * MG_PER_M_S2), _int16(fy * MG_PER_M_S2), _int16(fz * MG_PER_M_S2))
         sensor = HilSensor(t, fx, fy, fz, p, q, r, mx, my, mz, pressure_hpa, 0.0, alt_amsl,
                            15.0 - 0.0065 * alt_amsl, HIL_SENSOR_ALL_FIELDS, 0)
         return hsq, sensor
@@ -162,38 +162,56 @@ class Simulator:
     # -- physics ---------------------------------------------------------------------
     def step(self, motors: tuple[float, float, float, float], armed: bool) -> None:
         """Hold ``motors`` (normalized, [0, 1]) over [t_k, t_k + dt] and advance to t_k+1."""
-        t_s = self.time_s
-        change = self.scenario.plant_at(t_s)
-        if change is not self.scenario.plant[self._plant_index]:
-            self._plant_index = self.scenario.plant.index(change)
-            self.const = plant_constants(self.airframe, change)
-            self._rk4 = dynamics.ScalarRk4(self.const)
+        t_s = self.step_index * self.dt_s
+        scenario = self.scenario
+        if len(scenario.plant) > 1:        # vehicle changes mid-flight
+            change = scenario.plant_at(t_s)
+            if change is not scenario.plant[self._plant_index]:
+                self._plant_index = scenario.plant.index(change)
+                self.const = plant_constants(self.airframe, change)
+                self._rk4 = dynamics.ScalarRk4(self.const)
         if not armed:
             motors = (0.0, 0.0, 0.0, 0.0)
         else:
             # a NaN command (never sent by a sane autopilot) reads as motor off
-            motors = tuple(0.0 if m != m else m for m in motors)
-        wrench = self.scenario.wrench_at(t_s)
+            m1, m2, m3, m4 = motors
+            motors = (0.0 if m1 != m1 else m1, 0.0 if m2 != m2 else m2,
+                      0.0 if m3 != m3 else m3, 0.0 if m4 != m4 else m4)
+        wrench = scenario.wrench_at(t_s)
         self._last_motors = motors
         self._last_wrench = wrench
-        if self._record_len < self._record_capacity:
-            record = self._record
-            record.append(t_s)
-            record.extend(self.state)
-            record.extend(motors)
-            record.append(float(armed))
-            record.extend(wrench)
-            self._record_len += 1
-        rotor_cmd = dynamics.rotor_speed_command(motors, self.const)
-        self.state = self._rk4.step(self.state, rotor_cmd, self.dt_s, wrench)
-        if self.scenario.ground:
+        if self._pending_row is not None:
+            self.commit_record()
+        self._pending_row = (t_s, self.state, motors, float(armed), wrench)
+        rk4 = self._rk4
+        self.state = rk4.step(self.state, rk4.rotor_command(motors), self.dt_s, wrench)
+        if scenario.ground:
             self.in_contact = dynamics.apply_ground_contact(self.state)
         self.step_index += 1
 
     # -- record ----------------------------------------------------------------------
+    def commit_record(self) -> None:
+        """Append the last step's row to the record (the sim-link server calls this while
+        the autopilot computes, off the lockstep's critical path; otherwise the next step
+        or reading the record does it)."""
+        row = self._pending_row
+        if row is None:
+            return
+        self._pending_row = None
+        if self._record_len < self._record_capacity:
+            t_s, state, motors, armed, wrench = row
+            record = self._record
+            record.append(t_s)
+            record.extend(state)       # the list that was the state: rk4 returns a new one
+            record.extend(motors)
+            record.append(armed)
+            record.extend(wrench)
+            self._record_len += 1
+
     @property
     def record(self) -> np.ndarray:
         """(steps, len(RECORD_COLUMNS)) truth trajectory: state at t_k and inputs over the step."""
+        self.commit_record()
         return np.frombuffer(self._record, dtype=np.float64).reshape(
             self._record_len, len(RECORD_COLUMNS)).copy()
 

@@ -513,6 +513,80 @@ class FrameParser:
         self.frames_ok += len(out)
         return out
 
+    # -- the lockstep's fast paths ---------------------------------------------------
+    # One sim-link datagram per step has a fixed shape. These decode exactly that shape and
+    # return None for anything else, changing no counter then: the caller falls back to
+    # parse(), which does all the checking and counting. On success they count what parse()
+    # would (frames_ok) and return the same messages (property tests check both).
+
+    def parse_sim_frame(
+        self,
+        d: bytes,
+        _crc=_mcrf4xx,
+        _tab_hsq=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_STATE_QUATERNION]],
+        _tab_sens=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]],
+        _tnew=_tnew,
+        _bytes=bytes,
+    ) -> tuple[HilStateQuaternion, HilSensor] | None:
+        """A datagram of exactly one unsigned HIL_STATE_QUATERNION and one unsigned
+        HIL_SENSOR, both valid: the two messages; anything else: None."""
+        if type(d) is not _bytes:
+            return None
+        n = len(d)
+        # frame 1: FD len iflags=0 cflags seq sys comp id=115 (3 bytes)
+        if n < 24 or d[0] != 0xFD or d[2] or d[7] != 115 or d[8] or d[9]:
+            return None
+        c1 = 10 + d[1]
+        s2 = c1 + 2
+        if n < s2 + 12 or d[s2] != 0xFD or d[s2 + 2] or d[s2 + 7] != 107 or d[s2 + 8] \
+                or d[s2 + 9]:
+            return None
+        c2 = s2 + 10 + d[s2 + 1]
+        if c2 + 2 != n:
+            return None
+        crc = _crc(d[1:c1], 0xFFFF)
+        if (crc >> 8) ^ _tab_hsq[crc & 0xFF] != d[c1] | d[c1 + 1] << 8:
+            return None
+        crc = _crc(d[s2 + 1:c2], 0xFFFF)
+        if (crc >> 8) ^ _tab_sens[crc & 0xFF] != d[c2] | d[c2 + 1] << 8:
+            return None
+        t = _HSQ_UNPACK(d[10:c1].ljust(64, b"\x00")) if c1 < 74 else _HSQ_UNPACK_FROM(d, 10)
+        hsq = _tnew(HilStateQuaternion, (
+            t[0], t[1:5], t[5], t[6], t[7], t[8], t[9], t[10], t[11], t[12],
+            t[13], t[14], t[15], t[16], t[17], t[18],
+        ))
+        if c2 - s2 < 75:
+            sensor = _tnew(HilSensor, _SENS_UNPACK(d[s2 + 10:c2].ljust(65, b"\x00")))
+        else:
+            sensor = _tnew(HilSensor, _SENS_UNPACK_FROM(d, s2 + 10))
+        self.frames_ok += 2
+        return hsq, sensor
+
+    def parse_actuator_controls(
+        self,
+        d: bytes,
+        _crc=_mcrf4xx,
+        _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]],
+        _tnew=_tnew,
+        _bytes=bytes,
+    ) -> HilActuatorControls | None:
+        """A datagram of exactly one unsigned, valid HIL_ACTUATOR_CONTROLS: the message;
+        anything else: None."""
+        if type(d) is not _bytes:
+            return None
+        n = len(d)
+        if n < 12 or d[0] != 0xFD or d[2] or d[7] != 93 or d[8] or d[9]:
+            return None
+        c = 10 + d[1]
+        if c + 2 != n:
+            return None
+        crc = _crc(d[1:c], 0xFFFF)
+        if (crc >> 8) ^ _tab[crc & 0xFF] != d[c] | d[c + 1] << 8:
+            return None
+        t = _ACT_UNPACK(d[10:c].ljust(81, b"\x00")) if c < 91 else _ACT_UNPACK_FROM(d, 10)
+        self.frames_ok += 1
+        return _tnew(HilActuatorControls, (t[0], t[2:18], t[18], t[1]))
+
     def _reject(self, counter: str) -> None:
         setattr(self, counter, getattr(self, counter) + 1)
         self.bytes_skipped += 1

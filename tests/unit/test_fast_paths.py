@@ -18,10 +18,10 @@ from hypothesis import strategies as st
 
 from simlink import dynamics as dyn
 from simlink.dynamics import PlantConstants, ScalarRk4
-from simlink.geodesy import ned_to_geodetic_e7
+from simlink.geodesy import EARTH_RADIUS_M, Home, geodetic_e7_to_ned, ned_to_geodetic_e7
 from simlink.scenario import load_scenario
 from simlink.simulator import (EARTH_FIELD_NED_GAUSS, GRAVITY_STD_M_S2, HIL_SENSOR_ALL_FIELDS,
-                               Simulator, _clamp_int)
+                               Simulator, _int16)
 from simlink.vehicle import NOMINAL, QuadrotorParams
 from simlink.wire import HilSensor, HilStateQuaternion, Mavlink2Encoder
 
@@ -51,6 +51,18 @@ def test_scalar_rk4_is_bit_identical_to_rk4_step(pos, att, rates, rotors, cmd, w
     assert [math.copysign(1.0, v) for v in got] == [math.copysign(1.0, v) for v in expected]
 
 
+@PROP
+@given(motors=st.lists(st.one_of(st.floats(-0.5, 1.5), st.sampled_from([-0.0, 0.0, 1.0])),
+                       min_size=4, max_size=4),
+       airframe=st.sampled_from(AIRFRAMES))
+def test_scalar_rotor_command_is_bit_identical(motors, airframe):
+    const = PlantConstants.from_params(airframe)
+    got = ScalarRk4(const).rotor_command(tuple(motors))
+    expected = dyn.rotor_speed_command(tuple(motors), const)
+    assert got == expected
+    assert [math.copysign(1.0, v) for v in got] == [math.copysign(1.0, v) for v in expected]
+
+
 def test_scalar_rk4_over_a_long_trajectory():
     # 5000 chained steps with a varying command: any difference would compound
     const = PlantConstants.from_params(NOMINAL)
@@ -66,6 +78,46 @@ def test_scalar_rk4_over_a_long_trajectory():
 
 
 # --------------------------------------------------------------------------- measure()
+def _clamp_int(value, lo, hi):
+    """The reference integer clamp (NaN reads as 0)."""
+    if value != value:
+        return 0
+    return int(max(lo, min(hi, round(value))))
+
+
+def reference_ned_to_geodetic_e7(north_m, east_m, down_m, home):
+    lat = home.latitude_deg + math.degrees(north_m / EARTH_RADIUS_M)
+    lon = home.longitude_deg + math.degrees(
+        east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg))))
+    return (int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round((home.altitude_amsl_m - down_m) * 1000.0)))
+
+
+def reference_geodetic_e7_to_ned(lat_e7, lon_e7, alt_mm, home):
+    north = math.radians(lat_e7 * 1e-7 - home.latitude_deg) * EARTH_RADIUS_M
+    east = (math.radians(lon_e7 * 1e-7 - home.longitude_deg)
+            * EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg)))
+    return north, east, home.altitude_amsl_m - alt_mm * 1e-3
+
+
+@PROP
+@given(value=st.one_of(st.floats(allow_infinity=False), st.sampled_from(
+    [-32768.5, -32767.5, 32766.5, 32767.5, -0.0, 0.5, -0.5, 1.5])))
+def test_int16_clamp_matches_the_reference(value):
+    assert _int16(value) == _clamp_int(value, -32768, 32767)
+    assert type(_int16(value)) is int
+
+
+@PROP
+@given(ned=st.tuples(st.floats(-5e4, 5e4), st.floats(-5e4, 5e4), st.floats(-1e4, 1e4)),
+       home=st.sampled_from([Home(), Home(-33.9, 151.2, 5.0), Home(64.1, -21.9, 30.0)]))
+def test_geodesy_with_cached_home_terms_matches_the_reference(ned, home):
+    e7 = ned_to_geodetic_e7(*ned, home)
+    assert e7 == reference_ned_to_geodetic_e7(*ned, home)
+    assert all(type(v) is int for v in e7)
+    assert geodetic_e7_to_ned(*e7, home) == reference_geodetic_e7_to_ned(*e7, home)
+
+
 def reference_measure(sim: Simulator):
     """``Simulator.measure`` as first written, on the generic helpers (the reference)."""
     def rotate_ned_to_body(vn, ve, vd):
@@ -86,7 +138,8 @@ def reference_measure(sim: Simulator):
     quat = dyn.euler_to_quaternion(roll, pitch, yaw)
     p, q, r = dyn.euler_rates_to_body_rates(s[6], s[7], s[9], s[10], s[11])
     p, q, r = p + n[9], q + n[10], r + n[11]
-    lat_e7, lon_e7, alt_mm = ned_to_geodetic_e7(s[0] + n[0], s[1] + n[1], s[2] + n[2], sim.home)
+    lat_e7, lon_e7, alt_mm = reference_ned_to_geodetic_e7(s[0] + n[0], s[1] + n[1], s[2] + n[2],
+                                                          sim.home)
     if sim.in_contact:
         fx, fy, fz = rotate_ned_to_body(0.0, 0.0, -sim.const.g)
     else:

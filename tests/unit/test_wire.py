@@ -535,3 +535,105 @@ def test_length_fields_past_end_do_not_hide_following_frame():
     parser = FrameParser()
     assert [f.raw for f in parser.parse(data)] == [good]
     assert parser.bytes_skipped == 10
+
+
+# --------------------------------------------------------------------------- lockstep fast paths
+_mutation = st.one_of(
+    st.none(),
+    st.tuples(st.just("flip"), st.integers(0, 10_000), st.integers(0, 7)),
+    st.tuples(st.just("cut"), st.integers(0, 10_000)),
+    st.tuples(st.just("append"), st.binary(min_size=1, max_size=20)),
+    st.tuples(st.just("prepend"), st.binary(min_size=1, max_size=20)),
+    st.tuples(st.just("sign"), st.integers(0, 1)),
+)
+
+
+def _mutate(data: bytes, mutation) -> bytes:
+    if mutation is None:
+        return data
+    d = bytearray(data)
+    kind = mutation[0]
+    if kind == "flip":
+        d[mutation[1] % len(d)] ^= 1 << mutation[2]
+    elif kind == "cut":
+        del d[mutation[1] % (len(d) + 1):]
+    elif kind == "append":
+        d += mutation[1]
+    elif kind == "prepend":
+        d[:0] = mutation[1]
+    else:   # mark frame 0 or 1 as signed without a signature
+        start = 0 if mutation[1] == 0 or d[0] != 0xFD else 12 + d[1]
+        if start < len(d):
+            d[start + 2 if start + 2 < len(d) else start] |= 1
+    return bytes(d)
+
+
+def _generic_sim_pair(parser: FrameParser, data: bytes):
+    """What the autopilot extracts from a sim datagram through the generic parse()."""
+    state = sensor = None
+    for f in parser.parse(data):
+        if f.msg_id == wire.MSG_ID_HIL_STATE_QUATERNION:
+            state = f.message
+        elif f.msg_id == wire.MSG_ID_HIL_SENSOR:
+            sensor = f.message
+    return state, sensor
+
+
+@PROP
+@given(state=hsq_msgs, sensor=sensor_msgs, seq=st.integers(0, 255), mutation=_mutation)
+def test_parse_sim_frame_equals_the_generic_parse(state, sensor, seq, mutation):
+    enc = Mavlink2Encoder(1, 0)
+    enc.seq = seq
+    data = _mutate(enc.encode_sim_datagram(state, sensor), mutation)
+    fast, generic = FrameParser(), FrameParser()
+    got = fast.parse_sim_frame(data)
+    if mutation is None:
+        assert got is not None           # the datagram the simulator sends takes the fast path
+    if got is None:
+        assert fast.counters() == FrameParser().counters()   # nothing counted: parse() will
+        return
+    frames = generic.parse(data)
+    assert [f.msg_id for f in frames] == [wire.MSG_ID_HIL_STATE_QUATERNION, wire.MSG_ID_HIL_SENSOR]
+    assert sum(len(f.raw) for f in frames) == len(data)
+    expected = _generic_sim_pair(FrameParser(), data)
+    assert _same_value(tuple(got[0]), tuple(expected[0])) and type(got[0]) is HilStateQuaternion
+    assert _same_value(tuple(got[1]), tuple(expected[1])) and type(got[1]) is HilSensor
+    assert type(got[0].attitude_quaternion) is tuple
+    assert fast.counters() == generic.counters()
+
+
+@PROP
+@given(msg=act_msgs, seq=st.integers(0, 255), mutation=_mutation)
+def test_parse_actuator_controls_equals_the_generic_parse(msg, seq, mutation):
+    enc = Mavlink2Encoder(1, 1)
+    enc.seq = seq
+    data = _mutate(enc.encode_hil_actuator_controls(msg), mutation)
+    fast, generic = FrameParser(), FrameParser()
+    got = fast.parse_actuator_controls(data)
+    if mutation is None:
+        assert got is not None
+    if got is None:
+        assert fast.counters() == FrameParser().counters()
+        return
+    (frame,) = generic.parse(data)
+    assert frame.msg_id == wire.MSG_ID_HIL_ACTUATOR_CONTROLS and len(frame.raw) == len(data)
+    assert _same_value(tuple(got), tuple(frame.message)) and type(got) is HilActuatorControls
+    assert type(got.controls) is tuple
+    assert fast.counters() == generic.counters()
+
+
+def test_fast_paths_decline_other_shapes():
+    enc = Mavlink2Encoder(1, 0)
+    state = HilStateQuaternion(1, (1.0, 0.0, 0.0, 0.0), *([0.0] * 3), *([0] * 11))
+    sensor = HilSensor(1, *([0.5] * 13), 0x1FFF, 0)
+    act = HilActuatorControls(1, (0.5,) * 16, 128, 1)
+    parser = FrameParser()
+    hsq_only = enc.encode_hil_state_quaternion(state)
+    swapped = enc.encode_hil_sensor(sensor) + enc.encode_hil_state_quaternion(state)
+    two_answers = enc.encode_hil_actuator_controls(act) * 2
+    assert parser.parse_sim_frame(hsq_only) is None
+    assert parser.parse_sim_frame(swapped) is None
+    assert parser.parse_sim_frame(bytearray(enc.encode_sim_datagram(state, sensor))) is None
+    assert parser.parse_actuator_controls(two_answers) is None
+    assert parser.parse_actuator_controls(hsq_only) is None
+    assert parser.counters() == FrameParser().counters()
