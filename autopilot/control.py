@@ -141,6 +141,8 @@ class FlightController:
         return getattr(self, axis).status
 
     def update(self, est: VehicleEstimate, sp: FlightSetpoint, dt_s: float) -> ControlOutput:
+        # (the per-step hot path: PID arguments are passed by position, clamps are written
+        # as comparisons; both only for speed)
         roll, pitch, yaw = est.euler_rad
         droll, dpitch, dyaw = est.euler_rate_rad_s
         mixer_status = self._mixer_status
@@ -150,32 +152,38 @@ class FlightController:
             roll_sp, pitch_sp = self._tilt_sp
         else:
             tilt_max = self.gains.tilt_max_rad
-            roll_sp = max(-tilt_max, min(tilt_max, sp.roll_rad))
-            pitch_sp = max(-tilt_max, min(tilt_max, sp.pitch_rad))
+            # max(-tilt_max, min(tilt_max, sp)) written out (a NaN set-point gives tilt_max)
+            roll_sp, pitch_sp = sp.roll_rad, sp.pitch_rad
+            roll_sp = roll_sp if roll_sp < tilt_max else tilt_max
+            roll_sp = roll_sp if roll_sp > -tilt_max else -tilt_max
+            pitch_sp = pitch_sp if pitch_sp < tilt_max else tilt_max
+            pitch_sp = pitch_sp if pitch_sp > -tilt_max else -tilt_max
             self._last_position_us = None
 
         # altitude: PID gives a vertical acceleration (up), then eq. (4) inverted
         acc_up = self.altitude.update(
-            est.altitude_m, sp.altitude_m, dt_s, measurement_rate=-est.velocity_ned_m_s[2],
-            limit=mixer_status.thrust_limited_high or mixer_status.thrust_limited_low)
+            -est.position_ned_m[2], sp.altitude_m, dt_s, -est.velocity_ned_m_s[2],
+            mixer_status.thrust_limited_high or mixer_status.thrust_limited_low)
         if sp.thrust_n is not None:
             thrust_n = sp.thrust_n
         else:
-            tilt_cos = max(math.cos(roll) * math.cos(pitch), MIN_TILT_COSINE)
+            tilt_cos = math.cos(roll) * math.cos(pitch)
+            if tilt_cos < MIN_TILT_COSINE:
+                tilt_cos = MIN_TILT_COSINE
             thrust_n = self.airframe.mass_kg * (self.airframe.gravity_m_s2 + acc_up) / tilt_cos
 
         rp_limited = mixer_status.roll_pitch_limited
-        torque_roll = self.roll.update(roll, roll_sp, dt_s, measurement_rate=droll, limit=rp_limited)
-        torque_pitch = self.pitch.update(pitch, pitch_sp, dt_s, measurement_rate=dpitch,
-                                         limit=rp_limited)
-        torque_yaw = self.yaw.update(yaw, sp.yaw_rad, dt_s, measurement_rate=dyaw,
-                                     limit=mixer_status.yaw_limited,
-                                     error=wrap_pi(sp.yaw_rad - yaw))
+        torque_roll = self.roll.update(roll, roll_sp, dt_s, droll, rp_limited)
+        torque_pitch = self.pitch.update(pitch, pitch_sp, dt_s, dpitch, rp_limited)
+        yaw_sp = sp.yaw_rad
+        torque_yaw = self.yaw.update(yaw, yaw_sp, dt_s, dyaw, mixer_status.yaw_limited,
+                                     wrap_pi(yaw_sp - yaw))
 
-        motors = self.mixer.mix(thrust_n, torque_roll, torque_pitch, torque_yaw)
-        self._mixer_status = self.mixer.status
+        mixer = self.mixer
+        motors = mixer.mix(thrust_n, torque_roll, torque_pitch, torque_yaw)
+        self._mixer_status = status = mixer.status
         return ControlOutput(motors, thrust_n, (torque_roll, torque_pitch, torque_yaw),
-                             (roll_sp, pitch_sp, sp.yaw_rad), sp.altitude_m, self._mixer_status)
+                             (roll_sp, pitch_sp, yaw_sp), sp.altitude_m, status)
 
     def _position_loop(self, est: VehicleEstimate, sp: FlightSetpoint) -> None:
         """North/east PIDs → tilt set-points, rotated into the heading frame, every 20 ms."""

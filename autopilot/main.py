@@ -98,7 +98,7 @@ class Autopilot:
         on_sim = self.sim_link.on_readable
         endpoints = {e.sock.fileno(): e for e in self.links.endpoints}
         readiness = Readiness([sim_sock, *(e.sock for e in self.links.endpoints)])
-        any_ready, wait_ready = readiness.any_ready, readiness.ready
+        spin, wait_ready = readiness.spin, readiness.ready
         monotonic = time.monotonic
         last_idle = 0.0
         perf = time.perf_counter
@@ -106,17 +106,13 @@ class Autopilot:
         active = self.sim_link.active
         try:
             while not self.stop_requested:
-                timeout = 0.02
+                ready = None
                 if spin_s > 0.0 and active():
                     # lockstep at full speed: wait for the next datagram by polling for up to
                     # spin_s (a wake-up from a blocking wait costs more than a whole step)
-                    spin_end = perf() + spin_s
-                    while not any_ready():
-                        if perf() >= spin_end:
-                            break
-                    else:
-                        timeout = 0.0
-                ready = wait_ready(timeout)
+                    ready = spin(perf() + spin_s)
+                if not ready:
+                    ready = wait_ready(0.02)
                 now = monotonic()
                 if sim_fd in ready:
                     on_sim()              # the lockstep's critical path first

@@ -4,7 +4,7 @@ on, and a blocking wait with a timeout. Shared by ``quad-sim`` and ``quad-autopi
 At full lockstep speed a step takes tens of microseconds, less than one sleep/wake-up of
 ``select()``; the processes then busy-poll for the peer's next datagram (``--busy-poll-ms``).
 A failed non-blocking ``recvfrom`` costs about 1.4 µs here (it raises), ``select()`` with a
-zero timeout about 0.9 µs, and ``epoll.poll(0)`` about 0.3 µs, so the spin uses epoll where
+zero timeout about 0.9 µs, and ``epoll.poll(0)`` about 0.3 µs, so :meth:`Readiness.spin` uses epoll where
 the OS has it (Linux) and ``poll`` elsewhere. Either way this only reports readiness; the
 caller still reads with a non-blocking ``recvfrom``.
 """
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import select
 import socket
+import time
 
 
 class Readiness:
@@ -41,9 +42,16 @@ class Readiness:
             events = self._poll(0)
         return [fd for fd, _ in events] if events else []
 
-    def any_ready(self) -> bool:
-        """Something is readable right now (the spin check: one syscall, no allocation)."""
-        return bool(self._poll(0))
+    def spin(self, until: float, _perf=time.perf_counter) -> list[int]:
+        """Poll with a zero timeout until something is readable or ``perf_counter()``
+        reaches ``until``; the readable descriptors (empty when the time ran out)."""
+        poll = self._poll
+        while True:
+            events = poll(0)
+            if events:
+                return [fd for fd, _ in events]
+            if _perf() >= until:
+                return []
 
     def close(self) -> None:
         if hasattr(self._poller, "close"):

@@ -125,7 +125,7 @@ class SimLinkServer:
         sock = self.sock
         parse = self.parser.parse
         parse_answer = self.parser.parse_actuator_controls
-        any_ready, wait_ready = self.readiness.any_ready, self.readiness.ready
+        spin, wait_ready = self.readiness.spin, self.readiness.ready
         perf = time.perf_counter
         measure, encode, step = sim.measure, self.encoder.encode_sim_datagram, sim.step
         commit_record = sim.commit_record
@@ -156,8 +156,7 @@ class SimLinkServer:
             while reply is None and not self.stop_requested:
                 if spin_end > now:
                     # poll for the answer: a wake-up from a blocking wait costs more than a step
-                    while not any_ready() and perf() < spin_end:
-                        pass
+                    spin(spin_end)
                 try:
                     data, addr = sock.recvfrom(65535)
                 except (BlockingIOError, InterruptedError):

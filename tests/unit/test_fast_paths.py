@@ -9,6 +9,7 @@ determinism and its bit-identity with the in-process runner rest on it.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import replace
 
 import numpy as np
@@ -201,3 +202,111 @@ def test_measure_is_bit_identical_to_the_reference(name, noise):
     if scenario.ground:
         assert in_contact_seen > 0      # the ground-contact branch was compared too
     assert airborne_seen > 0
+
+
+# --------------------------------------------------------------------------- controller
+def reference_mix(mixer, thrust_n, roll_nm, pitch_nm, yaw_nm):
+    """QuadMixer.mix as first written (min/max clamps); returns (motors, status)."""
+    from autopilot.mixer import MixerStatus
+    c = thrust_n * mixer._thrust_scale
+    r = roll_nm * mixer._roll_pitch_scale
+    p = pitch_nm * mixer._roll_pitch_scale
+    y = yaw_nm * mixer._yaw_scale
+    spread = max(abs(r), abs(p))
+    roll_pitch_limited = spread > 0.5
+    if roll_pitch_limited:
+        scale = 0.5 / spread
+        r *= scale
+        p *= scale
+        spread = 0.5
+    thrust_high = c > 1.0 - spread
+    thrust_low = c < spread
+    if thrust_high:
+        c = 1.0 - spread
+    elif thrust_low:
+        c = spread
+    ar, ap = abs(r), abs(p)
+    if y >= 0.0:
+        y_max = min(1.0 - (c + ar), c - ap)
+        yaw_limited = y > y_max
+        if yaw_limited:
+            y = max(y_max, 0.0)
+    else:
+        y_max = min(1.0 - (c + ap), c - ar)
+        yaw_limited = -y > y_max
+        if yaw_limited:
+            y = -max(y_max, 0.0)
+    status = MixerStatus(roll_pitch_limited, yaw_limited, thrust_high, thrust_low)
+    u = (c + p - y, c - r + y, c - p - y, c + r + y)
+    return tuple(min(max(v, 0.0), 1.0) for v in u), status
+
+
+def reference_update(ctl, est, sp, dt_s):
+    """FlightController.update as first written (keyword PID calls, min/max clamps)."""
+    from autopilot.control import MIN_TILT_COSINE, ControlOutput, wrap_pi
+    roll, pitch, yaw = est.euler_rad
+    droll, dpitch, dyaw = est.euler_rate_rad_s
+    mixer_status = ctl._mixer_status
+    if sp.mode == "position":
+        ctl._position_loop(est, sp)
+        roll_sp, pitch_sp = ctl._tilt_sp
+    else:
+        tilt_max = ctl.gains.tilt_max_rad
+        roll_sp = max(-tilt_max, min(tilt_max, sp.roll_rad))
+        pitch_sp = max(-tilt_max, min(tilt_max, sp.pitch_rad))
+        ctl._last_position_us = None
+    acc_up = ctl.altitude.update(
+        est.altitude_m, sp.altitude_m, dt_s, measurement_rate=-est.velocity_ned_m_s[2],
+        limit=mixer_status.thrust_limited_high or mixer_status.thrust_limited_low)
+    if sp.thrust_n is not None:
+        thrust_n = sp.thrust_n
+    else:
+        tilt_cos = max(math.cos(roll) * math.cos(pitch), MIN_TILT_COSINE)
+        thrust_n = ctl.airframe.mass_kg * (ctl.airframe.gravity_m_s2 + acc_up) / tilt_cos
+    rp_limited = mixer_status.roll_pitch_limited
+    torque_roll = ctl.roll.update(roll, roll_sp, dt_s, measurement_rate=droll, limit=rp_limited)
+    torque_pitch = ctl.pitch.update(pitch, pitch_sp, dt_s, measurement_rate=dpitch,
+                                    limit=rp_limited)
+    torque_yaw = ctl.yaw.update(yaw, sp.yaw_rad, dt_s, measurement_rate=dyaw,
+                                limit=mixer_status.yaw_limited, error=wrap_pi(sp.yaw_rad - yaw))
+    motors, status = reference_mix(ctl.mixer, thrust_n, torque_roll, torque_pitch, torque_yaw)
+    ctl.mixer.status = status
+    ctl._mixer_status = status
+    return ControlOutput(motors, thrust_n, (torque_roll, torque_pitch, torque_yaw),
+                         (roll_sp, pitch_sp, sp.yaw_rad), sp.altitude_m, status)
+
+
+def _bits(values):
+    """Floats as their bit patterns (NaN == NaN, -0.0 != 0.0), recursively."""
+    if isinstance(values, (tuple, list)):
+        return tuple(_bits(v) for v in values)
+    if isinstance(values, float):
+        return struct.pack("<d", values)
+    return values
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_controller_update_equals_the_reference(seed):
+    from autopilot.control import ControllerGains, FlightController, FlightSetpoint, VehicleEstimate
+    from autopilot.param_store import ParamSchema, ParamStore
+    gains = ControllerGains.from_params(ParamStore(ParamSchema.load()).values())
+    fast, ref = FlightController(gains, NOMINAL), FlightController(gains, NOMINAL)
+    rng = np.random.default_rng(seed)
+    specials = [math.nan, -0.0, 0.0, 1.0, -1.0, 3.0, -3.0]
+    for k in range(3000):
+        def draw(scale):
+            return float(specials[rng.integers(len(specials))]) if rng.random() < 0.03 \
+                else float(rng.normal(0.0, scale))
+        est = VehicleEstimate(k * 1000, (draw(2.0), draw(2.0), -abs(draw(5.0))),
+                              (draw(1.0), draw(1.0), draw(1.0)),
+                              (draw(0.3), draw(0.3), draw(2.0)), (draw(1.0), draw(1.0), draw(1.0)))
+        mode = "position" if (k // 500) % 2 else "attitude"
+        thrust = None if rng.random() < 0.8 else abs(draw(10.0))
+        sp = FlightSetpoint(mode, draw(0.5), draw(0.5), draw(2.0), abs(draw(5.0)), draw(3.0),
+                            draw(3.0), thrust)
+        a = fast.update(est, sp, 1e-3)
+        b = reference_update(ref, est, sp, 1e-3)
+        assert _bits(tuple(a)) == _bits(tuple(b)), k
+        assert _bits([p.integrator for p in fast.pids()]) == _bits([p.integrator for p in ref.pids()])
+        assert _bits([tuple(p.status) for p in fast.pids()]) == \
+            _bits([tuple(p.status) for p in ref.pids()])
