@@ -120,6 +120,7 @@ class SmescAutotune:
         self._windows = {axis: _AxisWindow() for axis in self.axes}
         self._paused_window = False
         self.telemetry: list[TelemetryValue] = []
+        self._excited: tuple | None = None   # (set-point, sign, excited set-point) of the last step
         self.finished = False
         self.updates = 0
 
@@ -143,15 +144,20 @@ class SmescAutotune:
         if self.finished or t_us < self.start_us:
             return sp
         sign = 0.5 if ((t_us - self.start_us) // self.window_us) % 2 else -0.5
+        cached = self._excited
+        if cached is not None and cached[0] is sp and cached[1] == sign:
+            return cached[2]        # same set-point, same half-window: the same (frozen) result
         a = self.amplitude
         axes = self.axes
-        return FlightSetpoint(
+        excited = FlightSetpoint(
             sp.mode,
             sp.roll_rad + (sign * a["roll"] if "roll" in axes else 0.0),
             sp.pitch_rad + (sign * a["pitch"] if "pitch" in axes else 0.0),
             wrap_pi(sp.yaw_rad + (sign * a["yaw"] if "yaw" in axes else 0.0)),
             sp.altitude_m + (sign * a["altitude"] if "altitude" in axes else 0.0),
             sp.north_m, sp.east_m, sp.thrust_n)
+        self._excited = (sp, sign, excited)
+        return excited
 
     def observe(self, t_us: int, dt_s: float, controller: FlightController, active: bool) -> None:
         """Account this step's tracking errors; update the gains at window boundaries."""

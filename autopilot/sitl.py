@@ -178,8 +178,13 @@ def run_sitl(args: argparse.Namespace) -> dict:
     doc = write_report(out, scenario, duration, args.tuner)
     if smesc_doc is not None:
         doc["smesc"] = smesc_doc
+        tune_result = json.loads((tune_out / "sim_result.json").read_text())
         doc["smesc_tuning"] = {"scenario": tune_scenario.name, "seed": tune_scenario.seed,
-                               "duration_s": tune_duration}
+                               "duration_s": tune_duration,
+                               # the lockstep speed with SMESC adapting (the flight above has
+                               # the tuned gains fixed)
+                               "real_time_factor": tune_result.get("real_time_factor"),
+                               "flight_sha256": tune_result.get("flight_sha256")}
         (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     return doc
 
@@ -309,8 +314,11 @@ def main(argv: list[str] | None = None) -> int:
              f"{doc['duration_s']:g} s at dt {doc['dt_s'] * 1000:g} ms")
     if "smesc" in doc:
         tuning = doc["smesc_tuning"]
+        rtf_note = (f", real-time factor {tuning['real_time_factor']:.1f}x with SMESC on"
+                    if tuning.get("real_time_factor") else "")
         print(f"**SMESC tuning flight — {tuning['scenario']}, seed {tuning['seed']}, "
-              f"{tuning['duration_s']:g} s** (gains in tuned.params, costs in smesc_cost.png)\n")
+              f"{tuning['duration_s']:g} s** (gains in tuned.params, costs in smesc_cost.png"
+              f"{rtf_note})\n")
         print(smesc_table(doc["smesc"]) + "\n")
     print(markdown_table(doc["axes"], title))
     rtf = doc["real_time_factor"]

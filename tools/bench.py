@@ -6,7 +6,9 @@ measured in the same run (issue "Performance and scale").
     python tools/bench.py --quick    # a smoke run: tiny sizes, figures not meaningful
     python tools/bench.py --json     # machine-readable
 
-Rows: lockstep SITL real-time factor (two processes over UDP) vs the same flight in-process;
+Rows: lockstep SITL real-time factor (two processes over UDP, SMESC adapting, as ``quad-sitl``
+reports it) with the per-step split between simulator, autopilot and link, vs the same code
+in-process and a bare UDP ping-pong;
 MAVLink codec fast path vs pymavlink; batch closed-loop runs/s vs the same runs one at a time,
 and 1 vs 2 workers; PSO 30 x 50 wall time; param list download and PARAM_SET round trip;
 peak RSS of the simulator and the autopilot during a flight. These are measurements on the
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import tempfile
@@ -33,25 +36,44 @@ import bench_codec  # noqa: E402
 from autopilot import batch_eval  # noqa: E402
 from autopilot.inprocess import fly_in_process  # noqa: E402
 from autopilot.param_store import ParamSchema, ParamStore  # noqa: E402
+from simlink.readiness import Readiness  # noqa: E402
 from simlink.scenario import load_scenario  # noqa: E402
 
 
-def lockstep(duration_s: float) -> dict:
-    out = Path(tempfile.mkdtemp(prefix="bench-sitl-"))
-    subprocess.run([sys.executable, "-m", "autopilot.sitl", "--tuner", "fixed", "--duration",
-                    str(duration_s), "--out", str(out), "--sim-port", "0", "--gcs-port", "0",
-                    "--api-port", "0"], check=True, capture_output=True)
-    rtf_sitl = json.loads((out / "metrics.json").read_text())["real_time_factor"]
+def lockstep(duration_s: float, runs: int) -> dict:
+    """``quad-sitl`` as users run it (SMESC tuning flight, then the tuned flight), ``runs``
+    times; the median real-time factor of each flight and of the in-process runner."""
+    import statistics
+
+    tuning, fixed, breakdown, ap_answer = [], [], [], []
+    for _ in range(runs):
+        out = Path(tempfile.mkdtemp(prefix="bench-sitl-"))
+        subprocess.run([sys.executable, "-m", "autopilot.sitl", "--tune-duration", str(duration_s),
+                        "--duration", str(duration_s), "--out", str(out), "--sim-port", "0",
+                        "--gcs-port", "0", "--api-port", "0"], check=True, capture_output=True)
+        metrics = json.loads((out / "metrics.json").read_text())
+        tuning.append(metrics["smesc_tuning"]["real_time_factor"])
+        fixed.append(metrics["real_time_factor"])
+        sim_result = json.loads((out / "smesc-tune" / "sim_result.json").read_text())
+        breakdown.append(sim_result["step_wall_us"])
+        ap_answer.append(json.loads((out / "smesc-tune" / "autopilot_result.json").read_text())
+                         ["answer_wall_us"])
     scenario = replace(load_scenario("paper-step"), duration_s=duration_s)
     t0 = time.perf_counter()
     fly_in_process(scenario, ParamStore(ParamSchema.load()))
     rtf_inproc = duration_s / (time.perf_counter() - t0)
-    return {"sitl": rtf_sitl, "inprocess": rtf_inproc}
+    sim_us = statistics.median(b["simulator"] for b in breakdown)
+    wait_us = statistics.median(b["waiting_for_autopilot"] for b in breakdown)
+    ap_us = statistics.median(ap_answer)
+    return {"smesc_on": statistics.median(tuning), "smesc_on_runs": tuning,
+            "fixed": statistics.median(fixed), "inprocess": rtf_inproc,
+            "sim_us": sim_us, "autopilot_us": ap_us, "link_us": wait_us - ap_us}
 
 
-def udp_ceiling(steps: int) -> float:
-    """Raw UDP ping-pong between two processes, sim-link sizes, select() like the SITL: the
-    real-time factor no two-process lockstep can exceed on this machine."""
+def udp_ceiling(steps: int, busy_poll: bool) -> float:
+    """Raw UDP ping-pong between two processes, sim-link sizes, waiting like the SITL (select,
+    or epoll busy-polling as quad-sitl does): the real-time factor a two-process lockstep that
+    did no work at all would reach on this machine."""
     import os
     import select
     import socket
@@ -60,20 +82,31 @@ def udp_ceiling(steps: int) -> float:
     b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     a.bind(("127.0.0.1", 0))
     b.bind(("127.0.0.1", 0))
+    a.setblocking(False)
+    b.setblocking(False)
+
+    def waiter(sock):
+        if not busy_poll:
+            return lambda: select.select([sock], [], [], 2.0)
+        readiness = Readiness([sock])        # the SITL's own busy-poll
+        return lambda: readiness.spin(math.inf)
+
     pid = os.fork()
     if pid == 0:
         try:
+            wait = waiter(b)
             for _ in range(steps):
-                select.select([b], [], [], 2.0)
+                wait()
                 data, _addr = b.recvfrom(2048)
                 b.sendto(data[:93], a.getsockname())
         finally:
             os._exit(0)
+    wait = waiter(a)
     frame = b"x" * 152            # HIL_STATE_QUATERNION + HIL_SENSOR; the reply is 93 bytes
     t0 = time.perf_counter()
     for _ in range(steps):
         a.sendto(frame, b.getsockname())
-        select.select([a], [], [], 2.0)
+        wait()
         a.recvfrom(2048)
     elapsed = time.perf_counter() - t0
     os.waitpid(pid, 0)
@@ -198,11 +231,17 @@ def main(argv: list[str] | None = None) -> int:
         rows.append({"benchmark": name, "figure": figure, "unit": unit, "target": target,
                      "met": met, "comparison": comparison})
 
-    ls = lockstep(1.0 if q else 10.0)
-    ceiling = udp_ceiling(1000 if q else 10000)
-    row("lockstep SITL, dt 1 ms, 2 processes", round(ls["sitl"], 1), "x real time", ">= 20",
-        ls["sitl"] >= 20, f"in-process, same code: {ls['inprocess']:.1f}x; raw UDP ping-pong "
-        f"of the same sizes (the ceiling here): {ceiling:.1f}x")
+    ls = lockstep(1.0 if q else 10.0, 1 if q else 3)
+    ceiling = udp_ceiling(1000 if q else 10000, busy_poll=True)
+    ceiling_select = udp_ceiling(1000 if q else 10000, busy_poll=False)
+    row("lockstep SITL, dt 1 ms, 2 processes, SMESC on", round(ls["smesc_on"], 1), "x real time",
+        ">= 20", ls["smesc_on"] >= 20,
+        f"median of {len(ls['smesc_on_runs'])} quad-sitl runs "
+        f"({', '.join(f'{v:.1f}' for v in ls['smesc_on_runs'])}); per step: simulator "
+        f"{ls['sim_us']:.1f} us, autopilot {ls['autopilot_us']:.1f} us, link {ls['link_us']:.1f} us; "
+        f"same run, tuned gains fixed: {ls['fixed']:.1f}x; in-process, same code: "
+        f"{ls['inprocess']:.1f}x; raw UDP ping-pong of the same sizes, no work (the ceiling "
+        f"here): {ceiling:.1f}x busy-polling, {ceiling_select:.1f}x with select")
     cd = codec(q)
     row("sim-link codec per step (enc+dec)", round(cd["fast_us"], 2), "us", "(lever)",
         None, f"pymavlink: {cd['pymavlink_us']:.1f} us ({cd['pymavlink_us'] / cd['fast_us']:.1f}x)")

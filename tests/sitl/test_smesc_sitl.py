@@ -26,6 +26,8 @@ def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
     assert rc == 0, stderr
     metrics = json.loads((tuned_run / "metrics.json").read_text())
     assert metrics["tuner"] == "smesc" and metrics["smesc_tuning"]["duration_s"] == 60.0
+    assert metrics["smesc_tuning"]["real_time_factor"] > 0.0     # the SMESC-on lockstep speed
+    assert "with SMESC on" in stdout
     for axis in AXES:
         entry = metrics["smesc"][axis]
         assert len(entry["cost_history"]) >= 10            # 60 s / (2 windows of 2 s)
