@@ -57,6 +57,9 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
 }
 
+STREAM_SLOT_US = 1000
+STREAM_SLOTS = {msg_id: i for i, msg_id in enumerate(DEFAULT_RATES_HZ)}
+
 
 @dataclass
 class Peer:
@@ -338,7 +341,13 @@ class GroundLinks:
             if interval <= 0:
                 continue
             next_t = due.get(msg_id)
-            if next_t is not None and t_us < next_t and next_t - t_us <= interval:
+            if next_t is None:
+                # a new (or re-rated) stream starts in its own 1 ms slot: the default streams'
+                # intervals are multiples of 50 ms, so no two of them fall on the same step and
+                # the lockstep never waits for a burst of telemetry
+                due[msg_id] = t_us + STREAM_SLOT_US * STREAM_SLOTS.get(msg_id, 0)
+                continue
+            if t_us < next_t and next_t - t_us <= interval:
                 continue
             due[msg_id] = t_us + interval
             try:

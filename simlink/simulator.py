@@ -70,7 +70,7 @@ class Simulator:
         if scenario.ground:
             self.in_contact = dynamics.apply_ground_contact(self.state)
         self._rng = np.random.Generator(np.random.PCG64(scenario.seed))
-        self._noise_block = np.empty((0, NOISE_CHANNELS))
+        self._noise_block: list[list[float]] = []   # rows of floats: no per-step conversion
         self._noise_row = 0
         self._noise_scale = np.array(
             [scenario.noise.position_m] * 3 + [scenario.noise.attitude_rad] * 3
@@ -98,9 +98,9 @@ class Simulator:
     def _noise(self) -> list[float]:
         if self._noise_row >= len(self._noise_block):
             self._noise_block = (self._rng.standard_normal((NOISE_BLOCK_STEPS, NOISE_CHANNELS))
-                                 * self._noise_scale)
+                                 * self._noise_scale).tolist()
             self._noise_row = 0
-        row = self._noise_block[self._noise_row].tolist()
+        row = self._noise_block[self._noise_row]
         self._noise_row += 1
         return row
 
