@@ -56,13 +56,20 @@ class Pid:
         self.integrator_limit = output_limit if integrator_limit is None else integrator_limit
         self._integrator = 0.0
         self._last_measurement: float | None = None
-        self.status = PidStatus()
+        self._terms: tuple = PidStatus()   # the last update's terms, as a plain tuple
 
     def reset(self, integrator: float = 0.0) -> None:
         """Forget history (after a simulator restart, on arming)."""
         self._integrator = integrator
         self._last_measurement = None
-        self.status = PidStatus()
+        self._terms = PidStatus()
+
+    @property
+    def status(self) -> PidStatus:
+        """Terms of the last update (built on demand: the loop runs every step, the status
+        is read by telemetry and SMESC off the lockstep's critical path)."""
+        terms = self._terms
+        return terms if type(terms) is PidStatus else PidStatus._make(terms)
 
     @property
     def integrator(self) -> float:
@@ -104,5 +111,5 @@ class Pid:
 
         output = unclamped_without_i + candidate
         output = lim if output > lim else (-lim if output < -lim else output)
-        self.status = PidStatus(err, p_term, candidate, d_term, output, saturated or limit)
+        self._terms = (err, p_term, candidate, d_term, output, saturated or limit)
         return output

@@ -177,34 +177,21 @@ class ScalarRk4:
     associative, so nothing else is folded.
     """
 
-    __slots__ = ("_k", "_rotor", "const")
+    __slots__ = ("_inv_tau", "_rotor", "accelerations", "const")
 
     def __init__(self, const: PlantConstants):
         self.const = const
         self._rotor = (const.omega_max, const.eff1, const.eff2, const.eff3, const.eff4)
-        self._k = (const.b, const.l * const.b, const.d, const.m, const.g, const.ixx, const.iyy,
-                   const.izz, const.jr, const.iyy - const.izz, const.izz - const.ixx,
-                   const.ixx - const.iyy, 1.0 / const.tau_m)
+        self._inv_tau = 1.0 / const.tau_m
+        b, lb, d, m, g = const.b, const.l * const.b, const.d, const.m, const.g
+        ixx, iyy, izz, jr = const.ixx, const.iyy, const.izz, const.jr
+        iyy_izz, izz_ixx, ixx_iyy = iyy - izz, izz - ixx, ixx - iyy
 
-    def rotor_command(self, motor_cmd, _sqrt=math.sqrt) -> tuple[float, float, float, float]:
-        """:func:`rotor_speed_command` for floats (the same saturation and expressions)."""
-        w, e1, e2, e3, e4 = self._rotor
-        u1, u2, u3, u4 = motor_cmd
-        # min(max(u, 0), 1) as comparisons: equal results, NaN and -0.0 included
-        u1 = 0.0 if u1 < 0.0 else (1.0 if u1 > 1.0 else u1)
-        u2 = 0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2)
-        u3 = 0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)
-        u4 = 0.0 if u4 < 0.0 else (1.0 if u4 > 1.0 else u4)
-        return w * _sqrt(e1 * u1), w * _sqrt(e2 * u2), w * _sqrt(e3 * u3), w * _sqrt(e4 * u4)
-
-    def step(self, state, rotor_cmd, dt_s: float, wrench=(0.0, 0.0, 0.0, 0.0),
-             _sin=math.sin, _cos=math.cos) -> list[float]:
-        b, lb, d, m, g, ixx, iyy, izz, jr, iyy_izz, izz_ixx, ixx_iyy, inv_tau = self._k
-        f0, f1, f2, f3 = wrench
-        c1, c2, c3, c4 = rotor_cmd
-
-        def deriv(vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi, w1, w2, w3, w4):
-            # state_derivative's expressions, term for term
+        def accelerations(vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi, w1, w2, w3, w4,
+                          wrench, _sin=math.sin, _cos=math.cos):
+            """The six acceleration rows of state_derivative, term for term (they do not
+            depend on the rotor command: only the rotor-lag rows do)."""
+            f0, f1, f2, f3 = wrench
             w1s, w2s, w3s, w4s = w1 * w1, w2 * w2, w3 * w3, w4 * w4
             u1 = b * (w1s + w2s + w3s + w4s) + f0
             roll_torque = lb * (w4s - w2s) + f1
@@ -220,32 +207,67 @@ class ScalarRk4:
                     g - cphi * cth * thrust_acc,
                     (iyy_izz * dtheta * dpsi + jr * dtheta * omega_r + roll_torque) / ixx,
                     (izz_ixx * dphi * dpsi - jr * dphi * omega_r + pitch_torque) / iyy,
-                    (ixx_iyy * dphi * dtheta + yaw_torque) / izz,
-                    (c1 - w1) * inv_tau, (c2 - w2) * inv_tau, (c3 - w3) * inv_tau,
-                    (c4 - w4) * inv_tau)
+                    (ixx_iyy * dphi * dtheta + yaw_torque) / izz)
 
+        self.accelerations = accelerations
+
+    def first_stage(self, state, wrench=(0.0, 0.0, 0.0, 0.0)) -> tuple[float, ...]:
+        """The accelerations of RK4's first stage (at ``state`` itself), which do not depend
+        on the rotor command: the simulator computes them while it waits for the command,
+        then passes them to :meth:`step`."""
+        _x, _y, _z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4 = state
+        return self.accelerations(vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4,
+                                  wrench)
+
+    def rotor_command(self, motor_cmd, _sqrt=math.sqrt) -> tuple[float, float, float, float]:
+        """:func:`rotor_speed_command` for floats (the same saturation and expressions)."""
+        w, e1, e2, e3, e4 = self._rotor
+        u1, u2, u3, u4 = motor_cmd
+        # min(max(u, 0), 1) as comparisons: equal results, NaN and -0.0 included
+        u1 = 0.0 if u1 < 0.0 else (1.0 if u1 > 1.0 else u1)
+        u2 = 0.0 if u2 < 0.0 else (1.0 if u2 > 1.0 else u2)
+        u3 = 0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)
+        u4 = 0.0 if u4 < 0.0 else (1.0 if u4 > 1.0 else u4)
+        return w * _sqrt(e1 * u1), w * _sqrt(e2 * u2), w * _sqrt(e3 * u3), w * _sqrt(e4 * u4)
+
+    def step(self, state, rotor_cmd, dt_s: float, wrench=(0.0, 0.0, 0.0, 0.0),
+             first_stage=None) -> list[float]:
+        """One RK4 step; ``first_stage``: :meth:`first_stage` of this state and wrench, if
+        already computed."""
+        acc = self.accelerations
+        inv_tau = self._inv_tau
+        c1, c2, c3, c4 = rotor_cmd
         x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4 = state
         h = 0.5 * dt_s
         # k1 (the kinematic rows' derivatives are the state's own rates)
-        a1 = deriv(vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4)
+        a1 = first_stage if first_stage is not None else acc(
+            vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4, wrench)
+        r11, r12, r13, r14 = (c1 - w1) * inv_tau, (c2 - w2) * inv_tau, \
+            (c3 - w3) * inv_tau, (c4 - w4) * inv_tau
         # stage 2 at s + h k1
         vx2, vy2, vz2 = vx + h * a1[0], vy + h * a1[1], vz + h * a1[2]
         dphi2, dth2, dpsi2 = dphi + h * a1[3], dth + h * a1[4], dpsi + h * a1[5]
-        a2 = deriv(vx2, vy2, vz2, phi + h * dphi, th + h * dth, psi + h * dpsi,
-                   dphi2, dth2, dpsi2, w1 + h * a1[6], w2 + h * a1[7], w3 + h * a1[8],
-                   w4 + h * a1[9])
+        w12, w22, w32, w42 = w1 + h * r11, w2 + h * r12, w3 + h * r13, w4 + h * r14
+        a2 = acc(vx2, vy2, vz2, phi + h * dphi, th + h * dth, psi + h * dpsi,
+                 dphi2, dth2, dpsi2, w12, w22, w32, w42, wrench)
+        r21, r22, r23, r24 = (c1 - w12) * inv_tau, (c2 - w22) * inv_tau, \
+            (c3 - w32) * inv_tau, (c4 - w42) * inv_tau
         # stage 3 at s + h k2
         vx3, vy3, vz3 = vx + h * a2[0], vy + h * a2[1], vz + h * a2[2]
         dphi3, dth3, dpsi3 = dphi + h * a2[3], dth + h * a2[4], dpsi + h * a2[5]
-        a3 = deriv(vx3, vy3, vz3, phi + h * dphi2, th + h * dth2, psi + h * dpsi2,
-                   dphi3, dth3, dpsi3, w1 + h * a2[6], w2 + h * a2[7], w3 + h * a2[8],
-                   w4 + h * a2[9])
+        w13, w23, w33, w43 = w1 + h * r21, w2 + h * r22, w3 + h * r23, w4 + h * r24
+        a3 = acc(vx3, vy3, vz3, phi + h * dphi2, th + h * dth2, psi + h * dpsi2,
+                 dphi3, dth3, dpsi3, w13, w23, w33, w43, wrench)
+        r31, r32, r33, r34 = (c1 - w13) * inv_tau, (c2 - w23) * inv_tau, \
+            (c3 - w33) * inv_tau, (c4 - w43) * inv_tau
         # stage 4 at s + dt k3
         vx4, vy4, vz4 = vx + dt_s * a3[0], vy + dt_s * a3[1], vz + dt_s * a3[2]
         dphi4, dth4, dpsi4 = dphi + dt_s * a3[3], dth + dt_s * a3[4], dpsi + dt_s * a3[5]
-        a4 = deriv(vx4, vy4, vz4, phi + dt_s * dphi3, th + dt_s * dth3, psi + dt_s * dpsi3,
-                   dphi4, dth4, dpsi4, w1 + dt_s * a3[6], w2 + dt_s * a3[7],
-                   w3 + dt_s * a3[8], w4 + dt_s * a3[9])
+        w14, w24, w34, w44 = w1 + dt_s * r31, w2 + dt_s * r32, w3 + dt_s * r33, w4 + dt_s * r34
+        a4 = acc(vx4, vy4, vz4, phi + dt_s * dphi3, th + dt_s * dth3, psi + dt_s * dpsi3,
+                 dphi4, dth4, dpsi4, w14, w24, w34, w44, wrench)
+        r41, r42, r43, r44 = (c1 - w14) * inv_tau, (c2 - w24) * inv_tau, \
+            (c3 - w34) * inv_tau, (c4 - w44) * inv_tau
         k = dt_s / 6.0
         return [x + k * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4),
                 y + k * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
@@ -259,10 +281,10 @@ class ScalarRk4:
                 dphi + k * (a1[3] + 2.0 * a2[3] + 2.0 * a3[3] + a4[3]),
                 dth + k * (a1[4] + 2.0 * a2[4] + 2.0 * a3[4] + a4[4]),
                 dpsi + k * (a1[5] + 2.0 * a2[5] + 2.0 * a3[5] + a4[5]),
-                w1 + k * (a1[6] + 2.0 * a2[6] + 2.0 * a3[6] + a4[6]),
-                w2 + k * (a1[7] + 2.0 * a2[7] + 2.0 * a3[7] + a4[7]),
-                w3 + k * (a1[8] + 2.0 * a2[8] + 2.0 * a3[8] + a4[8]),
-                w4 + k * (a1[9] + 2.0 * a2[9] + 2.0 * a3[9] + a4[9])]
+                w1 + k * (r11 + 2.0 * r21 + 2.0 * r31 + r41),
+                w2 + k * (r12 + 2.0 * r22 + 2.0 * r32 + r42),
+                w3 + k * (r13 + 2.0 * r23 + 2.0 * r33 + r43),
+                w4 + k * (r14 + 2.0 * r24 + 2.0 * r34 + r44)]
 
 
 def apply_ground_contact(state: list) -> bool:

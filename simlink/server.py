@@ -128,7 +128,7 @@ class SimLinkServer:
         spin, wait_ready = self.readiness.spin, self.readiness.ready
         perf = time.perf_counter
         measure, encode, step = sim.measure, self.encoder.encode_sim_datagram, sim.step
-        commit_record = sim.commit_record
+        background = sim.background
         self.wall_start = perf()
         peer_heard = self.wall_start     # wall time of the peer's last frame
         pacing = self.speed_factor > 0.0
@@ -146,11 +146,12 @@ class SimLinkServer:
             datagram = encode(*measure())
             peer = self.peer
             sock.sendto(datagram, peer)
+            sent_at = perf()
             counters.datagrams_sent += 1
-            commit_record()       # bookkeeping while the autopilot computes
+            background()          # the next step's work that needs no answer, meanwhile
             reply = None
             timeout = self.resend_timeout_s
-            now = sent_at = perf()
+            now = perf()
             resend_at = now + timeout
             spin_end = now + self.busy_poll_s
             while reply is None and not self.stop_requested:
@@ -227,8 +228,9 @@ class SimLinkServer:
             "sim_time_s": sim_s,
             "wall_time_s": wall,
             "real_time_factor": sim_s / wall if wall > 0 else None,
-            # where a step's wall time goes: the simulator's own work vs waiting for the
-            # answer (the autopilot's work plus both link hops)
+            # where a step's wall time goes: the simulator's critical path (answer in ->
+            # next frame sent) vs waiting for the answer (the autopilot's work plus both
+            # link hops; the simulator's background work for the next step overlaps it)
             "step_wall_us": {
                 "simulator": 1e6 * (wall - self.wait_s) / max(self.sim.step_index, 1),
                 "waiting_for_autopilot": 1e6 * self.wait_s / max(self.sim.step_index, 1)},

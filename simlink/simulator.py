@@ -24,7 +24,7 @@ GRAVITY_STD_M_S2 = 9.80665             # MAVLink's "mG" unit uses standard gravi
 EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)  # roughly Zurich, for the magnetometer
 HIL_SENSOR_ALL_FIELDS = 0x1FFF        # acc, gyro, mag (3 each), abs/diff pressure, p-alt, temp
 MG_PER_M_S2 = 1000.0 / GRAVITY_STD_M_S2
-NOISE_BLOCK_STEPS = 4096
+NOISE_BLOCK_STEPS = 32
 NOISE_CHANNELS = 15                   # pos 3, euler 3, vel 3, gyro 3, accel 3
 
 RECORD_COLUMNS = (["t_s"]
@@ -82,6 +82,7 @@ class Simulator:
         self._record = array("d")
         self._record_len = 0
         self._pending_row = None     # (t_s, state, motors, armed, wrench) not yet in _record
+        self._prepared = None        # (step index, wrench, RK4 first stage) from prepare_step
         self._last_motors = (0.0, 0.0, 0.0, 0.0)
         self._last_wrench = (0.0, 0.0, 0.0, 0.0)
 
@@ -95,11 +96,16 @@ class Simulator:
         return self.step_index * self.dt_s
 
     # -- sensors ---------------------------------------------------------------------
+    def _refill_noise(self) -> None:
+        # small blocks, so that a refill fits in the wait for the autopilot's answer; the
+        # stream does not depend on the block size (the generator fills row after row)
+        self._noise_block = (self._rng.standard_normal((NOISE_BLOCK_STEPS, NOISE_CHANNELS))
+                             * self._noise_scale).tolist()
+        self._noise_row = 0
+
     def _noise(self) -> list[float]:
         if self._noise_row >= len(self._noise_block):
-            self._noise_block = (self._rng.standard_normal((NOISE_BLOCK_STEPS, NOISE_CHANNELS))
-                                 * self._noise_scale).tolist()
-            self._noise_row = 0
+            self._refill_noise()
         row = self._noise_block[self._noise_row]
         self._noise_row += 1
         return row
@@ -160,9 +166,8 @@ class Simulator:
         return hsq, sensor
 
     # -- physics ---------------------------------------------------------------------
-    def step(self, motors: tuple[float, float, float, float], armed: bool) -> None:
-        """Hold ``motors`` (normalized, [0, 1]) over [t_k, t_k + dt] and advance to t_k+1."""
-        t_s = self.step_index * self.dt_s
+    def _plant_for(self, t_s: float) -> None:
+        """Switch the plant constants at a scheduled vehicle change."""
         scenario = self.scenario
         if len(scenario.plant) > 1:        # vehicle changes mid-flight
             change = scenario.plant_at(t_s)
@@ -170,6 +175,28 @@ class Simulator:
                 self._plant_index = scenario.plant.index(change)
                 self.const = plant_constants(self.airframe, change)
                 self._rk4 = dynamics.ScalarRk4(self.const)
+
+    def prepare_step(self) -> None:
+        """The part of the next :meth:`step` that does not need the motor commands: the
+        plant and disturbances at t_k and RK4's first-stage accelerations. The sim-link
+        server calls this while the autopilot computes the commands; :meth:`step` uses it
+        (or does it itself), with the same results either way."""
+        t_s = self.step_index * self.dt_s
+        self._plant_for(t_s)
+        wrench = self.scenario.wrench_at(t_s)
+        self._prepared = (self.step_index, wrench, self._rk4.first_stage(self.state, wrench))
+
+    def step(self, motors: tuple[float, float, float, float], armed: bool) -> None:
+        """Hold ``motors`` (normalized, [0, 1]) over [t_k, t_k + dt] and advance to t_k+1."""
+        t_s = self.step_index * self.dt_s
+        prepared = self._prepared
+        if prepared is not None and prepared[0] == self.step_index:
+            _, wrench, first_stage = prepared
+        else:
+            self._plant_for(t_s)
+            wrench = self.scenario.wrench_at(t_s)
+            first_stage = None
+        self._prepared = None
         if not armed:
             motors = (0.0, 0.0, 0.0, 0.0)
         else:
@@ -177,17 +204,26 @@ class Simulator:
             m1, m2, m3, m4 = motors
             motors = (0.0 if m1 != m1 else m1, 0.0 if m2 != m2 else m2,
                       0.0 if m3 != m3 else m3, 0.0 if m4 != m4 else m4)
-        wrench = scenario.wrench_at(t_s)
         self._last_motors = motors
         self._last_wrench = wrench
         if self._pending_row is not None:
             self.commit_record()
         self._pending_row = (t_s, self.state, motors, float(armed), wrench)
         rk4 = self._rk4
-        self.state = rk4.step(self.state, rk4.rotor_command(motors), self.dt_s, wrench)
-        if scenario.ground:
+        self.state = rk4.step(self.state, rk4.rotor_command(motors), self.dt_s, wrench,
+                              first_stage)
+        if self.scenario.ground:
             self.in_contact = dynamics.apply_ground_contact(self.state)
         self.step_index += 1
+
+    def background(self) -> None:
+        """Everything of the next step that can run before the autopilot answers (the
+        sim-link server calls this right after sending a frame): the last record row, a
+        new noise block when this one is used up, and :meth:`prepare_step`."""
+        self.commit_record()
+        if self._noise_row >= len(self._noise_block):
+            self._refill_noise()
+        self.prepare_step()
 
     # -- record ----------------------------------------------------------------------
     def commit_record(self) -> None:

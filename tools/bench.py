@@ -8,7 +8,7 @@ measured in the same run (issue "Performance and scale").
 
 Rows: lockstep SITL real-time factor (two processes over UDP, SMESC adapting, as ``quad-sitl``
 reports it) with the per-step split between simulator, autopilot and link, vs the same code
-in-process and a bare UDP ping-pong;
+in-process and a bare UDP ping-pong; the Python work per step on each side's critical path;
 MAVLink codec fast path vs pymavlink; batch closed-loop runs/s vs the same runs one at a time,
 and 1 vs 2 workers; PSO 30 x 50 wall time; param list download and PARAM_SET round trip;
 peak RSS of the simulator and the autopilot during a flight. These are measurements on the
@@ -68,6 +68,45 @@ def lockstep(duration_s: float, runs: int) -> dict:
     return {"smesc_on": statistics.median(tuning), "smesc_on_runs": tuning,
             "fixed": statistics.median(fixed), "inprocess": rtf_inproc,
             "sim_us": sim_us, "autopilot_us": ap_us, "link_us": wait_us - ap_us}
+
+
+def critical_path(steps: int) -> dict:
+    """One process, no sockets: the Python work of a lockstep step split as the two processes
+    do it (SMESC on, smesc-tune): what must happen between receiving and sending on each side
+    (the lockstep's critical path) and what each side does while it waits for the other."""
+    from autopilot.flight_stack import FlightStack
+    from simlink.simulator import Simulator
+    from simlink.wire import FrameParser, Mavlink2Encoder
+
+    scenario = replace(load_scenario("smesc-tune"), duration_s=steps * 1e-3)
+    store = ParamStore(ParamSchema.load())
+    store.set("SMESC_EN", 1)
+    sim, stack = Simulator(scenario), FlightStack(store, scenario, log_steps=steps)
+    sim_enc, ap_enc = Mavlink2Encoder(1, 0), Mavlink2Encoder(1, 1)
+    sim_parser, ap_parser = FrameParser(), FrameParser()
+    perf = time.perf_counter
+    sim_crit = sim_bg = ap_crit = ap_bg = 0.0
+    datagram = sim_enc.encode_sim_datagram(*sim.measure())
+    for _ in range(steps):
+        t0 = perf()
+        state, sensor = ap_parser.parse_sim_frame(datagram)
+        answer = ap_enc.encode_hil_actuator_controls(stack.control_step(state, sensor))
+        t1 = perf()
+        stack.finish_step()
+        t2 = perf()
+        reply = sim_parser.parse_actuator_controls(answer)
+        sim.step(reply.controls[:4], bool(reply.mode & 128))
+        datagram = sim_enc.encode_sim_datagram(*sim.measure())
+        t3 = perf()
+        sim.background()
+        t4 = perf()
+        ap_crit += t1 - t0
+        ap_bg += t2 - t1
+        sim_crit += t3 - t2
+        sim_bg += t4 - t3
+    scale = 1e6 / steps
+    return {"sim_us": sim_crit * scale, "sim_background_us": sim_bg * scale,
+            "autopilot_us": ap_crit * scale, "autopilot_background_us": ap_bg * scale}
 
 
 def udp_ceiling(steps: int, busy_poll: bool) -> float:
@@ -242,6 +281,12 @@ def main(argv: list[str] | None = None) -> int:
         f"same run, tuned gains fixed: {ls['fixed']:.1f}x; in-process, same code: "
         f"{ls['inprocess']:.1f}x; raw UDP ping-pong of the same sizes, no work (the ceiling "
         f"here): {ceiling:.1f}x busy-polling, {ceiling_select:.1f}x with select")
+    cp = critical_path(1000 if q else 20000)
+    row("lockstep step, Python work (in-process)", round(cp["sim_us"] + cp["autopilot_us"], 1),
+        "us per step", "(lever)", None,
+        f"critical path: simulator {cp['sim_us']:.1f} us + autopilot {cp['autopilot_us']:.1f} us "
+        f"(parse, compute, encode); overlapped with the peer: simulator "
+        f"{cp['sim_background_us']:.1f} us, autopilot {cp['autopilot_background_us']:.1f} us")
     cd = codec(q)
     row("sim-link codec per step (enc+dec)", round(cd["fast_us"], 2), "us", "(lever)",
         None, f"pymavlink: {cd['pymavlink_us']:.1f} us ({cd['pymavlink_us'] / cd['fast_us']:.1f}x)")

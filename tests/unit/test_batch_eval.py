@@ -117,7 +117,7 @@ def test_fused_rk4_is_bit_identical_to_dynamics_rk4_step(airframe, wrench):
 
 def test_noise_is_the_simulators_stream():
     # vehicle i's measurement noise is sample for sample the simulator's for seeds[i],
-    # across the chunk boundaries of both (512-step batch chunks, 4096-step simulator blocks)
+    # across the chunk boundaries of both (512-step batch chunks, the simulator's noise blocks)
     steps = 4200
     scenario = replace(PAPER, duration_s=steps * PAPER.dt_s)
     scale = np.array([0.01] * 3 + [math.radians(0.1)] * 3 + [0.02] * 3 + [0.005] * 3

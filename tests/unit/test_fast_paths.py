@@ -310,3 +310,28 @@ def test_controller_update_equals_the_reference(seed):
         assert _bits([p.integrator for p in fast.pids()]) == _bits([p.integrator for p in ref.pids()])
         assert _bits([tuple(p.status) for p in fast.pids()]) == \
             _bits([tuple(p.status) for p in ref.pids()])
+
+
+# --------------------------------------------------------------------------- background work
+@pytest.mark.parametrize("name", ["paper-step", "smesc-tune", "takeoff-hold"])
+def test_background_work_between_frames_changes_nothing(name):
+    """The server runs ``background()`` (record row, noise refill, RK4's first stage) while
+    it waits for the autopilot; a simulator stepped without it must give the same frames and
+    the same record, bit for bit — here with a mid-flight vehicle change too."""
+    from simlink.scenario import PlantChange
+    scenario = load_scenario(name)
+    scenario = replace(scenario, duration_s=1.5, plant=scenario.plant + (
+        PlantChange(0.7, mass_scale=1.2, inertia_scale=0.9, motor_efficiency=(0.8, 1, 1, 1)),))
+    served, plain = Simulator(scenario), Simulator(scenario)
+    rng = np.random.default_rng(11)
+    for k in range(scenario.step_count):
+        frame = served.measure()
+        served.background()
+        _same(frame, plain.measure())
+        base = 0.0 if (not scenario.airborne and k < 200) else 0.55
+        motors = tuple(float(min(max(base + 0.05 * v, 0.0), 1.0)) for v in rng.standard_normal(4))
+        armed = k % 700 != 5            # a disarmed step now and then
+        served.step(motors, armed)
+        plain.step(motors, armed)
+    assert np.array_equal(served.record, plain.record)
+    assert served.state == plain.state
