@@ -345,8 +345,7 @@ class GroundLinks:
                 # a new (or re-rated) stream starts in its own 1 ms slot: the default streams'
                 # intervals are multiples of 50 ms, so no two of them fall on the same step and
                 # the lockstep never waits for a burst of telemetry
-                due[msg_id] = t_us + STREAM_SLOT_US * STREAM_SLOTS.get(msg_id, 0)
-                continue
+                next_t = due[msg_id] = t_us + STREAM_SLOT_US * STREAM_SLOTS.get(msg_id, 0)
             if t_us < next_t and next_t - t_us <= interval:
                 continue
             due[msg_id] = t_us + interval

@@ -100,3 +100,31 @@ def test_drop_summary_is_rate_limited(links):
     status = ground._stream_message(mavlink.MAVLINK_MSG_ID_SYS_STATUS)
     assert status.errors_comm == 3 and status.drop_rate_comm == 10000   # nothing good yet
     assert math.isfinite(status.drop_rate_comm)
+
+
+def test_default_streams_never_share_a_step_and_keep_their_rates(links, monkeypatch):
+    """Each stream starts in its own 1 ms slot, so the lockstep never waits for a burst of
+    telemetry in one step; the rates are unchanged (10 s of 1 kHz steps)."""
+    from autopilot.gcs_link import DEFAULT_RATES_HZ
+
+    ground, _, _ = links
+    sent: list[tuple[int, str]] = []
+    step = {"t": 0}
+    monkeypatch.setattr(ground, "_broadcast", lambda msg: sent.append((step["t"], msg.get_type())))
+    state = HilStateQuaternion(0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 473977420, 85455940,
+                               488000, 0, 0, 0, 0, 0, 0, 0, 0)
+    for k in range(10_000):
+        t_us = k * 1000
+        step["t"] = t_us
+        ground.stack.handle_sim_frame(state._replace(time_usec=t_us), None)
+        ground.on_sim_step(t_us)
+    per_step: dict[int, int] = {}
+    for t_us, _ in sent:
+        per_step[t_us] = per_step.get(t_us, 0) + 1
+    assert max(per_step.values()) == 1
+    counts: dict[str, int] = {}
+    for _, name in sent:
+        counts[name] = counts.get(name, 0) + 1
+    for msg_id, hz in DEFAULT_RATES_HZ.items():
+        name = mavlink.mavlink_map[msg_id].msgname
+        assert abs(counts.get(name, 0) - 10.0 * hz) <= 1, (name, counts.get(name))
