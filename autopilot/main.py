@@ -1,8 +1,9 @@
 """``quad-autopilot``: the flight-stack process (SPEC §1–3, §5).
 
-One thread, one ``select`` loop: the sim link is served first on every wake-up (it is the
-lockstep's critical path); link supervision (heartbeats, stall detection) runs on the
-wall clock, which never reaches the controllers.
+One thread, one readiness loop (epoll/poll, :mod:`simlink.readiness`): the sim link is served
+first on every wake-up (it is the lockstep's critical path), and each frame is answered before
+its bookkeeping is done; link supervision (heartbeats, stall detection) runs on the wall clock,
+which never reaches the controllers.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
                              "rewritten atomically after every accepted PARAM_SET")
     parser.add_argument("--busy-poll-ms", type=float, default=0.0,
                         help="poll the sim link this long for the next frame before sleeping in "
-                             "select (default 0: always select); trades a core for lockstep speed — "
+                             "a blocking wait (default 0: always block); trades a core for lockstep speed — "
                              "quad-sitl sets 1 ms for unpaced scripted flights")
     parser.add_argument("--signing-key", default=None,
                         help="MAVLink 2 signing key file (32 raw bytes or 64 hex chars): "

@@ -67,7 +67,7 @@ class SimLinkServer:
                  resend_timeout_s: float = RESEND_TIMEOUT_S, log=None,
                  busy_poll_s: float = 0.0):
         self.sim = sim
-        self.busy_poll_s = busy_poll_s   # poll this long for the answer before select()
+        self.busy_poll_s = busy_poll_s   # poll this long for the answer before blocking
         self.duration_steps = None if duration_s is None else int(round(duration_s / sim.dt_s))
         self.speed_factor = speed_factor
         self.resend_timeout_s = resend_timeout_s
@@ -267,7 +267,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
                              f"(default {RESEND_TIMEOUT_S:g}; doubles up to {RESEND_TIMEOUT_MAX_S:g})")
     parser.add_argument("--busy-poll-ms", type=float, default=0.0,
                         help="poll for the autopilot's answer this long before sleeping in "
-                             "select (default 0: always select); trades a core for lockstep speed — "
+                             "a blocking wait (default 0: always block); trades a core for lockstep speed — "
                              "quad-sitl sets 1 ms for unpaced scripted flights")
     parser.add_argument("--out", default=None, help="folder for trajectory.npz and sim_result.json")
     return parser
