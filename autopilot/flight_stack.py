@@ -95,8 +95,6 @@ class FlightStack:
 
     def _apply_params(self, t_us: int) -> None:
         """The loop's safe point: take every accepted param change at once."""
-        if self.params.version == self._applied_version:
-            return
         snapshot = self.params.snapshot()
         if snapshot.version == self._applied_version:
             return

@@ -30,11 +30,7 @@ class PidGains:
 
 
 class PidStatus(NamedTuple):
-    """Terms of the last update, output units except ``error``.
-
-    A NamedTuple rather than a frozen dataclass: one is made per loop per step, and a
-    tuple is several times cheaper to build.
-    """
+    """Terms of the last update, output units except ``error``."""
 
     error: float = 0.0
     p_term: float = 0.0
@@ -56,7 +52,7 @@ class Pid:
         self.integrator_limit = output_limit if integrator_limit is None else integrator_limit
         self._integrator = 0.0
         self._last_measurement: float | None = None
-        self._terms: tuple = PidStatus()   # the last update's terms, as a plain tuple
+        self._terms: tuple = PidStatus()   # the last update's terms (PidStatus's order)
 
     def reset(self, integrator: float = 0.0) -> None:
         """Forget history (after a simulator restart, on arming)."""
@@ -66,10 +62,10 @@ class Pid:
 
     @property
     def status(self) -> PidStatus:
-        """Terms of the last update (built on demand: the loop runs every step, the status
-        is read by telemetry and SMESC off the lockstep's critical path)."""
-        terms = self._terms
-        return terms if type(terms) is PidStatus else PidStatus._make(terms)
+        """Terms of the last update. Built on demand: the loop runs every step on the
+        lockstep's critical path and keeps a plain tuple; telemetry and SMESC read this
+        off it."""
+        return PidStatus._make(self._terms)
 
     @property
     def integrator(self) -> float:

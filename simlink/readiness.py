@@ -20,16 +20,16 @@ class Readiness:
     """Readiness of a fixed set of sockets, by file descriptor."""
 
     def __init__(self, socks: list[socket.socket]):
-        self.fds = [s.fileno() for s in socks]
+        fds = [s.fileno() for s in socks]
         if hasattr(select, "epoll"):
             self._poller = select.epoll()
-            for fd in self.fds:
+            for fd in fds:
                 self._poller.register(fd, select.EPOLLIN)
             self._poll = self._poller.poll          # timeout in seconds, -1 = forever
             self._scale = 1.0
         else:
             self._poller = select.poll()
-            for fd in self.fds:
+            for fd in fds:
                 self._poller.register(fd, select.POLLIN)
             self._poll = self._poller.poll          # timeout in milliseconds
             self._scale = 1000.0

@@ -22,7 +22,6 @@ Wall-clock time is used only for those timeouts and for optional real-time pacin
 from __future__ import annotations
 
 import argparse
-import select
 import signal
 import socket
 import sys
@@ -94,8 +93,7 @@ class SimLinkServer:
     # -- receiving ---------------------------------------------------------------------
     def _receive(self, timeout_s: float):
         """One datagram's frames and its source, or (None, None) on timeout."""
-        ready, _, _ = select.select([self.sock], [], [], timeout_s)
-        if not ready:
+        if not self.readiness.ready(timeout_s):
             return None, None
         try:
             data, addr = self.sock.recvfrom(65535)
@@ -144,8 +142,7 @@ class SimLinkServer:
                 if delay > 0.0:
                     time.sleep(delay)
             datagram = encode(*measure())
-            peer = self.peer
-            sock.sendto(datagram, peer)
+            sock.sendto(datagram, self.peer)
             sent_at = perf()
             counters.datagrams_sent += 1
             background()          # the next step's work that needs no answer, meanwhile
@@ -172,32 +169,28 @@ class SimLinkServer:
                     continue
                 except OSError:
                     continue
-                if addr != peer:
-                    if addr == self.peer:      # the peer changed on an earlier datagram
-                        peer = addr
-                    else:
-                        counters.foreign_datagrams += 1
-                        if self._peer_claim(parse(data), addr, peer_heard):
-                            sock.sendto(datagram, self.peer)   # re-send this step to the new peer
-                            peer_heard = perf()
-                        continue
+                if addr != self.peer:
+                    counters.foreign_datagrams += 1
+                    if self._peer_claim(parse(data), addr, peer_heard):
+                        sock.sendto(datagram, self.peer)   # re-send this step to the new peer
+                        peer_heard = perf()
+                    continue
                 answer = parse_answer(data)       # the usual datagram, decoded directly
                 if answer is not None:
+                    answers = (answer,)
+                else:
+                    answers = []
+                    for frame in parse(data):
+                        if frame.msg_id == MSG_ID_HIL_ACTUATOR_CONTROLS and frame.message is not None:
+                            answers.append(frame.message)
+                        elif frame.msg_id != MSG_ID_HEARTBEAT:
+                            counters.foreign_frames += 1
+                for answer in answers:
                     peer_heard = perf()
                     if answer.time_usec == t_us:
                         reply = answer
                     else:
                         counters.stale_replies += 1
-                    continue
-                for frame in parse(data):
-                    if frame.msg_id == MSG_ID_HIL_ACTUATOR_CONTROLS and frame.message is not None:
-                        peer_heard = perf()
-                        if frame.message.time_usec == t_us:
-                            reply = frame.message
-                        else:
-                            counters.stale_replies += 1
-                    elif frame.msg_id != MSG_ID_HEARTBEAT:
-                        counters.foreign_frames += 1
             if reply is None:
                 break
             wait_s += peer_heard - sent_at

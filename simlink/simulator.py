@@ -83,7 +83,6 @@ class Simulator:
         self._record_len = 0
         self._pending_row = None     # (t_s, state, motors, armed, wrench) not yet in _record
         self._prepared = None        # (step index, wrench, RK4 first stage) from prepare_step
-        self._last_motors = (0.0, 0.0, 0.0, 0.0)
         self._last_wrench = (0.0, 0.0, 0.0, 0.0)
 
     # -- time ------------------------------------------------------------------------
@@ -204,7 +203,6 @@ class Simulator:
             m1, m2, m3, m4 = motors
             motors = (0.0 if m1 != m1 else m1, 0.0 if m2 != m2 else m2,
                       0.0 if m3 != m3 else m3, 0.0 if m4 != m4 else m4)
-        self._last_motors = motors
         self._last_wrench = wrench
         if self._pending_row is not None:
             self.commit_record()

@@ -122,7 +122,7 @@ _S_ACT = struct.Struct("<QQ16fB")
 _LEN_HSQ = _S_HSQ.size
 _LEN_SENS = _S_SENS.size
 _LEN_ACT = _S_ACT.size
-# FrameParser.parse inlines these sizes as literals (faster than global lookups).
+# The payload decoders use these sizes as literals (faster than global lookups).
 if (_LEN_HSQ, _LEN_SENS, _LEN_ACT) != (64, 65, 81):  # pragma: no cover
     raise ImportError("unexpected MAVLink payload sizes")
 
@@ -399,6 +399,32 @@ _ACT_UNPACK = _S_ACT.unpack
 _ACT_UNPACK_FROM = _S_ACT.unpack_from
 
 
+def _decode_hil_state_quaternion(d: bytes, start: int, end: int) -> HilStateQuaternion:
+    """The HIL_STATE_QUATERNION in ``d[start:end]`` (a MAVLink 2 payload, trailing zeros
+    possibly cut); the one layout decoder, shared by :meth:`FrameParser.parse` and the fast
+    paths."""
+    t = (_HSQ_UNPACK(d[start:end].ljust(64, b"\x00")) if end - start < 64
+         else _HSQ_UNPACK_FROM(d, start))
+    return _tnew(HilStateQuaternion, (
+        t[0], t[1:5], t[5], t[6], t[7], t[8], t[9], t[10], t[11], t[12],
+        t[13], t[14], t[15], t[16], t[17], t[18],
+    ))
+
+
+def _decode_hil_sensor(d: bytes, start: int, end: int) -> HilSensor:
+    """The HIL_SENSOR in ``d[start:end]`` (see :func:`_decode_hil_state_quaternion`)."""
+    if end - start < 65:
+        return _tnew(HilSensor, _SENS_UNPACK(d[start:end].ljust(65, b"\x00")))
+    return _tnew(HilSensor, _SENS_UNPACK_FROM(d, start))
+
+
+def _decode_hil_actuator_controls(d: bytes, start: int, end: int) -> HilActuatorControls:
+    """The HIL_ACTUATOR_CONTROLS in ``d[start:end]`` (see :func:`_decode_hil_state_quaternion`)."""
+    t = (_ACT_UNPACK(d[start:end].ljust(81, b"\x00")) if end - start < 81
+         else _ACT_UNPACK_FROM(d, start))
+    return _tnew(HilActuatorControls, (t[0], t[2:18], t[18], t[1]))
+
+
 class FrameParser:
     """Splits a datagram into MAVLink 2 frames; decodes the three hot ids to the
     NamedTuples; returns other valid frames raw.
@@ -481,26 +507,11 @@ class FrameParser:
                         pos += 1
                         continue
                     if msg_id == 107:
-                        if plen < 65:
-                            t = _SENS_UNPACK(d[pos + 10:cend].ljust(65, b"\x00"))
-                        else:
-                            t = _SENS_UNPACK_FROM(d, pos + 10)
-                        msg = _tnew(HilSensor, t)
+                        msg = _decode_hil_sensor(d, pos + 10, cend)
                     elif msg_id == 115:
-                        if plen < 64:
-                            t = _HSQ_UNPACK(d[pos + 10:cend].ljust(64, b"\x00"))
-                        else:
-                            t = _HSQ_UNPACK_FROM(d, pos + 10)
-                        msg = _tnew(HilStateQuaternion, (
-                            t[0], t[1:5], t[5], t[6], t[7], t[8], t[9], t[10], t[11], t[12],
-                            t[13], t[14], t[15], t[16], t[17], t[18],
-                        ))
+                        msg = _decode_hil_state_quaternion(d, pos + 10, cend)
                     elif msg_id == 93:
-                        if plen < 81:
-                            t = _ACT_UNPACK(d[pos + 10:cend].ljust(81, b"\x00"))
-                        else:
-                            t = _ACT_UNPACK_FROM(d, pos + 10)
-                        msg = _tnew(HilActuatorControls, (t[0], t[2:18], t[18], t[1]))
+                        msg = _decode_hil_actuator_controls(d, pos + 10, cend)
                     else:
                         msg = None
                     if iflags:
@@ -525,7 +536,6 @@ class FrameParser:
         _crc=_mcrf4xx,
         _tab_hsq=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_STATE_QUATERNION]],
         _tab_sens=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]],
-        _tnew=_tnew,
         _bytes=bytes,
     ) -> tuple[HilStateQuaternion, HilSensor] | None:
         """A datagram of exactly one unsigned HIL_STATE_QUATERNION and one unsigned
@@ -550,15 +560,8 @@ class FrameParser:
         crc = _crc(d[s2 + 1:c2], 0xFFFF)
         if (crc >> 8) ^ _tab_sens[crc & 0xFF] != d[c2] | d[c2 + 1] << 8:
             return None
-        t = _HSQ_UNPACK(d[10:c1].ljust(64, b"\x00")) if c1 < 74 else _HSQ_UNPACK_FROM(d, 10)
-        hsq = _tnew(HilStateQuaternion, (
-            t[0], t[1:5], t[5], t[6], t[7], t[8], t[9], t[10], t[11], t[12],
-            t[13], t[14], t[15], t[16], t[17], t[18],
-        ))
-        if c2 - s2 < 75:
-            sensor = _tnew(HilSensor, _SENS_UNPACK(d[s2 + 10:c2].ljust(65, b"\x00")))
-        else:
-            sensor = _tnew(HilSensor, _SENS_UNPACK_FROM(d, s2 + 10))
+        hsq = _decode_hil_state_quaternion(d, 10, c1)
+        sensor = _decode_hil_sensor(d, s2 + 10, c2)
         self.frames_ok += 2
         return hsq, sensor
 
@@ -567,7 +570,6 @@ class FrameParser:
         d: bytes,
         _crc=_mcrf4xx,
         _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]],
-        _tnew=_tnew,
         _bytes=bytes,
     ) -> HilActuatorControls | None:
         """A datagram of exactly one unsigned, valid HIL_ACTUATOR_CONTROLS: the message;
@@ -583,9 +585,8 @@ class FrameParser:
         crc = _crc(d[1:c], 0xFFFF)
         if (crc >> 8) ^ _tab[crc & 0xFF] != d[c] | d[c + 1] << 8:
             return None
-        t = _ACT_UNPACK(d[10:c].ljust(81, b"\x00")) if c < 91 else _ACT_UNPACK_FROM(d, 10)
         self.frames_ok += 1
-        return _tnew(HilActuatorControls, (t[0], t[2:18], t[18], t[1]))
+        return _decode_hil_actuator_controls(d, 10, c)
 
     def _reject(self, counter: str) -> None:
         setattr(self, counter, getattr(self, counter) + 1)
