@@ -36,6 +36,7 @@ import numpy as np
 import yaml
 
 from autopilot import sitl
+from autopilot.campaign import VEHICLES, CampaignError, run_campaign
 from autopilot.flight_report import AXES, EFFORT_UNITS, axis_signals, markdown_table, plot_smesc_costs
 from autopilot.param_store import ParamSchema, ParamStore, save_atomic
 from simlink.scenario import resolve_scenario_path
@@ -269,7 +270,23 @@ def main(argv: list[str] | None = None) -> int:
     paper.add_argument("--iters", type=int, default=50, help="PSO iterations")
     paper.add_argument("--quick", action="store_true",
                        help="short flights and fewer variants (a smoke run, not the results)")
+    campaign = sub.add_parser("smesc-campaign", help="SMESC tuning over seeds, durations and "
+                              "vehicles, judged against PSO (campaign.md, campaign.json)")
+    campaign.add_argument("--out", required=True, help="output folder")
+    campaign.add_argument("--seeds", type=int, default=5, help="tuning seeds (101, 102, ...)")
+    campaign.add_argument("--durations", default="60,180",
+                          help="tuning flight durations in s, comma-separated")
+    campaign.add_argument("--vehicles", default="nominal",
+                          help="comma-separated: " + ", ".join(VEHICLES) + " (robustness: any "
+                               "but nominal)")
+    campaign.add_argument("--workers", type=int, default=2, help="parallel tuning flights")
+    campaign.add_argument("--swarm", type=int, default=30, help="PSO particles")
+    campaign.add_argument("--iters", type=int, default=50, help="PSO iterations")
+    campaign.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                          help="a param value for every tuning flight (repeatable)")
     args = parser.parse_args(argv)
+    if args.experiment == "smesc-campaign":
+        return _campaign_main(args)
     try:
         run_paper(Path(args.out), args.seed, args.swarm, args.iters, args.quick)
     except (ExperimentError, sitl.SitlError, OSError, ValueError) as exc:
@@ -278,6 +295,26 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("table3.md", "table4.md", "robustness.md"):
         print((Path(args.out) / name).read_text())
     print(f"results in {Path(args.out).resolve()}/")
+    return 0
+
+
+def _campaign_main(args) -> int:
+    try:
+        durations = tuple(float(d) for d in args.durations.split(",") if d.strip())
+        vehicles = tuple(v.strip() for v in args.vehicles.split(",") if v.strip())
+        params = {}
+        for assignment in args.param:
+            name, sep, value = assignment.partition("=")
+            if not sep:
+                raise CampaignError(f"--param {assignment!r}: expected NAME=VALUE")
+            params[name.strip()] = float(value)
+        doc = run_campaign(Path(args.out), args.seeds, durations, vehicles, args.workers,
+                           args.swarm, args.iters, params)
+    except (CampaignError, ValueError, OSError) as exc:
+        print(f"quad-experiment: error: {exc}", file=sys.stderr)
+        return 1
+    print((Path(args.out) / "campaign.md").read_text())
+    print(f"results in {Path(args.out).resolve()}/ ({doc['wall_s']:.0f} s)")
     return 0
 
 

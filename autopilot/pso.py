@@ -62,7 +62,7 @@ __all__ = [
 CHI = 0.7298        # Clerc–Kennedy constriction factor for φ = c1 + c2 = 4.1
 C1 = 2.05           # cognitive acceleration
 C2 = 2.05           # social acceleration
-BOUND_DECADE = 10.0  # default gain bounds: default / 10 .. default × 10 (within min/max)
+BOUND_DECADE = 10.0  # default lower gain bound: default / 10 (within min/max)
 
 ProgressFn = Callable[[int, int, np.ndarray], None]
 
@@ -194,8 +194,9 @@ def gain_bounds(schema, overrides: Mapping[str, tuple[float, float]] | None = No
                 axes: Sequence[str] = AXES) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """(low, high) of (Kp, Ki, Kd) per axis, linear units, all > 0 (searched in log space).
 
-    Default per gain param: [max(min, default/10), min(max, default·10)] of its declaration
-    (a default of 0 falls back to [max/1000, max]). ``overrides`` maps param names to
+    Default per gain param: [max(min, default/10), max] of its declaration (SPEC §7: the
+    params' bounds, which are set from the loops' stability margins; a default of 0 falls
+    back to [max/1000, max]). ``overrides`` maps param names to
     explicit (low, high), which must lie inside the declared [min, max] and be > 0.
     """
     overrides = dict(overrides or {})
@@ -214,7 +215,7 @@ def gain_bounds(schema, overrides: Mapping[str, tuple[float, float]] | None = No
                                      f"0 < low < high within [{defn.min}, {defn.max}]")
             elif defn.default > 0.0:
                 low = max(defn.min, defn.default / BOUND_DECADE)
-                high = min(defn.max, defn.default * BOUND_DECADE)
+                high = defn.max
             else:
                 low, high = max(defn.min, defn.max / 1000.0), defn.max
             if not 0.0 < low < high:

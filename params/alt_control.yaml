@@ -21,7 +21,7 @@ parameters:
         type: float
         default: 4.0
         min: 0.0
-        max: 30.0
+        max: 20.0
         unit: 1/s^2
         decimal: 2
         increment: 0.1
@@ -53,7 +53,7 @@ parameters:
         type: float
         default: 4.0
         min: 0.0
-        max: 25.0
+        max: 15.0
         unit: 1/s
         decimal: 2
         increment: 0.1

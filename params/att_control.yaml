@@ -20,7 +20,7 @@ parameters:
         type: float
         default: 0.25
         min: 0.0
-        max: 2.5
+        max: 5.0
         unit: N m/rad
         decimal: 3
         increment: 0.005
@@ -52,7 +52,7 @@ parameters:
         type: float
         default: 0.05
         min: 0.0
-        max: 0.5
+        max: 0.6
         unit: N m s/rad
         decimal: 3
         increment: 0.005
@@ -68,7 +68,7 @@ parameters:
         type: float
         default: 0.25
         min: 0.0
-        max: 2.5
+        max: 5.0
         unit: N m/rad
         decimal: 3
         increment: 0.005
@@ -100,7 +100,7 @@ parameters:
         type: float
         default: 0.05
         min: 0.0
-        max: 0.5
+        max: 0.6
         unit: N m s/rad
         decimal: 3
         increment: 0.005
@@ -116,7 +116,7 @@ parameters:
         type: float
         default: 0.15
         min: 0.0
-        max: 1.5
+        max: 8.0
         unit: N m/rad
         decimal: 3
         increment: 0.005
@@ -146,7 +146,7 @@ parameters:
         type: float
         default: 0.06
         min: 0.0
-        max: 0.6
+        max: 1.0
         unit: N m s/rad
         decimal: 3
         increment: 0.005

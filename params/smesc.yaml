@@ -11,7 +11,7 @@ parameters:
             1 starts an adaptation session (also MAV_CMD_DO_AUTOTUNE_ENABLE), 0 stops it and
             keeps the best gains found. Adaptation pauses while disarmed, landed, in a
             failsafe or when the axis saturates the motors. The session ends by itself after
-            SMESC_N_UPD updates per axis.
+            SMESC_N_UPD updates per axis when it is set.
         type: int32
         default: 0
         min: 0
@@ -122,6 +122,34 @@ parameters:
         unit: s
         decimal: 1
         increment: 0.5
+      SMESC_WIN_YAW:
+        description:
+          short: SMESC yaw evaluation window
+          long: >-
+            Length of one yaw window (as SMESC_WIN_ALT for altitude). Longer than
+            SMESC_WIN_T: yaw torque comes only from rotor drag, so the yaw loop is slower
+            than roll and pitch and needs longer to settle within its window.
+        type: float
+        default: 2.0
+        min: 0.5
+        max: 20.0
+        unit: s
+        decimal: 1
+        increment: 0.5
+      SMESC_WIN_ALT:
+        description:
+          short: SMESC altitude evaluation window
+          long: >-
+            Length of one altitude window: the altitude set-point steps by SMESC_EXC_ALT at
+            its start and holds to its end; the normalized ISE over it is the cost of the
+            altitude gains. Longer than SMESC_WIN_T: the altitude loop is slower.
+        type: float
+        default: 2.0
+        min: 0.5
+        max: 20.0
+        unit: s
+        decimal: 1
+        increment: 0.5
       SMESC_EXC_ATT:
         description:
           short: SMESC attitude excitation
@@ -151,13 +179,14 @@ parameters:
         increment: 0.05
       SMESC_N_UPD:
         description:
-          short: SMESC updates per session
+          short: SMESC update cap
           long: >-
-            The session ends after this many gain updates per axis, keeping the best gains
-            seen (each update takes two windows).
+            0 (default) adapts for as long as the session runs (until SMESC_EN = 0, the
+            autotune command stops it, or the flight ends). Above 0, the session ends by
+            itself once every axis has had this many gain updates, keeping the best gains.
         type: int32
-        default: 15
-        min: 1
+        default: 0
+        min: 0
         max: 1000
         unit: ""
         decimal: 0
@@ -169,7 +198,7 @@ parameters:
             Adapted gains stay within [initial / span, initial x span], and always inside
             each gain's own param min/max.
         type: float
-        default: 5.0
+        default: 30.0
         min: 1.1
         max: 100.0
         unit: ""
