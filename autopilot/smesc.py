@@ -46,9 +46,9 @@ LAWS = ("classic", "paper-eq20")
 class SmescConfig:
     """Tuning of the tuner. Units: log-gain per window (K), log-cost (β, ρ)."""
 
-    gain_k: float = 0.1             # K (paper Table 2)
-    beta: float = 0.05              # β (paper Table 2)
-    rho: float = 0.02               # ρ (paper Table 2)
+    gain_k: float = 0.15            # K (SMESC_K; the paper's Table 2 has 0.1)
+    beta: float = 0.3               # β (SMESC_BETA; paper: 0.05)
+    rho: float = 0.05               # ρ (SMESC_RHO; paper: 0.02)
     boundary_eps: float = 0.3       # ε of σ(x) = sat(x/ε) (SMESC_EPS default)
     law: str = "classic"
     resync: bool = True

@@ -42,7 +42,7 @@ parameters:
             Log-gain step per update at full switching (0.1 = gains move up to ~10 % per
             update). Paper Table 2: 0.1.
         type: float
-        default: 0.1
+        default: 0.15
         min: 0.001
         max: 1.0
         unit: ""
@@ -56,7 +56,7 @@ parameters:
             switching functions in S is 2 beta). Must exceed the noise on ln J.
             Paper Table 2: 0.05.
         type: float
-        default: 0.05
+        default: 0.3
         min: 0.001
         max: 2.0
         unit: ""
@@ -70,7 +70,7 @@ parameters:
             per update"). Sliding needs K |grad ln J| > rho; rho/K sets the final accuracy.
             Paper Table 2: 0.02.
         type: float
-        default: 0.02
+        default: 0.05
         min: 0.0001
         max: 1.0
         unit: ""
@@ -116,7 +116,7 @@ parameters:
             let the change settle, the next one is measured: its normalized ISE (eq. 15) is
             the cost J of the update.
         type: float
-        default: 2.0
+        default: 1.0
         min: 0.5
         max: 20.0
         unit: s
@@ -142,7 +142,9 @@ parameters:
           long: >-
             Length of one altitude window: the altitude set-point steps by SMESC_EXC_ALT at
             its start and holds to its end; the normalized ISE over it is the cost of the
-            altitude gains. Longer than SMESC_WIN_T: the altitude loop is slower.
+            altitude gains. Longer than SMESC_WIN_T: the altitude loop is slower. Keep it
+            equal to SMESC_WIN_YAW and a whole multiple of SMESC_WIN_T, so that yaw and
+            altitude steps stay apart (altitude steps half a window after yaw's).
         type: float
         default: 2.0
         min: 0.5
@@ -171,7 +173,7 @@ parameters:
           long: >-
             Size of the excitation steps added to the altitude set-point (as SMESC_EXC_ATT).
         type: float
-        default: 0.5
+        default: 1.0
         min: 0.05
         max: 5.0
         unit: m

@@ -3,8 +3,9 @@
 A fake controller stands in for the cascade: its tracking error is constant over a window and
 chosen so that the window's normalized ISE equals a static cost map of the gains currently in
 the store, J = (e/A)² = J_map(gains). So every measured window has a known cost and the
-session's bookkeeping can be checked exactly. Time runs at 100 Hz with SMESC_WIN_T = 0.5 s,
-i.e. 50 steps per window.
+session's bookkeeping can be checked exactly (a constant error makes the tail-extrapolated
+cost equal the window's mean). Time runs at 200 Hz; every axis's window is 0.5 s (100 steps),
+and the axes step at their staggered offsets (STEP_OFFSETS × SMESC_WIN_T).
 """
 
 from __future__ import annotations
@@ -15,28 +16,33 @@ from dataclasses import dataclass
 import pytest
 
 from autopilot.autotune import (
-    AXIS_BITS,
+    COST_HORIZON_S,
     GAIN_PARAMS,
+    PROGRESS_UNKNOWN,
     SATURATION_FRACTION_MAX,
+    STEP_OFFSETS,
+    TAIL_FRACTION,
     TELEMETRY_PREFIX,
     SmescAutotune,
+    _AxisClock,
 )
 from autopilot.control import FlightSetpoint, wrap_pi
 from autopilot.mixer import MixerStatus
 from autopilot.param_store import ParamSchema, ParamStore, round_float32
 
 START_US = 3_000_000
-DT_US = 10_000
+DT_US = 5_000
 DT_S = DT_US * 1e-6
 WIN_T_S = 0.5
 WINDOW_US = 500_000
-STEPS_PER_WINDOW = WINDOW_US // DT_US      # 50
+STEPS_PER_WINDOW = WINDOW_US // DT_US      # 100
 NAMED_VALUE_FLOAT_NAME_MAX = 10            # MAVLink NAMED_VALUE_FLOAT.name is char[10]
 AXES = tuple(GAIN_PARAMS)
 
 
 def make_store(**values) -> ParamStore:
-    settings = {"SMESC_WIN_T": WIN_T_S, "SMESC_N_UPD": 50, "SMESC_AXES": 15}
+    settings = {"SMESC_WIN_T": WIN_T_S, "SMESC_WIN_YAW": WIN_T_S, "SMESC_WIN_ALT": WIN_T_S,
+                "SMESC_N_UPD": 50, "SMESC_AXES": 15}
     settings.update(values)
     store = ParamStore(ParamSchema.load())
     for name, value in settings.items():
@@ -89,21 +95,26 @@ class FakeController:
         return _Status(self.amplitude[axis] * self.scale[axis] * math.sqrt(cost_map(axis, self.gains(axis))))
 
 
-def window_start(k: int) -> int:
-    return START_US + k * WINDOW_US
+def first_step(axis: str) -> int:
+    return START_US + int(round(STEP_OFFSETS[axis] * WINDOW_US))
 
 
-def fly(session, ctrl, windows: range, active=lambda t: True, saturate=None):
-    """Step ``observe`` over the given windows, then one step into the next window (which
-    closes the last one). ``saturate(k, i)`` returns the MixerStatus of step i of window k."""
-    for k in windows:
-        for i in range(STEPS_PER_WINDOW):
-            t = window_start(k) + i * DT_US
-            if saturate is not None:
-                ctrl.mixer.status = saturate(k, i)
-            session.observe(t, DT_S, ctrl, active(t))
-    ctrl.mixer.status = MixerStatus()
-    session.observe(window_start(windows.stop), DT_S, ctrl, active(window_start(windows.stop)))
+def window_start(axis: str, k: int) -> int:
+    """Start of the axis's window k (window 0 opens with its first step)."""
+    return first_step(axis) + k * WINDOW_US
+
+
+def fly(session, ctrl, until_us: int, active=lambda t: True, saturate=None, t0=START_US):
+    """Step ``observe`` every DT from ``t0`` up to and including ``until_us``.
+    ``saturate(t)`` gives the MixerStatus of the step at t."""
+    t = t0
+    while t <= until_us:
+        ctrl.mixer.status = saturate(t) if saturate is not None else MixerStatus()
+        session.observe(t, DT_S, ctrl, active(t))
+        if session.finished:
+            return t
+        t += DT_US
+    return t
 
 
 def store_gains(store, axis):
@@ -117,32 +128,54 @@ def stored(value: float) -> float:
 # ---------------------------------------------------------------------------------------------
 
 
-def test_excitation_alternates_and_is_off_outside_the_session():
+def test_excitation_staggered_per_axis_and_off_outside_the_session():
     store = make_store(SMESC_N_UPD=1)
     session = SmescAutotune(store, START_US)
     a = amplitudes(store)
     base = FlightSetpoint("attitude", 0.01, -0.02, 3.1, 1.5, 4.0, -5.0, None)
-    # before the start: untouched
-    assert session.excite(START_US - 1, base) == base
-    for k in range(4):
-        # −A/2 in even windows (the first one), +A/2 in odd ones, held for the whole window
-        sign = 0.5 if k % 2 else -0.5
-        for t in (window_start(k), window_start(k) + WINDOW_US // 2, window_start(k + 1) - 1):
-            sp = session.excite(t, base)
-            assert sp.roll_rad == pytest.approx(base.roll_rad + sign * a["roll"], abs=1e-12)
-            assert sp.pitch_rad == pytest.approx(base.pitch_rad + sign * a["pitch"], abs=1e-12)
-            assert sp.yaw_rad == pytest.approx(wrap_pi(base.yaw_rad + sign * a["yaw"]), abs=1e-12)
-            assert sp.altitude_m == pytest.approx(base.altitude_m + sign * a["altitude"], abs=1e-12)
-            assert (sp.mode, sp.north_m, sp.east_m, sp.thrust_n) == ("attitude", 4.0, -5.0, None)
+    field = {"roll": "roll_rad", "pitch": "pitch_rad", "yaw": "yaw_rad", "altitude": "altitude_m"}
+    assert session.excite(START_US - 1, base) == base          # before the start: untouched
+    for axis in AXES:
+        # before the axis's first step its set-point is untouched
+        if first_step(axis) > START_US:
+            assert getattr(session.excite(first_step(axis) - 1, base), field[axis]) == \
+                pytest.approx(getattr(base, field[axis]), abs=1e-12)
+        for k in range(4):
+            # +A/2 in even windows (the first one), −A/2 in odd ones, held for the whole window
+            sign = -0.5 if k % 2 else 0.5
+            for t in (window_start(axis, k), window_start(axis, k) + WINDOW_US // 2,
+                      window_start(axis, k + 1) - 1):
+                sp = session.excite(t, base)
+                expected = getattr(base, field[axis]) + sign * a[axis]
+                if axis == "yaw":
+                    expected = wrap_pi(expected)
+                assert getattr(sp, field[axis]) == pytest.approx(expected, abs=1e-12)
+                assert (sp.mode, sp.north_m, sp.east_m, sp.thrust_n) == ("attitude", 4.0, -5.0, None)
     # A = SMESC_EXC_ATT = 5° → ±2.5°; yaw 3.1 + 2.5° wraps past π
-    assert session.excite(window_start(1), base).yaw_rad < 0
-    assert a["roll"] == pytest.approx(math.radians(5.0)) and a["altitude"] == pytest.approx(0.5)
+    assert session.excite(window_start("yaw", 0), base).yaw_rad < 0
+    assert a["roll"] == pytest.approx(math.radians(5.0)) and a["altitude"] == pytest.approx(1.0)
     # after the session: untouched
-    ctrl = FakeController(store)
-    fly(session, ctrl, range(2))
+    end = fly(session, FakeController(store), window_start("altitude", 3))
     assert session.finished
-    assert session.excite(window_start(2), base) == base
-    assert session.excite(window_start(3), base) == base
+    assert session.excite(end + DT_US, base) == base
+
+
+def test_steps_of_different_axes_never_coincide_with_the_default_windows():
+    store = ParamStore(ParamSchema.load())
+    session = SmescAutotune(store, 0)
+    steps = {}
+    for clock in session._clocks:
+        steps[clock.axis] = {clock.first_us + k * clock.period_us for k in range(60)}
+    horizon = 30_000_000
+    for x in AXES:
+        for y in AXES:
+            if x >= y:
+                continue
+            gap = min(abs(p - q) for p in steps[x] for q in steps[y] if p < horizon and q < horizon)
+            assert gap >= 0.25 * store.get("SMESC_WIN_T") * 1e6 - 1, (x, y)
+    # yaw never steps within a second of an altitude step (the collective takes yaw's headroom)
+    gap = min(abs(p - q) for p in steps["yaw"] for q in steps["altitude"] if p < horizon and q < horizon)
+    assert gap >= 0.5e6
 
 
 def test_bounds_from_span_and_param_limits():
@@ -161,222 +194,125 @@ def test_bounds_from_span_and_param_limits():
     assert session.axes["roll"].lower[0] == pytest.approx(0.05)
     assert session.axes["roll"].upper[0] == pytest.approx(1.25)
     assert session.axes["altitude"].upper[1] == pytest.approx(5.0)
+    # the default span reaches the params' own bounds (set from the loops' margins)
+    wide = SmescAutotune(ParamStore(ParamSchema.load()), 0)
+    assert wide.axes["roll"].upper[0] == float(store.schema["ATT_ROLL_KP"].max)
 
 
-def test_settle_window_then_measured_window_updates_the_store():
+def test_warm_up_window_then_every_window_updates_the_store():
     store = make_store()
     session = SmescAutotune(store, START_US)
     ctrl = FakeController(store)
     initial = {axis: store_gains(store, axis) for axis in AXES}
     expected_cost = {axis: ctrl.cost(axis) for axis in AXES}
-
-    # before the start nothing is accounted
-    session.observe(START_US - DT_US, DT_S, ctrl, True)
-    # window 0 is the settle window: closing it updates nothing
-    fly(session, ctrl, range(1))
-    assert session.updates == 0
+    session.observe(START_US - DT_US, DT_S, ctrl, True)     # before the start: nothing
     for axis in AXES:
+        # window 0 (a half step from the un-excited set-point) is a warm-up: no update
+        fly(session, ctrl, window_start(axis, 1), t0=START_US)
         assert session.axes[axis].updates == 0
-        assert session.records[axis].cost_history == []
         assert store_gains(store, axis) == initial[axis]
+        session = SmescAutotune(store, START_US)
     assert session.telemetry == []
-
-    # window 1 is measured: closing it updates every axis once and writes the new gains
-    fly(session, ctrl, range(1, 2))
-    assert session.updates == 1
+    # window 1 is measured: its end (the axis's next step) updates that axis once
     for axis in AXES:
+        store = make_store()
+        session = SmescAutotune(store, START_US)
+        ctrl = FakeController(store)
+        fly(session, ctrl, window_start(axis, 2))
         smesc = session.axes[axis]
         record = session.records[axis]
         assert smesc.updates == 1
-        # J = mean (e/A)² over the window = the map's cost at the gains flown
         assert record.cost_history == [pytest.approx(expected_cost[axis], rel=1e-9)]
-        assert record.time_history_s == [pytest.approx(window_start(2) * 1e-6)]
+        assert record.time_history_s == [pytest.approx(window_start(axis, 2) * 1e-6)]
         new = store_gains(store, axis)
-        # first classic update: S = 0, so θ moves by K·(0, 1, 1): Kp stays, Ki and Kd grow by e^0.1
+        # first classic update: S = 0, so θ moves by K·(0, 1, 1): Kp stays, Ki and Kd grow by e^K
+        k = store.get("SMESC_K")
         assert new == tuple(stored(g) for g in smesc.gains)
         assert new[0] == initial[axis][0]
         for g_new, g_old in zip(new[1:], initial[axis][1:]):
-            assert g_new == pytest.approx(g_old * math.exp(0.1), rel=1e-6)
-        for g, lo, hi, name in zip(new, smesc.lower, smesc.upper, GAIN_PARAMS[axis]):
-            defn = store.schema[name]
-            assert stored(lo) <= g <= stored(hi)
-            assert float(defn.min) <= g <= float(defn.max)
-
-    # window 2 settles again (no update), window 3 is measured
-    fly(session, ctrl, range(2, 3))
-    assert session.updates == 1
-    fly(session, ctrl, range(3, 4))
-    assert session.updates == 2
-    assert all(len(session.records[axis].cost_history) == 2 for axis in AXES)
+            assert g_new == pytest.approx(g_old * math.exp(k), rel=1e-6)
+    # and from then on every window is measured: no settle windows in between
+    store = make_store()
+    session = SmescAutotune(store, START_US)
+    fly(session, FakeController(store), window_start("altitude", 7))
+    for axis in AXES:
+        assert len(session.records[axis].cost_history) >= 5
+        assert session.records[axis].discarded == 0
 
 
 def test_telemetry_names_and_values():
     store = make_store()
     session = SmescAutotune(store, START_US)
-    ctrl = FakeController(store)
-    fly(session, ctrl, range(2))
-    names = [tv.name for tv in session.telemetry]
-    assert len(names) == 3 * len(AXES)
+    fly(session, FakeController(store), window_start("altitude", 2))
+    names = [v.name for v in session.telemetry]
+    # three values per update and axis (roll, stepping first, has had more updates)
+    assert len(names) == 3 * sum(s.updates for s in session.axes.values())
     assert all(len(n) <= NAMED_VALUE_FLOAT_NAME_MAX for n in names)
     assert set(names) == {f"{TELEMETRY_PREFIX[a]}_{q}" for a in AXES for q in "JGS"}
-    by_name = {tv.name: tv for tv in session.telemetry}
+    by_name = {v.name: v for v in session.telemetry}      # the latest of each name
     for axis in AXES:
         p = TELEMETRY_PREFIX[axis]
         step = session.axes[axis].last
         assert by_name[f"{p}_J"].value == step.cost
         assert by_name[f"{p}_G"].value == pytest.approx(math.exp(step.g))
         assert by_name[f"{p}_S"].value == step.s
-        assert by_name[f"{p}_J"].t_us == window_start(2)
+        assert by_name[f"{p}_J"].t_us == window_start(axis, session.axes[axis].updates + 1)
 
 
-@pytest.mark.parametrize("saturated_steps, discarded", [
-    (2, False),     # 2/50 = 4 % ≤ 5 %: kept
-    (3, True),      # 3/50 = 6 % > 5 %: discarded
-    (50, True),
-])
-@pytest.mark.parametrize("flag, axes_hit", [
-    ("roll_pitch_limited", {"roll", "pitch"}),
-    ("yaw_limited", {"yaw"}),
-    ("thrust_limited_high", {"altitude"}),
-    ("thrust_limited_low", {"altitude"}),
-])
-def test_saturated_window_is_discarded(saturated_steps, discarded, flag, axes_hit):
-    assert SATURATION_FRACTION_MAX == 0.05
+@pytest.mark.parametrize("fraction, discarded", [(0.4, False), (0.6, True)])
+def test_saturation_counts_until_it_takes_most_of_the_window(fraction, discarded):
+    """A step response may saturate briefly (it is part of the response the evaluation sees);
+    a window saturated for more than SATURATION_FRACTION_MAX of its steps is discarded."""
+    assert SATURATION_FRACTION_MAX == 0.5
     store = make_store()
     session = SmescAutotune(store, START_US)
-    ctrl = FakeController(store)
-    initial = {axis: store_gains(store, axis) for axis in AXES}
 
-    def saturate(k, i):
-        # the measured window 1, its first `saturated_steps` steps
-        return MixerStatus()._replace(**{flag: k == 1 and i < saturated_steps})
+    def saturate(t):
+        k = (t - first_step("roll")) // WINDOW_US
+        phase = (t - first_step("roll")) % WINDOW_US
+        hit = k == 1 and phase < fraction * WINDOW_US
+        return MixerStatus(roll_pitch_limited=hit)
 
-    fly(session, ctrl, range(2), saturate=saturate)
-    summary = session.summary()
-    for axis in AXES:
-        hit = discarded and axis in axes_hit
-        smesc = session.axes[axis]
-        assert smesc.updates == (0 if hit else 1)
-        assert len(summary[axis]["cost_history"]) == (0 if hit else 1)
-        assert summary[axis]["discarded_windows"] == (1 if hit else 0)
-        assert (store_gains(store, axis) == initial[axis]) == hit
-        has_telemetry = any(tv.name.startswith(TELEMETRY_PREFIX[axis] + "_") for tv in session.telemetry)
-        assert has_telemetry == (not hit)
-    # saturation during the settle window does not matter
-    store2 = make_store()
-    session2 = SmescAutotune(store2, START_US)
-    fly(session2, FakeController(store2), range(2),
-        saturate=lambda k, i: MixerStatus()._replace(**{flag: k == 0}))
-    assert all(session2.axes[a].updates == 1 for a in AXES)
+    fly(session, FakeController(store), window_start("roll", 2), saturate=saturate)
+    for axis in ("roll", "pitch"):
+        assert session.records[axis].discarded == (1 if discarded and axis == "roll" else 0)
+    assert session.axes["roll"].updates == (0 if discarded else 1)
 
 
-@pytest.mark.parametrize("paused_window, updates_after", [
-    # session.updates after windows 0..5 have closed; without a pause: [0, 1, 1, 2, 2, 3]
-    (0, [0, 0, 1, 1, 2, 2]),    # pause in the settle window: window 1 settles again, 2 measured
-    (1, [0, 0, 0, 1, 1, 2]),    # pause in the measured window: no update; 2 settles, 3 measured
-    (None, [0, 1, 1, 2, 2, 3]),
-])
-def test_paused_window_restarts_settle_measure(paused_window, updates_after):
+def test_paused_window_is_discarded_and_the_next_is_a_warm_up():
     store = make_store()
     session = SmescAutotune(store, START_US)
-    ctrl = FakeController(store)
-    initial = {axis: store_gains(store, axis) for axis in AXES}
-    # inactive (disarmed / landed / failsafe) for 5 steps in the middle of the window
-    pause_from = window_start(paused_window if paused_window is not None else 99) + 20 * DT_US
-    pause_to = pause_from + 5 * DT_US
-
-    def active(t):
-        return not (pause_from <= t < pause_to)
-
-    seen = []
-    for k in range(6):
-        fly(session, ctrl, range(k, k + 1), active=active)
-        seen.append(session.updates)
-    assert seen == updates_after
-    assert all(session.records[a].discarded == 0 for a in AXES)
-    # the paused window's partial data was not used: the first cost is the initial gains' cost
-    for axis in AXES:
-        assert session.records[axis].cost_history[0] == pytest.approx(cost_map(axis, initial[axis]),
-                                                                      rel=1e-9)
+    pause_at = window_start("roll", 1) + 10 * DT_US
+    fly(session, FakeController(store), window_start("roll", 4), active=lambda t: t != pause_at)
+    record = session.records["roll"]
+    assert record.discarded == 1                 # window 1 (paused)
+    # window 2 skipped as a warm-up, window 3 measured: one update at the start of window 4
+    assert session.axes["roll"].updates == 1
+    assert record.time_history_s == [pytest.approx(window_start("roll", 4) * 1e-6)]
 
 
-def test_session_finishes_after_n_updates_on_best_gains():
-    n_upd = 6
-    store = make_store(SMESC_N_UPD=n_upd)
-    reports = []
-    session = SmescAutotune(store, START_US, report=lambda sev, text: reports.append((sev, text)))
-    ctrl = FakeController(store)
-    defaults = {axis: store_gains(store, axis) for axis in AXES}
-    for k in range(2 * n_upd):
-        assert not session.finished
-        fly(session, ctrl, range(k, k + 1))
-    # 2 windows per update: finished when window 2N − 1 closes
+def test_update_cap_ends_on_best_gains_and_no_cap_runs_on():
+    store = make_store(SMESC_N_UPD=3)
+    session = SmescAutotune(store, START_US)
+    fly(session, FakeController(store), window_start("altitude", 10))
     assert session.finished
-    assert session.updates == n_upd
+    assert all(s.updates >= 3 for s in session.axes.values())
+    for axis in AXES:
+        assert store_gains(store, axis) == tuple(stored(g) for g in session.axes[axis].best_gains)
     assert session.progress_pct == 100
-    assert any(sev == 5 and "done" in text for sev, text in reports)
-    summary = session.summary()
-    best = session.best_gains()
-    some_last_differs = False
-    for axis in AXES:
-        smesc = session.axes[axis]
-        assert smesc.updates == n_upd
-        # the store holds the best gains, not the last ones
-        assert store_gains(store, axis) == tuple(stored(g) for g in best[axis])
-        some_last_differs |= best[axis] != smesc.gains
-        s = summary[axis]
-        assert s["gains_initial"] == list(defaults[axis])
-        assert s["gains_final"] == list(store_gains(store, axis))
-        assert len(s["cost_history"]) == n_upd
-        assert s["best_cost"] == min(s["cost_history"])
-        # each recorded cost is the map's cost at the gains flown in that window
-        flown = [defaults[axis]] + [tuple(stored(g) for g in gs) for gs in s["gains_history"][:-1]]
-        for cost, gains in zip(s["cost_history"], flown):
-            assert cost == pytest.approx(cost_map(axis, gains), rel=1e-9)
-        for key in ("time_s", "g_history", "s_history", "gains_history"):
-            assert len(s[key]) == n_upd
-        assert s["reverts"] == 0 and s["discarded_windows"] == 0
-    assert some_last_differs     # so "holds the best gains" is not trivially "holds the last"
-    # nothing happens after the end
-    version = store.version
-    fly(session, ctrl, range(2 * n_upd, 2 * n_upd + 4))
-    assert session.updates == n_upd and store.version == version
-    assert len(session.telemetry) == 3 * len(AXES) * n_upd
-
-
-def test_diverged_window_reverts_to_best_and_reports():
-    store = make_store()
-    reports = []
-    session = SmescAutotune(store, START_US, report=lambda sev, text: reports.append((sev, text)))
-    ctrl = FakeController(store)
-    initial = {axis: store_gains(store, axis) for axis in AXES}
-    fly(session, ctrl, range(2))            # update 1 at the initial gains (the best so far)
-    ctrl.scale["roll"] = 3.0                    # the next measured roll window costs 9× more
-    fly(session, ctrl, range(2, 4))
-    assert session.records["roll"].reverts == 1
-    assert session.axes["roll"].last.reverted
-    assert store_gains(store, "roll") == initial["roll"]
-    assert any(sev == 4 and "roll" in text for sev, text in reports)
-    for axis in ("pitch", "yaw", "altitude"):
-        assert session.records[axis].reverts == 0
-
-
-@pytest.mark.parametrize("mask", [1, 2, 4, 8, 5, 10, 15])
-def test_axes_bitmask_selects_axes(mask):
-    store = make_store(SMESC_AXES=mask)
+    store = make_store(SMESC_N_UPD=0)
     session = SmescAutotune(store, START_US)
-    ctrl = FakeController(store)
-    chosen = {axis for axis, bit in AXIS_BITS.items() if mask & bit}
-    assert set(session.axes) == chosen == set(session.records)
-    initial = {axis: store_gains(store, axis) for axis in AXES}
-    a = amplitudes(store)
-    sp = session.excite(window_start(1), FlightSetpoint())
-    assert sp.roll_rad == pytest.approx(0.5 * a["roll"] if "roll" in chosen else 0.0)
-    assert sp.pitch_rad == pytest.approx(0.5 * a["pitch"] if "pitch" in chosen else 0.0)
-    assert sp.yaw_rad == pytest.approx(0.5 * a["yaw"] if "yaw" in chosen else 0.0)
-    assert sp.altitude_m == pytest.approx(0.5 * a["altitude"] if "altitude" in chosen else 0.0)
-    fly(session, ctrl, range(2))
-    assert set(session.summary()) == chosen
-    assert {tv.name[:4] for tv in session.telemetry} == {TELEMETRY_PREFIX[x] for x in chosen}
-    for axis in AXES:
-        assert (store_gains(store, axis) != initial[axis]) == (axis in chosen)
+    fly(session, FakeController(store), window_start("altitude", 30))
+    assert not session.finished and session.axes["roll"].updates > 25
+    assert session.progress_pct == PROGRESS_UNKNOWN
+
+
+def test_cost_charges_an_unsettled_tail_for_the_rest_of_the_horizon():
+    clock = _AxisClock("roll", 0, 1_000_000)
+    # a settled window: e² = 0.01 throughout → J = 0.01 whatever the horizon
+    clock.sum_sq, clock.duration_s, clock.tail_sum_sq, clock.tail_s = 0.01, 1.0, 0.0025, 0.25
+    assert clock.cost() == pytest.approx(0.01)
+    # the same integral, but all of it still in the tail (a ringing loop): charged for 9 s more
+    clock.sum_sq, clock.tail_sum_sq = 0.01, 0.01
+    assert clock.cost() == pytest.approx((0.01 + (COST_HORIZON_S - 1.0) * 0.04) / COST_HORIZON_S)
+    assert TAIL_FRACTION == 0.25

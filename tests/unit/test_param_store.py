@@ -79,6 +79,8 @@ EXPECTED = {
     "SMESC_EPS": ParamType.FLOAT,
     "SMESC_LAW": ParamType.INT32,
     "SMESC_WIN_T": ParamType.FLOAT,
+    "SMESC_WIN_YAW": ParamType.FLOAT,
+    "SMESC_WIN_ALT": ParamType.FLOAT,
     "SMESC_EXC_ATT": ParamType.FLOAT,
     "SMESC_EXC_ALT": ParamType.FLOAT,
     "SMESC_N_UPD": ParamType.INT32,
@@ -365,11 +367,11 @@ SET_ERRORS = [
     ("ATT_ROLL_KP", float("nan"), None, ParamRangeError),
     ("ATT_ROLL_KP", float("inf"), None, ParamRangeError),
     ("ATT_ROLL_KP", float("-inf"), None, ParamRangeError),
-    ("ATT_ROLL_KP", 2.6, None, ParamRangeError),
+    ("ATT_ROLL_KP", 5.1, None, ParamRangeError),
     ("ATT_ROLL_KP", -0.001, None, ParamRangeError),
     ("ATT_ROLL_KP", 1e39, None, ParamRangeError),          # beyond float32
     ("ATT_ROLL_KP", 10**400, None, ParamRangeError),        # beyond double
-    ("ATT_ROLL_KP", 2.5000003, None, ParamRangeError),      # float32 of it is above max
+    ("ATT_ROLL_KP", 5.0000005, None, ParamRangeError),      # float32 of it is above max
     ("ATT_TILT_MAX", 4.9, None, ParamRangeError),
     ("MAV_SYS_ID", 0, None, ParamRangeError),
     ("MAV_SYS_ID", 251, None, ParamRangeError),
@@ -410,7 +412,7 @@ def test_set_errors_change_nothing(store, name, value, param_type, exc):
     if name in store.schema:
         assert name in str(err)
     if exc is ParamRangeError and name == "ATT_ROLL_KP" and isinstance(value, float) and abs(value) < 1e30:
-        assert "[0.0, 2.5]" in str(err)  # bounds are named
+        assert "[0.0, 5.0]" in str(err)  # bounds are named
     assert dict(store.values()) == before_values
     assert store.version == before_version
     assert store.changed_since(before_version) == ()
@@ -435,7 +437,7 @@ def test_float_values_are_rounded_to_float32(store):
     # What goes out over MAVLink is exactly what is in effect.
     assert encode_mavlink_value(store.schema["ATT_ROLL_KP"], got) == got
     # Rounding happens before the range check: just above max rounds to max.
-    assert store.set("ATT_ROLL_KP", 2.5 + 1e-9) == 2.5
+    assert store.set("ATT_ROLL_KP", 5.0 + 1e-9) == 5.0
     # Integers are accepted for FLOAT params; -0.0 is stored as 0.0.
     assert store.set("ATT_TILT_MAX", 40) == 40.0 and type(store.get("ATT_TILT_MAX")) is float
     assert f32_bits(store.set("POS_KI", -0.0)) == f32_bits(0.0)

@@ -117,16 +117,16 @@ def test_initial_particle_nan_costs_and_bad_shapes():
         pso.minimize(sphere, [1.0], [1.0])
 
 
-def test_gain_bounds_default_to_a_decade_around_the_default_within_min_max():
+def test_gain_bounds_default_to_a_tenth_of_the_default_up_to_the_declared_max():
     bounds = pso.gain_bounds(SCHEMA)
     for axis, names in GAIN_PARAMS.items():
         low, high = bounds[axis]
         for j, name in enumerate(names):
             d = SCHEMA[name]
             assert low[j] == max(d.min, d.default / 10.0) > 0.0
-            assert high[j] == min(d.max, d.default * 10.0)
-    assert bounds["roll"][0][0] == pytest.approx(0.025)      # ATT_ROLL_KP 0.25, max 2.5
-    assert bounds["roll"][1][0] == pytest.approx(2.5)
+            assert high[j] == d.max          # the margin-derived bound (params/README.md)
+    assert bounds["roll"][0][0] == pytest.approx(0.025)      # ATT_ROLL_KP 0.25, max 5.0
+    assert bounds["roll"][1][0] == pytest.approx(5.0)
     custom = pso.gain_bounds(SCHEMA, {"ALT_KP": (1.0, 8.0)}, axes=("altitude",))
     assert list(custom) == ["altitude"] and custom["altitude"][0][0] == 1.0
     for bad in ({"ALT_KP": (0.0, 8.0)}, {"ALT_KP": (1.0, 99.0)}, {"ATT_TILT_MAX": (1.0, 2.0)}):

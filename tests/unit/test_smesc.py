@@ -63,14 +63,17 @@ def log_gains(axis: SmescAxis) -> np.ndarray:
 
 
 def test_default_config_matches_params():
-    # The tolerances below were measured for these values; if the param defaults change,
-    # re-measure them.
+    # SmescConfig's defaults are the shipped params' (chosen from the sliding conditions,
+    # params/README.md); the law tests below use the paper's Table 2 set (DEFAULT), for
+    # which their tolerances were measured.
     d = ParamSchema.load().defaults()
-    assert d["SMESC_K"] == pytest.approx(DEFAULT.gain_k, rel=1e-6)
-    assert d["SMESC_BETA"] == pytest.approx(DEFAULT.beta, rel=1e-6)
-    assert d["SMESC_RHO"] == pytest.approx(DEFAULT.rho, rel=1e-6)
-    assert d["SMESC_EPS"] == pytest.approx(DEFAULT.boundary_eps, rel=1e-6)
-    assert d["SMESC_DIV_RAT"] == pytest.approx(DEFAULT.divergence_ratio, rel=1e-6)
+    shipped = SmescConfig()
+    assert d["SMESC_K"] == pytest.approx(shipped.gain_k, rel=1e-6)
+    assert d["SMESC_BETA"] == pytest.approx(shipped.beta, rel=1e-6)
+    assert d["SMESC_RHO"] == pytest.approx(shipped.rho, rel=1e-6)
+    assert d["SMESC_EPS"] == pytest.approx(shipped.boundary_eps, rel=1e-6)
+    assert d["SMESC_DIV_RAT"] == pytest.approx(shipped.divergence_ratio, rel=1e-6)
+    assert (DEFAULT.gain_k, DEFAULT.beta, DEFAULT.rho) == (0.1, 0.05, 0.02)   # paper Table 2
     assert d["SMESC_LAW"] == 0 and LAWS[0] == "classic"
 
 
