@@ -72,7 +72,17 @@ def render_markdown(schema: ParamSchema) -> str:
         out.append("|" + "|".join("---" for _ in _COLUMNS) + "|")
         out.extend(_row(d) for d in defs)
         out.append("")
+    notes = _notes_path()
+    if notes.is_file():   # the hand-written rationale (params/NOTES.md), included verbatim
+        out.append(notes.read_text(encoding="utf-8").rstrip("\n"))
+        out.append("")
     return "\n".join(out)
+
+
+def _notes_path() -> Path:
+    import params
+
+    return params.DECLARATION_DIR / "NOTES.md"
 
 
 def default_output() -> Path:

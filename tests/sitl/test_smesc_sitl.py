@@ -30,7 +30,8 @@ def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
     assert "with SMESC on" in stdout
     for axis in AXES:
         entry = metrics["smesc"][axis]
-        assert len(entry["cost_history"]) >= 10            # 60 s / (2 windows of 2 s)
+        # every window is measured: 1 s roll/pitch windows, 2 s yaw/altitude ones
+        assert len(entry["cost_history"]) >= (50 if axis in ("roll", "pitch") else 25)
         assert len(entry["gains_initial"]) == len(entry["gains_final"]) == 3
     assert "| roll |" in stdout and "J best" in stdout
     tuned = tuned_run / "tuned.params"
@@ -47,7 +48,11 @@ def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
         ise[label] = {axis: axes[axis]["ise"] for axis in AXES}
     better = [axis for axis in AXES if ise["tuned"][axis] < ise["default"][axis]]
     print("validation ISE (seed 99):", ise)
-    assert len(better) >= 3, ise
+    assert len(better) >= 3 and {"roll", "pitch", "yaw"} <= set(better), ise
+    # the cost curve descends visibly: the best roll/pitch window costs a third of the first
+    for axis in ("roll", "pitch"):
+        entry = metrics["smesc"][axis]
+        assert entry["best_cost"] <= 0.35 * entry["cost_history"][0], entry["cost_history"][:5]
 
 
 def test_autotune_command_changes_live_params_a_gcs_sees(procs, tmp_path):
@@ -75,7 +80,8 @@ def test_autotune_command_changes_live_params_a_gcs_sees(procs, tmp_path):
     assert "smesc" in watch.stdout and "R_J=" in watch.stdout and "roll=" in watch.stdout
     vehicle.drain()     # telemetry queued while quad-gcs ran would hide the next COMMAND_ACK
     ack = vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 1, 1)
-    assert ack.result == MAV.MAV_RESULT_IN_PROGRESS and 0 < ack.progress <= 100
+    # no update cap (SMESC_N_UPD = 0): the progress is unknown, UINT8_MAX as MAVLink defines it
+    assert ack.result == MAV.MAV_RESULT_IN_PROGRESS and ack.progress == 255
     assert vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 0).result == MAV.MAV_RESULT_ACCEPTED
     stopped = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "SMESC_EN"
                            and struct.unpack("<i", struct.pack("<f", m.param_value))[0] == 0)

@@ -1,0 +1,40 @@
+"""``quad-experiment smesc-campaign``: tuning flights, evaluation, PSO reference, reports."""
+
+from __future__ import annotations
+
+import json
+
+from autopilot import experiment
+from autopilot.campaign import AXES, EVAL_SEED, TUNE_SEED_BASE
+
+
+def test_small_campaign_writes_tables_with_ratios_to_pso(tmp_path):
+    out = tmp_path / "camp"
+    rc = experiment.main(["smesc-campaign", "--out", str(out), "--seeds", "2", "--durations", "6",
+                          "--vehicles", "nominal,mass+30", "--workers", "1", "--swarm", "4",
+                          "--iters", "2"])
+    assert rc == 0
+    doc = json.loads((out / "campaign.json").read_text())
+    md = (out / "campaign.md").read_text()
+    assert "| 6 s | 101 |" in md and "median ratio" in md and "Robustness" in md
+    nominal = [s for s in doc["sessions"] if s["vehicle"] == "nominal"]
+    assert [s["seed"] for s in nominal] == [TUNE_SEED_BASE, TUNE_SEED_BASE + 1]
+    assert EVAL_SEED not in [s["seed"] for s in doc["sessions"]]     # no tuning flight on it
+    for session in doc["sessions"]:
+        ref = doc["references"][session["vehicle"]]
+        for axis in AXES:
+            assert session["ratio"][axis] == session["ise"][axis] / ref["pso"][axis]
+        assert session["updates"]["roll"] >= 4          # 1 s windows, every one measured
+    # the changed vehicle is tuned cold and warm (from PSO's nominal gains)
+    changed = [s for s in doc["sessions"] if s["vehicle"] == "mass+30"]
+    assert sorted(s["start"] for s in changed) == ["defaults", "defaults", "pso", "pso"]
+    # same seeds, same numbers: a second run reproduces the tuned gains exactly
+    rc = experiment.main(["smesc-campaign", "--out", str(tmp_path / "again"), "--seeds", "2",
+                          "--durations", "6", "--workers", "2", "--swarm", "4", "--iters", "2"])
+    again = json.loads((tmp_path / "again" / "campaign.json").read_text())
+    assert rc == 0
+    assert [s["gains"] for s in again["sessions"]] == [s["gains"] for s in nominal]
+
+
+def test_campaign_rejects_unknown_vehicle(tmp_path):
+    assert experiment.main(["smesc-campaign", "--out", str(tmp_path), "--vehicles", "boat"]) == 1
