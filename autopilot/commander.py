@@ -15,6 +15,13 @@ mission    AUTO.MISSION (4, 4) the scenario's schedule (a scripted flight)
 offboard   OFFBOARD (6, 0)     SET_ATTITUDE_TARGET / SET_POSITION_TARGET_LOCAL_NED
 position   POSCTL (3, 0)       alias of hold (what QGC's "Position" selects)
 =========  ==================  ===========================================================
+
+Offboard position and velocity set-points (as PX4's, per axis): a position is tracked as
+given; a velocity moves a position "carrot" at that velocity in simulated time and is fed
+forward to the loop's derivative, so the vehicle flies the velocity and the position loop
+takes out the drift. The carrot is kept within a leash of the vehicle (it cannot wind up
+when the vehicle cannot follow). Position and velocity together: the position is tracked
+with the velocity as feed-forward. An axis given neither keeps its last carrot.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Callable
 
-from autopilot.control import FlightSetpoint, VehicleEstimate
+from autopilot.control import FlightSetpoint, VehicleEstimate, wrap_pi
 from simlink.scenario import Scenario
 
 PX4_MAIN_MODE_POSCTL = 3
@@ -52,6 +59,14 @@ SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 LANDED_ALTITUDE_M = 0.08
 LANDED_SPEED_M_S = 0.15
 TAKEOFF_REACHED_M = 0.15
+# how far an offboard velocity carrot may lead the vehicle, per axis. The carrot is the
+# position loop's integral action on the velocity error (it takes out drift); what it leads by
+# while the vehicle accelerates must be caught up later, as overshoot: 2 m of leash gave a
+# 1 m/s step 29 % overshoot, 0.25 m gives 13 % (the P term then adds at most POS_KP·0.25 m =
+# 0.02 rad of tilt to the feed-forward); ALT_KP·0.5 m = 2 m/s² vertically; yaw 0.5 rad
+OFFBOARD_LEASH_XY_M = 0.25
+OFFBOARD_LEASH_Z_M = 0.5
+OFFBOARD_LEASH_YAW_RAD = 0.5
 
 
 def px4_custom_mode(mode: str) -> int:
@@ -69,7 +84,8 @@ def mode_from_px4(custom_mode: int) -> str | None:
 
 @dataclass(frozen=True)
 class OffboardTarget:
-    """Latest offboard set-point; None fields are held from the current state."""
+    """Latest offboard set-point; an axis with neither a position nor a velocity keeps its
+    last value (the carrot). Velocities are up positive like ``altitude_m``."""
 
     t_us: int
     roll_rad: float | None = None
@@ -79,6 +95,14 @@ class OffboardTarget:
     altitude_m: float | None = None
     north_m: float | None = None
     east_m: float | None = None
+    north_m_s: float | None = None
+    east_m_s: float | None = None
+    up_m_s: float | None = None
+    yaw_rate_rad_s: float | None = None
+
+
+def _leash(value: float, centre: float, leash: float) -> float:
+    return min(max(value, centre - leash), centre + leash)
 
 
 class Commander:
@@ -104,6 +128,8 @@ class Commander:
         self.failsafe: str | None = None
         self._failsafe_since_us = 0
         self._scenario_sp = None
+        self._carrot: tuple[float, float, float, float] | None = None   # n, e, alt, yaw
+        self._carrot_us = 0
 
     # -- queries ----------------------------------------------------------------------
     @property
@@ -132,6 +158,8 @@ class Commander:
         self._landed_since_us = None
         if self.mode in ("hold", "position"):
             self._capture_hold()
+        if self.mode == "offboard":
+            self._reset_carrot()
         self.report(SEV_INFO, f"Armed ({self.mode})")
         return ACCEPTED
 
@@ -197,9 +225,27 @@ class Commander:
             self.failsafe = None
 
     def on_offboard_target(self, target: OffboardTarget) -> None:
-        self.offboard = target
+        self.offboard = self._limit_velocity(target)
         if self.failsafe == "offboard lost" and self.mode == "offboard":
             self.failsafe = None
+
+    def _limit_velocity(self, target: OffboardTarget) -> OffboardTarget:
+        """Velocity set-points within MPC_XY_VEL_MAX (horizontal norm, direction kept) and
+        MPC_Z_VEL_MAX_UP / MPC_Z_VEL_MAX_DN, as PX4's position controller constrains them."""
+        vn, ve, vu = target.north_m_s, target.east_m_s, target.up_m_s
+        changes = {}
+        if vn is not None or ve is not None:
+            limit = self._param("MPC_XY_VEL_MAX")
+            speed = math.hypot(vn or 0.0, ve or 0.0)
+            if speed > limit:
+                scale = limit / speed
+                changes.update(north_m_s=None if vn is None else vn * scale,
+                               east_m_s=None if ve is None else ve * scale)
+        if vu is not None:
+            limited = min(max(vu, -self._param("MPC_Z_VEL_MAX_DN")), self._param("MPC_Z_VEL_MAX_UP"))
+            if limited != vu:
+                changes["up_m_s"] = limited
+        return replace(target, **changes) if changes else target
 
     # -- per step -----------------------------------------------------------------------
     def update(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
@@ -223,6 +269,8 @@ class Commander:
             est = self.estimate
             self._land_start = (self.now_us, est.altitude_m if est else 0.0)
             self._landed_since_us = None
+        if mode == "offboard":
+            self._reset_carrot()
         self.report(SEV_INFO, f"Mode: {mode}")
 
     def _capture_hold(self) -> None:
@@ -272,19 +320,53 @@ class Commander:
             self._capture_hold()
         return self._hold
 
+    def _reset_carrot(self) -> None:
+        """Offboard starts from where the vehicle is (never from an old hold point)."""
+        self._capture_hold()
+        hold = self._hold
+        self._carrot = (hold.north_m, hold.east_m, hold.altitude_m, hold.yaw_rad)
+        self._carrot_us = self.now_us
+
     def _offboard_setpoint(self, est: VehicleEstimate) -> FlightSetpoint:
         target = self.offboard
-        hold = self._hold_setpoint()
         if target is None:
-            return hold
-        altitude = target.altitude_m if target.altitude_m is not None else hold.altitude_m
-        yaw = target.yaw_rad if target.yaw_rad is not None else hold.yaw_rad
+            return self._hold_setpoint()
+        if self._carrot is None:
+            self._reset_carrot()
+        t_us = self.now_us
+        dt_s = (t_us - self._carrot_us) * 1e-6
+        self._carrot_us = t_us
+        north, east, altitude, yaw = self._carrot
+        est_n, est_e, _ = est.position_ned_m
+        # per axis: a position is the set-point; else a velocity moves the carrot on a leash
+        vn, ve, vu, vyaw = target.north_m_s, target.east_m_s, target.up_m_s, target.yaw_rate_rad_s
+        if target.north_m is not None:
+            north = target.north_m
+        elif vn is not None:
+            north = _leash(north + vn * dt_s, est_n, OFFBOARD_LEASH_XY_M)
+        if target.east_m is not None:
+            east = target.east_m
+        elif ve is not None:
+            east = _leash(east + ve * dt_s, est_e, OFFBOARD_LEASH_XY_M)
+        if target.altitude_m is not None:
+            altitude = target.altitude_m
+        elif vu is not None:
+            altitude = _leash(altitude + vu * dt_s, est.altitude_m, OFFBOARD_LEASH_Z_M)
+        if target.yaw_rad is not None:
+            yaw = target.yaw_rad
+        elif vyaw is not None:
+            est_yaw = est.euler_rad[2]
+            lead = _leash(wrap_pi(yaw + vyaw * dt_s - est_yaw), 0.0, OFFBOARD_LEASH_YAW_RAD)
+            yaw = wrap_pi(est_yaw + lead)
+        self._carrot = (north, east, altitude, yaw)
+        ff_up = vu or 0.0
+        ff_yaw = vyaw or 0.0
         if target.roll_rad is not None:
             return FlightSetpoint("attitude", target.roll_rad, target.pitch_rad or 0.0, yaw,
-                                  altitude, thrust_n=target.thrust_n)
-        north = target.north_m if target.north_m is not None else hold.north_m
-        east = target.east_m if target.east_m is not None else hold.east_m
-        return FlightSetpoint("position", 0.0, 0.0, yaw, altitude, north, east)
+                                  altitude, thrust_n=target.thrust_n, up_m_s=ff_up,
+                                  yaw_rate_rad_s=ff_yaw)
+        return FlightSetpoint("position", 0.0, 0.0, yaw, altitude, north, east, None,
+                              vn or 0.0, ve or 0.0, ff_up, ff_yaw)
 
     def _land_detector(self, t_us: int) -> None:
         if not self.landed():

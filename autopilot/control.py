@@ -6,8 +6,12 @@
     roll, pitch, yaw (1 kHz) --PID-->  body torques (N m)  --> mixer --> motors [0, 1]
 
 The derivative of every loop is taken on the measured rate (Euler-angle rates from the
-gyro, vertical and horizontal velocity), the paper's ref. [17]. The mixer's saturation
-flags of the previous cycle drive the integrators' anti-windup.
+gyro, vertical and horizontal velocity), the paper's ref. [17]. A set-point may carry a
+velocity (yaw rate) feed-forward: the derivative then acts on the rate error, D = Kd·(v_sp − v),
+i.e. the PID sees ``measurement_rate = v − v_sp`` (with v_sp = 0, as in every scripted flight,
+the subtraction is exact and the loops are bit-identical to the plain derivative on
+measurement). The mixer's saturation flags of the previous cycle drive the integrators'
+anti-windup.
 """
 
 from __future__ import annotations
@@ -50,6 +54,11 @@ class FlightSetpoint:
     north_m: float = 0.0
     east_m: float = 0.0
     thrust_n: float | None = None   # offboard attitude + thrust: bypasses the altitude loop
+    # velocity feed-forward (offboard velocity set-points): D acts on v_sp − v
+    north_m_s: float = 0.0
+    east_m_s: float = 0.0
+    up_m_s: float = 0.0             # climb rate, up positive like ``altitude_m``
+    yaw_rate_rad_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -162,7 +171,7 @@ class FlightController:
 
         # altitude: PID gives a vertical acceleration (up), then eq. (4) inverted
         acc_up = self.altitude.update(
-            -est.position_ned_m[2], sp.altitude_m, dt_s, -est.velocity_ned_m_s[2],
+            -est.position_ned_m[2], sp.altitude_m, dt_s, -est.velocity_ned_m_s[2] - sp.up_m_s,
             mixer_status.thrust_limited_high or mixer_status.thrust_limited_low)
         if sp.thrust_n is not None:
             thrust_n = sp.thrust_n
@@ -176,7 +185,8 @@ class FlightController:
         torque_roll = self.roll.update(roll, roll_sp, dt_s, droll, rp_limited)
         torque_pitch = self.pitch.update(pitch, pitch_sp, dt_s, dpitch, rp_limited)
         yaw_sp = sp.yaw_rad
-        torque_yaw = self.yaw.update(yaw, yaw_sp, dt_s, dyaw, mixer_status.yaw_limited,
+        torque_yaw = self.yaw.update(yaw, yaw_sp, dt_s, dyaw - sp.yaw_rate_rad_s,
+                                     mixer_status.yaw_limited,
                                      wrap_pi(yaw_sp - yaw))
 
         mixer = self.mixer
@@ -196,8 +206,8 @@ class FlightController:
         north, east, _ = est.position_ned_m
         vn, ve, _ = est.velocity_ned_m_s
         # tilt towards the target: a positive "north tilt" accelerates north
-        tilt_n = self.north.update(north, sp.north_m, dt_s, measurement_rate=vn)
-        tilt_e = self.east.update(east, sp.east_m, dt_s, measurement_rate=ve)
+        tilt_n = self.north.update(north, sp.north_m, dt_s, measurement_rate=vn - sp.north_m_s)
+        tilt_e = self.east.update(east, sp.east_m, dt_s, measurement_rate=ve - sp.east_m_s)
         yaw = est.euler_rad[2]
         c, s = math.cos(yaw), math.sin(yaw)
         # in the heading frame: forward accel needs nose down (negative pitch), right accel

@@ -57,6 +57,11 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
 }
 
+# SET_POSITION_TARGET_* type_mask: ax, ay, az ignored (PX4 refuses force whenever an
+# acceleration is used; we fly no acceleration at all)
+TYPEMASK_ACCELERATION = 64 | 128 | 256
+REFUSAL_REPEAT_S = 2.0        # a refused set-point stream is reported once, again after this gap
+
 STREAM_SLOT_US = 1000
 STREAM_SLOTS = {msg_id: i for i, msg_id in enumerate(DEFAULT_RATES_HZ)}
 
@@ -201,6 +206,8 @@ class GroundLinks:
         self._last_drop_report = -1e9
         self.signing_key_file = None      # where SETUP_SIGNING persists a rotated key
         self.sim_link = None              # the SimLinkClient, whose dropped datagrams count too
+        self._now_wall = 0.0              # wall time of the poll being handled (link timeouts)
+        self._setpoint_refusals: dict[str, float] = {}
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -441,6 +448,7 @@ class GroundLinks:
 
     # -- incoming ---------------------------------------------------------------------
     def poll(self, endpoint: MavlinkEndpoint, now_wall: float) -> None:
+        self._now_wall = now_wall
         for msg, addr in endpoint.receive(now_wall):
             try:
                 self._handle(endpoint, msg, addr)
@@ -639,10 +647,19 @@ class GroundLinks:
         endpoint.send(msg, addr)
         return ACCEPTED
 
+    def _refuse_setpoint(self, text: str) -> None:
+        """Report a refused offboard set-point once per stream, not at the stream's rate: the
+        same refusal is said again only after REFUSAL_REPEAT_S without it."""
+        now = self._now_wall
+        last = self._setpoint_refusals.get(text)
+        self._setpoint_refusals[text] = now
+        if last is None or now - last > REFUSAL_REPEAT_S:
+            self.stack.report(4, text)
+
     def _attitude_target(self, msg) -> None:
         q = tuple(msg.q)
         if not all(math.isfinite(v) for v in q) or not 0.5 < math.sqrt(sum(v * v for v in q)) < 1.5:
-            self.stack.report(4, "SET_ATTITUDE_TARGET: invalid quaternion ignored")
+            self._refuse_setpoint("SET_ATTITUDE_TARGET: invalid quaternion ignored")
             return
         ignore_thrust = bool(msg.type_mask & 64)
         ignore_attitude = bool(msg.type_mask & 128)
@@ -652,36 +669,51 @@ class GroundLinks:
         thrust_n = None
         if not ignore_thrust:
             if not math.isfinite(msg.thrust) or not 0.0 <= msg.thrust <= 1.0:
-                self.stack.report(4, "SET_ATTITUDE_TARGET: thrust outside [0, 1] ignored")
+                self._refuse_setpoint("SET_ATTITUDE_TARGET: thrust outside [0, 1] ignored")
                 return
             thrust_n = msg.thrust * 4.0 * self.stack.controller.mixer.rotor_thrust_max_n
         previous = self.stack.commander.offboard
-        altitude = previous.altitude_m if previous is not None else None
+        altitude = climb = None
+        if previous is not None:
+            altitude, climb = previous.altitude_m, previous.up_m_s
         self.stack.commander.on_offboard_target(OffboardTarget(
-            int(self.stack.last_time_us or 0), roll, pitch, wrap_pi(yaw), thrust_n, altitude))
+            int(self.stack.last_time_us or 0), roll, pitch, wrap_pi(yaw), thrust_n, altitude,
+            up_m_s=climb))
 
     def _position_target(self, msg) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED as PX4 reads it: per axis a position, a velocity or
+        both (position tracked, velocity fed forward); yaw and/or yaw rate. Accelerations and
+        forces are not flown here: such a set-point is refused, never flown as another."""
+        name = "SET_POSITION_TARGET_LOCAL_NED"
         if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
-            self.stack.report(4, "SET_POSITION_TARGET_LOCAL_NED: only MAV_FRAME_LOCAL_NED")
+            self._refuse_setpoint(f"{name}: frame {msg.coordinate_frame} not supported")
             return
         mask = msg.type_mask
+        if (mask & TYPEMASK_ACCELERATION) != TYPEMASK_ACCELERATION:
+            self._refuse_setpoint(f"{name}: acceleration/force not supported")
+            return
         north = None if mask & 1 else msg.x
         east = None if mask & 2 else msg.y
         altitude = None if mask & 4 else -msg.z
+        vn = None if mask & 8 else msg.vx
+        ve = None if mask & 16 else msg.vy
+        vu = None if mask & 32 else -msg.vz
         yaw = None if mask & 1024 else msg.yaw
-        values = [v for v in (north, east, altitude, yaw) if v is not None]
-        if not all(math.isfinite(v) for v in values):
-            self.stack.report(4, "SET_POSITION_TARGET_LOCAL_NED: non-finite value ignored")
+        yaw_rate = None if mask & 2048 else msg.yaw_rate
+        values = (north, east, altitude, vn, ve, vu, yaw, yaw_rate)
+        if not all(math.isfinite(v) for v in values if v is not None):
+            self._refuse_setpoint(f"{name}: non-finite value ignored")
             return
         previous = self.stack.commander.offboard
-        keep_attitude = previous is not None and previous.roll_rad is not None and north is None
+        horizontal = (north, east, vn, ve) != (None,) * 4
+        keep_attitude = previous is not None and previous.roll_rad is not None and not horizontal
         self.stack.commander.on_offboard_target(OffboardTarget(
             int(self.stack.last_time_us or 0),
             previous.roll_rad if keep_attitude else None,
             previous.pitch_rad if keep_attitude else None,
-            yaw if yaw is not None else (previous.yaw_rad if previous else None),
+            None if yaw is None else wrap_pi(yaw),
             previous.thrust_n if keep_attitude else None,
-            altitude, north, east))
+            altitude, north, east, vn, ve, vu, yaw_rate))
 
     def _setup_signing(self, endpoint, msg) -> None:
         """Key rotation: accepted only over a link already authenticated by the current key.

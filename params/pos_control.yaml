@@ -55,3 +55,41 @@ parameters:
         unit: rad s/m
         decimal: 3
         increment: 0.005
+      MPC_XY_VEL_MAX:
+        description:
+          short: Maximum horizontal velocity
+          long: >-
+            Limit on the horizontal speed of an offboard velocity set-point (the
+            norm of north and east; a faster request is scaled down in its
+            direction), as PX4's position controller constrains it.
+        type: float
+        default: 12.0
+        min: 0.5
+        max: 20.0
+        unit: m/s
+        decimal: 1
+        increment: 0.5
+      MPC_Z_VEL_MAX_UP:
+        description:
+          short: Maximum ascent velocity
+          long: >-
+            Limit on the climb rate of an offboard velocity set-point.
+        type: float
+        default: 3.0
+        min: 0.5
+        max: 8.0
+        unit: m/s
+        decimal: 1
+        increment: 0.1
+      MPC_Z_VEL_MAX_DN:
+        description:
+          short: Maximum descent velocity
+          long: >-
+            Limit on the descent rate of an offboard velocity set-point.
+        type: float
+        default: 1.5
+        min: 0.5
+        max: 4.0
+        unit: m/s
+        decimal: 1
+        increment: 0.1

@@ -10,6 +10,7 @@ hundreds of thousands. What "nothing out of place" means is checked in
 
 from __future__ import annotations
 
+from autopilot.param_store import ParamSchema
 from fuzz_campaign import run_campaign
 from mavlink_fuzz import PORTS, FuzzGenerator
 
@@ -33,7 +34,7 @@ def test_fuzzed_vehicle_keeps_flying_and_counts_drops(procs, tmp_path):
     report = run_campaign(procs, tmp_path / "fuzz", datagrams=6000, seed=1, rate_hz=3000.0)
     print("\n" + report.table())
     assert not report.problems, report.table()
-    assert report.params_identical and report.params_checked == 40
+    assert report.params_identical and report.params_checked == len(ParamSchema.load())
     assert abs(report.altitude_m - 2.5) <= 0.3
     assert report.sim_time_after_s > report.sim_time_before_s
     # every port was hit, the drops were counted on each

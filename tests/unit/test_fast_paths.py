@@ -242,7 +242,8 @@ def reference_mix(mixer, thrust_n, roll_nm, pitch_nm, yaw_nm):
 
 
 def reference_update(ctl, est, sp, dt_s):
-    """FlightController.update as first written (keyword PID calls, min/max clamps)."""
+    """FlightController.update as first written (keyword PID calls, min/max clamps), plus the
+    velocity feed-forward: the derivative acts on ``v − v_sp``."""
     from autopilot.control import MIN_TILT_COSINE, ControlOutput, wrap_pi
     roll, pitch, yaw = est.euler_rad
     droll, dpitch, dyaw = est.euler_rate_rad_s
@@ -256,7 +257,7 @@ def reference_update(ctl, est, sp, dt_s):
         pitch_sp = max(-tilt_max, min(tilt_max, sp.pitch_rad))
         ctl._last_position_us = None
     acc_up = ctl.altitude.update(
-        est.altitude_m, sp.altitude_m, dt_s, measurement_rate=-est.velocity_ned_m_s[2],
+        est.altitude_m, sp.altitude_m, dt_s, measurement_rate=-est.velocity_ned_m_s[2] - sp.up_m_s,
         limit=mixer_status.thrust_limited_high or mixer_status.thrust_limited_low)
     if sp.thrust_n is not None:
         thrust_n = sp.thrust_n
@@ -267,7 +268,7 @@ def reference_update(ctl, est, sp, dt_s):
     torque_roll = ctl.roll.update(roll, roll_sp, dt_s, measurement_rate=droll, limit=rp_limited)
     torque_pitch = ctl.pitch.update(pitch, pitch_sp, dt_s, measurement_rate=dpitch,
                                     limit=rp_limited)
-    torque_yaw = ctl.yaw.update(yaw, sp.yaw_rad, dt_s, measurement_rate=dyaw,
+    torque_yaw = ctl.yaw.update(yaw, sp.yaw_rad, dt_s, measurement_rate=dyaw - sp.yaw_rate_rad_s,
                                 limit=mixer_status.yaw_limited, error=wrap_pi(sp.yaw_rad - yaw))
     motors, status = reference_mix(ctl.mixer, thrust_n, torque_roll, torque_pitch, torque_yaw)
     ctl.mixer.status = status
@@ -302,8 +303,10 @@ def test_controller_update_equals_the_reference(seed):
                               (draw(0.3), draw(0.3), draw(2.0)), (draw(1.0), draw(1.0), draw(1.0)))
         mode = "position" if (k // 500) % 2 else "attitude"
         thrust = None if rng.random() < 0.8 else abs(draw(10.0))
+        # a velocity feed-forward in a third of the steps (offboard velocity set-points)
+        ff = (0.0,) * 4 if rng.random() < 0.67 else tuple(draw(1.0) for _ in range(4))
         sp = FlightSetpoint(mode, draw(0.5), draw(0.5), draw(2.0), abs(draw(5.0)), draw(3.0),
-                            draw(3.0), thrust)
+                            draw(3.0), thrust, *ff)
         a = fast.update(est, sp, 1e-3)
         b = reference_update(ref, est, sp, 1e-3)
         assert _bits(tuple(a)) == _bits(tuple(b)), k

@@ -1,0 +1,157 @@
+"""Offboard SET_POSITION_TARGET_LOCAL_NED as PX4 reads it (issue 13, unsafe bug 1): a velocity
+set-point flies that velocity, not back to an old hold point; what the vehicle cannot fly is
+refused once and never flown as something else."""
+
+from __future__ import annotations
+
+import math
+
+from pymavlink import mavutil
+
+from gcs_vehicle import Vehicle
+
+MAV = mavutil.mavlink
+IGNORE_POSITION = 1 | 2 | 4
+IGNORE_VELOCITY = 8 | 16 | 32
+IGNORE_ACCELERATION = 64 | 128 | 256
+IGNORE_YAW, IGNORE_YAW_RATE = 1024, 2048
+# what MAVSDK's offboard.set_velocity_ned sends: velocity and yaw used
+VELOCITY_AND_YAW = IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW_RATE
+POSITION_AND_YAW = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW_RATE
+
+
+def airborne(vehicle: Vehicle) -> None:
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.wait_altitude(2.5, 0.2, 30) is not None
+
+
+def send_target(vehicle: Vehicle, mask: int, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
+                acceleration=(0.0, 0.0, 0.0), yaw: float = 0.0) -> None:
+    vehicle.gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED, mask,
+                                                       *position, *velocity, *acceleration,
+                                                       yaw, 0.0)
+
+
+def fly(vehicle: Vehicle, duration_s: float, send, timed: bool = False) -> list:
+    """Keep streaming ``send()`` (``send(t_s)``, simulated seconds since the first sample, if
+    ``timed``) while collecting LOCAL_POSITION_NED for ``duration_s`` of simulated time
+    (time_boot_ms is the simulator's clock)."""
+    samples = []
+    start_ms = None
+    elapsed_s = 0.0
+    for _ in range(100_000):
+        send(elapsed_s) if timed else send()
+        msg = vehicle.recv("LOCAL_POSITION_NED", 0.05)
+        if msg is None:
+            continue
+        start_ms = msg.time_boot_ms if start_ms is None else start_ms
+        samples.append(msg)
+        elapsed_s = (msg.time_boot_ms - start_ms) * 1e-3
+        if elapsed_s >= duration_s:
+            return samples
+    raise AssertionError("no simulated time went by")
+
+
+def enter_offboard(vehicle: Vehicle, send) -> None:
+    send()
+    ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+    assert ack is not None and ack.result == MAV.MAV_RESULT_ACCEPTED
+    for _ in range(200):
+        send()
+        if vehicle.recv("HEARTBEAT", 0.05, lambda m: (m.custom_mode >> 16) & 0xFF == 6):
+            return
+    raise AssertionError("never in OFFBOARD")
+
+
+def slope(samples, attr: str) -> float:
+    """Least-squares rate of change of ``attr`` over the samples, per simulated second."""
+    ts = [m.time_boot_ms * 1e-3 for m in samples]
+    ys = [getattr(m, attr) for m in samples]
+    t_mean, y_mean = sum(ts) / len(ts), sum(ys) / len(ys)
+    num = sum((t - t_mean) * (y - y_mean) for t, y in zip(ts, ys))
+    return num / sum((t - t_mean) ** 2 for t in ts)
+
+
+def test_velocity_setpoint_flies_east_at_1_m_s(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    airborne(vehicle)
+    # first fly to (2, 0, -2.5) by position: the hold point (0, 0) is now an old one, which
+    # a velocity stream must not fly back to
+    def to_position():
+        send_target(vehicle, POSITION_AND_YAW, position=(2.0, 0.0, -2.5))
+    enter_offboard(vehicle, to_position)
+    settled = fly(vehicle, 8.0, to_position)[-1]
+    assert abs(settled.x - 2.0) < 0.3 and abs(settled.y) < 0.3, settled
+    # velocity only, (0, +1, 0) m/s north/east/down, yaw 0 (MAVSDK's set_velocity_ned)
+    samples = fly(vehicle, 9.0, lambda: send_target(vehicle, VELOCITY_AND_YAW,
+                                                    velocity=(0.0, 1.0, 0.0)))
+    start = samples[0]
+    # after 3 s of acceleration (the position loop's carrot dynamics) the speed is 1 m/s
+    steady = [m for m in samples if (m.time_boot_ms - start.time_boot_ms) * 1e-3 >= 3.0]
+    assert len(steady) > 30
+    east_speed = slope(steady, "y")
+    assert abs(east_speed - 1.0) <= 0.1, east_speed
+    assert all(abs(m.vy - 1.0) <= 0.2 for m in steady), [round(m.vy, 2) for m in steady]
+    assert steady[-1].y - start.y > 6.0             # it went east, 1 m/s for ~9 s
+    # north and altitude stay where they were
+    assert max(abs(m.x - settled.x) for m in samples) < 0.3
+    assert max(abs(m.z - settled.z) for m in samples) < 0.3
+    assert abs(slope(steady, "x")) < 0.05 and abs(slope(steady, "z")) < 0.05
+    # velocity zero: it stops (near where it is, not back at a hold point)
+    stop = fly(vehicle, 5.0, lambda: send_target(vehicle, VELOCITY_AND_YAW))
+    assert abs(stop[-1].vy) < 0.15
+    assert stop[-1].y > steady[-1].y - 0.5
+
+
+def test_climb_rate_setpoint_and_position_with_velocity_feed_forward(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    airborne(vehicle)
+    hold = fly(vehicle, 5.0, lambda: None)[-1]        # let the take-off settle in hold
+    # climb at 0.5 m/s (vz = -0.5 NED), horizontal velocity zero: straight up
+    up = IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW
+    enter_offboard(vehicle, lambda: send_target(vehicle, up, velocity=(0.0, 0.0, -0.5)))
+    samples = fly(vehicle, 5.0, lambda: send_target(vehicle, up, velocity=(0.0, 0.0, -0.5)))
+    steady = [m for m in samples if m.time_boot_ms - samples[0].time_boot_ms >= 1500]
+    climb = -slope(steady, "z")
+    assert abs(climb - 0.5) <= 0.05, climb
+    assert max(math.hypot(m.x - hold.x, m.y - hold.y) for m in samples) < 0.3
+    # position + velocity (feed-forward) moving together along north at 0.5 m/s: tracked
+    top = samples[-1]
+
+    def moving(t_s: float) -> None:
+        send_target(vehicle, IGNORE_ACCELERATION | IGNORE_YAW | IGNORE_YAW_RATE,
+                    position=(hold.x + 0.5 * t_s, hold.y, top.z), velocity=(0.5, 0.0, 0.0))
+    track = fly(vehicle, 6.0, moving, timed=True)
+    late = [m for m in track if m.time_boot_ms - track[0].time_boot_ms >= 2000]
+    assert abs(slope(late, "x") - 0.5) <= 0.05
+    assert abs(late[-1].z - top.z) < 0.2
+
+
+def test_unsupported_setpoints_are_refused_once_and_not_flown(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    airborne(vehicle)
+    before = vehicle.recv("LOCAL_POSITION_NED", 5)
+    refusals = {"acceleration": 0, "frame": 0}
+    # 2 s of wall time at 20 Hz: acceleration set-points, then a body frame
+    for i in range(80):
+        if i < 40:
+            send_target(vehicle, IGNORE_POSITION | IGNORE_VELOCITY | IGNORE_YAW | IGNORE_YAW_RATE,
+                        acceleration=(0.0, 2.0, 0.0))
+        else:
+            vehicle.gcs.mav.set_position_target_local_ned_send(
+                0, 1, 1, 200, VELOCITY_AND_YAW, 0, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0)
+        msg = vehicle.recv("STATUSTEXT", 0.05)
+        if msg is not None and "SET_POSITION_TARGET_LOCAL_NED" in msg.text:
+            refusals["acceleration" if "acceleration" in msg.text else "frame"] += 1
+    for _ in range(10):
+        msg = vehicle.recv("STATUSTEXT", 0.05)
+        if msg is not None and "SET_POSITION_TARGET_LOCAL_NED" in msg.text:
+            refusals["acceleration" if "acceleration" in msg.text else "frame"] += 1
+    assert refusals == {"acceleration": 1, "frame": 1}
+    # refused set-points are not set-points: offboard cannot be entered on them, the vehicle
+    # holds where it was
+    ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+    assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED
+    after = vehicle.recv("LOCAL_POSITION_NED", 5)
+    assert math.hypot(after.x - before.x, after.y - before.y) < 0.3

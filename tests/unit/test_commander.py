@@ -1,0 +1,96 @@
+"""The commander on its own (pure: simulated time and estimates in, set-points out)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from autopilot.commander import (ACCEPTED, OFFBOARD_LEASH_XY_M, OFFBOARD_LEASH_Z_M, Commander,
+                                 OffboardTarget)
+from autopilot.control import VehicleEstimate
+from autopilot.param_store import ParamSchema, ParamStore
+
+DT_US = 1000
+
+
+def estimate(t_us, north=0.0, east=0.0, altitude=3.0, yaw=0.0, velocity=(0.0, 0.0, 0.0)):
+    return VehicleEstimate(t_us, (north, east, -altitude), velocity, (0.0, 0.0, yaw),
+                           (0.0, 0.0, 0.0))
+
+
+@pytest.fixture
+def flying():
+    """A commander armed and holding at (0, 0, 3 m), with the events it reported."""
+    events = []
+    commander = Commander(ParamStore(ParamSchema.load()), None,
+                          lambda sev, text: events.append(text))
+    commander.update(0, estimate(0))
+    assert commander.arm() == ACCEPTED
+    commander.update(DT_US, estimate(DT_US))
+    return commander, events
+
+
+def enter_offboard(commander, target: OffboardTarget) -> int:
+    t_us = commander.now_us + DT_US
+    commander.on_offboard_target(target)
+    commander.update(t_us, estimate(t_us))
+    assert commander.set_mode("offboard") == ACCEPTED
+    return t_us
+
+
+def test_velocity_moves_the_carrot_and_is_fed_forward(flying):
+    commander, _ = flying
+    t_us = enter_offboard(commander, OffboardTarget(DT_US, east_m_s=1.0, yaw_rad=0.0))
+    # the vehicle follows exactly: the carrot moves 1 m per simulated second, from where the
+    # vehicle was when offboard started (not from an old hold point), north and altitude held
+    for k in range(1, 1001):
+        now = t_us + k * DT_US
+        commander.on_offboard_target(OffboardTarget(now, east_m_s=1.0, yaw_rad=0.0))
+        sp = commander.update(now, estimate(now, east=k * 1e-3))
+    assert sp.mode == "position"
+    assert sp.east_m == pytest.approx(1.0, abs=1e-9)
+    assert (sp.north_m, sp.altitude_m) == (0.0, 3.0)
+    assert (sp.north_m_s, sp.east_m_s, sp.up_m_s) == (0.0, 1.0, 0.0)
+
+
+def test_carrot_stays_on_its_leash_when_the_vehicle_cannot_follow(flying):
+    commander, _ = flying
+    t_us = enter_offboard(commander, OffboardTarget(DT_US, north_m_s=5.0, up_m_s=-1.0))
+    for k in range(1, 3001):       # 3 s with the vehicle not moving at all
+        now = t_us + k * DT_US
+        commander.on_offboard_target(OffboardTarget(now, north_m_s=5.0, up_m_s=-1.0))
+        sp = commander.update(now, estimate(now))
+    assert commander.mode == "offboard" and commander.failsafe is None
+    assert sp.north_m == pytest.approx(OFFBOARD_LEASH_XY_M)
+    assert sp.altitude_m == pytest.approx(3.0 - OFFBOARD_LEASH_Z_M)
+    assert sp.north_m_s == 5.0 and sp.up_m_s == -1.0
+
+
+def test_position_with_velocity_tracks_the_position_and_feeds_the_velocity(flying):
+    commander, _ = flying
+    t_us = enter_offboard(commander, OffboardTarget(DT_US, north_m=4.0, east_m=-1.0,
+                                                    altitude_m=5.0, north_m_s=0.5))
+    sp = commander.update(t_us + DT_US, estimate(t_us + DT_US))
+    assert (sp.north_m, sp.east_m, sp.altitude_m) == (4.0, -1.0, 5.0)
+    assert (sp.north_m_s, sp.east_m_s) == (0.5, 0.0)
+
+
+def test_yaw_rate_turns_the_heading_set_point(flying):
+    commander, _ = flying
+    t_us = enter_offboard(commander, OffboardTarget(DT_US, yaw_rate_rad_s=0.2))
+    for k in range(1, 501):       # 0.5 s; the vehicle turns with the set-point
+        sp = commander.update(t_us + k * DT_US, estimate(t_us + k * DT_US, yaw=0.2 * k * 1e-3))
+    assert sp.yaw_rad == pytest.approx(0.1, abs=1e-9) and sp.yaw_rate_rad_s == 0.2
+
+
+def test_velocity_set_points_are_limited_as_px4_limits_them(flying):
+    commander, _ = flying
+    commander.on_offboard_target(OffboardTarget(0, north_m_s=30.0, east_m_s=40.0, up_m_s=-9.0))
+    target = commander.offboard
+    limit = commander.params.get("MPC_XY_VEL_MAX")
+    assert math.hypot(target.north_m_s, target.east_m_s) == pytest.approx(limit)
+    assert target.north_m_s / target.east_m_s == pytest.approx(0.75)       # direction kept
+    assert target.up_m_s == -commander.params.get("MPC_Z_VEL_MAX_DN")
+    commander.on_offboard_target(OffboardTarget(0, up_m_s=9.0))
+    assert commander.offboard.up_m_s == commander.params.get("MPC_Z_VEL_MAX_UP")
