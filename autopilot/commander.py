@@ -169,9 +169,20 @@ class Commander:
         if not force and not self.landed():
             self.report(SEV_CRITICAL, "Disarming denied: not landed (use force)")
             return TEMPORARILY_REJECTED
-        self.armed = False
-        self.report(SEV_INFO, "Disarmed")
+        self._disarmed("Disarmed")
         return ACCEPTED
+
+    def _disarmed(self, text: str) -> None:
+        """Every disarm, by the user or after landing, ends the flight's failsafe (as PX4's
+        failsafe state machine, which clears on disarm) and leaves no land or take-off mode
+        behind that the next arming would resume: the vehicle waits in hold."""
+        self.armed = False
+        self.report(SEV_INFO, text)
+        if self.failsafe is not None:
+            self.report(SEV_INFO, f"Failsafe cleared ({self.failsafe}): disarmed")
+            self.failsafe = None
+        if self.mode in ("land", "takeoff"):
+            self._enter("hold")
 
     def takeoff(self, altitude_amsl_m: float, home_amsl_m: float) -> int:
         if not self.armed:
@@ -191,6 +202,7 @@ class Commander:
             self.report(SEV_CRITICAL, f"Takeoff denied: altitude {rel:.1f} m above home out of range")
             return DENIED
         self._takeoff_alt_m = rel
+        self._user_choice("takeoff")
         self._enter("takeoff")
         return ACCEPTED
 
@@ -198,10 +210,12 @@ class Commander:
         if not self.armed:
             self.report(SEV_WARNING, "Land rejected: not armed")
             return TEMPORARILY_REJECTED
+        self._user_choice("land")
         self._enter("land")
         return ACCEPTED
 
     def set_mode(self, mode: str) -> int:
+        """A mode the user chose (SET_MODE, MAV_CMD_DO_SET_MODE)."""
         if mode not in MODES:
             return UNSUPPORTED
         if mode == "mission" and (self.scenario is None or not self.scenario.setpoints):
@@ -215,8 +229,17 @@ class Commander:
         if mode == "land" and not self.armed:
             self.report(SEV_WARNING, "Land rejected: not armed")
             return TEMPORARILY_REJECTED
+        self._user_choice(mode)
         self._enter(mode)
         return ACCEPTED
+
+    def _user_choice(self, mode: str) -> None:
+        """The user's explicit choice supersedes a failsafe whose cause no longer applies: an
+        offboard loss does not apply outside offboard, and offboard is only (re-)entered on
+        fresh set-points. (A GCS link loss clears with the link's next HEARTBEAT.)"""
+        if self.failsafe == "offboard lost":
+            self.report(SEV_INFO, f"Failsafe cleared ({self.failsafe}): {mode} selected")
+            self.failsafe = None
 
     def on_gcs_heartbeat(self) -> None:
         self.gcs_heartbeat_us = self.now_us
@@ -376,9 +399,7 @@ class Commander:
             self._landed_since_us = t_us
             self.report(SEV_INFO, "Landing detected")
         elif t_us - self._landed_since_us >= self._param("COM_DISARM_LAND") * 1e6:
-            self.armed = False
-            self.failsafe = None
-            self.report(SEV_INFO, "Disarmed after landing")
+            self._disarmed("Disarmed after landing")
 
     def _trigger(self, cause: str, action: int, t_us: int) -> None:
         self.failsafe = cause

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import struct
+import time
 
 from pymavlink import mavutil
 
@@ -65,3 +66,63 @@ def test_gcs_link_loss_triggers_nav_dll_act(procs, tmp_path):
     assert text is not None and "landing" in text.text
     hb = vehicle.recv("HEARTBEAT", 5, lambda m: (m.custom_mode >> 24) & 0xFF == 6, heartbeat=False)
     assert hb is not None
+
+
+def test_manual_disarm_after_a_failsafe_landing_clears_it_for_the_next_flight(procs, tmp_path):
+    """Issue 13, unsafe bug 2: offboard loss → hold → land; the user disarms on touchdown before
+    COM_DISARM_LAND; the next flight (arm, take off, hold, land) sees no failsafe at all."""
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    for name, value in (("COM_FS_HOLD_T", 1.0), ("COM_DISARM_LAND", 15.0)):
+        vehicle.param_set(name, value)
+        assert vehicle.recv("PARAM_VALUE", 3, lambda m, n=name: m.param_id == n) is not None
+    airborne(vehicle)
+    mask = 0b0000_1101_1111_1000          # position (x, y, z) and yaw
+    def target():
+        vehicle.gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED,
+                                                           mask, 0.0, 0.0, -2.5, 0, 0, 0, 0, 0,
+                                                           0, 0, 0)
+    target()
+    ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert any(target() or vehicle.recv("HEARTBEAT", 0.05,
+                                        lambda m: (m.custom_mode >> 16) & 0xFF == 6)
+               for _ in range(100)), "not in offboard"
+    # the set-points stop: hold, then land
+    assert vehicle.recv("STATUSTEXT", 10, lambda m: "offboard lost for too long" in m.text)
+    assert vehicle.recv("STATUSTEXT", 30, lambda m: m.text == "Landing detected") is not None
+    # the user disarms on touchdown, long before COM_DISARM_LAND (15 s) would
+    ack = vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    hb = vehicle.recv("HEARTBEAT", 5, lambda m: not m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb is not None
+    # disarmed, the vehicle waits in AUTO.LOITER, not in the failsafe's AUTO.LAND, and healthy
+    hb = vehicle.recv("HEARTBEAT", 5, lambda m: not m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
+                      and (m.custom_mode >> 16) & 0xFF == 4)
+    assert hb is not None and (hb.custom_mode >> 24) & 0xFF == 3, hex(hb.custom_mode)
+    assert hb.system_status == MAV.MAV_STATE_STANDBY
+    # the next flight: arm (in hold), take off, hold for longer than COM_FS_HOLD_T, land
+    texts = []
+    def record(kind, timeout_s, condition=None):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            msg = vehicle.recv([kind, "STATUSTEXT"], deadline - time.monotonic())
+            if msg is None:
+                return None
+            if msg.get_type() == "STATUSTEXT":
+                texts.append(msg.text)
+            if msg.get_type() == kind and (condition is None or condition(msg)):
+                return msg
+        return None
+    vehicle.gcs.mav.command_long_send(1, 1, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    assert record("COMMAND_ACK", 5).result == MAV.MAV_RESULT_ACCEPTED
+    vehicle.gcs.mav.command_long_send(1, 1, MAV.MAV_CMD_NAV_TAKEOFF, 0, *([math.nan] * 7))
+    assert record("COMMAND_ACK", 5).result == MAV.MAV_RESULT_ACCEPTED
+    assert record("STATUSTEXT", 30, lambda m: m.text.startswith("Takeoff complete")) is not None
+    start = record("LOCAL_POSITION_NED", 5)
+    assert record("LOCAL_POSITION_NED", 30,
+                  lambda m: m.time_boot_ms - start.time_boot_ms > 5000) is not None
+    vehicle.gcs.mav.command_long_send(1, 1, MAV.MAV_CMD_NAV_LAND, 0, *([0.0] * 7))
+    assert record("COMMAND_ACK", 5).result == MAV.MAV_RESULT_ACCEPTED
+    assert record("STATUSTEXT", 30, lambda m: m.text == "Landing detected") is not None
+    assert "Armed (hold)" in texts
+    assert not [t for t in texts if "ailsafe" in t], texts

@@ -126,3 +126,73 @@ def test_smesc_excitation_keeps_the_velocity_feed_forward():
     stack.control_step(state._replace(time_usec=1000), None)
     assert flown[-1].east_m_s == 1.0
     assert flown[-1].altitude_m == pytest.approx(stack.commander.setpoint.altitude_m + 0.25)
+
+
+def run(commander, seconds: float, altitude=3.0, offboard_target=None, **est):
+    """Step the commander ``seconds`` of simulated time; the estimate held at ``altitude``."""
+    t_us = commander.now_us
+    for _ in range(int(seconds * 1e6) // DT_US):
+        t_us += DT_US
+        if offboard_target is not None:
+            commander.on_offboard_target(offboard_target(t_us))
+        commander.update(t_us, estimate(t_us, altitude=altitude, **est))
+
+
+def test_a_manual_disarm_ends_the_failsafe_and_the_next_flight_has_none(flying):
+    """Issue 13, unsafe bug 2: offboard loss → hold → land; the user disarms on touchdown
+    before COM_DISARM_LAND; the re-armed vehicle must not resume the old failsafe."""
+    commander, events = flying
+    params = commander.params
+    params.set("COM_FS_HOLD_T", 1.0)
+    params.set("COM_DISARM_LAND", 10.0)
+    run(commander, 0.5, offboard_target=lambda t: OffboardTarget(t, north_m=0.0, east_m=0.0,
+                                                                 altitude_m=3.0))
+    assert commander.set_mode("offboard") == ACCEPTED
+    run(commander, 1.5)                        # set-points stop: offboard lost after 1 s
+    assert commander.failsafe == "offboard lost" and commander.mode == "hold"
+    run(commander, 1.0)                        # COM_FS_HOLD_T later: landing
+    assert commander.mode == "land"
+    run(commander, 0.5, altitude=0.0)          # touchdown: landed, not yet auto-disarmed
+    assert commander.armed and "Landing detected" in events
+    assert commander.disarm() == ACCEPTED
+    assert commander.failsafe is None and commander.mode == "hold"
+    events.clear()
+    assert commander.arm() == ACCEPTED and commander.mode == "hold"
+    assert commander.takeoff(float("nan"), 0.0) == ACCEPTED
+    run(commander, 0.1, altitude=2.5)         # climbed: take-off complete, holding
+    assert commander.mode == "hold"
+    run(commander, 10.0, altitude=2.5)        # far longer than COM_FS_HOLD_T
+    assert commander.mode == "hold" and commander.failsafe is None
+    assert not [e for e in events if "Failsafe" in e], events
+
+
+def test_auto_disarm_after_a_failsafe_landing_leaves_hold(flying):
+    commander, events = flying
+    commander.params.set("COM_FS_HOLD_T", 0.0)
+    run(commander, 0.5, offboard_target=lambda t: OffboardTarget(t, altitude_m=3.0))
+    assert commander.set_mode("offboard") == ACCEPTED
+    run(commander, 1.5)
+    assert commander.mode == "land"
+    run(commander, 2.0, altitude=0.0)         # COM_DISARM_LAND (1 s) after touchdown
+    assert not commander.armed and commander.failsafe is None and commander.mode == "hold"
+
+
+def test_a_mode_the_user_selects_supersedes_an_offboard_loss(flying):
+    commander, events = flying
+    commander.params.set("COM_FS_HOLD_T", 2.0)
+    run(commander, 0.5, offboard_target=lambda t: OffboardTarget(t, altitude_m=3.0))
+    assert commander.set_mode("offboard") == ACCEPTED
+    run(commander, 1.5)
+    assert commander.failsafe == "offboard lost"
+    assert commander.set_mode("position") == ACCEPTED      # the user takes over
+    assert commander.failsafe is None
+    run(commander, 5.0)                                    # no escalation to land
+    assert commander.mode == "position"
+    # a GCS link loss is not superseded by a mode change: it clears with the link
+    commander.params.set("NAV_DLL_ACT", 1)
+    commander.on_gcs_heartbeat()
+    run(commander, commander.params.get("COM_DL_LOSS_T") + 0.5)
+    assert commander.failsafe == "gcs link lost"
+    assert commander.set_mode("hold") == ACCEPTED and commander.failsafe == "gcs link lost"
+    commander.on_gcs_heartbeat()
+    assert commander.failsafe is None
