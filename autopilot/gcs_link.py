@@ -488,6 +488,10 @@ class GroundLinks:
             self._attitude_target(msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._position_target(msg)
+        elif kind == "TIMESYNC":
+            self._timesync(endpoint, msg, addr)
+        elif kind == "PING":
+            self._ping(endpoint, msg, addr)
         elif kind == "FILE_TRANSFER_PROTOCOL":
             self._ftp_nak(endpoint, msg, addr)
         elif kind == "SETUP_SIGNING":
@@ -734,6 +738,25 @@ class GroundLinks:
         if self.signing_key_file is not None and new_key is not None:
             write_key_atomic(self.signing_key_file, new_key)
         self.stack.report(5, "Signing key updated" if new_key else "Signing disabled")
+
+    def _timesync(self, endpoint, msg, addr) -> None:
+        """TIMESYNC as PX4 answers it: a request (tc1 = 0) gets tc1 = our time in ns and its
+        own ts1 back, so the peer can estimate the offset and round trip. Our time is the
+        simulated time since boot, the clock of every time_boot_ms we send. (A reply with
+        tc1 ≠ 0 would be the answer to a request of ours: we make none.)"""
+        if msg.tc1 != 0:
+            return
+        now_ns = int(self.stack.last_time_us or 0) * 1000
+        # tc1 = 0 would read as another request: before the first sim frame, say 1 ns
+        endpoint.send(self.mav.timesync_encode(max(now_ns, 1), msg.ts1), addr)
+
+    def _ping(self, endpoint, msg, addr) -> None:
+        """PING as PX4 answers it: a request (target 0/0) is echoed with its time_usec and seq,
+        addressed to the sender; a PING addressed to us answers one of ours (none)."""
+        if msg.target_system != 0 or msg.target_component != 0:
+            return
+        endpoint.send(self.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                           msg.get_srcComponent()), addr)
 
     def _ftp_nak(self, endpoint, msg, addr) -> None:
         """No FTP server: NAK every request (error 1 FAIL) so clients fall back at once."""
