@@ -67,6 +67,13 @@ TAKEOFF_REACHED_M = 0.15
 OFFBOARD_LEASH_XY_M = 0.25
 OFFBOARD_LEASH_Z_M = 0.5
 OFFBOARD_LEASH_YAW_RAD = 0.5
+# the navigator's carrot (reposition, return): it approaches its goal at the cruise speed and
+# brakes at NAV_ACC_M_S2 before it; it may lead the vehicle by NAV_LEASH_M per axis (as the
+# offboard carrot, and for the same reason: what it leads by comes back as overshoot)
+NAV_ACC_M_S2 = 1.5
+NAV_LEASH_M = 0.25
+NAV_REACHED_M = 0.3          # the vehicle is this close to a carrot that stopped: arrived
+MAX_NAV_DISTANCE_M = 10_000.0
 
 
 def px4_custom_mode(mode: str) -> int:
@@ -130,6 +137,10 @@ class Commander:
         self._scenario_sp = None
         self._carrot: tuple[float, float, float, float] | None = None   # n, e, alt, yaw
         self._carrot_us = 0
+        self.home_ned_m = (0.0, 0.0, 0.0)     # home in the local frame (DO_SET_HOME moves it)
+        self._goal: tuple[float, float, float] | None = None    # where hold is heading
+        self._goal_us = 0
+        self.speed_override_m_s: float | None = None     # DO_CHANGE_SPEED (this flight)
 
     # -- queries ----------------------------------------------------------------------
     @property
@@ -177,6 +188,7 @@ class Commander:
         failsafe state machine, which clears on disarm) and leaves no land or take-off mode
         behind that the next arming would resume: the vehicle waits in hold."""
         self.armed = False
+        self.speed_override_m_s = None
         self.report(SEV_INFO, text)
         if self.failsafe is not None:
             self.report(SEV_INFO, f"Failsafe cleared ({self.failsafe}): disarmed")
@@ -241,6 +253,75 @@ class Commander:
             self.report(SEV_INFO, f"Failsafe cleared ({self.failsafe}): {mode} selected")
             self.failsafe = None
 
+    def reposition(self, north_m: float | None, east_m: float | None,
+                   altitude_m: float | None, yaw_rad: float | None, change_mode: bool,
+                   speed_m_s: float | None = None) -> int:
+        """MAV_CMD_DO_REPOSITION: fly to a point in hold (AUTO.LOITER), as PX4's navigator. None
+        keeps the current coordinate; ``change_mode`` (MAV_DO_REPOSITION_FLAGS_CHANGE_MODE)
+        switches to hold, without it the vehicle must already be in hold."""
+        if not self.armed or self.landed():
+            self.report(SEV_WARNING, "Reposition rejected: not flying")
+            return TEMPORARILY_REJECTED
+        if not change_mode and self.mode not in ("hold", "position"):
+            self.report(SEV_WARNING, "Reposition rejected: not in hold (no change-mode flag)")
+            return DENIED
+        est = self.estimate
+        north = est.position_ned_m[0] if north_m is None else north_m
+        east = est.position_ned_m[1] if east_m is None else east_m
+        altitude = est.altitude_m if altitude_m is None else altitude_m
+        distance = math.hypot(north - est.position_ned_m[0], east - est.position_ned_m[1])
+        if distance > MAX_NAV_DISTANCE_M:
+            self.report(SEV_WARNING, f"Reposition rejected: {distance / 1000:.0f} km away")
+            return DENIED
+        home_alt = -self.home_ned_m[2]
+        if not 0.5 <= altitude - home_alt <= 500.0:
+            self.report(SEV_WARNING, f"Reposition rejected: {altitude - home_alt:.1f} m above home")
+            return DENIED
+        if speed_m_s is not None and speed_m_s > 0.0:
+            self.speed_override_m_s = min(speed_m_s, self._param("MPC_XY_VEL_MAX"))
+        self._user_choice("hold")
+        if self.mode != "hold":
+            self._enter("hold")
+        if yaw_rad is not None:
+            self._hold = replace(self._hold_setpoint(), yaw_rad=wrap_pi(yaw_rad))
+        self._set_goal((north, east, altitude))
+        self.report(SEV_INFO, f"Reposition to {north:.1f}, {east:.1f} m N/E, {altitude:.1f} m")
+        return ACCEPTED
+
+    def set_home(self, north_m: float, east_m: float, down_m: float) -> int:
+        """MAV_CMD_DO_SET_HOME: where return flies to (the local frame stays where it is)."""
+        if not all(math.isfinite(v) for v in (north_m, east_m, down_m)):
+            return DENIED
+        if math.hypot(north_m, east_m) > MAX_NAV_DISTANCE_M or abs(down_m) > 1000.0:
+            self.report(SEV_WARNING, "Set home rejected: too far from the origin")
+            return DENIED
+        self.home_ned_m = (north_m, east_m, down_m)
+        self.report(SEV_INFO, f"Home set to {north_m:.1f}, {east_m:.1f}, {down_m:.1f} m NED")
+        return ACCEPTED
+
+    def change_speed(self, speed_type: int, speed_m_s: float) -> int:
+        """MAV_CMD_DO_CHANGE_SPEED for a multicopter, as PX4: ground speed (types 0 and 1) of
+        the navigator's flights; −1 keeps it, −2 (or 0) goes back to MPC_XY_CRUISE."""
+        if speed_type not in (0, 1):
+            self.report(SEV_WARNING, f"Change speed rejected: speed type {speed_type}")
+            return DENIED
+        if speed_m_s == -1.0:
+            return ACCEPTED
+        if speed_m_s == -2.0 or speed_m_s == 0.0:
+            self.speed_override_m_s = None
+            return ACCEPTED
+        limit = self._param("MPC_XY_VEL_MAX")
+        if not (math.isfinite(speed_m_s) and 0.0 < speed_m_s <= limit):
+            self.report(SEV_WARNING, f"Change speed rejected: not in (0, {limit:.1f}] m/s")
+            return DENIED
+        self.speed_override_m_s = speed_m_s
+        self.report(SEV_INFO, f"Speed set to {speed_m_s:.1f} m/s")
+        return ACCEPTED
+
+    def cruise_speed_m_s(self) -> float:
+        override = self.speed_override_m_s
+        return self._param("MPC_XY_CRUISE") if override is None else override
+
     def on_gcs_heartbeat(self) -> None:
         self.gcs_heartbeat_us = self.now_us
         if self.failsafe == "gcs link lost":
@@ -286,6 +367,7 @@ class Commander:
         if mode == self.mode and mode != "takeoff":
             return
         self.mode = mode
+        self._goal = None
         if mode in ("hold", "position", "takeoff"):
             self._capture_hold()
         if mode == "land":
@@ -336,7 +418,60 @@ class Commander:
             return replace(hold, altitude_m=max(start_alt - descent, -0.5))
         if mode == "offboard":
             return self._offboard_setpoint(est)
+        if self._goal is not None:
+            return self._approach_goal(t_us, est)
         return self._hold_setpoint()
+
+    def _set_goal(self, goal: tuple[float, float, float]) -> None:
+        self._goal = goal
+        self._goal_us = self.now_us
+
+    def goal_reached(self) -> bool:
+        return self._goal is None
+
+    def _approach_goal(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
+        """Move the hold set-point towards the goal at the cruise speed (vertically at
+        MPC_Z_VEL_MAX_UP/DN), braking before it, with the velocity fed forward, on a leash of
+        the vehicle; once it is there and the vehicle with it, hold there."""
+        hold = self._hold_setpoint()
+        dt_s = (t_us - self._goal_us) * 1e-6
+        self._goal_us = t_us
+        goal_n, goal_e, goal_alt = self._goal
+        north, east, altitude = hold.north_m, hold.east_m, hold.altitude_m
+        d_n, d_e = goal_n - north, goal_e - east
+        distance = math.hypot(d_n, d_e)
+        v_n = v_e = v_up = 0.0
+        if distance > 0.0:
+            speed = min(self.cruise_speed_m_s(), math.sqrt(2.0 * NAV_ACC_M_S2 * distance))
+            step = speed * dt_s
+            if step >= distance:
+                north, east = goal_n, goal_e
+            else:
+                v_n, v_e = speed * d_n / distance, speed * d_e / distance
+                north += v_n * dt_s
+                east += v_e * dt_s
+        d_alt = goal_alt - altitude
+        if d_alt != 0.0:
+            limit = self._param("MPC_Z_VEL_MAX_UP" if d_alt > 0 else "MPC_Z_VEL_MAX_DN")
+            speed = min(limit, math.sqrt(2.0 * NAV_ACC_M_S2 * abs(d_alt)))
+            if speed * dt_s >= abs(d_alt):
+                altitude = goal_alt
+            else:
+                v_up = math.copysign(speed, d_alt)
+                altitude += v_up * dt_s
+        est_n, est_e, _ = est.position_ned_m
+        north = _leash(north, est_n, NAV_LEASH_M)
+        east = _leash(east, est_e, NAV_LEASH_M)
+        altitude = _leash(altitude, est.altitude_m, NAV_LEASH_M)
+        sp = FlightSetpoint("position", 0.0, 0.0, hold.yaw_rad, altitude, north, east, None,
+                            v_n, v_e, v_up, 0.0)
+        self._hold = sp
+        if (north, east, altitude) == self._goal and math.hypot(
+                goal_n - est_n, goal_e - est_e) < NAV_REACHED_M \
+                and abs(goal_alt - est.altitude_m) < NAV_REACHED_M:
+            self._goal = None
+            self._hold = replace(sp, north_m_s=0.0, east_m_s=0.0, up_m_s=0.0)
+        return self._hold
 
     def _hold_setpoint(self) -> FlightSetpoint:
         if self._hold is None:

@@ -132,6 +132,19 @@ class FlightStack:
         self.commander = Commander(self.params, self.scenario, self.report)
         self.report(4, "Simulator restarted (time went backwards): controllers reset")
 
+    def reboot(self) -> None:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN in SITL (disarmed only): the flight stack starts
+        over as after boot (commander, controllers, SMESC session) with the params in effect,
+        which are the saved ones; the simulated clock and the links go on."""
+        self.finish_step()
+        if self.autotune is not None:
+            self._end_autotune()
+        self.controller.reset()
+        self.commander = Commander(self.params, self.scenario, self.report)
+        self._applied_version = -1
+        self._was_armed = False
+        self.report(5, "Rebooted: flight stack state reset")
+
     # -- the step ---------------------------------------------------------------------
     def handle_sim_frame(self, state: HilStateQuaternion,
                          sensor: HilSensor | None) -> HilActuatorControls:

@@ -19,14 +19,15 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.commander import (ACCEPTED, DENIED, TEMPORARILY_REJECTED, UNSUPPORTED,
-                                 OffboardTarget, mode_from_px4)
+from autopilot.commander import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED,
+                                 UNSUPPORTED, OffboardTarget, mode_from_px4)
 from autopilot import signing
 from autopilot.control import wrap_pi
 from autopilot.param_store import (ParamError, ParamStore, UnknownParamError,
-                                   decode_mavlink_value, encode_mavlink_value, save_atomic)
+                                   decode_mavlink_value, encode_mavlink_value, load_file,
+                                   save_atomic)
 from simlink.dynamics import euler_to_quaternion, quaternion_to_euler
-from simlink.geodesy import ned_to_geodetic_e7
+from simlink.geodesy import geodetic_e7_to_ned, ned_to_geodetic_e7
 
 GCS_BIND_PORT, GCS_REMOTE_PORT = 18570, 14550
 API_BIND_PORT, API_REMOTE_PORT = 14580, 14540
@@ -36,6 +37,17 @@ PARAM_BURST = 25           # PARAM_VALUEs per loop pass while a list download ru
 MAX_DATAGRAMS_PER_POLL = 64   # a flood on one link cannot starve the sim link (lockstep)
 DROP_REPORT_PERIOD_S = 5.0    # at most one "dropped datagrams" STATUSTEXT per this period
 FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255   # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+
+# commands whose COMMAND_INT x, y, z are a position (the rest take x, y as plain params)
+POSITION_COMMANDS = frozenset((mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND,
+                               mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_SET_HOME))
+GLOBAL_FRAMES = frozenset((mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT,
+                           mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                           mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT))
+RELATIVE_ALT_FRAMES = frozenset((mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                 mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT))
+INT32_MAX = 2**31 - 1
+LAND_HERE_M = 1.0            # NAV_LAND at a location this close to the vehicle lands here
 
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
@@ -64,6 +76,15 @@ REFUSAL_REPEAT_S = 2.0        # a refused set-point stream is reported once, aga
 
 STREAM_SLOT_US = 1000
 STREAM_SLOTS = {msg_id: i for i, msg_id in enumerate(DEFAULT_RATES_HZ)}
+
+
+@dataclass(frozen=True)
+class CommandLocation:
+    """A command's position: degrees, metres AMSL; None where the command gives none."""
+
+    latitude_deg: float | None
+    longitude_deg: float | None
+    altitude_amsl_m: float | None
 
 
 @dataclass
@@ -273,10 +294,10 @@ class GroundLinks:
             return self.mav.sys_status_encode(sensors, sensors, health, 0, 16800, -1, -1, rate,
                                               min(drops, 65535), 0, 0, 0, 0)
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
-            home = stack.home
-            lat, lon, alt = ned_to_geodetic_e7(0.0, 0.0, 0.0, home)
-            return self.mav.home_position_encode(lat, lon, alt, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                                 0.0, 0.0, 0.0)
+            home_n, home_e, home_d = stack.commander.home_ned_m
+            lat, lon, alt = ned_to_geodetic_e7(home_n, home_e, home_d, stack.home)
+            return self.mav.home_position_encode(lat, lon, alt, home_n, home_e, home_d,
+                                                 [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
         if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED,
                                                       self._landed_state())
@@ -480,6 +501,8 @@ class GroundLinks:
             self._param_set(endpoint, msg, addr)
         elif kind == "COMMAND_LONG":
             self._command(endpoint, msg, addr)
+        elif kind == "COMMAND_INT":
+            self._command_int(endpoint, msg, addr)
         elif kind == "SET_MODE":
             result = self._set_mode(msg.base_mode, msg.custom_mode)
             if result != ACCEPTED:
@@ -552,9 +575,60 @@ class GroundLinks:
         return self.stack.commander.set_mode(mode)
 
     def _command(self, endpoint, msg, addr) -> None:
-        cmd = msg.command
-        commander = self.stack.commander
+        """COMMAND_LONG: a position is param5/6 in degrees and param7 in metres AMSL."""
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        location = CommandLocation(None if math.isnan(p[4]) else p[4],
+                                   None if math.isnan(p[5]) else p[5],
+                                   None if math.isnan(p[6]) else p[6])
+        self._run_command(endpoint, msg, addr, msg.command, p, location)
+
+    def _command_int(self, endpoint, msg, addr) -> None:
+        """COMMAND_INT: the same commands and answers as COMMAND_LONG (as PX4); a position is
+        x, y in degE7 (INT32_MAX: not given) and z in the frame's altitude (AMSL for the
+        global frames, above home for the relative ones). Other frames are refused for the
+        commands that take a position, and ignored by the others."""
+        cmd = msg.command
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        location = None
+        if cmd in POSITION_COMMANDS:
+            frame = msg.frame
+            if frame not in GLOBAL_FRAMES:
+                self.stack.report(4, f"COMMAND_INT {cmd}: frame {frame} not supported")
+                self._ack(endpoint, msg, addr, cmd, DENIED)
+                return
+            lat = None if msg.x == INT32_MAX else msg.x * 1e-7
+            lon = None if msg.y == INT32_MAX else msg.y * 1e-7
+            alt = None if math.isnan(msg.z) else msg.z
+            if alt is not None and frame in RELATIVE_ALT_FRAMES:
+                alt += self._home_amsl_m()
+            location = CommandLocation(lat, lon, alt)
+        self._run_command(endpoint, msg, addr, cmd, p, location)
+
+    def _home_amsl_m(self) -> float:
+        return self.stack.home.altitude_amsl_m - self.stack.commander.home_ned_m[2]
+
+    def _to_local(self, location: "CommandLocation") -> tuple[float | None, float | None,
+                                                                float | None]:
+        """(north, east, altitude up) in the local frame; None where not given. Raises
+        ValueError for a non-finite or impossible coordinate."""
+        origin = self.stack.home
+        north = east = altitude = None
+        if (location.latitude_deg is None) != (location.longitude_deg is None):
+            raise ValueError("latitude without longitude")
+        if location.latitude_deg is not None:
+            lat, lon = location.latitude_deg, location.longitude_deg
+            if not (math.isfinite(lat) and math.isfinite(lon)
+                    and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+                raise ValueError("latitude/longitude out of range")
+            north, east, _ = geodetic_e7_to_ned(round(lat * 1e7), round(lon * 1e7), 0, origin)
+        if location.altitude_amsl_m is not None:
+            if not math.isfinite(location.altitude_amsl_m):
+                raise ValueError("altitude not finite")
+            altitude = location.altitude_amsl_m - origin.altitude_amsl_m
+        return north, east, altitude
+
+    def _run_command(self, endpoint, msg, addr, cmd: int, p: tuple, location) -> None:
+        commander = self.stack.commander
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             force = abs(p[1] - 21196.0) < 0.5
             if not (math.isfinite(p[0]) and round(p[0]) in (0, 1)):
@@ -562,9 +636,28 @@ class GroundLinks:
             else:
                 result = commander.arm() if round(p[0]) == 1 else commander.disarm(force)
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
-            result = commander.takeoff(p[6], self.stack.home.altitude_amsl_m)
+            # climbs where it is (as PX4 for a multicopter): param7 / z is the altitude
+            altitude = location.altitude_amsl_m if location is not None else None
+            result = commander.takeoff(math.nan if altitude is None else altitude,
+                                       self._home_amsl_m())
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
-            result = commander.land()
+            result = self._land(location)
+        elif cmd == mavlink.MAV_CMD_DO_REPOSITION:
+            result = self._reposition(p, location)
+        elif cmd == mavlink.MAV_CMD_DO_SET_HOME:
+            result = self._set_home(p, location)
+        elif cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
+            endpoint.send(self._stream_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION), addr)
+            result = ACCEPTED
+        elif cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            if not (math.isfinite(p[0]) and math.isfinite(p[1]) and p[0] == int(p[0])):
+                result = DENIED
+            else:
+                result = commander.change_speed(int(p[0]), p[1])
+        elif cmd == mavlink.MAV_CMD_PREFLIGHT_STORAGE:
+            result = self._preflight_storage(p[0], p[1])
+        elif cmd == mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            result = self._reboot(p[0])
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             if not math.isfinite(p[0]) or not all(math.isnan(v) or 0 <= v < 256 for v in p[1:3]):
                 result = DENIED
@@ -586,6 +679,107 @@ class GroundLinks:
         else:
             result = UNSUPPORTED
         self._ack(endpoint, msg, addr, cmd, result)
+
+    def _land(self, location) -> int:
+        """NAV_LAND lands where the vehicle is; a location (other than none, or 0/0 as MAVProxy
+        and QGC send it) elsewhere is refused, not flown as "land here"."""
+        commander = self.stack.commander
+        if location is not None and location.latitude_deg is not None \
+                and (location.latitude_deg, location.longitude_deg) != (0.0, 0.0):
+            try:
+                north, east, _ = self._to_local(location)
+            except ValueError:
+                return DENIED
+            est = commander.estimate
+            if est is None or math.hypot(north - est.position_ned_m[0],
+                                         east - est.position_ned_m[1]) > LAND_HERE_M:
+                self.stack.report(4, "Land rejected: landing elsewhere not supported")
+                return DENIED
+        return commander.land()
+
+    def _reposition(self, p: tuple, location) -> int:
+        """MAV_CMD_DO_REPOSITION (MAVSDK's goto_location, QGC's "go to location"): param1 ground
+        speed (−1: default), param2 flags (1: change mode to hold), param4 yaw in radians (as
+        PX4 reads it; NaN keeps the heading), the position."""
+        try:
+            north, east, altitude = self._to_local(location)
+        except ValueError as exc:
+            self.stack.report(4, f"Reposition rejected: {exc}")
+            return DENIED
+        flags = p[1]
+        if not math.isfinite(flags) or flags < 0:
+            return DENIED
+        speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
+        yaw = p[3] if math.isfinite(p[3]) else None
+        change_mode = bool(int(flags) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE)
+        return self.stack.commander.reposition(north, east, altitude, yaw, change_mode, speed)
+
+    def _set_home(self, p: tuple, location) -> int:
+        """MAV_CMD_DO_SET_HOME: param1 = 1 the current position, else the given one."""
+        commander = self.stack.commander
+        if p[0] == 1.0:
+            est = commander.estimate
+            if est is None:
+                return TEMPORARILY_REJECTED
+            return commander.set_home(*est.position_ned_m)
+        try:
+            north, east, altitude = self._to_local(location)
+        except ValueError as exc:
+            self.stack.report(4, f"Set home rejected: {exc}")
+            return DENIED
+        if north is None or altitude is None:
+            self.stack.report(4, "Set home rejected: no position given")
+            return DENIED
+        return commander.set_home(north, east, -altitude)
+
+    def _preflight_storage(self, param_action: float, mission_action: float) -> int:
+        """MAV_CMD_PREFLIGHT_STORAGE, param storage: 0 read the param file, 1 write it, 2 reset
+        every param to its default (disarmed only, as PX4). Every accepted PARAM_SET is already
+        saved, so 1 only confirms. Mission storage (param2) is not implemented: a request
+        for it is refused rather than answered as done."""
+        if not (math.isfinite(param_action) and param_action in (0.0, 1.0, 2.0)):
+            return DENIED
+        if math.isfinite(mission_action) and mission_action not in (-1.0, 0.0):
+            self.stack.report(4, "Mission storage not supported")
+            return UNSUPPORTED
+        if param_action == 0.0:
+            if self.param_file is None or not Path(self.param_file).is_file():
+                return FAILED
+            if self.stack.commander.armed:
+                return TEMPORARILY_REJECTED
+            load_file(self.store, self.param_file)
+        elif param_action == 2.0:
+            if self.stack.commander.armed:
+                self.stack.report(4, "Param reset rejected: armed")
+                return TEMPORARILY_REJECTED
+            self.store.reset_all()
+            self.stack.report(5, "Params reset to defaults")
+        if self.param_file is not None:
+            try:
+                save_atomic(self.store, self.param_file, self.system_id, self.component_id)
+            except OSError as exc:
+                self.stack.report(3, f"Param save failed: {exc}"[:50])
+                return FAILED
+        self._announce_param_changes()
+        return ACCEPTED
+
+    def _reboot(self, action: float) -> int:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN for the autopilot (param1): 0 nothing; 1 reboot,
+        which in this SITL restarts the flight stack's state (commander, controllers, SMESC)
+        in place with the params as saved, the links staying up; shutdown and bootloader are
+        refused (stop the process instead). Refused while armed, as PX4."""
+        if not math.isfinite(action) or action not in (0.0, 1.0, 2.0, 3.0):
+            return DENIED
+        if action == 0.0:
+            return ACCEPTED
+        if self.stack.commander.armed:
+            self.stack.report(4, "Reboot rejected: armed")
+            return DENIED
+        if action != 1.0:
+            self.stack.report(4, "Shutdown not supported in SITL: stop the process")
+            return UNSUPPORTED
+        self.stack.reboot()
+        return ACCEPTED
 
     def _autotune(self, enable: float, axes: float) -> tuple[int, int]:
         """MAV_CMD_DO_AUTOTUNE_ENABLE: param1 1/0 starts/stops SMESC; param2 an axis bitmask

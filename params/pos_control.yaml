@@ -93,3 +93,17 @@ parameters:
         unit: m/s
         decimal: 1
         increment: 0.1
+      MPC_XY_CRUISE:
+        description:
+          short: Default horizontal velocity in autonomous modes
+          long: >-
+            Ground speed of the navigator's flights: reposition (MAV_CMD_DO_REPOSITION,
+            "go to location") and return. MAV_CMD_DO_CHANGE_SPEED (or a reposition's
+            ground speed) overrides it until the vehicle disarms.
+        type: float
+        default: 5.0
+        min: 0.5
+        max: 20.0
+        unit: m/s
+        decimal: 1
+        increment: 0.5

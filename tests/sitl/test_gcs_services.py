@@ -3,9 +3,12 @@ COMMAND_INT, home, RTL, ... answered as PX4 answers them, through real processes
 
 from __future__ import annotations
 
+import math
+
 from pymavlink import mavutil
 
 from gcs_vehicle import Vehicle
+from simlink.geodesy import Home, ned_to_geodetic_e7
 
 MAV = mavutil.mavlink
 
@@ -36,3 +39,156 @@ def test_ping_request_is_echoed_to_the_sender(procs, tmp_path):
     # a PING addressed to a system is a reply to that system's ping: not answered
     vehicle.gcs.mav.ping_send(5, 78, 1, 1)
     assert vehicle.recv("PING", 1.0) is None
+
+
+def command_int(vehicle: Vehicle, command: int, frame: int = MAV.MAV_FRAME_GLOBAL_INT,
+                params=(0.0, 0.0, 0.0, 0.0), x: int = 0, y: int = 0, z: float = 0.0):
+    """COMMAND_INT to system 1 / component 1; returns its COMMAND_ACK (or None)."""
+    vehicle.gcs.mav.command_int_send(1, 1, frame, command, 0, 0, *params, x, y, z)
+    return vehicle.recv("COMMAND_ACK", 5, lambda m: m.command == command)
+
+
+def global_of(north_m: float, east_m: float) -> tuple[int, int]:
+    """degE7 of a local point (the vehicle's default origin: PX4 SITL's Zurich, 488 m)."""
+    lat, lon, _ = ned_to_geodetic_e7(north_m, east_m, 0.0, Home())
+    return lat, lon
+
+
+def test_command_int_goes_where_command_long_goes(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v")
+    # the same answers as COMMAND_LONG for commands without a position
+    vehicle.gcs.mav.command_int_send(1, 1, 0, MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0, 0,
+                                     1, 0, 0, 0, 0, 0, 0)
+    version = vehicle.recv("AUTOPILOT_VERSION", 5)      # (sent before its COMMAND_ACK)
+    ack = vehicle.recv("COMMAND_ACK", 5)
+    assert ack.command == MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert version.capabilities & MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    # and exactly what is implemented: no mission, FTP or global-int offboard set-points yet
+    for missing in (MAV.MAV_PROTOCOL_CAPABILITY_MISSION_INT, MAV.MAV_PROTOCOL_CAPABILITY_FTP,
+                    MAV.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT,
+                    MAV.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
+                    MAV.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY):
+        assert not version.capabilities & missing
+    ack = command_int(vehicle, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, params=(
+        MAV.MAVLINK_MSG_ID_HOME_POSITION, 100_000, 0, 0))
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert command_int(vehicle, MAV.MAV_CMD_DO_SET_MODE, params=(
+        MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3, 0)).result == MAV.MAV_RESULT_ACCEPTED
+    assert command_int(vehicle, 31999).result == MAV.MAV_RESULT_UNSUPPORTED
+    # a position in a frame the vehicle does not fly is refused, not read as another frame
+    ack = command_int(vehicle, MAV.MAV_CMD_DO_SET_HOME, frame=MAV.MAV_FRAME_LOCAL_NED,
+                      x=1, y=1, z=0)
+    assert ack.result == MAV.MAV_RESULT_DENIED
+    assert vehicle.recv("STATUSTEXT", 3, lambda m: "frame 1 not supported" in m.text)
+    # not flying: a reposition is refused
+    lat, lon = global_of(5.0, 0.0)
+    ack = command_int(vehicle, MAV.MAV_CMD_DO_REPOSITION, params=(-1, 1, 0, math.nan),
+                      x=lat, y=lon, z=491.0)
+    assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+def test_home_commands(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v")
+    assert vehicle.command(MAV.MAV_CMD_GET_HOME_POSITION).result == MAV.MAV_RESULT_ACCEPTED
+    home = vehicle.recv("HOME_POSITION", 3)
+    assert home is not None and (home.latitude, home.longitude) == global_of(0.0, 0.0)
+    # DO_SET_HOME at a location (COMMAND_INT, relative altitude frame): 20 m N, 10 m E
+    lat, lon = global_of(20.0, 10.0)
+    ack = command_int(vehicle, MAV.MAV_CMD_DO_SET_HOME, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                      x=lat, y=lon, z=2.0)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert command_int(vehicle, MAV.MAV_CMD_GET_HOME_POSITION).result == MAV.MAV_RESULT_ACCEPTED
+    home = vehicle.recv("HOME_POSITION", 3, lambda m: m.latitude == lat)
+    assert home is not None and home.longitude == lon
+    assert abs(home.x - 20.0) < 0.02 and abs(home.y - 10.0) < 0.02 and abs(home.z + 2.0) < 1e-3
+    assert home.altitude == 490_000
+    # bad input changes nothing: NaN latitude in COMMAND_LONG without param1 = 1
+    ack = vehicle.command(MAV.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, math.nan, math.nan, math.nan)
+    assert ack.result == MAV.MAV_RESULT_DENIED
+    # param1 = 1: here
+    assert vehicle.command(MAV.MAV_CMD_DO_SET_HOME, 1).result == MAV.MAV_RESULT_ACCEPTED
+    vehicle.command(MAV.MAV_CMD_GET_HOME_POSITION)
+    home = vehicle.recv("HOME_POSITION", 3, lambda m: abs(m.x) < 0.1)
+    assert home is not None and abs(home.y) < 0.1
+
+
+def test_takeoff_reposition_and_change_speed_by_command_int(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
+    # take off to 4 m above home (relative-altitude frame; x, y not used: INT32_MAX)
+    ack = command_int(vehicle, MAV.MAV_CMD_NAV_TAKEOFF, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                      params=(0, 0, 0, math.nan), x=2**31 - 1, y=2**31 - 1, z=4.0)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.wait_altitude(4.0, 0.15, 30) is not None
+    # go to 12 m N, 6 m E at 5 m AMSL-relative 493 m (MAVSDK's goto_location: GLOBAL_INT)
+    lat, lon = global_of(12.0, 6.0)
+    ack = command_int(vehicle, MAV.MAV_CMD_DO_REPOSITION, params=(-1, 1, 0, math.nan),
+                      x=lat, y=lon, z=493.0)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    arrived = vehicle.recv("LOCAL_POSITION_NED", 40, lambda m: math.hypot(
+        m.x - 12.0, m.y - 6.0) < 1.0 and abs(-m.z - 5.0) < 1.0 and math.hypot(m.vx, m.vy) < 0.2)
+    assert arrived is not None
+    hb = vehicle.recv("HEARTBEAT", 3)
+    assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 3   # LOITER
+    # it stays there
+    later = vehicle.recv("LOCAL_POSITION_NED", 10, lambda m: m.time_boot_ms
+                         > arrived.time_boot_ms + 3000)
+    assert math.hypot(later.x - 12.0, later.y - 6.0) < 1.0
+    # DO_CHANGE_SPEED 2 m/s, then back to 0, 0: the ground speed stays near 2 m/s
+    assert vehicle.command(MAV.MAV_CMD_DO_CHANGE_SPEED, 1, 2.0, -1).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.command(MAV.MAV_CMD_DO_CHANGE_SPEED, 1, 99.0, -1).result == MAV.MAV_RESULT_DENIED
+    lat, lon = global_of(0.0, 0.0)
+    ack = command_int(vehicle, MAV.MAV_CMD_DO_REPOSITION, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                      params=(-1, 1, 0, math.nan), x=lat, y=lon, z=5.0)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    speeds = []
+    back = None
+    for _ in range(2000):
+        msg = vehicle.recv("LOCAL_POSITION_NED", 1.0)
+        if msg is None:
+            continue
+        speeds.append(math.hypot(msg.vx, msg.vy))
+        if math.hypot(msg.x, msg.y) < 1.0 and speeds[-1] < 0.2:
+            back = msg
+            break
+    assert back is not None
+    assert 1.7 < max(speeds) < 2.4, max(speeds)       # (the carrot's catch-up overshoot)
+    # NAV_LAND by COMMAND_INT with a location far away: refused, not flown as "land here"
+    lat, lon = global_of(50.0, 0.0)
+    ack = command_int(vehicle, MAV.MAV_CMD_NAV_LAND, params=(0, 0, 0, math.nan), x=lat, y=lon,
+                      z=math.nan)
+    assert ack.result == MAV.MAV_RESULT_DENIED
+    ack = command_int(vehicle, MAV.MAV_CMD_NAV_LAND, params=(0, 0, 0, math.nan),
+                      x=2**31 - 1, y=2**31 - 1, z=math.nan)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.recv("STATUSTEXT", 30, lambda m: m.text == "Landing detected") is not None
+
+
+def test_preflight_storage_and_reboot(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle.param_set("MPC_XY_CRUISE", 7.0)
+    assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "MPC_XY_CRUISE") is not None
+    # write: already saved by the PARAM_SET; the file holds it
+    assert vehicle.command(MAV.MAV_CMD_PREFLIGHT_STORAGE, 1, -1).result == MAV.MAV_RESULT_ACCEPTED
+    assert "MPC_XY_CRUISE\t7" in vehicle.param_file.read_text()
+    # mission storage is not implemented: refused, not "done"
+    assert vehicle.command(MAV.MAV_CMD_PREFLIGHT_STORAGE, 1, 1).result == MAV.MAV_RESULT_UNSUPPORTED
+    # reset to defaults: announced by PARAM_VALUE and saved
+    vehicle.gcs.mav.command_long_send(1, 1, MAV.MAV_CMD_PREFLIGHT_STORAGE, 0, 2, -1, 0, 0, 0, 0, 0)
+    reset = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "MPC_XY_CRUISE")
+    assert reset is not None and reset.param_value == 5.0        # (sent before the ack)
+    ack = vehicle.recv("COMMAND_ACK", 3)
+    assert ack.command == MAV.MAV_CMD_PREFLIGHT_STORAGE and ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert "MPC_XY_CRUISE" not in vehicle.param_file.read_text() or \
+        "MPC_XY_CRUISE\t5" in vehicle.param_file.read_text()
+    # reboot: refused while armed, accepted on the ground, and the vehicle is usable after it
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.command(MAV.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1).result == MAV.MAV_RESULT_DENIED
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.command(MAV.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 2).result == \
+        MAV.MAV_RESULT_UNSUPPORTED
+    assert vehicle.command(MAV.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1).result == \
+        MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.recv("STATUSTEXT", 3, lambda m: m.text.startswith("Rebooted")) is not None
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED

@@ -74,6 +74,7 @@ EXPECTED = {
     "MPC_XY_VEL_MAX": ParamType.FLOAT,
     "MPC_Z_VEL_MAX_UP": ParamType.FLOAT,
     "MPC_Z_VEL_MAX_DN": ParamType.FLOAT,
+    "MPC_XY_CRUISE": ParamType.FLOAT,
     "SMESC_EN": ParamType.INT32,
     "SMESC_AXES": ParamType.INT32,
     "SMESC_K": ParamType.FLOAT,
