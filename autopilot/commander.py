@@ -15,6 +15,13 @@ mission    AUTO.MISSION (4, 4) the scenario's schedule (a scripted flight)
 offboard   OFFBOARD (6, 0)     SET_ATTITUDE_TARGET / SET_POSITION_TARGET_LOCAL_NED
 position   POSCTL (3, 0)       alias of hold (what QGC's "Position" selects)
 =========  ==================  ===========================================================
+
+Offboard position and velocity set-points (as PX4's, per axis): a position is tracked as
+given; a velocity moves a position "carrot" at that velocity in simulated time and is fed
+forward to the loop's derivative, so the vehicle flies the velocity and the position loop
+takes out the drift. The carrot is kept within a leash of the vehicle (it cannot wind up
+when the vehicle cannot follow). Position and velocity together: the position is tracked
+with the velocity as feed-forward. An axis given neither keeps its last carrot.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Callable
 
-from autopilot.control import FlightSetpoint, VehicleEstimate
+from autopilot.control import FlightSetpoint, VehicleEstimate, wrap_pi
 from simlink.scenario import Scenario
 
 PX4_MAIN_MODE_POSCTL = 3
@@ -52,6 +59,21 @@ SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
 LANDED_ALTITUDE_M = 0.08
 LANDED_SPEED_M_S = 0.15
 TAKEOFF_REACHED_M = 0.15
+# how far an offboard velocity carrot may lead the vehicle, per axis. The carrot is the
+# position loop's integral action on the velocity error (it takes out drift); what it leads by
+# while the vehicle accelerates must be caught up later, as overshoot: 2 m of leash gave a
+# 1 m/s step 29 % overshoot, 0.25 m gives 13 % (the P term then adds at most POS_KP·0.25 m =
+# 0.02 rad of tilt to the feed-forward); ALT_KP·0.5 m = 2 m/s² vertically; yaw 0.5 rad
+OFFBOARD_LEASH_XY_M = 0.25
+OFFBOARD_LEASH_Z_M = 0.5
+OFFBOARD_LEASH_YAW_RAD = 0.5
+# the navigator's carrot (reposition, return): it approaches its goal at the cruise speed and
+# brakes at NAV_ACC_M_S2 before it; it may lead the vehicle by NAV_LEASH_M per axis (as the
+# offboard carrot, and for the same reason: what it leads by comes back as overshoot)
+NAV_ACC_M_S2 = 1.5
+NAV_LEASH_M = 0.25
+NAV_REACHED_M = 0.3          # the vehicle is this close to a carrot that stopped: arrived
+MAX_NAV_DISTANCE_M = 10_000.0
 
 
 def px4_custom_mode(mode: str) -> int:
@@ -69,7 +91,8 @@ def mode_from_px4(custom_mode: int) -> str | None:
 
 @dataclass(frozen=True)
 class OffboardTarget:
-    """Latest offboard set-point; None fields are held from the current state."""
+    """Latest offboard set-point; an axis with neither a position nor a velocity keeps its
+    last value (the carrot). Velocities are up positive like ``altitude_m``."""
 
     t_us: int
     roll_rad: float | None = None
@@ -79,6 +102,14 @@ class OffboardTarget:
     altitude_m: float | None = None
     north_m: float | None = None
     east_m: float | None = None
+    north_m_s: float | None = None
+    east_m_s: float | None = None
+    up_m_s: float | None = None
+    yaw_rate_rad_s: float | None = None
+
+
+def _leash(value: float, centre: float, leash: float) -> float:
+    return min(max(value, centre - leash), centre + leash)
 
 
 class Commander:
@@ -104,6 +135,12 @@ class Commander:
         self.failsafe: str | None = None
         self._failsafe_since_us = 0
         self._scenario_sp = None
+        self._carrot: tuple[float, float, float, float] | None = None   # n, e, alt, yaw
+        self._carrot_us = 0
+        self.home_ned_m = (0.0, 0.0, 0.0)     # home in the local frame (DO_SET_HOME moves it)
+        self._goal: tuple[float, float, float] | None = None    # where hold is heading
+        self._goal_us = 0
+        self.speed_override_m_s: float | None = None     # DO_CHANGE_SPEED (this flight)
 
     # -- queries ----------------------------------------------------------------------
     @property
@@ -132,6 +169,8 @@ class Commander:
         self._landed_since_us = None
         if self.mode in ("hold", "position"):
             self._capture_hold()
+        if self.mode == "offboard":
+            self._reset_carrot()
         self.report(SEV_INFO, f"Armed ({self.mode})")
         return ACCEPTED
 
@@ -141,9 +180,21 @@ class Commander:
         if not force and not self.landed():
             self.report(SEV_CRITICAL, "Disarming denied: not landed (use force)")
             return TEMPORARILY_REJECTED
-        self.armed = False
-        self.report(SEV_INFO, "Disarmed")
+        self._disarmed("Disarmed")
         return ACCEPTED
+
+    def _disarmed(self, text: str) -> None:
+        """Every disarm, by the user or after landing, ends the flight's failsafe (as PX4's
+        failsafe state machine, which clears on disarm) and leaves no land or take-off mode
+        behind that the next arming would resume: the vehicle waits in hold."""
+        self.armed = False
+        self.speed_override_m_s = None
+        self.report(SEV_INFO, text)
+        if self.failsafe is not None:
+            self.report(SEV_INFO, f"Failsafe cleared ({self.failsafe}): disarmed")
+            self.failsafe = None
+        if self.mode in ("land", "takeoff"):
+            self._enter("hold")
 
     def takeoff(self, altitude_amsl_m: float, home_amsl_m: float) -> int:
         if not self.armed:
@@ -163,6 +214,7 @@ class Commander:
             self.report(SEV_CRITICAL, f"Takeoff denied: altitude {rel:.1f} m above home out of range")
             return DENIED
         self._takeoff_alt_m = rel
+        self._user_choice("takeoff")
         self._enter("takeoff")
         return ACCEPTED
 
@@ -170,10 +222,12 @@ class Commander:
         if not self.armed:
             self.report(SEV_WARNING, "Land rejected: not armed")
             return TEMPORARILY_REJECTED
+        self._user_choice("land")
         self._enter("land")
         return ACCEPTED
 
     def set_mode(self, mode: str) -> int:
+        """A mode the user chose (SET_MODE, MAV_CMD_DO_SET_MODE)."""
         if mode not in MODES:
             return UNSUPPORTED
         if mode == "mission" and (self.scenario is None or not self.scenario.setpoints):
@@ -187,8 +241,86 @@ class Commander:
         if mode == "land" and not self.armed:
             self.report(SEV_WARNING, "Land rejected: not armed")
             return TEMPORARILY_REJECTED
+        self._user_choice(mode)
         self._enter(mode)
         return ACCEPTED
+
+    def _user_choice(self, mode: str) -> None:
+        """The user's explicit choice supersedes a failsafe whose cause no longer applies: an
+        offboard loss does not apply outside offboard, and offboard is only (re-)entered on
+        fresh set-points. (A GCS link loss clears with the link's next HEARTBEAT.)"""
+        if self.failsafe == "offboard lost":
+            self.report(SEV_INFO, f"Failsafe cleared ({self.failsafe}): {mode} selected")
+            self.failsafe = None
+
+    def reposition(self, north_m: float | None, east_m: float | None,
+                   altitude_m: float | None, yaw_rad: float | None, change_mode: bool,
+                   speed_m_s: float | None = None) -> int:
+        """MAV_CMD_DO_REPOSITION: fly to a point in hold (AUTO.LOITER), as PX4's navigator. None
+        keeps the current coordinate; ``change_mode`` (MAV_DO_REPOSITION_FLAGS_CHANGE_MODE)
+        switches to hold, without it the vehicle must already be in hold."""
+        if not self.armed or self.landed():
+            self.report(SEV_WARNING, "Reposition rejected: not flying")
+            return TEMPORARILY_REJECTED
+        if not change_mode and self.mode not in ("hold", "position"):
+            self.report(SEV_WARNING, "Reposition rejected: not in hold (no change-mode flag)")
+            return DENIED
+        est = self.estimate
+        north = est.position_ned_m[0] if north_m is None else north_m
+        east = est.position_ned_m[1] if east_m is None else east_m
+        altitude = est.altitude_m if altitude_m is None else altitude_m
+        distance = math.hypot(north - est.position_ned_m[0], east - est.position_ned_m[1])
+        if distance > MAX_NAV_DISTANCE_M:
+            self.report(SEV_WARNING, f"Reposition rejected: {distance / 1000:.0f} km away")
+            return DENIED
+        home_alt = -self.home_ned_m[2]
+        if not 0.5 <= altitude - home_alt <= 500.0:
+            self.report(SEV_WARNING, f"Reposition rejected: {altitude - home_alt:.1f} m above home")
+            return DENIED
+        if speed_m_s is not None and speed_m_s > 0.0:
+            self.speed_override_m_s = min(speed_m_s, self._param("MPC_XY_VEL_MAX"))
+        self._user_choice("hold")
+        if self.mode != "hold":
+            self._enter("hold")
+        if yaw_rad is not None:
+            self._hold = replace(self._hold_setpoint(), yaw_rad=wrap_pi(yaw_rad))
+        self._set_goal((north, east, altitude))
+        self.report(SEV_INFO, f"Reposition to {north:.1f}, {east:.1f} m N/E, {altitude:.1f} m")
+        return ACCEPTED
+
+    def set_home(self, north_m: float, east_m: float, down_m: float) -> int:
+        """MAV_CMD_DO_SET_HOME: where return flies to (the local frame stays where it is)."""
+        if not all(math.isfinite(v) for v in (north_m, east_m, down_m)):
+            return DENIED
+        if math.hypot(north_m, east_m) > MAX_NAV_DISTANCE_M or abs(down_m) > 1000.0:
+            self.report(SEV_WARNING, "Set home rejected: too far from the origin")
+            return DENIED
+        self.home_ned_m = (north_m, east_m, down_m)
+        self.report(SEV_INFO, f"Home set to {north_m:.1f}, {east_m:.1f}, {down_m:.1f} m NED")
+        return ACCEPTED
+
+    def change_speed(self, speed_type: int, speed_m_s: float) -> int:
+        """MAV_CMD_DO_CHANGE_SPEED for a multicopter, as PX4: ground speed (types 0 and 1) of
+        the navigator's flights; −1 keeps it, −2 (or 0) goes back to MPC_XY_CRUISE."""
+        if speed_type not in (0, 1):
+            self.report(SEV_WARNING, f"Change speed rejected: speed type {speed_type}")
+            return DENIED
+        if speed_m_s == -1.0:
+            return ACCEPTED
+        if speed_m_s == -2.0 or speed_m_s == 0.0:
+            self.speed_override_m_s = None
+            return ACCEPTED
+        limit = self._param("MPC_XY_VEL_MAX")
+        if not (math.isfinite(speed_m_s) and 0.0 < speed_m_s <= limit):
+            self.report(SEV_WARNING, f"Change speed rejected: not in (0, {limit:.1f}] m/s")
+            return DENIED
+        self.speed_override_m_s = speed_m_s
+        self.report(SEV_INFO, f"Speed set to {speed_m_s:.1f} m/s")
+        return ACCEPTED
+
+    def cruise_speed_m_s(self) -> float:
+        override = self.speed_override_m_s
+        return self._param("MPC_XY_CRUISE") if override is None else override
 
     def on_gcs_heartbeat(self) -> None:
         self.gcs_heartbeat_us = self.now_us
@@ -197,9 +329,27 @@ class Commander:
             self.failsafe = None
 
     def on_offboard_target(self, target: OffboardTarget) -> None:
-        self.offboard = target
+        self.offboard = self._limit_velocity(target)
         if self.failsafe == "offboard lost" and self.mode == "offboard":
             self.failsafe = None
+
+    def _limit_velocity(self, target: OffboardTarget) -> OffboardTarget:
+        """Velocity set-points within MPC_XY_VEL_MAX (horizontal norm, direction kept) and
+        MPC_Z_VEL_MAX_UP / MPC_Z_VEL_MAX_DN, as PX4's position controller constrains them."""
+        vn, ve, vu = target.north_m_s, target.east_m_s, target.up_m_s
+        changes = {}
+        if vn is not None or ve is not None:
+            limit = self._param("MPC_XY_VEL_MAX")
+            speed = math.hypot(vn or 0.0, ve or 0.0)
+            if speed > limit:
+                scale = limit / speed
+                changes.update(north_m_s=None if vn is None else vn * scale,
+                               east_m_s=None if ve is None else ve * scale)
+        if vu is not None:
+            limited = min(max(vu, -self._param("MPC_Z_VEL_MAX_DN")), self._param("MPC_Z_VEL_MAX_UP"))
+            if limited != vu:
+                changes["up_m_s"] = limited
+        return replace(target, **changes) if changes else target
 
     # -- per step -----------------------------------------------------------------------
     def update(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
@@ -217,12 +367,15 @@ class Commander:
         if mode == self.mode and mode != "takeoff":
             return
         self.mode = mode
+        self._goal = None
         if mode in ("hold", "position", "takeoff"):
             self._capture_hold()
         if mode == "land":
             est = self.estimate
             self._land_start = (self.now_us, est.altitude_m if est else 0.0)
             self._landed_since_us = None
+        if mode == "offboard":
+            self._reset_carrot()
         self.report(SEV_INFO, f"Mode: {mode}")
 
     def _capture_hold(self) -> None:
@@ -265,26 +418,113 @@ class Commander:
             return replace(hold, altitude_m=max(start_alt - descent, -0.5))
         if mode == "offboard":
             return self._offboard_setpoint(est)
+        if self._goal is not None:
+            return self._approach_goal(t_us, est)
         return self._hold_setpoint()
+
+    def _set_goal(self, goal: tuple[float, float, float]) -> None:
+        self._goal = goal
+        self._goal_us = self.now_us
+
+    def goal_reached(self) -> bool:
+        return self._goal is None
+
+    def _approach_goal(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
+        """Move the hold set-point towards the goal at the cruise speed (vertically at
+        MPC_Z_VEL_MAX_UP/DN), braking before it, with the velocity fed forward, on a leash of
+        the vehicle; once it is there and the vehicle with it, hold there."""
+        hold = self._hold_setpoint()
+        dt_s = (t_us - self._goal_us) * 1e-6
+        self._goal_us = t_us
+        goal_n, goal_e, goal_alt = self._goal
+        north, east, altitude = hold.north_m, hold.east_m, hold.altitude_m
+        d_n, d_e = goal_n - north, goal_e - east
+        distance = math.hypot(d_n, d_e)
+        v_n = v_e = v_up = 0.0
+        if distance > 0.0:
+            speed = min(self.cruise_speed_m_s(), math.sqrt(2.0 * NAV_ACC_M_S2 * distance))
+            step = speed * dt_s
+            if step >= distance:
+                north, east = goal_n, goal_e
+            else:
+                v_n, v_e = speed * d_n / distance, speed * d_e / distance
+                north += v_n * dt_s
+                east += v_e * dt_s
+        d_alt = goal_alt - altitude
+        if d_alt != 0.0:
+            limit = self._param("MPC_Z_VEL_MAX_UP" if d_alt > 0 else "MPC_Z_VEL_MAX_DN")
+            speed = min(limit, math.sqrt(2.0 * NAV_ACC_M_S2 * abs(d_alt)))
+            if speed * dt_s >= abs(d_alt):
+                altitude = goal_alt
+            else:
+                v_up = math.copysign(speed, d_alt)
+                altitude += v_up * dt_s
+        est_n, est_e, _ = est.position_ned_m
+        north = _leash(north, est_n, NAV_LEASH_M)
+        east = _leash(east, est_e, NAV_LEASH_M)
+        altitude = _leash(altitude, est.altitude_m, NAV_LEASH_M)
+        sp = FlightSetpoint("position", 0.0, 0.0, hold.yaw_rad, altitude, north, east, None,
+                            v_n, v_e, v_up, 0.0)
+        self._hold = sp
+        if (north, east, altitude) == self._goal and math.hypot(
+                goal_n - est_n, goal_e - est_e) < NAV_REACHED_M \
+                and abs(goal_alt - est.altitude_m) < NAV_REACHED_M:
+            self._goal = None
+            self._hold = replace(sp, north_m_s=0.0, east_m_s=0.0, up_m_s=0.0)
+        return self._hold
 
     def _hold_setpoint(self) -> FlightSetpoint:
         if self._hold is None:
             self._capture_hold()
         return self._hold
 
+    def _reset_carrot(self) -> None:
+        """Offboard starts from where the vehicle is (never from an old hold point)."""
+        self._capture_hold()
+        hold = self._hold
+        self._carrot = (hold.north_m, hold.east_m, hold.altitude_m, hold.yaw_rad)
+        self._carrot_us = self.now_us
+
     def _offboard_setpoint(self, est: VehicleEstimate) -> FlightSetpoint:
         target = self.offboard
-        hold = self._hold_setpoint()
         if target is None:
-            return hold
-        altitude = target.altitude_m if target.altitude_m is not None else hold.altitude_m
-        yaw = target.yaw_rad if target.yaw_rad is not None else hold.yaw_rad
+            return self._hold_setpoint()
+        if self._carrot is None:
+            self._reset_carrot()
+        t_us = self.now_us
+        dt_s = (t_us - self._carrot_us) * 1e-6
+        self._carrot_us = t_us
+        north, east, altitude, yaw = self._carrot
+        est_n, est_e, _ = est.position_ned_m
+        # per axis: a position is the set-point; else a velocity moves the carrot on a leash
+        vn, ve, vu, vyaw = target.north_m_s, target.east_m_s, target.up_m_s, target.yaw_rate_rad_s
+        if target.north_m is not None:
+            north = target.north_m
+        elif vn is not None:
+            north = _leash(north + vn * dt_s, est_n, OFFBOARD_LEASH_XY_M)
+        if target.east_m is not None:
+            east = target.east_m
+        elif ve is not None:
+            east = _leash(east + ve * dt_s, est_e, OFFBOARD_LEASH_XY_M)
+        if target.altitude_m is not None:
+            altitude = target.altitude_m
+        elif vu is not None:
+            altitude = _leash(altitude + vu * dt_s, est.altitude_m, OFFBOARD_LEASH_Z_M)
+        if target.yaw_rad is not None:
+            yaw = target.yaw_rad
+        elif vyaw is not None:
+            est_yaw = est.euler_rad[2]
+            lead = _leash(wrap_pi(yaw + vyaw * dt_s - est_yaw), 0.0, OFFBOARD_LEASH_YAW_RAD)
+            yaw = wrap_pi(est_yaw + lead)
+        self._carrot = (north, east, altitude, yaw)
+        ff_up = vu or 0.0
+        ff_yaw = vyaw or 0.0
         if target.roll_rad is not None:
             return FlightSetpoint("attitude", target.roll_rad, target.pitch_rad or 0.0, yaw,
-                                  altitude, thrust_n=target.thrust_n)
-        north = target.north_m if target.north_m is not None else hold.north_m
-        east = target.east_m if target.east_m is not None else hold.east_m
-        return FlightSetpoint("position", 0.0, 0.0, yaw, altitude, north, east)
+                                  altitude, thrust_n=target.thrust_n, up_m_s=ff_up,
+                                  yaw_rate_rad_s=ff_yaw)
+        return FlightSetpoint("position", 0.0, 0.0, yaw, altitude, north, east, None,
+                              vn or 0.0, ve or 0.0, ff_up, ff_yaw)
 
     def _land_detector(self, t_us: int) -> None:
         if not self.landed():
@@ -294,9 +534,7 @@ class Commander:
             self._landed_since_us = t_us
             self.report(SEV_INFO, "Landing detected")
         elif t_us - self._landed_since_us >= self._param("COM_DISARM_LAND") * 1e6:
-            self.armed = False
-            self.failsafe = None
-            self.report(SEV_INFO, "Disarmed after landing")
+            self._disarmed("Disarmed after landing")
 
     def _trigger(self, cause: str, action: int, t_us: int) -> None:
         self.failsafe = cause

@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -132,6 +132,19 @@ class FlightStack:
         self.commander = Commander(self.params, self.scenario, self.report)
         self.report(4, "Simulator restarted (time went backwards): controllers reset")
 
+    def reboot(self) -> None:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN in SITL (disarmed only): the flight stack starts
+        over as after boot (commander, controllers, SMESC session) with the params in effect,
+        which are the saved ones; the simulated clock and the links go on."""
+        self.finish_step()
+        if self.autotune is not None:
+            self._end_autotune()
+        self.controller.reset()
+        self.commander = Commander(self.params, self.scenario, self.report)
+        self._applied_version = -1
+        self._was_armed = False
+        self.report(5, "Rebooted: flight stack state reset")
+
     # -- the step ---------------------------------------------------------------------
     def handle_sim_frame(self, state: HilStateQuaternion,
                          sensor: HilSensor | None) -> HilActuatorControls:
@@ -182,7 +195,14 @@ class FlightStack:
             self._was_armed = commander.armed
         tuner = self.autotune
         if tuner is not None:
-            setpoint = tuner.excite(t_us, setpoint)
+            excited = tuner.excite(t_us, setpoint)
+            if excited is not setpoint and (setpoint.north_m_s or setpoint.east_m_s
+                                            or setpoint.up_m_s or setpoint.yaw_rate_rad_s):
+                # the excitation moves the references; an offboard velocity feed-forward stays
+                excited = replace(excited, north_m_s=setpoint.north_m_s,
+                                  east_m_s=setpoint.east_m_s, up_m_s=setpoint.up_m_s,
+                                  yaw_rate_rad_s=setpoint.yaw_rate_rad_s)
+            setpoint = excited
         if commander.armed:
             out = self.controller.update(est, setpoint, dt_s)
             self.last_control = out
