@@ -41,7 +41,7 @@ The schedule (every axis has its own clock; all enabled axes run in parallel)::
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from autopilot.control import FlightController, FlightSetpoint, wrap_pi
 from autopilot.smesc import SmescAxis, SmescConfig
@@ -213,13 +213,11 @@ class SmescAutotune:
             return cached[2]        # same set-point, same half-windows: the same (frozen) result
         offset = {clock.axis: sign * self.amplitude[clock.axis]
                   for clock, sign in zip(self._clocks, signs)}
-        excited = FlightSetpoint(
-            sp.mode,
-            sp.roll_rad + offset.get("roll", 0.0),
-            sp.pitch_rad + offset.get("pitch", 0.0),
-            wrap_pi(sp.yaw_rad + offset.get("yaw", 0.0)),
-            sp.altitude_m + offset.get("altitude", 0.0),
-            sp.north_m, sp.east_m, sp.thrust_n)
+        # only the references move: every other field (velocity feed-forward, thrust) is kept
+        excited = replace(sp, roll_rad=sp.roll_rad + offset.get("roll", 0.0),
+                          pitch_rad=sp.pitch_rad + offset.get("pitch", 0.0),
+                          yaw_rad=wrap_pi(sp.yaw_rad + offset.get("yaw", 0.0)),
+                          altitude_m=sp.altitude_m + offset.get("altitude", 0.0))
         self._excited = (sp, signs, excited)
         return excited
 

@@ -195,14 +195,7 @@ class FlightStack:
             self._was_armed = commander.armed
         tuner = self.autotune
         if tuner is not None:
-            excited = tuner.excite(t_us, setpoint)
-            if excited is not setpoint and (setpoint.north_m_s or setpoint.east_m_s
-                                            or setpoint.up_m_s or setpoint.yaw_rate_rad_s):
-                # the excitation moves the references; an offboard velocity feed-forward stays
-                excited = replace(excited, north_m_s=setpoint.north_m_s,
-                                  east_m_s=setpoint.east_m_s, up_m_s=setpoint.up_m_s,
-                                  yaw_rate_rad_s=setpoint.yaw_rate_rad_s)
-            setpoint = excited
+            setpoint = tuner.excite(t_us, setpoint)
         if commander.armed:
             out = self.controller.update(est, setpoint, dt_s)
             self.last_control = out

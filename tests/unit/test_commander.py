@@ -97,20 +97,10 @@ def test_velocity_set_points_are_limited_as_px4_limits_them(flying):
 
 
 def test_smesc_excitation_keeps_the_velocity_feed_forward():
-    """SMESC's excitation rebuilds the set-point; the flight stack keeps its feed-forward."""
-    from autopilot.control import FlightSetpoint
+    """SMESC's excitation moves the references and keeps the velocity feed-forward."""
+    from autopilot.autotune import SmescAutotune
     from autopilot.flight_stack import FlightStack
     from simlink.wire import HilStateQuaternion
-
-    class Excitation:          # what SmescAutotune.excite does to a set-point, in small
-        finished = False
-
-        def excite(self, t_us, sp):
-            return FlightSetpoint(sp.mode, sp.roll_rad, sp.pitch_rad, sp.yaw_rad,
-                                  sp.altitude_m + 0.25, sp.north_m, sp.east_m, sp.thrust_n)
-
-        def observe(self, *args):
-            pass
 
     stack = FlightStack(ParamStore(ParamSchema.load()))
     flown = []
@@ -119,13 +109,16 @@ def test_smesc_excitation_keeps_the_velocity_feed_forward():
     state = HilStateQuaternion(0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 473977420, 85455940,
                                488000, 0, 0, 0, 0, 0, 0, 0, 0)      # at home, on the ground
     stack.control_step(state, None)
-    stack.autotune = Excitation()
+    stack.autotune = SmescAutotune(stack.params, 0)
     stack.commander.arm()
     stack.commander.on_offboard_target(OffboardTarget(0, east_m_s=1.0))
     assert stack.commander.set_mode("offboard") == ACCEPTED
     stack.control_step(state._replace(time_usec=1000), None)
     assert flown[-1].east_m_s == 1.0
-    assert flown[-1].altitude_m == pytest.approx(stack.commander.setpoint.altitude_m + 0.25)
+    # roll steps first (+A/2 in its first window); altitude is not excited before its offset
+    assert flown[-1].roll_rad == pytest.approx(stack.commander.setpoint.roll_rad
+                                               + 0.5 * math.radians(stack.params.get("SMESC_EXC_ATT")))
+    assert flown[-1].altitude_m == stack.commander.setpoint.altitude_m
 
 
 def run(commander, seconds: float, altitude=3.0, offboard_target=None, **est):
