@@ -112,6 +112,25 @@ def run_pso(vehicle: str, swarm: int, iters: int, workers: int) -> dict:
             "bounds": {a: [bounds[a][0].tolist(), bounds[a][1].tolist()] for a in result.axes}}
 
 
+def _cached_pso(out: Path, vehicle: str, swarm: int, iters: int, workers: int, log) -> dict:
+    """PSO for a vehicle, reused from ``out/pso-VEHICLE.json`` when the same search (swarm,
+    iterations, seed, bounds) already ran there: SMESC settings can be compared against one
+    reference without paying for PSO each time."""
+    path = out / f"pso-{vehicle}.json"
+    key = {"swarm": swarm, "iterations": iters, "seed": PSO_SEED, "scenario": PSO_SCENARIO,
+           "bounds": {a: [b[0].tolist(), b[1].tolist()]
+                      for a, b in gain_bounds(ParamSchema.load()).items()}}
+    if path.is_file():
+        cached = json.loads(path.read_text())
+        if cached.get("key") == key:
+            log(f"smesc-campaign: PSO ({vehicle}) reused from {path}")
+            return cached["result"]
+    log(f"smesc-campaign: PSO {swarm} x {iters} on {PSO_SCENARIO} ({vehicle})")
+    result = run_pso(vehicle, swarm, iters, workers)
+    path.write_text(json.dumps({"key": key, "result": result}, indent=1) + "\n")
+    return result
+
+
 def evaluate_gains(vehicle: str, gain_sets: list[dict], seed: int = EVAL_SEED) -> list[dict]:
     """ISE per axis of each gain set on paper-step-nodist (the vehicle, the evaluation seed)."""
     scenario = _on_vehicle(load_scenario(EVAL_SCENARIO, seed=seed), vehicle)
@@ -147,8 +166,7 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
     pso: dict[str, dict] = {}
     needed = set(vehicles) | ({"nominal"} if set(vehicles) - {"nominal"} else set())
     for vehicle in [v for v in VEHICLES if v in needed]:
-        log(f"smesc-campaign: PSO {pso_swarm} x {pso_iters} on {PSO_SCENARIO} ({vehicle})")
-        pso[vehicle] = run_pso(vehicle, pso_swarm, pso_iters, workers)
+        pso[vehicle] = _cached_pso(out, vehicle, pso_swarm, pso_iters, workers, log)
     tune_seeds = [TUNE_SEED_BASE + i for i in range(seeds)]
     jobs = [TuningJob("nominal", s, d, params=extra)
             for d in durations for s in tune_seeds] if "nominal" in vehicles else []

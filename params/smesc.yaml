@@ -130,7 +130,7 @@ parameters:
             SMESC_WIN_T: yaw torque comes only from rotor drag, so the yaw loop is slower
             than roll and pitch and needs longer to settle within its window.
         type: float
-        default: 2.0
+        default: 1.5
         min: 0.5
         max: 20.0
         unit: s
@@ -142,11 +142,12 @@ parameters:
           long: >-
             Length of one altitude window: the altitude set-point steps by SMESC_EXC_ALT at
             its start and holds to its end; the normalized ISE over it is the cost of the
-            altitude gains. Longer than SMESC_WIN_T: the altitude loop is slower. Keep it
-            equal to SMESC_WIN_YAW and a whole multiple of SMESC_WIN_T, so that yaw and
-            altitude steps stay apart (altitude steps half a window after yaw's).
+            altitude gains. Longer than SMESC_WIN_T: the altitude loop is slower, and its
+            steps are larger (SMESC_EXC_ALT). Keep it a whole multiple of SMESC_WIN_YAW, and
+            both multiples of SMESC_WIN_T / 2, so that yaw and altitude steps stay apart
+            (the altitude steps one SMESC_WIN_T after a yaw step).
         type: float
-        default: 2.0
+        default: 3.0
         min: 0.5
         max: 20.0
         unit: s
@@ -171,9 +172,14 @@ parameters:
         description:
           short: SMESC altitude excitation
           long: >-
-            Size of the excitation steps added to the altitude set-point (as SMESC_EXC_ATT).
+            Size of the excitation steps added to the altitude set-point (as SMESC_EXC_ATT:
+            +-A/2 around the hover altitude, so the default moves 1.5 m up and down). Large
+            on purpose: a climb of a few metres is limited by ALT_ACC_MAX, and gains that
+            are best for a small, linear step are underdamped for such a climb (measured:
+            with 1 m steps the tuned altitude gains ended 1.14x PSO's ISE on the 5 m step
+            of paper-step-nodist after 180 s, with 3 m steps 1.03x).
         type: float
-        default: 1.0
+        default: 3.0
         min: 0.05
         max: 5.0
         unit: m
