@@ -15,8 +15,8 @@ What is flown, per vehicle, is a vectorised copy of the SITL's code path
   vertical velocity are truth plus noise. There is no MAVLink in between, so none of its
   quantization (float32 quaternion/gyro, 1 mm altitude, 1 cm/s velocity, float32 motor
   commands): the batch is not bit-identical to the SITL. ``tests/unit/test_batch_eval.py``
-  measures the difference of the per-axis ISE: a few 1e-6 relative on paper-step, up to
-  3e-4 on a take-off from the ground (the noise is the same, see below, so only the
+  measures the difference of the per-axis ISE: a few 1e-6 relative on paper-step's attitude
+  axes, 1.3e-4 on its altitude, up to 3e-4 on a take-off from the ground (the noise is the same, see below, so only the
   quantization separates the two);
 * **controller** -- :class:`autopilot.control.FlightController`'s attitude/altitude cascade:
   :class:`BatchPid` (derivative on the measured rate, stored I term, clamped output, AC_PID

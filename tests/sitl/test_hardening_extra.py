@@ -106,6 +106,6 @@ def test_bad_signature_flood_does_not_disturb_the_flight(procs, tmp_path):
     assert hb.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
     vehicle.gcs.mav.param_request_read_send(1, 1, b"ATT_ROLL_KP", -1)
     value = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_ROLL_KP")
-    assert value is not None and abs(value.param_value - 0.25) < 1e-6
+    assert value is not None and abs(value.param_value - 1.0) < 1e-6
     text = vehicle.recv("STATUSTEXT", 8, lambda m: m.text.startswith("Signing: dropped"))
     assert text is not None

@@ -81,12 +81,12 @@ def test_param_set_mid_flight_changes_the_response(procs, tmp_path):
     assert target is not None and 0.2 < target.thrust < 0.8
     level_out(vehicle)
 
-    vehicle.param_set("ATT_ROLL_KP", 0.06)       # from the default 0.25: a much softer loop
+    vehicle.param_set("ATT_ROLL_KP", 0.06)       # from the default 1.0: a much softer loop
     echo = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_ROLL_KP")
     assert echo is not None and abs(echo.param_value - 0.06) < 1e-6
     after = time_to_fraction(fly_roll_step(vehicle, step, 1.0), step, 0.63)
 
-    # Kp/Ix drops from 33 to 8 s^-2, so the loop's natural frequency halves: the 63 % time
+    # Kp/Ix drops from 133 to 8 s^-2, so the loop's natural frequency falls 4x: the 63 % time
     # of the same step (timed from the first sample after the command, set-point latency
     # included) grows by well over 1.3x (measured 0.28 s before, 0.69 s after)
     print(f"63 % of a 10 deg roll step: {before:.3f} s before, {after:.3f} s after")

@@ -57,7 +57,7 @@ def test_only_correctly_signed_fresh_messages_are_accepted(procs, tmp_path, key_
     vehicle.gcs.mav.param_request_read_send(1, 1, b"ATT_ROLL_KP", -1)     # unsigned: ignored
     assert vehicle.recv("PARAM_VALUE", 1.0) is None
     baseline = roll_kp(vehicle, right)
-    assert baseline == pytest.approx(0.25)
+    assert baseline == pytest.approx(1.0)
 
     # 1. unsigned PARAM_SET and arm: dropped (the unsigned GCS still sees the vehicle)
     vehicle.param_set("ATT_ROLL_KP", 0.4)
@@ -78,13 +78,13 @@ def test_only_correctly_signed_fresh_messages_are_accepted(procs, tmp_path, key_
     vehicle.gcs.write(good)
     assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_ROLL_KP"
                         and abs(m.param_value - 0.43) < 1e-6) is not None
-    restore = right.param_set_encode(1, 1, b"ATT_ROLL_KP", 0.25, 9).pack(right)
+    restore = right.param_set_encode(1, 1, b"ATT_ROLL_KP", 1.0, 9).pack(right)
     vehicle.gcs.write(restore)
     assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_ROLL_KP"
-                        and abs(m.param_value - 0.25) < 1e-6) is not None
+                        and abs(m.param_value - 1.0) < 1e-6) is not None
     # 5. replay of the accepted 0.43 frame: dropped
     vehicle.gcs.write(good)
-    assert roll_kp(vehicle, right) == pytest.approx(0.25)
+    assert roll_kp(vehicle, right) == pytest.approx(1.0)
 
     # a client with the key (pymavlink's own signing) can command the vehicle
     vehicle.gcs.setup_signing(key, sign_outgoing=True, link_id=5)

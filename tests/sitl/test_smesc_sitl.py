@@ -89,4 +89,4 @@ def test_autotune_command_changes_live_params_a_gcs_sees(procs, tmp_path):
     # only the roll gains were adapted (SMESC_AXES = 1)
     vehicle.gcs.mav.param_request_read_send(1, 1, b"ATT_PITCH_KP", -1)
     pitch = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_PITCH_KP")
-    assert abs(pitch.param_value - 0.25) < 1e-6
+    assert abs(pitch.param_value - 1.0) < 1e-6       # the default

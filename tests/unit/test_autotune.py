@@ -190,9 +190,9 @@ def test_bounds_from_span_and_param_limits():
             assert smesc.lower[i] == max(v / 5.0, float(defn.min), float(defn.increment) * 0.1)
             assert smesc.upper[i] == min(v * 5.0, float(defn.max))
             assert float(defn.min) <= smesc.lower[i] <= v <= smesc.upper[i] <= float(defn.max)
-    # e.g. ATT_ROLL_KP = 0.25: [0.05, 1.25]; ALT_KI = 1.5 with max 5: [0.3, 5.0]
-    assert session.axes["roll"].lower[0] == pytest.approx(0.05)
-    assert session.axes["roll"].upper[0] == pytest.approx(1.25)
+    # e.g. ATT_ROLL_KP = 1.0: [0.2, 5.0]; ALT_KI = 1.5 with max 5: [0.3, 5.0]
+    assert session.axes["roll"].lower[0] == pytest.approx(0.2)
+    assert session.axes["roll"].upper[0] == pytest.approx(5.0)
     assert session.axes["altitude"].upper[1] == pytest.approx(5.0)
     # the default span reaches the params' own bounds (set from the loops' margins)
     wide = SmescAutotune(ParamStore(ParamSchema.load()), 0)

@@ -424,7 +424,7 @@ def test_set_errors_change_nothing(store, name, value, param_type, exc):
 
 def test_validate_does_not_apply(store):
     assert store.validate("ATT_ROLL_KP", 0.3) == f32(0.3)
-    assert store.get("ATT_ROLL_KP") == f32(0.25)
+    assert store.get("ATT_ROLL_KP") == f32(1.0)      # the default
     assert store.version == 0
 
 
@@ -485,18 +485,18 @@ def test_version_and_changed_since(store):
 def test_values_is_a_read_only_copy(store):
     vals = store.values()
     with pytest.raises(TypeError):
-        vals["ATT_ROLL_KP"] = 1.0  # type: ignore[index]
-    store.set("ATT_ROLL_KP", 1.0)
-    assert vals["ATT_ROLL_KP"] == f32(0.25)  # the copy does not move
+        vals["ATT_ROLL_KP"] = 2.0  # type: ignore[index]
+    store.set("ATT_ROLL_KP", 2.0)
+    assert vals["ATT_ROLL_KP"] == f32(1.0)  # the copy does not move (the default)
     assert list(vals) == list(store.schema.names())
 
 
 def test_reset_and_non_default(store, schema):
     assert store.non_default() == {}
-    store.set("ATT_ROLL_KP", 1.0)
+    store.set("ATT_ROLL_KP", 2.0)
     store.set("MAV_SYS_ID", 5)
     store.set("POS_KI", 0.01)
-    assert store.non_default() == {"ATT_ROLL_KP": 1.0, "MAV_SYS_ID": 5, "POS_KI": f32(0.01)}
+    assert store.non_default() == {"ATT_ROLL_KP": 2.0, "MAV_SYS_ID": 5, "POS_KI": f32(0.01)}
     v = store.version
     assert store.reset("ATT_ROLL_KP") == schema["ATT_ROLL_KP"].default
     assert store.version == v + 1

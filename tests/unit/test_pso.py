@@ -125,7 +125,7 @@ def test_gain_bounds_default_to_a_tenth_of_the_default_up_to_the_declared_max():
             d = SCHEMA[name]
             assert low[j] == max(d.min, d.default / 10.0) > 0.0
             assert high[j] == d.max          # the margin-derived bound (params/README.md)
-    assert bounds["roll"][0][0] == pytest.approx(0.025)      # ATT_ROLL_KP 0.25, max 5.0
+    assert bounds["roll"][0][0] == pytest.approx(0.1)        # ATT_ROLL_KP 1.0, max 5.0
     assert bounds["roll"][1][0] == pytest.approx(5.0)
     custom = pso.gain_bounds(SCHEMA, {"ALT_KP": (1.0, 8.0)}, axes=("altitude",))
     assert list(custom) == ["altitude"] and custom["altitude"][0][0] == 1.0
