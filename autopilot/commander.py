@@ -12,6 +12,7 @@ hold       AUTO.LOITER (4, 3)  position and yaw captured on entry
 takeoff    AUTO.TAKEOFF (4, 2) climb above the entry point, then hold
 land       AUTO.LAND (4, 6)    descend at MPC_LAND_SPEED, disarm COM_DISARM_LAND after touchdown
 mission    AUTO.MISSION (4, 4) the scenario's schedule (a scripted flight)
+rtl        AUTO.RTL (4, 5)     climb to RTL_RETURN_ALT, fly home, descend to RTL_DESCEND_ALT, land
 offboard   OFFBOARD (6, 0)     SET_ATTITUDE_TARGET / SET_POSITION_TARGET_LOCAL_NED
 position   POSCTL (3, 0)       alias of hold (what QGC's "Position" selects)
 =========  ==================  ===========================================================
@@ -39,6 +40,7 @@ PX4_MAIN_MODE_OFFBOARD = 6
 PX4_SUB_MODE_AUTO_TAKEOFF = 2
 PX4_SUB_MODE_AUTO_LOITER = 3
 PX4_SUB_MODE_AUTO_MISSION = 4
+PX4_SUB_MODE_AUTO_RTL = 5
 PX4_SUB_MODE_AUTO_LAND = 6
 
 MODES = {
@@ -46,6 +48,7 @@ MODES = {
     "takeoff": (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_TAKEOFF),
     "land": (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LAND),
     "mission": (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_MISSION),
+    "rtl": (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_RTL),
     "offboard": (PX4_MAIN_MODE_OFFBOARD, 0),
     "position": (PX4_MAIN_MODE_POSCTL, 0),
 }
@@ -74,6 +77,9 @@ NAV_ACC_M_S2 = 1.5
 NAV_LEASH_M = 0.25
 NAV_REACHED_M = 0.3          # the vehicle is this close to a carrot that stopped: arrived
 MAX_NAV_DISTANCE_M = 10_000.0
+# failsafe actions, by PX4's param values: NAV_DLL_ACT (0 disabled) and COM_OBL_ACT
+DLL_ACTIONS = {1: "hold", 2: "rtl", 3: "land"}
+OBL_ACTIONS = {0: "land", 1: "hold", 2: "rtl"}
 
 
 def px4_custom_mode(mode: str) -> int:
@@ -141,6 +147,8 @@ class Commander:
         self._goal: tuple[float, float, float] | None = None    # where hold is heading
         self._goal_us = 0
         self.speed_override_m_s: float | None = None     # DO_CHANGE_SPEED (this flight)
+        self.rtl_phase: str | None = None     # climb, return, descend, loiter, land
+        self._rtl_loiter_us = 0
 
     # -- queries ----------------------------------------------------------------------
     @property
@@ -193,7 +201,7 @@ class Commander:
         if self.failsafe is not None:
             self.report(SEV_INFO, f"Failsafe cleared ({self.failsafe}): disarmed")
             self.failsafe = None
-        if self.mode in ("land", "takeoff"):
+        if self.mode in ("land", "takeoff", "rtl"):
             self._enter("hold")
 
     def takeoff(self, altitude_amsl_m: float, home_amsl_m: float) -> int:
@@ -226,10 +234,24 @@ class Commander:
         self._enter("land")
         return ACCEPTED
 
+    def return_to_launch(self) -> int:
+        """MAV_CMD_NAV_RETURN_TO_LAUNCH, or AUTO.RTL selected: PX4's multicopter Return."""
+        if not self.armed:
+            self.report(SEV_WARNING, "Return rejected: not armed")
+            return TEMPORARILY_REJECTED
+        if self.landed():
+            self.report(SEV_WARNING, "Return rejected: landed")
+            return TEMPORARILY_REJECTED
+        self._user_choice("rtl")
+        self._enter("rtl")
+        return ACCEPTED
+
     def set_mode(self, mode: str) -> int:
         """A mode the user chose (SET_MODE, MAV_CMD_DO_SET_MODE)."""
         if mode not in MODES:
             return UNSUPPORTED
+        if mode == "rtl":
+            return self.return_to_launch()
         if mode == "mission" and (self.scenario is None or not self.scenario.setpoints):
             self.report(SEV_CRITICAL, "Mission mode rejected: no scenario loaded")
             return TEMPORARILY_REJECTED
@@ -359,24 +381,82 @@ class Commander:
         self._check_failsafes(t_us)
         sp = self._mode_setpoint(t_us, est)
         self.setpoint = sp
-        if self.armed and self.mode == "land":
+        if self.armed and self._landing():
             self._land_detector(t_us)
         return sp
+
+    def _landing(self) -> bool:
+        return self.mode == "land" or (self.mode == "rtl" and self.rtl_phase == "land")
 
     def _enter(self, mode: str) -> None:
         if mode == self.mode and mode != "takeoff":
             return
         self.mode = mode
         self._goal = None
-        if mode in ("hold", "position", "takeoff"):
+        if mode in ("hold", "position", "takeoff", "land", "rtl"):
+            # (land and return start from where the vehicle is, never from an old hold point)
             self._capture_hold()
         if mode == "land":
-            est = self.estimate
-            self._land_start = (self.now_us, est.altitude_m if est else 0.0)
-            self._landed_since_us = None
+            self._start_descent()
         if mode == "offboard":
             self._reset_carrot()
+        self.rtl_phase = None
+        if mode == "rtl":
+            self._start_return()
         self.report(SEV_INFO, f"Mode: {mode}")
+
+    def _start_descent(self) -> None:
+        est = self.estimate
+        self._land_start = (self.now_us, est.altitude_m if est else 0.0)
+        self._landed_since_us = None
+
+    def _home_altitude_m(self) -> float:
+        return -self.home_ned_m[2]
+
+    def _start_return(self) -> None:
+        """Return, as PX4's for a multicopter: climb (where it is) to RTL_RETURN_ALT above
+        home unless already higher; fly home at that altitude; descend to RTL_DESCEND_ALT;
+        wait RTL_LAND_DELAY; land. Each leg is the navigator's carrot (as reposition)."""
+        est = self.estimate
+        if est is None or self.landed():
+            self.rtl_phase = "land"
+            self._start_descent()
+            return
+        north, east, _ = est.position_ned_m
+        altitude = max(est.altitude_m, self._home_altitude_m() + self._param("RTL_RETURN_ALT"))
+        self.rtl_phase = "climb"
+        self._set_goal((north, east, altitude))
+        self.report(SEV_INFO, f"Return: climbing to {altitude - self._home_altitude_m():.1f} m "
+                              "above home")
+
+    def _return_setpoint(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
+        phase = self.rtl_phase
+        if phase == "land":
+            return self._descent_setpoint(t_us, est)
+        if phase == "loiter":
+            delay = self._param("RTL_LAND_DELAY")
+            if delay >= 0.0 and t_us - self._rtl_loiter_us >= delay * 1e6:
+                self.rtl_phase = "land"
+                self._start_descent()
+                self.report(SEV_INFO, "Return: landing")
+                return self._descent_setpoint(t_us, est)
+            return self._hold_setpoint()
+        sp = self._approach_goal(t_us, est) if self._goal is not None else self._hold_setpoint()
+        if self._goal is None:          # this leg is done: the next one
+            home_n, home_e, _ = self.home_ned_m
+            if phase == "climb":
+                self.rtl_phase = "return"
+                self._set_goal((home_n, home_e, sp.altitude_m))
+                self.report(SEV_INFO, "Return: flying home")
+            elif phase == "return":
+                self.rtl_phase = "descend"
+                descend = min(self._param("RTL_DESCEND_ALT"), self._param("RTL_RETURN_ALT"))
+                self._set_goal((home_n, home_e,
+                                min(sp.altitude_m, self._home_altitude_m() + descend)))
+            elif phase == "descend":
+                self.rtl_phase = "loiter"
+                self._rtl_loiter_us = t_us
+        return sp
 
     def _capture_hold(self) -> None:
         est = self.estimate
@@ -412,15 +492,22 @@ class Commander:
                 return self._hold
             return replace(hold, altitude_m=self._takeoff_alt_m)
         if mode == "land":
-            start_us, start_alt = self._land_start or (t_us, est.altitude_m)
-            descent = self._param("MPC_LAND_SPEED") * (t_us - start_us) * 1e-6
-            hold = self._hold_setpoint()
-            return replace(hold, altitude_m=max(start_alt - descent, -0.5))
+            return self._descent_setpoint(t_us, est)
+        if mode == "rtl":
+            return self._return_setpoint(t_us, est)
         if mode == "offboard":
             return self._offboard_setpoint(est)
         if self._goal is not None:
             return self._approach_goal(t_us, est)
         return self._hold_setpoint()
+
+    def _descent_setpoint(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
+        """Land where the vehicle is: the altitude set-point moves down at MPC_LAND_SPEED."""
+        start_us, start_alt = self._land_start or (t_us, est.altitude_m)
+        descent = self._param("MPC_LAND_SPEED") * (t_us - start_us) * 1e-6
+        hold = self._hold_setpoint()
+        return replace(hold, altitude_m=max(start_alt - descent, -0.5), north_m_s=0.0,
+                       east_m_s=0.0, up_m_s=0.0)
 
     def _set_goal(self, goal: tuple[float, float, float]) -> None:
         self._goal = goal
@@ -536,27 +623,27 @@ class Commander:
         elif t_us - self._landed_since_us >= self._param("COM_DISARM_LAND") * 1e6:
             self._disarmed("Disarmed after landing")
 
-    def _trigger(self, cause: str, action: int, t_us: int) -> None:
+    def _trigger(self, cause: str, action: str, t_us: int) -> None:
+        """Take a failsafe action: "hold", "land" or "rtl" (from the action param's value)."""
         self.failsafe = cause
         self._failsafe_since_us = t_us
-        if action == 3:
-            self.report(SEV_CRITICAL, f"Failsafe: {cause}, landing")
-            self._enter("land")
-        else:
-            self.report(SEV_CRITICAL, f"Failsafe: {cause}, holding position")
-            self._enter("hold")
+        text = {"land": "landing", "rtl": "returning", "hold": "holding position"}[action]
+        self.report(SEV_CRITICAL, f"Failsafe: {cause}, {text}")
+        if action == "rtl" and self.mode == "rtl":
+            return        # already returning: keep the leg it is on
+        self._enter(action)
 
     def _check_failsafes(self, t_us: int) -> None:
         if not self.armed:
             return
         if self.failsafe is None:
             last_hb = self.gcs_heartbeat_us
-            dll_action = int(self._param("NAV_DLL_ACT"))
-            if (dll_action and last_hb is not None
+            dll_action = DLL_ACTIONS.get(int(self._param("NAV_DLL_ACT")))
+            if (dll_action is not None and last_hb is not None
                     and t_us - last_hb > self._param("COM_DL_LOSS_T") * 1e6):
                 self._trigger("gcs link lost", dll_action, t_us)
             elif self.mode == "offboard" and not self._offboard_fresh():
-                self._trigger("offboard lost", int(self._param("COM_OBL_ACT")), t_us)
+                self._trigger("offboard lost", OBL_ACTIONS[int(self._param("COM_OBL_ACT"))], t_us)
         elif self.mode == "hold" and t_us - self._failsafe_since_us > self._param("COM_FS_HOLD_T") * 1e6:
             self.report(SEV_CRITICAL, f"Failsafe: {self.failsafe} for too long, landing")
             self._enter("land")

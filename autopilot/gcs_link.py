@@ -351,7 +351,7 @@ class GroundLinks:
             return mavlink.MAV_LANDED_STATE_TAKEOFF
         if commander.landed():
             return mavlink.MAV_LANDED_STATE_ON_GROUND
-        if commander.mode == "land":
+        if commander.mode == "land" or (commander.mode == "rtl" and commander.rtl_phase == "land"):
             return mavlink.MAV_LANDED_STATE_LANDING
         return mavlink.MAV_LANDED_STATE_IN_AIR
 
@@ -642,6 +642,8 @@ class GroundLinks:
                                        self._home_amsl_m())
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
             result = self._land(location)
+        elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            result = commander.return_to_launch()
         elif cmd == mavlink.MAV_CMD_DO_REPOSITION:
             result = self._reposition(p, location)
         elif cmd == mavlink.MAV_CMD_DO_SET_HOME:

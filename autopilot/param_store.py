@@ -262,6 +262,9 @@ class ParamDef:
     module: str
     index: int
     values: tuple[tuple[int, str], ...] = ()   # allowed int32 values (empty: any in range)
+    # values an older release saved with another meaning -> today's value (applied when a
+    # saved file is loaded, so a renumbered enum never makes the vehicle lose its params)
+    legacy_values: tuple[tuple[int, int], ...] = ()
 
     def format_value(self, value: int | float) -> str:
         """Human-readable value (shortest float32 text for FLOAT)."""
@@ -294,6 +297,7 @@ _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
 _REQUIRED_KEYS = ("description", "type", "default", "min", "max", "unit", "decimal", "increment")
 _OPTIONAL_KEYS = ("reboot_required", "read_only")
 _ENUM_KEY = "values"   # PX4 module.yaml: allowed int32 values and their labels
+_LEGACY_KEY = "legacy_values"   # old saved value -> today's value (renumbered enums)
 
 
 def _is_number(v: Any) -> bool:
@@ -316,9 +320,9 @@ def _parse_definition(file: Path, module: str, group: str, name: Any, body: Any)
     missing = [k for k in _REQUIRED_KEYS if k not in body]
     if missing:
         raise fail(f"missing required field(s): {', '.join(missing)}")
-    unknown = sorted(str(k) for k in body if k not in _REQUIRED_KEYS + _OPTIONAL_KEYS + (_ENUM_KEY,))
+    unknown = sorted(str(k) for k in body if k not in _REQUIRED_KEYS + _OPTIONAL_KEYS + (_ENUM_KEY, _LEGACY_KEY))
     if unknown:
-        raise fail(f"unknown field(s): {', '.join(unknown)} (allowed: {', '.join(_REQUIRED_KEYS + _OPTIONAL_KEYS + (_ENUM_KEY,))})")
+        raise fail(f"unknown field(s): {', '.join(unknown)} (allowed: {', '.join(_REQUIRED_KEYS + _OPTIONAL_KEYS + (_ENUM_KEY, _LEGACY_KEY))})")
 
     desc = body["description"]
     if not isinstance(desc, dict):
@@ -388,6 +392,18 @@ def _parse_definition(file: Path, module: str, group: str, name: Any, body: Any)
             raise fail(f"default {default} is not one of values {sorted(raw)}")
         enum = tuple(sorted(raw.items()))
 
+    legacy: tuple[tuple[int, int], ...] = ()
+    if _LEGACY_KEY in body:
+        raw = body[_LEGACY_KEY]
+        if not enum or not isinstance(raw, dict) or not raw:
+            raise fail("legacy_values must be a non-empty mapping old -> new (enum params only)")
+        for old, new in raw.items():
+            if isinstance(old, bool) or not isinstance(old, int) or old in dict(enum) \
+                    or new not in dict(enum):
+                raise fail(f"legacy_values: {old!r} -> {new!r} must map a value that is no "
+                           "longer allowed to an allowed one")
+        legacy = tuple(sorted(raw.items()))
+
     flags = {}
     for key in _OPTIONAL_KEYS:
         v = body.get(key, False)
@@ -400,7 +416,7 @@ def _parse_definition(file: Path, module: str, group: str, name: Any, body: Any)
         decimal=decimal, increment=increment,
         short_desc=" ".join(desc["short"].split()), long_desc=" ".join(desc["long"].split()),
         reboot_required=flags["reboot_required"], read_only=flags["read_only"],
-        group=group, module=module, index=-1, values=enum,
+        group=group, module=module, index=-1, values=enum, legacy_values=legacy,
     )
 
 
@@ -1016,6 +1032,7 @@ def _parse_qgc_line(store: ParamStore, line: str) -> tuple[str, int | float, boo
         except ValueError:
             raise ParamTypeError(f"{name} is INT32 but value {value_text!r} is not an integer",
                                  name, value_text) from None
+        value = dict(defn.legacy_values).get(value, value)
     else:
         try:
             value = float(value_text)

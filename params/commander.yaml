@@ -36,20 +36,27 @@ parameters:
         increment: 0.1
       COM_OBL_ACT:
         description:
-          short: Offboard loss failsafe action
+          short: Set offboard loss failsafe mode
           long: >-
-            What the vehicle does when offboard set-points stop. 1 Hold (position
-            hold at the current point, then land after COM_FS_HOLD_T), 3 Land.
+            What the vehicle does when offboard set-points stop (after
+            COM_OF_LOSS_T). Values as PX4's COM_OBL_ACT: 0 Land (at the current
+            position), 1 Hold (position hold, then land after COM_FS_HOLD_T),
+            2 Return (RTL: see RTL_RETURN_ALT). PX4's 3 Terminate and 4 Lockdown
+            are not offered. Files saved before PX4's numbering was adopted, whose
+            3 meant Land, load as 0.
         type: int32
         default: 1
-        min: 1
-        max: 3
+        min: 0
+        max: 2
         unit: ""
         decimal: 0
         increment: 1
         values:
+          0: Land
           1: Hold
-          3: Land
+          2: Return
+        legacy_values:
+          3: 0
       COM_FS_HOLD_T:
         description:
           short: Failsafe hold time before landing
@@ -83,8 +90,9 @@ parameters:
           short: Set data link loss failsafe mode
           long: >-
             What the vehicle does when the ground station link is lost (see
-            COM_DL_LOSS_T). 0 Disabled, 1 Hold (then land after COM_FS_HOLD_T),
-            3 Land. Values as PX4's NAV_DLL_ACT; 2 (Return) is not supported.
+            COM_DL_LOSS_T). Values as PX4's NAV_DLL_ACT: 0 Disabled, 1 Hold (then
+            land after COM_FS_HOLD_T), 2 Return (RTL), 3 Land. PX4's 5 Terminate
+            and 6 Disarm are not offered.
         type: int32
         default: 1
         min: 0
@@ -95,6 +103,7 @@ parameters:
         values:
           0: Disabled
           1: Hold
+          2: Return
           3: Land
       MIS_TAKEOFF_ALT:
         description:
@@ -123,3 +132,49 @@ parameters:
         unit: m/s
         decimal: 1
         increment: 0.1
+  - group: Return Mode
+    definitions:
+      RTL_RETURN_ALT:
+        description:
+          short: Return mode return altitude
+          long: >-
+            Minimum height above home of the return flight, as PX4's: on entering
+            Return the vehicle first climbs to this altitude unless it is already
+            higher, then flies home at it (at MPC_XY_CRUISE), then descends to
+            RTL_DESCEND_ALT. (PX4's return cone, RTL_CONE_ANG, is not modelled:
+            the climb happens at any distance from home.)
+        type: float
+        default: 60.0
+        min: 0.0
+        max: 500.0
+        unit: m
+        decimal: 1
+        increment: 0.5
+      RTL_DESCEND_ALT:
+        description:
+          short: Return mode loiter altitude
+          long: >-
+            Height above home that Return descends to once over home; there it
+            waits RTL_LAND_DELAY, then lands with the land detector (disarming
+            COM_DISARM_LAND after touchdown). A value above RTL_RETURN_ALT is
+            capped to the return altitude, as PX4 does.
+        type: float
+        default: 30.0
+        min: 0.5
+        max: 100.0
+        unit: m
+        decimal: 1
+        increment: 0.5
+      RTL_LAND_DELAY:
+        description:
+          short: Return mode delay
+          long: >-
+            Time Return waits at RTL_DESCEND_ALT over home before it lands. 0
+            lands at once; -1 waits there until another mode is selected, as PX4.
+        type: float
+        default: 0.0
+        min: -1.0
+        max: 300.0
+        unit: s
+        decimal: 1
+        increment: 0.5

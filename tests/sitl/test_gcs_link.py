@@ -81,7 +81,7 @@ def _value(vehicle, name):
     ("ALT_KP", -1.0, 9, "VALUE_OUT_OF_RANGE"),
     ("ALT_KP", 3.0, 6, "TYPE_MISMATCH"),
     ("SYS_PARAM_VER", struct.unpack("<f", struct.pack("<i", 2))[0], 6, "READ_ONLY"),
-    ("NAV_DLL_ACT", struct.unpack("<f", struct.pack("<i", 2))[0], 6, "VALUE_OUT_OF_RANGE"),
+    ("NAV_DLL_ACT", struct.unpack("<f", struct.pack("<i", 4))[0], 6, "VALUE_OUT_OF_RANGE"),
 ])
 def test_param_set_errors_change_nothing(vehicle, name, value, ptype, error):
     before = None if name == "NO_SUCH_PARAM" else _value(vehicle, name)

@@ -108,13 +108,13 @@ def test_param_get_set_and_survives_restart(vehicle):
     assert proc.stdout.split() == ["ATT_ROLL_KP", "0.31"]             # the vehicle's echo
     assert get(vehicle, "ATT_ROLL_KP") == "0.31"
     # an INT32 param, bytewise on the wire
-    proc = gcs(vehicle.gcs_port, "param", "set", "COM_OBL_ACT", "3")
+    proc = gcs(vehicle.gcs_port, "param", "set", "COM_OBL_ACT", "2")
     assert proc.returncode == 0, proc.stderr
-    assert get(vehicle, "COM_OBL_ACT") == "3"
+    assert get(vehicle, "COM_OBL_ACT") == "2"
     vehicle.stop_autopilot()
     vehicle.start_autopilot()
     assert get(vehicle, "ATT_ROLL_KP") == "0.31"
-    assert get(vehicle, "COM_OBL_ACT") == "3"
+    assert get(vehicle, "COM_OBL_ACT") == "2"
     assert harness_value(vehicle, "ATT_ROLL_KP") == pytest.approx(0.31, abs=1e-7)
 
 
@@ -123,7 +123,7 @@ def test_param_get_set_and_survives_restart(vehicle):
     ("ALT_KI", "nan", "ALT_KI = nan rejected: VALUE_OUT_OF_RANGE (value in effect: 1.5)"),
     ("ALT_KI", "1e6", "ALT_KI = 1000000.0 rejected: VALUE_OUT_OF_RANGE (value in effect: 1.5)"),
     ("ALT_KI", "-1", "ALT_KI = -1.0 rejected: VALUE_OUT_OF_RANGE (value in effect: 1.5)"),
-    ("NAV_DLL_ACT", "2", "NAV_DLL_ACT = 2 rejected: VALUE_OUT_OF_RANGE (value in effect: 1)"),
+    ("NAV_DLL_ACT", "4", "NAV_DLL_ACT = 4 rejected: VALUE_OUT_OF_RANGE (value in effect: 1)"),
     ("SYS_PARAM_VER", "2", "SYS_PARAM_VER = 2 rejected: READ_ONLY (value in effect: 1)"),
 ])
 def test_param_set_rejected_exits_1_and_changes_nothing(vehicle, name, value, reason):

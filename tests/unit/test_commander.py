@@ -189,3 +189,80 @@ def test_a_mode_the_user_selects_supersedes_an_offboard_loss(flying):
     assert commander.set_mode("hold") == ACCEPTED and commander.failsafe == "gcs link lost"
     commander.on_gcs_heartbeat()
     assert commander.failsafe is None
+
+
+def follow(commander, seconds: float, start=None):
+    """Step ``seconds`` with a vehicle that is exactly where its last set-point was (a perfect
+    follower), starting at ``start`` (north, east, altitude); returns the path flown."""
+    t_us = commander.now_us
+    north, east, altitude = start if start is not None else (0.0, 0.0, 3.0)
+    path = []
+    for _ in range(int(seconds * 1e6) // DT_US):
+        t_us += DT_US
+        sp = commander.update(t_us, estimate(t_us, north, east, altitude))
+        if not commander.armed:
+            break
+        north, east, altitude = sp.north_m, sp.east_m, max(sp.altitude_m, 0.0)
+        path.append((commander.rtl_phase, north, east, altitude))
+    return path
+
+
+def test_return_climbs_flies_home_at_return_altitude_descends_and_lands(flying):
+    commander, events = flying
+    params = commander.params
+    params.set("RTL_RETURN_ALT", 8.0)
+    params.set("RTL_DESCEND_ALT", 4.0)
+    params.set("RTL_LAND_DELAY", 1.0)
+    commander.update(commander.now_us + DT_US, estimate(commander.now_us + DT_US, 12.0, 5.0))
+    assert commander.return_to_launch() == ACCEPTED and commander.mode == "rtl"
+    path = follow(commander, 60.0, start=(12.0, 5.0, 3.0))
+    phases = [p[0] for p in path]
+    assert [ph for i, ph in enumerate(phases) if i == 0 or phases[i - 1] != ph] == [
+        "climb", "return", "descend", "loiter", "land"]
+    climb = [p for p in path if p[0] == "climb"]
+    assert all(math.hypot(n - 12.0, e - 5.0) < 1e-9 for _, n, e, _ in climb)   # straight up
+    home_leg = [p for p in path if p[0] == "return"]
+    assert all(abs(a - 8.0) < 0.3 for *_, a in home_leg)              # at RTL_RETURN_ALT
+    assert math.hypot(home_leg[-1][1], home_leg[-1][2]) < 0.3
+    loiter = [p for p in path if p[0] == "loiter"]
+    assert all(abs(a - 4.0) < 0.3 for *_, a in loiter)                # at RTL_DESCEND_ALT
+    assert 0.9 < len(loiter) * DT_US * 1e-6 < 1.1                       # RTL_LAND_DELAY
+    assert not commander.armed and commander.mode == "hold"          # landed, disarmed
+    assert "Disarmed after landing" in events
+
+
+def test_return_from_above_the_return_altitude_does_not_descend_first(flying):
+    commander, _ = flying
+    commander.params.set("RTL_RETURN_ALT", 5.0)
+    commander.params.set("RTL_DESCEND_ALT", 30.0)       # capped to the return altitude
+    commander.update(commander.now_us + DT_US, estimate(commander.now_us + DT_US, altitude=9.0))
+    assert commander.return_to_launch() == ACCEPTED
+    path = follow(commander, 30.0, start=(0.0, 0.0, 9.0))
+    assert max(a for *_, a in path) < 9.0 + 1e-6
+    assert all(abs(a - 9.0) < 0.3 for ph, *_, a in path if ph in ("climb", "return"))
+    assert any(abs(a - 5.0) < 0.3 for ph, *_, a in path if ph == "loiter")
+
+
+def test_return_is_refused_on_the_ground_and_disarmed():
+    commander = Commander(ParamStore(ParamSchema.load()), None, lambda sev, text: None)
+    commander.update(0, estimate(0, altitude=0.0))
+    assert commander.return_to_launch() != ACCEPTED          # disarmed
+    assert commander.arm() == ACCEPTED
+    assert commander.return_to_launch() != ACCEPTED          # landed
+    assert commander.mode == "hold"
+
+
+@pytest.mark.parametrize("param, value, mode", [
+    ("NAV_DLL_ACT", 1, "hold"), ("NAV_DLL_ACT", 2, "rtl"), ("NAV_DLL_ACT", 3, "land"),
+    ("COM_OBL_ACT", 0, "land"), ("COM_OBL_ACT", 1, "hold"), ("COM_OBL_ACT", 2, "rtl")])
+def test_failsafe_actions_have_px4s_values(flying, param, value, mode):
+    commander, events = flying
+    commander.params.set(param, value)
+    if param == "NAV_DLL_ACT":
+        commander.on_gcs_heartbeat()
+        run(commander, commander.params.get("COM_DL_LOSS_T") + 0.1)
+    else:
+        run(commander, 0.5, offboard_target=lambda t: OffboardTarget(t, altitude_m=3.0))
+        assert commander.set_mode("offboard") == ACCEPTED
+        run(commander, 1.1)
+    assert commander.failsafe is not None and commander.mode == mode, events

@@ -35,6 +35,7 @@ from autopilot.param_store import (
     format_qgc,
     import_qgc,
     load_file,
+    load_file,
     round_float32,
     save_atomic,
     discard_interrupted_saves,
@@ -71,6 +72,9 @@ EXPECTED = {
     "NAV_DLL_ACT": ParamType.INT32,
     "MIS_TAKEOFF_ALT": ParamType.FLOAT,
     "MPC_LAND_SPEED": ParamType.FLOAT,
+    "RTL_RETURN_ALT": ParamType.FLOAT,
+    "RTL_DESCEND_ALT": ParamType.FLOAT,
+    "RTL_LAND_DELAY": ParamType.FLOAT,
     "MPC_XY_VEL_MAX": ParamType.FLOAT,
     "MPC_Z_VEL_MAX_UP": ParamType.FLOAT,
     "MPC_Z_VEL_MAX_DN": ParamType.FLOAT,
@@ -843,13 +847,27 @@ def test_param_doc_contents_and_check(schema, tmp_path, capsys):
 
 
 def test_enumerated_int_values_are_enforced(store):
-    """values: in the YAML (PX4 module.yaml) restricts an INT32 to its listed values."""
-    assert dict(store.schema["NAV_DLL_ACT"].values) == {0: "Disabled", 1: "Hold", 3: "Land"}
+    """values: in the YAML (PX4 module.yaml) restricts an INT32 to its listed values (PX4's
+    numbering: NAV_DLL_ACT 0 Disabled, 1 Hold, 2 Return, 3 Land)."""
+    assert dict(store.schema["NAV_DLL_ACT"].values) == {0: "Disabled", 1: "Hold", 2: "Return",
+                                                         3: "Land"}
+    assert dict(store.schema["COM_OBL_ACT"].values) == {0: "Land", 1: "Hold", 2: "Return"}
     before, version = store.get("NAV_DLL_ACT"), store.version
-    with pytest.raises(ParamRangeError, match="not one of"):
-        store.set("NAV_DLL_ACT", 2)   # in [min, max] but Return mode is not supported
+    with pytest.raises(ParamRangeError):
+        store.set("NAV_DLL_ACT", 5)   # PX4's Terminate: not offered
     assert store.get("NAV_DLL_ACT") == before and store.version == version
-    assert store.set("NAV_DLL_ACT", 3) == 3
+    assert store.set("NAV_DLL_ACT", 2) == 2
+
+
+def test_a_saved_file_from_before_px4_numbering_loads_with_its_meaning(store, tmp_path):
+    """COM_OBL_ACT 3 meant Land before PX4's values were adopted (PX4: 0 Land, 3 Terminate):
+    a file saved then loads as 0, Land, instead of making the vehicle refuse its params."""
+    old = tmp_path / "old.params"
+    old.write_text("1\t1\tCOM_OBL_ACT\t3\t6\n1\t1\tALT_KP\t5.0\t9\n")
+    load_file(store, old)
+    assert store.get("COM_OBL_ACT") == 0 and store.get("ALT_KP") == 5.0
+    with pytest.raises(ParamRangeError):
+        store.set("COM_OBL_ACT", 3)     # only files are migrated; a GCS gets PX4's meaning
 
 
 def test_enum_declaration_errors(tmp_path):
