@@ -11,7 +11,8 @@ mode       PX4 (main, sub)     set-point
 hold       AUTO.LOITER (4, 3)  position and yaw captured on entry
 takeoff    AUTO.TAKEOFF (4, 2) climb above the entry point, then hold
 land       AUTO.LAND (4, 6)    descend at MPC_LAND_SPEED, disarm COM_DISARM_LAND after touchdown
-mission    AUTO.MISSION (4, 4) the scenario's schedule (a scripted flight)
+mission    AUTO.MISSION (4, 4) the scenario's schedule (a scripted flight), else the uploaded
+                               mission (:mod:`autopilot.mission`)
 rtl        AUTO.RTL (4, 5)     climb to RTL_RETURN_ALT, fly home, descend to RTL_DESCEND_ALT, land
 offboard   OFFBOARD (6, 0)     SET_ATTITUDE_TARGET / SET_POSITION_TARGET_LOCAL_NED
 position   POSCTL (3, 0)       alias of hold (what QGC's "Position" selects)
@@ -32,6 +33,7 @@ from dataclasses import dataclass, replace
 from typing import Callable
 
 from autopilot.control import FlightSetpoint, VehicleEstimate, wrap_pi
+from autopilot.mission import NavStep
 from simlink.scenario import Scenario
 
 PX4_MAIN_MODE_POSCTL = 3
@@ -80,6 +82,12 @@ MAX_NAV_DISTANCE_M = 10_000.0
 # failsafe actions, by PX4's param values: NAV_DLL_ACT (0 disabled) and COM_OBL_ACT
 DLL_ACTIONS = {1: "hold", 2: "rtl", 3: "land"}
 OBL_ACTIONS = {0: "land", 1: "hold", 2: "rtl"}
+# MAV_CMD of the mission items the navigator flies
+CMD_WAYPOINT, CMD_LOITER_TIME, CMD_RTL, CMD_LAND, CMD_TAKEOFF = 16, 19, 20, 21, 22
+CMD_CHANGE_SPEED = 178
+# MISSION_STATE (MISSION_CURRENT.mission_state)
+MISSION_STATE_NO_MISSION, MISSION_STATE_NOT_STARTED, MISSION_STATE_ACTIVE = 1, 2, 3
+MISSION_STATE_COMPLETE = 5
 
 
 def px4_custom_mode(mode: str) -> int:
@@ -148,6 +156,14 @@ class Commander:
         self._goal_us = 0
         self.speed_override_m_s: float | None = None     # DO_CHANGE_SPEED (this flight)
         self.rtl_phase: str | None = None     # climb, return, descend, loiter, land
+        self.scripted = scenario is not None and bool(scenario.setpoints)
+        self.mission_plan: tuple[NavStep, ...] = ()
+        self.mission_seq = 0                  # the current item (MISSION_CURRENT)
+        self.mission_reached: list[int] = []  # MISSION_ITEM_REACHED to send
+        self.mission_phase: str | None = None  # takeoff, goto, hold, land; None: not flying it
+        self.mission_started = False
+        self.mission_finished = False
+        self._mission_hold_until_us = 0
         self._rtl_loiter_us = 0
 
     # -- queries ----------------------------------------------------------------------
@@ -180,6 +196,8 @@ class Commander:
         if self.mode == "offboard":
             self._reset_carrot()
         self.report(SEV_INFO, f"Armed ({self.mode})")
+        if self.mode == "mission" and not self.scripted:
+            self._start_mission()
         return ACCEPTED
 
     def disarm(self, force: bool = False) -> int:
@@ -198,10 +216,15 @@ class Commander:
         self.armed = False
         self.speed_override_m_s = None
         self.report(SEV_INFO, text)
+        if self.mode == "mission" and self.mission_phase == "land":
+            self._item_reached()             # a mission's landing ends with the disarm
+            self._mission_done()
+        self.mission_phase = None
         if self.failsafe is not None:
             self.report(SEV_INFO, f"Failsafe cleared ({self.failsafe}): disarmed")
             self.failsafe = None
-        if self.mode in ("land", "takeoff", "rtl"):
+        if self.mode in ("land", "takeoff", "rtl") or (self.mode == "mission"
+                                                      and not self.scripted):
             self._enter("hold")
 
     def takeoff(self, altitude_amsl_m: float, home_amsl_m: float) -> int:
@@ -252,8 +275,8 @@ class Commander:
             return UNSUPPORTED
         if mode == "rtl":
             return self.return_to_launch()
-        if mode == "mission" and (self.scenario is None or not self.scenario.setpoints):
-            self.report(SEV_CRITICAL, "Mission mode rejected: no scenario loaded")
+        if mode == "mission" and not self.scripted and not self.mission_plan:
+            self.report(SEV_CRITICAL, "Mission mode rejected: no mission uploaded")
             return TEMPORARILY_REJECTED
         if mode == "offboard" and not self._offboard_fresh():
             self.report(SEV_CRITICAL, "Offboard mode rejected: no recent offboard set-point")
@@ -386,24 +409,170 @@ class Commander:
         return sp
 
     def _landing(self) -> bool:
-        return self.mode == "land" or (self.mode == "rtl" and self.rtl_phase == "land")
+        return (self.mode == "land" or (self.mode == "rtl" and self.rtl_phase == "land")
+                or (self.mode == "mission" and self.mission_phase == "land"))
+
+    # -- the mission (AUTO.MISSION without a scenario) -------------------------------------
+    @property
+    def mission_state(self) -> int:
+        if not self.mission_plan:
+            return MISSION_STATE_NO_MISSION
+        if self.mission_finished:
+            return MISSION_STATE_COMPLETE
+        return MISSION_STATE_ACTIVE if self.mission_phase is not None else MISSION_STATE_NOT_STARTED
+
+    def set_mission(self, plan: tuple[NavStep, ...], current_seq: int = 0) -> None:
+        """A new mission (upload, clear, or the stored one at boot). One being flown is
+        replaced: the vehicle flies the new one from ``current_seq``, or holds if it is empty."""
+        self.mission_plan = tuple(plan)
+        self.mission_seq = current_seq if 0 <= current_seq < len(plan) else 0
+        self.mission_finished = False
+        self.mission_started = False
+        if self.mode == "mission" and not self.scripted:
+            if not plan:
+                self.report(SEV_WARNING, "Mission cleared: holding")
+                self._enter("hold")
+            elif self.armed:
+                self._start_mission()
+
+    def set_mission_current(self, seq: int) -> bool:
+        """MISSION_SET_CURRENT: continue at item ``seq`` (at once when it is being flown)."""
+        if not 0 <= seq < len(self.mission_plan):
+            return False
+        self.mission_seq = seq
+        self.mission_finished = False
+        if self.mode == "mission" and not self.scripted and self.armed:
+            self._start_mission()
+        return True
+
+    def _start_mission(self) -> None:
+        if self.mission_finished:         # flown to the end: flying it again starts over
+            self.mission_seq = 0
+            self.mission_finished = False
+        self.mission_started = True
+        self._begin_item()
+
+    def _altitude_of(self, step: NavStep, est: VehicleEstimate) -> float:
+        if step.altitude_m is None:
+            return est.altitude_m
+        return self._home_altitude_m() + step.altitude_m if step.altitude_relative \
+            else step.altitude_m
+
+    def _begin_item(self) -> None:
+        """Start the current item; items that take no flight (speed change) are done at once."""
+        est = self.estimate
+        while self.mission_seq < len(self.mission_plan):
+            step = self.mission_plan[self.mission_seq]
+            if step.command == CMD_CHANGE_SPEED:
+                self.change_speed(step.speed_type, step.speed_m_s)
+                self._item_reached()
+                self.mission_seq += 1
+                continue
+            if step.command == CMD_RTL:
+                self._item_reached()
+                self.mission_phase = None
+                if self.landed():
+                    self._mission_done()
+                else:
+                    self.report(SEV_INFO, "Mission: returning to launch")
+                    self._enter("rtl")
+                return
+            if step.yaw_rad is not None:
+                self._hold = replace(self._hold, yaw_rad=wrap_pi(step.yaw_rad))
+            north = est.position_ned_m[0] if step.north_m is None else step.north_m
+            east = est.position_ned_m[1] if step.east_m is None else step.east_m
+            altitude = self._altitude_of(step, est)
+            if step.command == CMD_TAKEOFF:
+                self.mission_phase = "goto"
+                self._set_goal((est.position_ned_m[0], est.position_ned_m[1], altitude))
+            elif step.command == CMD_LAND:
+                self.mission_phase = "goto"
+                self._set_goal((north, east, max(est.altitude_m, self._home_altitude_m() + 0.5)))
+            elif self.landed():
+                # on the ground: take off where it is first, as PX4 does before a waypoint
+                self.mission_phase = "takeoff"
+                self._set_goal((est.position_ned_m[0], est.position_ned_m[1],
+                                max(altitude, self._home_altitude_m()
+                                    + self._param("MIS_TAKEOFF_ALT"))))
+            else:
+                self.mission_phase = "goto"
+                self._set_goal((north, east, altitude))
+            self.report(SEV_INFO, f"Mission: item {step.seq}")
+            return
+        self._mission_done()
+
+    def _item_reached(self) -> None:
+        if self.mission_seq < len(self.mission_plan):
+            self.mission_reached.append(self.mission_plan[self.mission_seq].seq)
+
+    def _mission_done(self) -> None:
+        self.mission_phase = None
+        self.mission_finished = True
+        self.mission_seq = max(len(self.mission_plan) - 1, 0)
+        self.report(SEV_INFO, "Mission finished")
+
+    def _mission_setpoint(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
+        phase = self.mission_phase
+        if phase is None:
+            return self._hold_setpoint()
+        step = self.mission_plan[self.mission_seq]
+        if phase == "land":
+            return self._descent_setpoint(t_us, est)
+        if phase == "hold":
+            if t_us >= self._mission_hold_until_us:
+                self._item_reached()
+                self.mission_seq += 1
+                self._begin_item()
+            return self._hold_setpoint()
+        sp = self._approach_goal(t_us, est) if self._goal is not None else self._hold_setpoint()
+        goal = self._goal
+        if goal is not None and step.acceptance_m > NAV_REACHED_M \
+                and (sp.north_m, sp.east_m, sp.altitude_m) == goal \
+                and math.hypot(goal[0] - est.position_ned_m[0], goal[1] - est.position_ned_m[1]) \
+                < step.acceptance_m and abs(goal[2] - est.altitude_m) < NAV_REACHED_M * 3:
+            self._goal = None                # inside the item's acceptance radius
+        if self._goal is None:
+            if phase == "takeoff":
+                self._begin_item_after_takeoff(step, est)
+            elif step.command == CMD_LAND:
+                self.mission_phase = "land"
+                self._start_descent()
+            elif step.command == CMD_TAKEOFF:
+                self._item_reached()
+                self.mission_seq += 1
+                self._begin_item()
+            else:
+                self.mission_phase = "hold"
+                self._mission_hold_until_us = t_us + int(step.hold_s * 1e6)
+        return sp
+
+    def _begin_item_after_takeoff(self, step: NavStep, est: VehicleEstimate) -> None:
+        north = est.position_ned_m[0] if step.north_m is None else step.north_m
+        east = est.position_ned_m[1] if step.east_m is None else step.east_m
+        self.mission_phase = "goto"
+        self._set_goal((north, east, self._altitude_of(step, est)))
 
     def _enter(self, mode: str) -> None:
         if mode == self.mode and mode != "takeoff":
             return
         self.mode = mode
         self._goal = None
-        if mode in ("hold", "position", "takeoff", "land", "rtl"):
-            # (land and return start from where the vehicle is, never from an old hold point)
+        if mode in ("hold", "position", "takeoff", "land", "rtl") or (
+                mode == "mission" and not self.scripted):
+            # (land, return and a mission start from where the vehicle is, never from an old
+            # hold point)
             self._capture_hold()
         if mode == "land":
             self._start_descent()
         if mode == "offboard":
             self._reset_carrot()
         self.rtl_phase = None
+        self.mission_phase = None
         if mode == "rtl":
             self._start_return()
         self.report(SEV_INFO, f"Mode: {mode}")
+        if mode == "mission" and not self.scripted and self.armed:
+            self._start_mission()
 
     def _start_descent(self) -> None:
         est = self.estimate
@@ -474,6 +643,8 @@ class Commander:
 
     def _mode_setpoint(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
         mode = self.mode
+        if mode == "mission" and not self.scripted:
+            return self._mission_setpoint(t_us, est)
         if mode == "mission":
             sp = self.scenario.setpoint_at(t_us * 1e-6)
             if sp is None:

@@ -26,6 +26,7 @@ from autopilot.autotune import SmescAutotune
 from autopilot.commander import Commander
 from autopilot.control import ControllerGains, FlightController
 from autopilot.estimator import estimate_from_hil
+from autopilot.mission import MISSION, MissionStore, plan_from_items
 from simlink.geodesy import Home
 from simlink.scenario import Scenario
 from simlink.vehicle import NOMINAL, QuadrotorParams
@@ -68,7 +69,8 @@ class FlightStack:
         self.controller = FlightController(ControllerGains.from_params(params.values()), airframe)
         self._applied_version = -1     # the first step applies the params as loaded
         self.events: list[StackEvent] = []
-        self.commander = Commander(params, scenario, self.report)
+        self.missions = MissionStore()   # uploaded missions, fences, rally points
+        self.commander = self._new_commander()
         self.last_time_us: int | None = None
         self._last_output = HilActuatorControls(0, ZERO_CONTROLS, 0,
                                                 HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
@@ -92,6 +94,22 @@ class FlightStack:
     def report(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT-worthy event (MAV_SEVERITY, text) for the link layer."""
         self.events.append(StackEvent(severity, text))
+
+    def _new_commander(self) -> Commander:
+        """A commander as after boot, with the stored mission loaded into its navigator."""
+        commander = Commander(self.params, self.scenario, self.report)
+        commander.set_mission(self.mission_plan(), self.missions.current_seq)
+        return commander
+
+    def mission_plan(self):
+        return plan_from_items(self.missions.items[MISSION], self.home)
+
+    def set_missions(self, missions: MissionStore, mission_changed: bool = True) -> None:
+        """Take a new mission store (an upload or a clear was accepted); a changed mission
+        goes to the navigator at once."""
+        self.missions = missions
+        if mission_changed:
+            self.commander.set_mission(self.mission_plan(), missions.current_seq)
 
     def _apply_params(self, t_us: int) -> None:
         """The loop's safe point: take every accepted param change at once."""
@@ -129,7 +147,7 @@ class FlightStack:
         self.controller.reset()
         self.last_time_us = None
         self.restarts += 1
-        self.commander = Commander(self.params, self.scenario, self.report)
+        self.commander = self._new_commander()
         self.report(4, "Simulator restarted (time went backwards): controllers reset")
 
     def reboot(self) -> None:
@@ -140,7 +158,7 @@ class FlightStack:
         if self.autotune is not None:
             self._end_autotune()
         self.controller.reset()
-        self.commander = Commander(self.params, self.scenario, self.report)
+        self.commander = self._new_commander()
         self._applied_version = -1
         self._was_armed = False
         self.report(5, "Rebooted: flight stack state reset")

@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.commander import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED,
                                  UNSUPPORTED, OffboardTarget, mode_from_px4)
 from autopilot import signing
+from autopilot.mission_link import MissionService
 from autopilot.control import wrap_pi
 from autopilot.param_store import (ParamError, ParamStore, UnknownParamError,
                                    decode_mavlink_value, encode_mavlink_value, load_file,
@@ -53,7 +54,11 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                # fence and rally lists are stored and served (not enforced: see mission.py)
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 
 # default streams, Hz (PX4's "normal" mavlink mode, roughly)
 DEFAULT_RATES_HZ = {
@@ -67,6 +72,7 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
 }
 
 # SET_POSITION_TARGET_* type_mask: ax, ay, az ignored (PX4 refuses force whenever an
@@ -208,7 +214,7 @@ class GroundLinks:
     """The vehicle's MAVLink microservices on the GCS and API endpoints."""
 
     def __init__(self, stack, store: ParamStore, endpoints: list[MavlinkEndpoint],
-                 system_id: int, param_file=None, component_id: int = 1):
+                 system_id: int, param_file=None, component_id: int = 1, mission_file=None):
         self.stack = stack
         self.store = store
         self.endpoints = endpoints
@@ -229,6 +235,8 @@ class GroundLinks:
         self.sim_link = None              # the SimLinkClient, whose dropped datagrams count too
         self._now_wall = 0.0              # wall time of the poll being handled (link timeouts)
         self._setpoint_refusals: dict[str, float] = {}
+        self.missions = MissionService(self, mission_file)
+        self._mission_current_sent = None
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -298,6 +306,8 @@ class GroundLinks:
             lat, lon, alt = ned_to_geodetic_e7(home_n, home_e, home_d, stack.home)
             return self.mav.home_position_encode(lat, lon, alt, home_n, home_e, home_d,
                                                  [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
+            return self.missions.mission_current()
         if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED,
                                                       self._landed_state())
@@ -364,6 +374,16 @@ class GroundLinks:
                 self._broadcast(self.mav.named_value_float_encode(
                     value.t_us // 1000 & 0xFFFFFFFF, value.name.encode(), value.value))
             session.telemetry.clear()
+        commander = self.stack.commander
+        if commander.mission_reached:
+            for seq in commander.mission_reached:
+                self._broadcast(self.mav.mission_item_reached_encode(seq))
+            commander.mission_reached.clear()
+        current = (commander.mission_seq, len(commander.mission_plan), commander.mission_state)
+        if current != self._mission_current_sent:
+            # as PX4: MISSION_CURRENT at once when the item or the mission's state changes
+            self._mission_current_sent = current
+            self._broadcast(self.missions.mission_current())
         due = self.streams.next_due_us
         for msg_id, interval in self.streams.intervals_us.items():
             if interval <= 0:
@@ -401,6 +421,7 @@ class GroundLinks:
             self._last_wall_heartbeat = now_wall
             self._broadcast(self.heartbeat())
         self._serve_param_downloads()
+        self.missions.on_idle(now_wall)
         self._report_signing(now_wall)
         self._report_drops(now_wall)
         while self.stack.events:
@@ -511,6 +532,18 @@ class GroundLinks:
             self._attitude_target(msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._position_target(msg)
+        elif kind == "MISSION_REQUEST_LIST":
+            self.missions.request_list(endpoint, msg, addr)
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            self.missions.request_item(endpoint, msg, addr)
+        elif kind == "MISSION_COUNT":
+            self.missions.count(endpoint, msg, addr, self._now_wall)
+        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            self.missions.item(endpoint, msg, addr, self._now_wall)
+        elif kind == "MISSION_CLEAR_ALL":
+            self.missions.clear_all(endpoint, msg, addr)
+        elif kind == "MISSION_SET_CURRENT":
+            self.missions.set_current(endpoint, msg, addr)
         elif kind == "TIMESYNC":
             self._timesync(endpoint, msg, addr)
         elif kind == "PING":
@@ -644,6 +677,12 @@ class GroundLinks:
             result = self._land(location)
         elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             result = commander.return_to_launch()
+        elif cmd == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+            seq = p[0]
+            result = DENIED
+            if math.isfinite(seq) and seq == int(seq) and commander.set_mission_current(int(seq)):
+                self.missions.set_current_seq(int(seq))
+                result = ACCEPTED
         elif cmd == mavlink.MAV_CMD_DO_REPOSITION:
             result = self._reposition(p, location)
         elif cmd == mavlink.MAV_CMD_DO_SET_HOME:
@@ -737,13 +776,13 @@ class GroundLinks:
     def _preflight_storage(self, param_action: float, mission_action: float) -> int:
         """MAV_CMD_PREFLIGHT_STORAGE, param storage: 0 read the param file, 1 write it, 2 reset
         every param to its default (disarmed only, as PX4). Every accepted PARAM_SET is already
-        saved, so 1 only confirms. Mission storage (param2) is not implemented: a request
-        for it is refused rather than answered as done."""
+        saved, so 1 only confirms. Mission storage (param2): every accepted upload or clear is
+        already saved and what is in effect is what the file holds, so 0 (read) and 1 (write)
+        are answered as done; 2 (reset) and anything else is refused."""
         if not (math.isfinite(param_action) and param_action in (0.0, 1.0, 2.0)):
             return DENIED
-        if math.isfinite(mission_action) and mission_action not in (-1.0, 0.0):
-            self.stack.report(4, "Mission storage not supported")
-            return UNSUPPORTED
+        if math.isfinite(mission_action) and mission_action not in (-1.0, 0.0, 1.0):
+            return DENIED
         if param_action == 0.0:
             if self.param_file is None or not Path(self.param_file).is_file():
                 return FAILED

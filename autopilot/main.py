@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.flight_stack import LOG_COLUMNS, FlightStack
+from autopilot import mission as missions
 from autopilot.gcs_link import (API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, GCS_REMOTE_PORT,
                                 GroundLinks, MavlinkEndpoint)
 from autopilot.tlog import TelemetryLog
@@ -56,6 +57,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--param-file", default=None,
                         help="persistent params (QGC format): loaded at start if present, "
                              "rewritten atomically after every accepted PARAM_SET")
+    parser.add_argument("--mission-file", default=None,
+                        help="persistent missions, fences and rally points (JSON; default: "
+                             "missions.json beside --param-file): loaded at start, rewritten "
+                             "atomically after every accepted upload or clear")
     parser.add_argument("--busy-poll-ms", type=float, default=0.0,
                         help="poll the sim link this long for the next frame before sleeping in "
                              "a blocking wait (default 0: always block); trades a core for lockstep speed — "
@@ -162,6 +167,17 @@ def main(argv: list[str] | None = None) -> int:
     system_id = 1 + args.instance
     log_steps = scenario.step_count if scenario is not None else 0
     stack = FlightStack(store, scenario, home=home, log_steps=log_steps)
+    mission_file = args.mission_file
+    if mission_file is None and args.param_file:
+        mission_file = str(Path(args.param_file).with_name("missions.json"))
+    if mission_file is not None:
+        try:
+            stack.set_missions(missions.load(mission_file))
+        except FileNotFoundError:
+            pass                      # none saved yet
+        except (ValueError, OSError) as exc:
+            # kept on disk untouched (nothing is overwritten until the next accepted upload)
+            stack.report(3, f"Stored missions not loaded: {exc}"[:100])
     sim_port = args.sim_port if args.sim_port is not None else SIM_PORT_BASE + args.instance
     try:
         tlog = TelemetryLog(Path(args.out) / "flight.tlog", stack) if args.out else None
@@ -177,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"quad-autopilot: cannot bind the GCS/API links: {exc}", file=sys.stderr)
         return 1
-    links = GroundLinks(stack, store, [gcs, api], system_id, param_file=args.param_file)
+    links = GroundLinks(stack, store, [gcs, api], system_id, param_file=args.param_file,
+                        mission_file=mission_file)
     links.signing_key_file = args.signing_key
     sim_link = SimLinkClient(stack, (args.sim_host, sim_port), system_id,
                              after_step=links.on_sim_step)

@@ -197,6 +197,9 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
     param_file = out / "params.params"
     if not keep_running and param_file.exists():
         param_file.unlink()    # a scripted flight starts from the declared defaults (+ --params)
+    missions_file = out / "missions.json"
+    if not keep_running and missions_file.exists():
+        missions_file.unlink()    # ... and with no uploaded mission
     sim_argv = [sys.executable, "-m", "simlink.server", "--scenario", str(scenario_path),
                 "--seed", str(scenario.seed), "--duration", str(duration), "-i", str(args.instance),
                 "--port", str(sim_port), "--speed-factor", str(speed), "--out", str(out)]

@@ -64,11 +64,14 @@ def test_command_int_goes_where_command_long_goes(procs, tmp_path):
     assert ack.command == MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
     assert ack.result == MAV.MAV_RESULT_ACCEPTED
     assert version.capabilities & MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    # and exactly what is implemented: no mission, FTP or global-int offboard set-points yet
-    for missing in (MAV.MAV_PROTOCOL_CAPABILITY_MISSION_INT, MAV.MAV_PROTOCOL_CAPABILITY_FTP,
-                    MAV.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT,
+    # and exactly what is implemented: the mission protocol (with fence and rally lists), no
+    # FTP, no float MISSION_ITEM downloads, no terrain
+    for present in (MAV.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
                     MAV.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
                     MAV.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY):
+        assert version.capabilities & present
+    for missing in (MAV.MAV_PROTOCOL_CAPABILITY_FTP, MAV.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT,
+                    MAV.MAV_PROTOCOL_CAPABILITY_TERRAIN):
         assert not version.capabilities & missing
     ack = command_int(vehicle, MAV.MAV_CMD_SET_MESSAGE_INTERVAL, params=(
         MAV.MAVLINK_MSG_ID_HOME_POSITION, 100_000, 0, 0))
@@ -172,8 +175,9 @@ def test_preflight_storage_and_reboot(procs, tmp_path):
     # write: already saved by the PARAM_SET; the file holds it
     assert vehicle.command(MAV.MAV_CMD_PREFLIGHT_STORAGE, 1, -1).result == MAV.MAV_RESULT_ACCEPTED
     assert "MPC_XY_CRUISE\t7" in vehicle.param_file.read_text()
-    # mission storage is not implemented: refused, not "done"
-    assert vehicle.command(MAV.MAV_CMD_PREFLIGHT_STORAGE, 1, 1).result == MAV.MAV_RESULT_UNSUPPORTED
+    # mission storage: every accepted upload is saved already (write confirms); reset refused
+    assert vehicle.command(MAV.MAV_CMD_PREFLIGHT_STORAGE, 1, 1).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.command(MAV.MAV_CMD_PREFLIGHT_STORAGE, 1, 2).result == MAV.MAV_RESULT_DENIED
     # reset to defaults: announced by PARAM_VALUE and saved
     vehicle.gcs.mav.command_long_send(1, 1, MAV.MAV_CMD_PREFLIGHT_STORAGE, 0, 2, -1, 0, 0, 0, 0, 0)
     reset = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "MPC_XY_CRUISE")
