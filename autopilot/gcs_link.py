@@ -54,6 +54,7 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 # fence and rally lists are stored and served (not enforced: see mission.py)
@@ -532,6 +533,8 @@ class GroundLinks:
             self._attitude_target(msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._position_target(msg)
+        elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
+            self._position_target_global(msg)
         elif kind == "MISSION_REQUEST_LIST":
             self.missions.request_list(endpoint, msg, addr)
         elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
@@ -921,24 +924,87 @@ class GroundLinks:
 
     def _position_target(self, msg) -> None:
         """SET_POSITION_TARGET_LOCAL_NED as PX4 reads it: per axis a position, a velocity or
-        both (position tracked, velocity fed forward); yaw and/or yaw rate. Accelerations and
-        forces are not flown here: such a set-point is refused, never flown as another."""
+        both (position tracked, velocity fed forward); yaw and/or yaw rate. Frames as PX4's
+        mavlink receiver: LOCAL_NED; LOCAL_OFFSET_NED (the position an offset from where the
+        vehicle is when the set-point arrives, velocities NED); BODY_NED and BODY_OFFSET_NED
+        (the position an offset from the vehicle rotated by its heading, velocities in the
+        heading frame: forward, right, down). Yaw is a NED heading in every frame.
+        Accelerations and forces are not flown here: such a set-point is refused, never flown
+        as another."""
         name = "SET_POSITION_TARGET_LOCAL_NED"
-        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
-            self._refuse_setpoint(f"{name}: frame {msg.coordinate_frame} not supported")
+        frame = msg.coordinate_frame
+        if frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
+                         mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED):
+            self._refuse_setpoint(f"{name}: frame {frame} not supported")
+            return
+        position = (msg.x, msg.y, msg.z)
+        velocity = (msg.vx, msg.vy, msg.vz)
+        if frame != mavlink.MAV_FRAME_LOCAL_NED:
+            est = self.stack.last_estimate
+            if est is None:
+                self._refuse_setpoint(f"{name}: frame {frame} needs a position estimate")
+                return
+            x, y, z = position
+            if frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED):
+                cos_yaw, sin_yaw = math.cos(est.euler_rad[2]), math.sin(est.euler_rad[2])
+                x, y = cos_yaw * x - sin_yaw * y, sin_yaw * x + cos_yaw * y
+                vx, vy, vz = velocity
+                velocity = (cos_yaw * vx - sin_yaw * vy, sin_yaw * vx + cos_yaw * vy, vz)
+            n, e, d = est.position_ned_m
+            position = (n + x, e + y, d + z)
+        self._offboard_target(name, msg.type_mask, position, velocity, msg.yaw, msg.yaw_rate)
+
+    def _position_target_global(self, msg) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT (what MAVSDK's and QGC's global offboard and
+        follow-me send): lat/lon in degE7, the altitude AMSL (GLOBAL_INT) or above home
+        (GLOBAL_RELATIVE_ALT_INT); velocities NED. Terrain-relative altitudes need a terrain
+        model: refused."""
+        name = "SET_POSITION_TARGET_GLOBAL_INT"
+        frame = msg.coordinate_frame
+        if frame not in (mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            # (one STATUSTEXT, under 50 characters)
+            what = "no terrain alt" if frame == mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT \
+                else f"frame {frame} refused"
+            self._refuse_setpoint(f"{name}: {what}")
             return
         mask = msg.type_mask
+        if bool(mask & 1) != bool(mask & 2):
+            self._refuse_setpoint(f"{name}: latitude without longitude")
+            return
+        north = east = 0.0
+        if not mask & 1:
+            if not (-900_000_000 <= msg.lat_int <= 900_000_000
+                    and -1_800_000_000 <= msg.lon_int <= 1_800_000_000):
+                self._refuse_setpoint(f"{name}: latitude/longitude out of range")
+                return
+            north, east, _ = geodetic_e7_to_ned(msg.lat_int, msg.lon_int, 0, self.stack.home)
+            if math.hypot(north, east) > 10_000.0:
+                self._refuse_setpoint(f"{name}: more than 10 km away")
+                return
+        altitude = msg.alt
+        if math.isfinite(altitude):
+            altitude = (altitude + self._home_amsl_m() if frame ==
+                        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT else altitude)
+            altitude -= self.stack.home.altitude_amsl_m
+        self._offboard_target(name, mask, (north, east, -altitude), (msg.vx, msg.vy, msg.vz),
+                              msg.yaw, msg.yaw_rate)
+
+    def _offboard_target(self, name: str, mask: int, position_ned, velocity_ned, yaw: float,
+                         yaw_rate: float) -> None:
+        """A position/velocity offboard set-point in the local NED frame, per axis as PX4."""
         if (mask & TYPEMASK_ACCELERATION) != TYPEMASK_ACCELERATION:
             self._refuse_setpoint(f"{name}: acceleration/force not supported")
             return
-        north = None if mask & 1 else msg.x
-        east = None if mask & 2 else msg.y
-        altitude = None if mask & 4 else -msg.z
-        vn = None if mask & 8 else msg.vx
-        ve = None if mask & 16 else msg.vy
-        vu = None if mask & 32 else -msg.vz
-        yaw = None if mask & 1024 else msg.yaw
-        yaw_rate = None if mask & 2048 else msg.yaw_rate
+        x, y, z = position_ned
+        vx, vy, vz = velocity_ned
+        north = None if mask & 1 else x
+        east = None if mask & 2 else y
+        altitude = None if mask & 4 else -z
+        vn = None if mask & 8 else vx
+        ve = None if mask & 16 else vy
+        vu = None if mask & 32 else -vz
+        yaw = None if mask & 1024 else yaw
+        yaw_rate = None if mask & 2048 else yaw_rate
         values = (north, east, altitude, vn, ve, vu, yaw, yaw_rate)
         if not all(math.isfinite(v) for v in values if v is not None):
             self._refuse_setpoint(f"{name}: non-finite value ignored")

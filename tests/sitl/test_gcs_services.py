@@ -68,7 +68,8 @@ def test_command_int_goes_where_command_long_goes(procs, tmp_path):
     # FTP, no float MISSION_ITEM downloads, no terrain
     for present in (MAV.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
                     MAV.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE,
-                    MAV.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY):
+                    MAV.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY,
+                    MAV.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT):
         assert version.capabilities & present
     for missing in (MAV.MAV_PROTOCOL_CAPABILITY_FTP, MAV.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT,
                     MAV.MAV_PROTOCOL_CAPABILITY_TERRAIN):

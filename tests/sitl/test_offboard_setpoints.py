@@ -155,3 +155,52 @@ def test_unsupported_setpoints_are_refused_once_and_not_flown(procs, tmp_path):
     assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED
     after = vehicle.recv("LOCAL_POSITION_NED", 5)
     assert math.hypot(after.x - before.x, after.y - before.y) < 0.3
+
+
+def test_offset_body_and_global_frames_as_px4_reads_them(procs, tmp_path):
+    from test_gcs_services import global_of
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    # an offset set-point is sent once (streamed, it would move the target every time, as in
+    # PX4): allow 10 s between set-points
+    vehicle.param_set("COM_OF_LOSS_T", 10.0)
+    assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "COM_OF_LOSS_T") is not None
+    airborne(vehicle)
+    start = fly(vehicle, 2.0, lambda: None)[-1]
+    # LOCAL_OFFSET_NED: 3 m north of where the vehicle is
+    vehicle.gcs.mav.set_position_target_local_ned_send(
+        0, 1, 1, MAV.MAV_FRAME_LOCAL_OFFSET_NED, POSITION_AND_YAW, 3.0, 0.0, 0.0,
+        0, 0, 0, 0, 0, 0, 0.0, 0.0)
+    enter_offboard(vehicle, lambda: None)
+    offset = fly(vehicle, 6.0, lambda: None)[-1]
+    assert abs(offset.x - (start.x + 3.0)) < 0.3 and abs(offset.y - start.y) < 0.3
+    # turn to yaw 90° (east), then BODY_NED velocity forward 1 m/s: it flies east
+    hold = (offset.x, offset.y, offset.z)
+    fly(vehicle, 4.0, lambda: send_target(vehicle, POSITION_AND_YAW, position=hold,
+                                          yaw=math.pi / 2))
+    body = fly(vehicle, 6.0, lambda: vehicle.gcs.mav.set_position_target_local_ned_send(
+        0, 1, 1, MAV.MAV_FRAME_BODY_NED, VELOCITY_AND_YAW, 0, 0, 0, 1.0, 0, 0, 0, 0, 0,
+        math.pi / 2, 0))
+    steady = [m for m in body if m.time_boot_ms - body[0].time_boot_ms >= 3000]
+    assert abs(slope(steady, "y") - 1.0) < 0.1 and abs(slope(steady, "x")) < 0.1
+    # SET_POSITION_TARGET_GLOBAL_INT, relative altitude: to (2, 2) at 4 m above home
+    lat, lon = global_of(2.0, 2.0)
+
+    def to_global():
+        vehicle.gcs.mav.set_position_target_global_int_send(
+            0, 1, 1, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, POSITION_AND_YAW, lat, lon, 4.0,
+            0, 0, 0, 0, 0, 0, 0.0, 0.0)
+    there = fly(vehicle, 12.0, to_global)[-1]
+    assert math.hypot(there.x - 2.0, there.y - 2.0) < 0.3 and abs(-there.z - 4.0) < 0.3
+    # a terrain-relative altitude is refused once, clearly, and not flown as another frame
+    texts = []
+    for _ in range(30):
+        vehicle.gcs.mav.set_position_target_global_int_send(
+            0, 1, 1, MAV.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT, POSITION_AND_YAW, lat, lon, 9.0,
+            0, 0, 0, 0, 0, 0, 0.0, 0.0)
+        to_global()
+        msg = vehicle.recv("STATUSTEXT", 0.05)
+        if msg is not None and "GLOBAL_INT" in msg.text:
+            texts.append(msg.text)
+    assert texts == ["SET_POSITION_TARGET_GLOBAL_INT: no terrain alt"]
+    after = vehicle.recv("LOCAL_POSITION_NED", 3)
+    assert abs(-after.z - 4.0) < 0.3
