@@ -164,6 +164,7 @@ class Commander:
         self.mission_started = False
         self.mission_finished = False
         self._mission_hold_until_us = 0
+        self.battery_level = "ok"             # ok, low, critical, emergency (PX4's warnings)
         self._rtl_loiter_us = 0
 
     # -- queries ----------------------------------------------------------------------
@@ -188,6 +189,9 @@ class Commander:
             return TEMPORARILY_REJECTED
         if self.mode == "offboard" and not self._offboard_fresh():
             self.report(SEV_CRITICAL, "Arming denied: offboard mode without set-points")
+            return TEMPORARILY_REJECTED
+        if self.battery_level in ("critical", "emergency"):
+            self.report(SEV_CRITICAL, f"Arming denied: battery {self.battery_level}")
             return TEMPORARILY_REJECTED
         self.armed = True
         self._landed_since_us = None
@@ -366,6 +370,32 @@ class Commander:
     def cruise_speed_m_s(self) -> float:
         override = self.speed_override_m_s
         return self._param("MPC_XY_CRUISE") if override is None else override
+
+    def on_battery(self, remaining: float) -> None:
+        """The battery's charge (0..1): PX4's low / critical / emergency levels against
+        BAT_LOW_THR, BAT_CRIT_THR, BAT_EMERGEN_THR, each reported once as it is crossed; at
+        critical COM_LOW_BAT_ACT 2 lands, 3 returns (and lands at emergency)."""
+        if remaining <= self._param("BAT_EMERGEN_THR"):
+            level = "emergency"
+        elif remaining <= self._param("BAT_CRIT_THR"):
+            level = "critical"
+        elif remaining <= self._param("BAT_LOW_THR"):
+            level = "low"
+        else:
+            level = "ok"
+        order = ("ok", "low", "critical", "emergency")
+        if order.index(level) <= order.index(self.battery_level):
+            return                      # (a battery does not recharge in flight)
+        self.battery_level = level
+        self.report(SEV_CRITICAL if level != "low" else SEV_WARNING,
+                    f"Battery {level}: {remaining * 100:.0f} % remaining")
+        action = int(self._param("COM_LOW_BAT_ACT"))
+        if not self.armed or self.landed() or level == "low" or action == 0:
+            return
+        if action == 3 and level == "critical":
+            self._trigger("battery critical", "rtl", self.now_us)
+        elif self.mode != "land":
+            self._trigger(f"battery {level}", "land", self.now_us)
 
     def on_gcs_heartbeat(self) -> None:
         self.gcs_heartbeat_us = self.now_us

@@ -23,6 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from autopilot.autotune import SmescAutotune
+from autopilot.battery import SimulatedBattery
 from autopilot.commander import Commander
 from autopilot.control import ControllerGains, FlightController
 from autopilot.estimator import estimate_from_hil
@@ -70,6 +71,11 @@ class FlightStack:
         self._applied_version = -1     # the first step applies the params as loaded
         self.events: list[StackEvent] = []
         self.missions = MissionStore()   # uploaded missions, fences, rally points
+        self.battery = SimulatedBattery()
+        self._battery_drain_s = 60.0
+        self._battery_min = 0.5
+        self._battery_low = 0.15       # the commander hears about the charge below this
+        self._hover_thrust_n = airframe.mass_kg * airframe.gravity_m_s2
         self.commander = self._new_commander()
         self.last_time_us: int | None = None
         self._last_output = HilActuatorControls(0, ZERO_CONTROLS, 0,
@@ -125,6 +131,9 @@ class FlightStack:
             self._end_autotune()
         snapshot = self.params.snapshot()     # the tuner may have written gains
         self.controller.set_gains(ControllerGains.from_params(snapshot.values))
+        self._battery_drain_s = float(snapshot.values["SIM_BAT_DRAIN"])
+        self._battery_min = float(snapshot.values["SIM_BAT_MIN_PCT"]) * 0.01
+        self._battery_low = float(snapshot.values["BAT_LOW_THR"])
         self._applied_version = snapshot.version
 
     def end_autotune(self) -> None:
@@ -241,6 +250,12 @@ class FlightStack:
             return
         self._pending = None
         t_us, dt_s, est, setpoint, out, motors = pending
+        battery = self.battery
+        before = battery.remaining
+        battery.update(dt_s, 0.0 if out is None else out.thrust_n / self._hover_thrust_n,
+                       out is not None, self._battery_drain_s, self._battery_min)
+        if battery.remaining != before and battery.remaining <= self._battery_low:
+            self.commander.on_battery(battery.remaining)
         if out is None:
             self._log_row(t_us, (setpoint.roll_rad, setpoint.pitch_rad, setpoint.yaw_rad),
                           setpoint.altitude_m, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), 0.0)

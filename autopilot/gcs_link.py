@@ -74,6 +74,10 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: 2.0,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
 }
 
 # SET_POSITION_TARGET_* type_mask: ax, ay, az ignored (PX4 refuses force whenever an
@@ -238,6 +242,7 @@ class GroundLinks:
         self._setpoint_refusals: dict[str, float] = {}
         self.missions = MissionService(self, mission_file)
         self._mission_current_sent = None
+        self.unix_time_at_boot_us = 0     # SYSTEM_TIME: set by the process (wall clock once)
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -300,8 +305,27 @@ class GroundLinks:
             drops, received = self.dropped_datagrams()
             # drop_rate_comm in c% of all datagrams received, errors_comm the count
             rate = 10000 * drops // max(drops + received, 1)
-            return self.mav.sys_status_encode(sensors, sensors, health, 0, 16800, -1, -1, rate,
+            battery = stack.battery.state
+            return self.mav.sys_status_encode(sensors, sensors, health, 0,
+                                              int(battery.voltage_v * 1000),
+                                              -1, int(battery.remaining * 100), rate,
                                               min(drops, 65535), 0, 0, 0, 0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
+            battery = stack.battery.state
+            cell_mv = int(battery.voltage_v * 1000 / 4)
+            charge = {"ok": mavlink.MAV_BATTERY_CHARGE_STATE_OK,
+                      "low": mavlink.MAV_BATTERY_CHARGE_STATE_LOW,
+                      "critical": mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL,
+                      "emergency": mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY}[
+                          stack.commander.battery_level]
+            return self.mav.battery_status_encode(
+                0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500,
+                [cell_mv] * 4 + [65535] * 6, -1, -1, -1, int(battery.remaining * 100), 0,
+                charge,
+                [0] * 4, 0, 0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
+            sim_us = int(stack.last_time_us or 0)
+            return self.mav.system_time_encode(self.unix_time_at_boot_us + sim_us, t_ms)
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             home_n, home_e, home_d = stack.commander.home_ned_m
             lat, lon, alt = ned_to_geodetic_e7(home_n, home_e, home_d, stack.home)
@@ -330,6 +354,22 @@ class GroundLinks:
             hdg = int(math.degrees(yaw) % 360.0 * 100) % 36000
             return self.mav.global_position_int_encode(t_ms, lat, lon, alt, int(-d * 1000),
                                                        vn, ve, vd, hdg)
+        if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
+            vn, ve, vd = est.velocity_ned_m_s
+            ctl = stack.last_control
+            throttle = 0
+            if ctl is not None and stack.commander.armed:
+                throttle = round(min(max(ctl.thrust_n / (
+                    4.0 * stack.controller.mixer.rotor_thrust_max_n), 0.0), 1.0) * 100)
+            speed = math.hypot(vn, ve)
+            return self.mav.vfr_hud_encode(speed, speed, int(math.degrees(yaw) % 360.0) % 360,
+                                           throttle, stack.home.altitude_amsl_m
+                                           - est.position_ned_m[2], -vd)
+        if msg_id == mavlink.MAVLINK_MSG_ID_ALTITUDE:
+            amsl = stack.home.altitude_amsl_m - est.position_ned_m[2]
+            return self.mav.altitude_encode(int(stack.last_time_us or 0), amsl, amsl,
+                                            -est.position_ned_m[2],
+                                            amsl - self._home_amsl_m(), math.nan, math.nan)
         if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
             # the simulated receiver: the position estimate with a 3D fix (what MAVSDK's and
             # QGroundControl's GPS indicators read)
@@ -383,8 +423,10 @@ class GroundLinks:
         current = (commander.mission_seq, len(commander.mission_plan), commander.mission_state)
         if current != self._mission_current_sent:
             # as PX4: MISSION_CURRENT at once when the item or the mission's state changes
+            # (the first one goes out in its stream slot)
+            if self._mission_current_sent is not None:
+                self._broadcast(self.missions.mission_current())
             self._mission_current_sent = current
-            self._broadcast(self.missions.mission_current())
         due = self.streams.next_due_us
         for msg_id, interval in self.streams.intervals_us.items():
             if interval <= 0:
@@ -400,7 +442,7 @@ class GroundLinks:
             due[msg_id] = t_us + interval
             try:
                 msg = self._stream_message(msg_id)
-            except (ValueError, OverflowError):
+            except (ValueError, OverflowError, struct.error):
                 # a non-finite estimate (a NaN in a sim frame) has no integer encoding: skip
                 # this sample rather than take the process, and the lockstep, down
                 msg = None

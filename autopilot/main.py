@@ -196,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     links = GroundLinks(stack, store, [gcs, api], system_id, param_file=args.param_file,
                         mission_file=mission_file)
     links.signing_key_file = args.signing_key
+    # SYSTEM_TIME's Unix time: the wall clock read once, plus the simulated time since boot
+    links.unix_time_at_boot_us = int(time.time() * 1e6)
     sim_link = SimLinkClient(stack, (args.sim_host, sim_port), system_id,
                              after_step=links.on_sim_step)
     stack.sim_link_active = sim_link.active

@@ -57,6 +57,24 @@ parameters:
           2: Return
         legacy_values:
           3: 0
+      COM_LOW_BAT_ACT:
+        description:
+          short: Battery failsafe mode
+          long: >-
+            Action at critical battery (BAT_CRIT_THR), values as PX4's: 0 Warning
+            only, 2 Land (at critical), 3 Return at critical, land at emergency
+            (BAT_EMERGEN_THR). A low battery (BAT_LOW_THR) only warns.
+        type: int32
+        default: 0
+        min: 0
+        max: 3
+        unit: ""
+        decimal: 0
+        increment: 1
+        values:
+          0: Warning
+          2: Land
+          3: Return, land at emergency
       COM_FS_HOLD_T:
         description:
           short: Failsafe hold time before landing

@@ -197,3 +197,30 @@ def test_preflight_storage_and_reboot(procs, tmp_path):
         MAV.MAV_RESULT_ACCEPTED
     assert vehicle.recv("STATUSTEXT", 3, lambda m: m.text.startswith("Rebooted")) is not None
     assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
+
+
+def test_new_streams_vfr_hud_battery_altitude_system_time_mission_current(procs, tmp_path):
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle.param_set("SIM_BAT_DRAIN", 20.0)
+    assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "SIM_BAT_DRAIN") is not None
+    got = {}
+    for kind in ("VFR_HUD", "BATTERY_STATUS", "ALTITUDE", "SYSTEM_TIME", "MISSION_CURRENT",
+                 "SYS_STATUS"):
+        got[kind] = vehicle.recv(kind, 5)
+        assert got[kind] is not None, kind
+    assert got["SYS_STATUS"].battery_remaining == 100
+    assert got["BATTERY_STATUS"].battery_remaining == 100
+    assert got["BATTERY_STATUS"].voltages[0] == 4050 and got["BATTERY_STATUS"].voltages[4] == 65535
+    assert abs(got["ALTITUDE"].altitude_amsl - 488.0) < 0.2
+    assert abs(got["VFR_HUD"].alt - 488.0) < 0.2 and got["VFR_HUD"].throttle == 0
+    assert got["SYSTEM_TIME"].time_unix_usec > 1_600_000_000 * 10**6
+    assert got["MISSION_CURRENT"].total == 0 and got["MISSION_CURRENT"].mission_state == 1
+    # a flight drains it (20 s of hover empties it to SIM_BAT_MIN_PCT, 50 %)
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == \
+        MAV.MAV_RESULT_ACCEPTED
+    hud = vehicle.recv("VFR_HUD", 10, lambda m: m.throttle > 20 and m.alt > 489.0)
+    assert hud is not None
+    low = vehicle.recv("BATTERY_STATUS", 30, lambda m: m.battery_remaining <= 80)
+    assert low is not None and low.voltages[0] < 4050
+    assert vehicle.recv("SYS_STATUS", 5, lambda m: m.battery_remaining <= 80) is not None

@@ -266,3 +266,36 @@ def test_failsafe_actions_have_px4s_values(flying, param, value, mode):
         assert commander.set_mode("offboard") == ACCEPTED
         run(commander, 1.1)
     assert commander.failsafe is not None and commander.mode == mode, events
+
+
+@pytest.mark.parametrize("action, at_critical, at_emergency", [
+    (0, "hold", "hold"), (2, "land", "land"), (3, "rtl", "land")])
+def test_low_battery_failsafe_has_px4s_levels_and_actions(flying, action, at_critical,
+                                                          at_emergency):
+    commander, events = flying
+    commander.params.set("COM_LOW_BAT_ACT", action)
+    commander.on_battery(0.14)                         # below BAT_LOW_THR: a warning only
+    assert commander.battery_level == "low" and commander.mode == "hold"
+    commander.on_battery(0.06)                         # critical
+    assert commander.battery_level == "critical" and commander.mode == at_critical
+    commander.on_battery(0.04)                         # emergency
+    assert commander.mode == at_emergency
+    assert sum("Battery" in e for e in events) == 3    # each level said once
+    run(commander, 2.0, altitude=0.0)                  # down: disarmed
+    assert not commander.armed or action == 0
+    commander.disarm(force=True)
+    assert commander.arm() != ACCEPTED                 # no arming on a critical battery
+
+
+def test_simulated_battery_drains_with_thrust_and_stops_at_its_minimum():
+    from autopilot.battery import SimulatedBattery
+    battery = SimulatedBattery()
+    battery.update(1.0, 1.0, False, 60.0, 0.5)
+    assert battery.remaining == 1.0                    # disarmed: no drain
+    battery.update(6.0, 1.0, True, 60.0, 0.0)          # hover for 6 s of 60: 10 %
+    assert battery.remaining == pytest.approx(0.9)
+    battery.update(6.0, 2.0, True, 60.0, 0.0)          # twice the thrust, twice the drain
+    assert battery.remaining == pytest.approx(0.7)
+    before = battery.state.voltage_v
+    battery.update(600.0, 1.0, True, 60.0, 0.5)
+    assert battery.remaining == 0.5 and battery.state.voltage_v < before
