@@ -1,0 +1,152 @@
+"""MAVSDK-Python 4.x (native binding) on the API link, unmodified, as a PX4 user flies
+(issue 13): a mission uploaded, downloaded back equal, flown to is_mission_finished;
+goto_location; offboard velocity; the battery falling; return_to_launch landing at home."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from gcs_vehicle import Vehicle
+from simlink.geodesy import Home, geodetic_e7_to_ned, ned_to_geodetic_e7
+from test_clients import free_udp_port
+
+MAV = mavutil.mavlink
+SPEED_FACTOR = 4.0
+
+
+def set_param(vehicle: Vehicle, name: str, value: float) -> None:
+    vehicle.param_set(name, value)
+    assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == name) is not None
+
+
+def degrees_of(north_m: float, east_m: float) -> tuple[float, float]:
+    lat, lon, _ = ned_to_geodetic_e7(north_m, east_m, 0.0, Home())
+    return lat * 1e-7, lon * 1e-7
+
+
+def local_of(lat_deg: float, lon_deg: float) -> tuple[float, float]:
+    north, east, _ = geodetic_e7_to_ned(round(lat_deg * 1e7), round(lon_deg * 1e7), 0, Home())
+    return north, east
+
+
+def test_mavsdk_mission_goto_offboard_battery_and_return(procs, tmp_path):
+    sdk = pytest.importorskip("mavsdk.asyncio",
+                              reason="MAVSDK-Python 4.x (mavsdk.asyncio) is not installed")
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.mission import MissionAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+    from mavsdk.plugins.mission import MissionItem, MissionPlan
+    from mavsdk.plugins.offboard import VelocityNedYaw
+
+    port = free_udp_port()
+    vehicle = Vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR,
+                      api_remote_port=port)
+    for name, value in (("RTL_RETURN_ALT", 5.0), ("RTL_DESCEND_ALT", 3.0),
+                        ("SIM_BAT_DRAIN", 120.0), ("MPC_XY_CRUISE", 4.0)):
+        set_param(vehicle, name, value)
+
+    async def first(generator, condition, timeout_s: float, what: str):
+        async def scan():
+            async for item in generator:
+                if condition(item):
+                    return item
+        try:
+            return await asyncio.wait_for(scan(), timeout_s)
+        except TimeoutError:
+            raise AssertionError(f"MAVSDK: no {what} within {timeout_s} s") from None
+
+    def waypoint(north: float, east: float) -> MissionItem:
+        lat, lon = degrees_of(north, east)
+        return MissionItem(
+            latitude_deg=lat, longitude_deg=lon, relative_altitude_m=3.0, speed_m_s=math.nan,
+            is_fly_through=False, gimbal_pitch_deg=math.nan, gimbal_yaw_deg=math.nan,
+            camera_action=MissionItem.CameraAction.NONE, loiter_time_s=math.nan,
+            camera_photo_interval_s=math.nan, acceptance_radius_m=1.0, yaw_deg=math.nan,
+            camera_photo_distance_m=math.nan, vehicle_action=MissionItem.VehicleAction.NONE)
+
+    async def fly():
+        config = sdk.Configuration.create_with_component_type(sdk.ComponentType.GROUND_STATION)
+        async with sdk.Mavsdk(config) as mavsdk:
+            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            system = await mavsdk.first_autopilot(timeout_s=10.0)
+            assert system is not None, "MAVSDK discovered no autopilot"
+            action, mission = ActionAsync(system), MissionAsync(system)
+            offboard, telemetry = OffboardAsync(system), TelemetryAsync(system)
+            await first(telemetry.subscribe_health(),
+                        lambda h: h.is_global_position_ok and h.is_home_position_ok
+                        and h.is_armable, 10, "healthy, armable state")
+            home = await first(telemetry.subscribe_home(), lambda h: True, 5, "home")
+            full = await first(telemetry.subscribe_battery(), lambda b: True, 5, "battery")
+            assert full.remaining_percent == pytest.approx(100.0)
+
+            # a 3-item mission: up, back equal, flown to the end
+            plan = [waypoint(6.0, 0.0), waypoint(6.0, 6.0), waypoint(0.0, 6.0)]
+            await mission.upload_mission(MissionPlan(plan))
+            back = (await mission.download_mission()).mission_items
+            assert len(back) == 3
+            for sent, got in zip(plan, back):
+                assert got.latitude_deg == pytest.approx(sent.latitude_deg, abs=2e-7)
+                assert got.longitude_deg == pytest.approx(sent.longitude_deg, abs=2e-7)
+                assert got.relative_altitude_m == pytest.approx(3.0)
+                assert got.acceptance_radius_m == pytest.approx(1.0)
+                assert got.is_fly_through == sent.is_fly_through
+            await action.arm()
+            await mission.start_mission()
+            deadline = time.monotonic() + 45
+            while not await mission.is_mission_finished():
+                assert time.monotonic() < deadline, "mission not finished"
+                await asyncio.sleep(0.2)
+            end = await telemetry.position_velocity_ned()
+            assert math.hypot(end.position.north_m - 0.0, end.position.east_m - 6.0) < 1.2
+
+            # goto_location (DO_REPOSITION in a COMMAND_INT): arrives within 1 m
+            lat, lon = degrees_of(-4.0, 2.0)
+            await action.goto_location(lat, lon, home.absolute_altitude_m + 4.0, 0.0)
+            there = await first(telemetry.subscribe_position_velocity_ned(),
+                                lambda p: math.hypot(p.position.north_m + 4.0,
+                                                     p.position.east_m - 2.0) < 1.0
+                                and abs(-p.position.down_m - 4.0) < 1.0
+                                and math.hypot(p.velocity.north_m_s, p.velocity.east_m_s) < 0.2,
+                                30, "arrival at the goto location")
+            assert there is not None
+
+            # offboard velocity (0, 1, 0): east at 1 m/s, nowhere else
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+            await offboard.start()
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 1.0, 0.0, 0.0))
+            samples = []
+            t0 = time.monotonic()
+            async for pv in telemetry.subscribe_position_velocity_ned():
+                samples.append((time.monotonic() - t0, pv))
+                if time.monotonic() - t0 > 8.0 / SPEED_FACTOR:
+                    break
+            steady = [pv for t, pv in samples if t > 3.5 / SPEED_FACTOR]
+            assert len(steady) > 5
+            mean_east = sum(pv.velocity.east_m_s for pv in steady) / len(steady)
+            assert abs(mean_east - 1.0) <= 0.1, mean_east
+            assert all(abs(pv.velocity.north_m_s) < 0.15 and abs(pv.velocity.down_m_s) < 0.15
+                       for pv in steady)
+            assert abs(steady[-1].position.north_m - samples[0][1].position.north_m) < 0.3
+            await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+            await offboard.stop()
+
+            # the battery fell during the flight
+            now = await first(telemetry.subscribe_battery(), lambda b: True, 5, "battery")
+            assert now.remaining_percent < full.remaining_percent - 5.0
+            assert now.voltage_v < full.voltage_v
+
+            # return to launch: lands within 2 m of home and disarms
+            await action.return_to_launch()
+            await first(telemetry.subscribe_armed(), lambda armed: not armed, 60,
+                        "disarm after the return")
+            landed = await telemetry.position_velocity_ned()
+            assert math.hypot(landed.position.north_m, landed.position.east_m) < 2.0
+            assert -landed.position.down_m < 0.2
+
+    asyncio.run(asyncio.wait_for(fly(), 120))
