@@ -76,9 +76,6 @@ class MissionItem:
         return cls(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1,
                    msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z, msg.mission_type)
 
-    def with_seq(self, seq: int) -> "MissionItem":
-        return MissionItem(**{**asdict(self), "seq": seq})
-
 
 class ItemRejected(ValueError):
     """An item the vehicle does not take; ``result`` is the MAV_MISSION_RESULT to answer."""

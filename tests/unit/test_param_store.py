@@ -148,7 +148,8 @@ def test_shipped_schema_loads(schema):
     assert schema["MAV_SYS_ID"].reboot_required and not schema["MAV_SYS_ID"].read_only
     assert schema["SYS_PARAM_VER"].read_only
     assert not any(d.read_only or d.reboot_required for d in schema if d.module != "system")
-    assert {d.module for d in schema} == {"att_control", "alt_control", "pos_control", "system", "commander", "smesc"}
+    assert {d.module for d in schema} == {"att_control", "alt_control", "pos_control", "system",
+                                          "commander", "smesc", "battery"}
 
 
 def test_index_order_is_alphabetical_and_stable(schema):
