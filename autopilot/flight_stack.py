@@ -23,9 +23,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from autopilot.autotune import SmescAutotune
+from autopilot.battery import SimulatedBattery
 from autopilot.commander import Commander
 from autopilot.control import ControllerGains, FlightController
 from autopilot.estimator import estimate_from_hil
+from autopilot.mission import MISSION, MissionStore, plan_from_items
 from simlink.geodesy import Home
 from simlink.scenario import Scenario
 from simlink.vehicle import NOMINAL, QuadrotorParams
@@ -68,7 +70,13 @@ class FlightStack:
         self.controller = FlightController(ControllerGains.from_params(params.values()), airframe)
         self._applied_version = -1     # the first step applies the params as loaded
         self.events: list[StackEvent] = []
-        self.commander = Commander(params, scenario, self.report)
+        self.missions = MissionStore()   # uploaded missions, fences, rally points
+        self.battery = SimulatedBattery()
+        self._battery_drain_s = 60.0
+        self._battery_min = 0.5
+        self._battery_low = 0.15       # the commander hears about the charge below this
+        self._hover_thrust_n = airframe.mass_kg * airframe.gravity_m_s2
+        self.commander = self._new_commander()
         self.last_time_us: int | None = None
         self._last_output = HilActuatorControls(0, ZERO_CONTROLS, 0,
                                                 HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
@@ -93,6 +101,22 @@ class FlightStack:
         """Queue a STATUSTEXT-worthy event (MAV_SEVERITY, text) for the link layer."""
         self.events.append(StackEvent(severity, text))
 
+    def _new_commander(self) -> Commander:
+        """A commander as after boot, with the stored mission loaded into its navigator."""
+        commander = Commander(self.params, self.scenario, self.report)
+        commander.set_mission(self.mission_plan(), self.missions.current_seq)
+        return commander
+
+    def mission_plan(self):
+        return plan_from_items(self.missions.items[MISSION], self.home)
+
+    def set_missions(self, missions: MissionStore, mission_changed: bool = True) -> None:
+        """Take a new mission store (an upload or a clear was accepted); a changed mission
+        goes to the navigator at once."""
+        self.missions = missions
+        if mission_changed:
+            self.commander.set_mission(self.mission_plan(), missions.current_seq)
+
     def _apply_params(self, t_us: int) -> None:
         """The loop's safe point: take every accepted param change at once."""
         snapshot = self.params.snapshot()
@@ -107,6 +131,9 @@ class FlightStack:
             self._end_autotune()
         snapshot = self.params.snapshot()     # the tuner may have written gains
         self.controller.set_gains(ControllerGains.from_params(snapshot.values))
+        self._battery_drain_s = float(snapshot.values["SIM_BAT_DRAIN"])
+        self._battery_min = float(snapshot.values["SIM_BAT_MIN_PCT"]) * 0.01
+        self._battery_low = float(snapshot.values["BAT_LOW_THR"])
         self._applied_version = snapshot.version
 
     def end_autotune(self) -> None:
@@ -129,7 +156,7 @@ class FlightStack:
         self.controller.reset()
         self.last_time_us = None
         self.restarts += 1
-        self.commander = Commander(self.params, self.scenario, self.report)
+        self.commander = self._new_commander()
         self.report(4, "Simulator restarted (time went backwards): controllers reset")
 
     def reboot(self) -> None:
@@ -140,7 +167,7 @@ class FlightStack:
         if self.autotune is not None:
             self._end_autotune()
         self.controller.reset()
-        self.commander = Commander(self.params, self.scenario, self.report)
+        self.commander = self._new_commander()
         self._applied_version = -1
         self._was_armed = False
         self.report(5, "Rebooted: flight stack state reset")
@@ -223,6 +250,12 @@ class FlightStack:
             return
         self._pending = None
         t_us, dt_s, est, setpoint, out, motors = pending
+        battery = self.battery
+        before = battery.remaining
+        battery.update(dt_s, 0.0 if out is None else out.thrust_n / self._hover_thrust_n,
+                       out is not None, self._battery_drain_s, self._battery_min)
+        if battery.remaining != before and battery.remaining <= self._battery_low:
+            self.commander.on_battery(battery.remaining)
         if out is None:
             self._log_row(t_us, (setpoint.roll_rad, setpoint.pitch_rad, setpoint.yaw_rad),
                           setpoint.altitude_m, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), 0.0)

@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.commander import (ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED,
                                  UNSUPPORTED, OffboardTarget, mode_from_px4)
 from autopilot import signing
+from autopilot.mission_link import MissionService
 from autopilot.control import wrap_pi
 from autopilot.param_store import (ParamError, ParamStore, UnknownParamError,
                                    decode_mavlink_value, encode_mavlink_value, load_file,
@@ -53,7 +54,12 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                # fence and rally lists are stored and served (not enforced: see mission.py)
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 
 # default streams, Hz (PX4's "normal" mavlink mode, roughly)
 DEFAULT_RATES_HZ = {
@@ -67,6 +73,11 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: 2.0,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
 }
 
 # SET_POSITION_TARGET_* type_mask: ax, ay, az ignored (PX4 refuses force whenever an
@@ -208,7 +219,7 @@ class GroundLinks:
     """The vehicle's MAVLink microservices on the GCS and API endpoints."""
 
     def __init__(self, stack, store: ParamStore, endpoints: list[MavlinkEndpoint],
-                 system_id: int, param_file=None, component_id: int = 1):
+                 system_id: int, param_file=None, component_id: int = 1, mission_file=None):
         self.stack = stack
         self.store = store
         self.endpoints = endpoints
@@ -229,6 +240,9 @@ class GroundLinks:
         self.sim_link = None              # the SimLinkClient, whose dropped datagrams count too
         self._now_wall = 0.0              # wall time of the poll being handled (link timeouts)
         self._setpoint_refusals: dict[str, float] = {}
+        self.missions = MissionService(self, mission_file)
+        self._mission_current_sent = None
+        self.unix_time_at_boot_us = 0     # SYSTEM_TIME: set by the process (wall clock once)
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -291,13 +305,34 @@ class GroundLinks:
             drops, received = self.dropped_datagrams()
             # drop_rate_comm in c% of all datagrams received, errors_comm the count
             rate = 10000 * drops // max(drops + received, 1)
-            return self.mav.sys_status_encode(sensors, sensors, health, 0, 16800, -1, -1, rate,
+            battery = stack.battery.state
+            return self.mav.sys_status_encode(sensors, sensors, health, 0,
+                                              int(battery.voltage_v * 1000),
+                                              -1, int(battery.remaining * 100), rate,
                                               min(drops, 65535), 0, 0, 0, 0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_BATTERY_STATUS:
+            battery = stack.battery.state
+            cell_mv = int(battery.voltage_v * 1000 / 4)
+            charge = {"ok": mavlink.MAV_BATTERY_CHARGE_STATE_OK,
+                      "low": mavlink.MAV_BATTERY_CHARGE_STATE_LOW,
+                      "critical": mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL,
+                      "emergency": mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY}[
+                          stack.commander.battery_level]
+            return self.mav.battery_status_encode(
+                0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500,
+                [cell_mv] * 4 + [65535] * 6, -1, -1, -1, int(battery.remaining * 100), 0,
+                charge,
+                [0] * 4, 0, 0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
+            sim_us = int(stack.last_time_us or 0)
+            return self.mav.system_time_encode(self.unix_time_at_boot_us + sim_us, t_ms)
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             home_n, home_e, home_d = stack.commander.home_ned_m
             lat, lon, alt = ned_to_geodetic_e7(home_n, home_e, home_d, stack.home)
             return self.mav.home_position_encode(lat, lon, alt, home_n, home_e, home_d,
                                                  [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+        if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
+            return self.missions.mission_current()
         if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED,
                                                       self._landed_state())
@@ -319,6 +354,22 @@ class GroundLinks:
             hdg = int(math.degrees(yaw) % 360.0 * 100) % 36000
             return self.mav.global_position_int_encode(t_ms, lat, lon, alt, int(-d * 1000),
                                                        vn, ve, vd, hdg)
+        if msg_id == mavlink.MAVLINK_MSG_ID_VFR_HUD:
+            vn, ve, vd = est.velocity_ned_m_s
+            ctl = stack.last_control
+            throttle = 0
+            if ctl is not None and stack.commander.armed:
+                throttle = round(min(max(ctl.thrust_n / (
+                    4.0 * stack.controller.mixer.rotor_thrust_max_n), 0.0), 1.0) * 100)
+            speed = math.hypot(vn, ve)
+            return self.mav.vfr_hud_encode(speed, speed, int(math.degrees(yaw) % 360.0) % 360,
+                                           throttle, stack.home.altitude_amsl_m
+                                           - est.position_ned_m[2], -vd)
+        if msg_id == mavlink.MAVLINK_MSG_ID_ALTITUDE:
+            amsl = stack.home.altitude_amsl_m - est.position_ned_m[2]
+            return self.mav.altitude_encode(int(stack.last_time_us or 0), amsl, amsl,
+                                            -est.position_ned_m[2],
+                                            amsl - self._home_amsl_m(), math.nan, math.nan)
         if msg_id == mavlink.MAVLINK_MSG_ID_GPS_RAW_INT:
             # the simulated receiver: the position estimate with a 3D fix (what MAVSDK's and
             # QGroundControl's GPS indicators read)
@@ -351,7 +402,7 @@ class GroundLinks:
             return mavlink.MAV_LANDED_STATE_TAKEOFF
         if commander.landed():
             return mavlink.MAV_LANDED_STATE_ON_GROUND
-        if commander.mode == "land":
+        if commander.mode == "land" or (commander.mode == "rtl" and commander.rtl_phase == "land"):
             return mavlink.MAV_LANDED_STATE_LANDING
         return mavlink.MAV_LANDED_STATE_IN_AIR
 
@@ -364,6 +415,18 @@ class GroundLinks:
                 self._broadcast(self.mav.named_value_float_encode(
                     value.t_us // 1000 & 0xFFFFFFFF, value.name.encode(), value.value))
             session.telemetry.clear()
+        commander = self.stack.commander
+        if commander.mission_reached:
+            for seq in commander.mission_reached:
+                self._broadcast(self.mav.mission_item_reached_encode(seq))
+            commander.mission_reached.clear()
+        current = (commander.mission_seq, len(commander.mission_plan), commander.mission_state)
+        if current != self._mission_current_sent:
+            # as PX4: MISSION_CURRENT at once when the item or the mission's state changes
+            # (the first one goes out in its stream slot)
+            if self._mission_current_sent is not None:
+                self._broadcast(self.missions.mission_current())
+            self._mission_current_sent = current
         due = self.streams.next_due_us
         for msg_id, interval in self.streams.intervals_us.items():
             if interval <= 0:
@@ -379,7 +442,7 @@ class GroundLinks:
             due[msg_id] = t_us + interval
             try:
                 msg = self._stream_message(msg_id)
-            except (ValueError, OverflowError):
+            except (ValueError, OverflowError, struct.error):
                 # a non-finite estimate (a NaN in a sim frame) has no integer encoding: skip
                 # this sample rather than take the process, and the lockstep, down
                 msg = None
@@ -401,6 +464,7 @@ class GroundLinks:
             self._last_wall_heartbeat = now_wall
             self._broadcast(self.heartbeat())
         self._serve_param_downloads()
+        self.missions.on_idle(now_wall)
         self._report_signing(now_wall)
         self._report_drops(now_wall)
         while self.stack.events:
@@ -511,6 +575,20 @@ class GroundLinks:
             self._attitude_target(msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._position_target(msg)
+        elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
+            self._position_target_global(msg)
+        elif kind == "MISSION_REQUEST_LIST":
+            self.missions.request_list(endpoint, msg, addr)
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            self.missions.request_item(endpoint, msg, addr)
+        elif kind == "MISSION_COUNT":
+            self.missions.count(endpoint, msg, addr, self._now_wall)
+        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            self.missions.item(endpoint, msg, addr, self._now_wall)
+        elif kind == "MISSION_CLEAR_ALL":
+            self.missions.clear_all(endpoint, msg, addr)
+        elif kind == "MISSION_SET_CURRENT":
+            self.missions.set_current(endpoint, msg, addr)
         elif kind == "TIMESYNC":
             self._timesync(endpoint, msg, addr)
         elif kind == "PING":
@@ -642,6 +720,14 @@ class GroundLinks:
                                        self._home_amsl_m())
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
             result = self._land(location)
+        elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            result = commander.return_to_launch()
+        elif cmd == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
+            seq = p[0]
+            result = DENIED
+            if math.isfinite(seq) and seq == int(seq) and commander.set_mission_current(int(seq)):
+                self.missions.set_current_seq(int(seq))
+                result = ACCEPTED
         elif cmd == mavlink.MAV_CMD_DO_REPOSITION:
             result = self._reposition(p, location)
         elif cmd == mavlink.MAV_CMD_DO_SET_HOME:
@@ -735,13 +821,13 @@ class GroundLinks:
     def _preflight_storage(self, param_action: float, mission_action: float) -> int:
         """MAV_CMD_PREFLIGHT_STORAGE, param storage: 0 read the param file, 1 write it, 2 reset
         every param to its default (disarmed only, as PX4). Every accepted PARAM_SET is already
-        saved, so 1 only confirms. Mission storage (param2) is not implemented: a request
-        for it is refused rather than answered as done."""
+        saved, so 1 only confirms. Mission storage (param2): every accepted upload or clear is
+        already saved and what is in effect is what the file holds, so 0 (read) and 1 (write)
+        are answered as done; 2 (reset) and anything else is refused."""
         if not (math.isfinite(param_action) and param_action in (0.0, 1.0, 2.0)):
             return DENIED
-        if math.isfinite(mission_action) and mission_action not in (-1.0, 0.0):
-            self.stack.report(4, "Mission storage not supported")
-            return UNSUPPORTED
+        if math.isfinite(mission_action) and mission_action not in (-1.0, 0.0, 1.0):
+            return DENIED
         if param_action == 0.0:
             if self.param_file is None or not Path(self.param_file).is_file():
                 return FAILED
@@ -880,24 +966,87 @@ class GroundLinks:
 
     def _position_target(self, msg) -> None:
         """SET_POSITION_TARGET_LOCAL_NED as PX4 reads it: per axis a position, a velocity or
-        both (position tracked, velocity fed forward); yaw and/or yaw rate. Accelerations and
-        forces are not flown here: such a set-point is refused, never flown as another."""
+        both (position tracked, velocity fed forward); yaw and/or yaw rate. Frames as PX4's
+        mavlink receiver: LOCAL_NED; LOCAL_OFFSET_NED (the position an offset from where the
+        vehicle is when the set-point arrives, velocities NED); BODY_NED and BODY_OFFSET_NED
+        (the position an offset from the vehicle rotated by its heading, velocities in the
+        heading frame: forward, right, down). Yaw is a NED heading in every frame.
+        Accelerations and forces are not flown here: such a set-point is refused, never flown
+        as another."""
         name = "SET_POSITION_TARGET_LOCAL_NED"
-        if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
-            self._refuse_setpoint(f"{name}: frame {msg.coordinate_frame} not supported")
+        frame = msg.coordinate_frame
+        if frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
+                         mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED):
+            self._refuse_setpoint(f"{name}: frame {frame} not supported")
+            return
+        position = (msg.x, msg.y, msg.z)
+        velocity = (msg.vx, msg.vy, msg.vz)
+        if frame != mavlink.MAV_FRAME_LOCAL_NED:
+            est = self.stack.last_estimate
+            if est is None:
+                self._refuse_setpoint(f"{name}: frame {frame} needs a position estimate")
+                return
+            x, y, z = position
+            if frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED):
+                cos_yaw, sin_yaw = math.cos(est.euler_rad[2]), math.sin(est.euler_rad[2])
+                x, y = cos_yaw * x - sin_yaw * y, sin_yaw * x + cos_yaw * y
+                vx, vy, vz = velocity
+                velocity = (cos_yaw * vx - sin_yaw * vy, sin_yaw * vx + cos_yaw * vy, vz)
+            n, e, d = est.position_ned_m
+            position = (n + x, e + y, d + z)
+        self._offboard_target(name, msg.type_mask, position, velocity, msg.yaw, msg.yaw_rate)
+
+    def _position_target_global(self, msg) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT (what MAVSDK's and QGC's global offboard and
+        follow-me send): lat/lon in degE7, the altitude AMSL (GLOBAL_INT) or above home
+        (GLOBAL_RELATIVE_ALT_INT); velocities NED. Terrain-relative altitudes need a terrain
+        model: refused."""
+        name = "SET_POSITION_TARGET_GLOBAL_INT"
+        frame = msg.coordinate_frame
+        if frame not in (mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            # (one STATUSTEXT, under 50 characters)
+            what = "no terrain alt" if frame == mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT \
+                else f"frame {frame} refused"
+            self._refuse_setpoint(f"{name}: {what}")
             return
         mask = msg.type_mask
+        if bool(mask & 1) != bool(mask & 2):
+            self._refuse_setpoint(f"{name}: latitude without longitude")
+            return
+        north = east = 0.0
+        if not mask & 1:
+            if not (-900_000_000 <= msg.lat_int <= 900_000_000
+                    and -1_800_000_000 <= msg.lon_int <= 1_800_000_000):
+                self._refuse_setpoint(f"{name}: latitude/longitude out of range")
+                return
+            north, east, _ = geodetic_e7_to_ned(msg.lat_int, msg.lon_int, 0, self.stack.home)
+            if math.hypot(north, east) > 10_000.0:
+                self._refuse_setpoint(f"{name}: more than 10 km away")
+                return
+        altitude = msg.alt
+        if math.isfinite(altitude):
+            altitude = (altitude + self._home_amsl_m() if frame ==
+                        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT else altitude)
+            altitude -= self.stack.home.altitude_amsl_m
+        self._offboard_target(name, mask, (north, east, -altitude), (msg.vx, msg.vy, msg.vz),
+                              msg.yaw, msg.yaw_rate)
+
+    def _offboard_target(self, name: str, mask: int, position_ned, velocity_ned, yaw: float,
+                         yaw_rate: float) -> None:
+        """A position/velocity offboard set-point in the local NED frame, per axis as PX4."""
         if (mask & TYPEMASK_ACCELERATION) != TYPEMASK_ACCELERATION:
             self._refuse_setpoint(f"{name}: acceleration/force not supported")
             return
-        north = None if mask & 1 else msg.x
-        east = None if mask & 2 else msg.y
-        altitude = None if mask & 4 else -msg.z
-        vn = None if mask & 8 else msg.vx
-        ve = None if mask & 16 else msg.vy
-        vu = None if mask & 32 else -msg.vz
-        yaw = None if mask & 1024 else msg.yaw
-        yaw_rate = None if mask & 2048 else msg.yaw_rate
+        x, y, z = position_ned
+        vx, vy, vz = velocity_ned
+        north = None if mask & 1 else x
+        east = None if mask & 2 else y
+        altitude = None if mask & 4 else -z
+        vn = None if mask & 8 else vx
+        ve = None if mask & 16 else vy
+        vu = None if mask & 32 else -vz
+        yaw = None if mask & 1024 else yaw
+        yaw_rate = None if mask & 2048 else yaw_rate
         values = (north, east, altitude, vn, ve, vu, yaw, yaw_rate)
         if not all(math.isfinite(v) for v in values if v is not None):
             self._refuse_setpoint(f"{name}: non-finite value ignored")
