@@ -45,6 +45,7 @@ from dataclasses import dataclass, field, replace
 
 from autopilot.control import FlightController, FlightSetpoint, wrap_pi
 from autopilot.smesc import SmescAxis, SmescConfig
+from simlink.vehicle import NOMINAL
 
 AXIS_BITS = {"roll": 1, "pitch": 2, "yaw": 4, "altitude": 8}
 GAIN_PARAMS = {"roll": ("ATT_ROLL_KP", "ATT_ROLL_KI", "ATT_ROLL_KD"),
@@ -53,6 +54,7 @@ GAIN_PARAMS = {"roll": ("ATT_ROLL_KP", "ATT_ROLL_KI", "ATT_ROLL_KD"),
                "altitude": ("ALT_KP", "ALT_KI", "ALT_KD")}
 TELEMETRY_PREFIX = {"roll": "SM_R", "pitch": "SM_P", "yaw": "SM_Y", "altitude": "SM_A"}
 SATURATION_FRACTION_MAX = 0.5   # a window saturated longer than this measures nothing
+EXCURSION_MAX = 0.5             # overshoot beyond the set-point, or a run-away, in steps A
 COST_HORIZON_S = 10.0           # the step response a window's cost predicts (paper-step: 10 s)
 TAIL_FRACTION = 0.25            # the last quarter of a window estimates the settled error
 LAW_BY_PARAM = {0: "classic", 1: "paper-eq20"}
@@ -93,8 +95,8 @@ class _AxisClock:
     """One axis's windows: its step times, the running integral, the pause state."""
 
     __slots__ = ("axis", "first_us", "period_us", "index", "next_us", "tail_us", "sum_sq",
-                 "duration_s", "tail_sum_sq", "tail_s", "steps", "saturated_steps", "paused",
-                 "skip")
+                 "duration_s", "tail_sum_sq", "tail_s", "collective_s", "steps",
+                 "saturated_steps", "paused", "skip", "direction", "tripped")
 
     def __init__(self, axis: str, first_us: int, period_us: int):
         self.axis = axis
@@ -111,6 +113,9 @@ class _AxisClock:
         self.duration_s = 0.0
         self.tail_sum_sq = 0.0
         self.tail_s = 0.0
+        self.collective_s = 0.0         # ∫ collective motor command dt (altitude only)
+        self.direction = 0.0            # sign of the error at the window's step
+        self.tripped = False            # the excursion guard fired in this window
         self.steps = 0
         self.saturated_steps = 0
         self.paused = False
@@ -151,7 +156,7 @@ class SmescAutotune:
         self.max_updates = int(values["SMESC_N_UPD"])      # 0: no cap
         self.amplitude = {"roll": math.radians(values["SMESC_EXC_ATT"]),
                           "pitch": math.radians(values["SMESC_EXC_ATT"]),
-                          "yaw": math.radians(values["SMESC_EXC_ATT"]),
+                          "yaw": math.radians(values["SMESC_EXC_YAW"]),
                           "altitude": values["SMESC_EXC_ALT"]}
         law = LAW_BY_PARAM[int(values["SMESC_LAW"])]
         span = values["SMESC_SPAN"]
@@ -180,6 +185,10 @@ class SmescAutotune:
             offset = int(round(STEP_OFFSETS[axis] * window_att_us))
             self._clocks.append(_AxisClock(axis, start_us + offset, period))
         self.start_us = start_us
+        self._altitude_amplitude = self.amplitude["altitude"]     # SMESC_EXC_ALT
+        self._altitude_scale = 1.0
+        self._gravity = NOMINAL.gravity_m_s2     # the airframe the controller assumes
+        self._acc_max = float(values["ALT_ACC_MAX"])
         self.telemetry: list[TelemetryValue] = []
         self._excited: tuple | None = None   # (set-point, signs, excited set-point) of the last step
         self.finished = False
@@ -221,8 +230,15 @@ class SmescAutotune:
         self._excited = (sp, signs, excited)
         return excited
 
-    def observe(self, t_us: int, dt_s: float, controller: FlightController, active: bool) -> None:
-        """Account this step's tracking errors; update an axis's gains at its window's end."""
+    def observe(self, t_us: int, dt_s: float, controller: FlightController, active: bool,
+                collective: float = math.nan) -> None:
+        """Account this step's tracking errors; update an axis's gains at its window's end.
+
+        ``collective`` is the mean motor command of the step (0..1): over an altitude window,
+        which starts and ends at rest, its mean is the hover collective, hence the vehicle's
+        thrust-to-weight ratio, which bounds the altitude excitation (see
+        :meth:`_altitude_scale`).
+        """
         if self.finished or t_us < self.start_us:
             return
         mixer = None
@@ -246,6 +262,11 @@ class SmescAutotune:
             else:
                 saturated = mixer.thrust_limited_high or mixer.thrust_limited_low
             error = controller.axis_status(axis).error / self.amplitude[axis]
+            if clock.direction == 0.0:
+                clock.direction = 1.0 if error >= 0.0 else -1.0
+            elif not clock.tripped and (error * clock.direction < -EXCURSION_MAX
+                                        or abs(error) > 1.0 + EXCURSION_MAX):
+                self._excursion(clock, t_us)
             sq = error * error * dt_s
             clock.sum_sq += sq
             clock.duration_s += dt_s
@@ -254,6 +275,8 @@ class SmescAutotune:
                 clock.tail_s += dt_s
             clock.steps += 1
             clock.saturated_steps += saturated
+            if axis == "altitude":
+                clock.collective_s += collective * dt_s
 
     def _close_window(self, clock: _AxisClock, t_us: int) -> None:
         """The window ends at the axis's next step: score it, hand back the next gains."""
@@ -265,6 +288,15 @@ class SmescAutotune:
         record = self.records[axis]
         if not measured:
             clock.reset()
+            return
+        if axis == "altitude" and not clock.paused and self._rescale_altitude(clock):
+            clock.skip = 1                   # this window and the next had the old amplitude
+            clock.reset()
+            return
+        if clock.tripped:
+            clock.skip = 1                   # the excursion guard fired: discard, warm up
+            clock.reset()
+            record.discarded += 1
             return
         if clock.paused:
             clock.skip = 1                   # the next window starts from a paused state
@@ -300,6 +332,46 @@ class SmescAutotune:
         self._write_gains(dict(zip(GAIN_PARAMS[axis], gains)))
         if self.max_updates > 0 and all(s.updates >= self.max_updates for s in self.axes.values()):
             self.finish()
+
+    def _excursion(self, clock: _AxisClock, t_us: int) -> None:
+        """The excursion guard: a response that overshoots its set-point by more than
+        EXCURSION_MAX steps, or runs away from it, is not waited for: the axis goes back to
+        its best gains at once (a window's cost would come too late to keep the vehicle in
+        its envelope), the window is discarded and the next is a warm-up."""
+        clock.tripped = True
+        axis = clock.axis
+        smesc = self.axes[axis]
+        gains = smesc.revert()
+        self.records[axis].reverts += 1
+        self._write_gains(dict(zip(GAIN_PARAMS[axis], gains)))
+        self.report(4, f"SMESC {axis}: excursion beyond {EXCURSION_MAX:g} step, best gains restored")
+
+    def _rescale_altitude(self, clock: _AxisClock) -> bool:
+        """Bound the altitude excitation by the braking the vehicle has; True if it changed.
+
+        A down step is safe only if the vehicle can stop the descent it starts: the loop
+        may command ALT_ACC_MAX downwards, but upwards it gets only g·(T/W − 1). With
+        T/W = 1 / hover collective measured over the window, the amplitude is scaled by
+        (g·(T/W − 1) / ALT_ACC_MAX)², capped at 1 and quantized to tenths (stopping distance
+        goes with v²/a). The nominal vehicle (T/W ≈ 2) keeps SMESC_EXC_ALT; one 50 % heavier
+        (T/W ≈ 1.3) gets a sixth of it. A change restarts the axis's ramp and best-gains
+        memory: those costs were measured on another vehicle or another step size.
+        """
+        if clock.duration_s <= 0.0 or not clock.collective_s > 0.0:
+            return False
+        hover = clock.collective_s / clock.duration_s
+        braking = self._gravity * (1.0 / hover - 1.0)
+        ratio = max(braking, 0.0) / self._acc_max
+        scale = max(0.1, math.floor(min(1.0, ratio * ratio) * 10.0 + 1e-9) / 10.0)
+        if scale == self._altitude_scale:
+            return False
+        self._altitude_scale = scale
+        self.amplitude["altitude"] = self._altitude_amplitude * scale
+        self._excited = None
+        self.axes["altitude"].rebase()
+        self.report(5, f"SMESC altitude: excitation {self.amplitude['altitude']:.2f} m "
+                       f"(thrust-to-weight {1.0 / hover:.2f})")
+        return True
 
     def _write_gains(self, values: dict[str, float]) -> None:
         for name, value in values.items():

@@ -267,7 +267,7 @@ class FlightStack:
             commander = self.commander
             flying = (commander.failsafe is None and not commander.landed()
                       and est.altitude_m > AUTOTUNE_MIN_ALTITUDE_M)
-            tuner.observe(t_us, dt_s, self.controller, flying)
+            tuner.observe(t_us, dt_s, self.controller, flying, sum(motors) * 0.25)
             if tuner.finished:
                 self._end_autotune()
 

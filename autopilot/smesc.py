@@ -169,6 +169,18 @@ class SmescAxis:
         self.last = SmescStep(cost, self.g, s, self.gains, resynced=resynced)
         return self.gains
 
+    def revert(self) -> tuple[float, ...]:
+        """Back to the best gains seen, now (the session's excursion guard)."""
+        return self._revert(math.nan)
+
+    def rebase(self) -> None:
+        """Forget the costs seen so far (they were measured on another excitation or
+        another vehicle): the ramp restarts and the best-gains memory starts from the gains
+        flown now, at the next update's cost."""
+        self.g = None
+        self.best_cost = math.inf
+        self.best_theta = list(self.theta)
+
     def _revert(self, cost: float) -> tuple[float, ...]:
         """Divergence guard: back to the best gains seen, ramp restarted from their cost."""
         self.theta = list(self.best_theta)

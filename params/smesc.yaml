@@ -157,7 +157,7 @@ parameters:
         description:
           short: SMESC attitude excitation
           long: >-
-            Size of the excitation steps SMESC adds to the roll/pitch/yaw set-points: the
+            Size of the excitation steps SMESC adds to the roll/pitch set-points: the
             set-point sits at +A/2 in odd windows and -A/2 in even ones (a zero-mean square
             wave of period 2 SMESC_WIN_T, one step per window), as PX4's autotune injects
             steps. The error is divided by it, so J is dimensionless.
@@ -168,18 +168,34 @@ parameters:
         unit: deg
         decimal: 1
         increment: 0.5
+      SMESC_EXC_YAW:
+        description:
+          short: SMESC yaw excitation
+          long: >-
+            Size of the excitation steps added to the yaw set-point (as SMESC_EXC_ATT).
+        type: float
+        default: 5.0
+        min: 0.5
+        max: 30.0
+        unit: deg
+        decimal: 1
+        increment: 0.5
       SMESC_EXC_ALT:
         description:
           short: SMESC altitude excitation
           long: >-
             Size of the excitation steps added to the altitude set-point (as SMESC_EXC_ATT:
-            +-A/2 around the hover altitude, so the default moves 1.5 m up and down). Large
-            on purpose: a climb of a few metres is limited by ALT_ACC_MAX, and gains that
-            are best for a small, linear step are underdamped for such a climb (measured:
-            with 1 m steps the tuned altitude gains ended 1.14x PSO's ISE on the 5 m step
-            of paper-step-nodist after 180 s, with 3 m steps 1.03x).
+            +-A/2 around the hover altitude). Large on purpose: a climb of a few metres is
+            limited by ALT_ACC_MAX, and gains that are best for a small, linear step are
+            underdamped for such a climb (measured after 180 s of tuning, ISE on the 5 m step
+            of paper-step-nodist against PSO's: 1 m steps 1.14x, 3 m steps 1.03x). 3 m steps
+            swing a vehicle with a low thrust-to-weight ratio out of a 2 m altitude envelope,
+            so the default is 2 m (1.15x). The session scales it down further from the
+            measured thrust-to-weight ratio (a vehicle that cannot brake a descent as fast
+            as ALT_ACC_MAX gets smaller steps) and reverts gains whose response overshoots
+            by more than half a step.
         type: float
-        default: 3.0
+        default: 2.0
         min: 0.05
         max: 5.0
         unit: m

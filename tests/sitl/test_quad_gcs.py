@@ -102,7 +102,7 @@ def test_param_list_shows_every_param(vehicle):
 
 
 def test_param_get_set_and_survives_restart(vehicle):
-    assert get(vehicle, "ATT_ROLL_KP") == "1"
+    assert get(vehicle, "ATT_ROLL_KP") == "1.0"
     proc = gcs(vehicle.gcs_port, "param", "set", "ATT_ROLL_KP", "0.31")
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == ["ATT_ROLL_KP", "0.31"]             # the vehicle's echo
@@ -174,7 +174,7 @@ def test_param_save_modify_load_round_trip(vehicle, tmp_path):
     edited.write_text("\n".join(lines) + "\n")
     proc = gcs(vehicle.gcs_port, "param", "load", str(edited))
     assert proc.returncode == 0, proc.stderr
-    assert "ATT_PITCH_KP 1 -> 0.27" in proc.stdout
+    assert "ATT_PITCH_KP 1.0 -> 0.27" in proc.stdout
     assert "MIS_TAKEOFF_ALT 2.5 -> 3.5" in proc.stdout
     assert f"2 changed, {N_PARAMS - 2} unchanged, 0 failed" in proc.stdout
     assert get(vehicle, "ATT_PITCH_KP") == "0.27"

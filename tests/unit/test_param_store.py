@@ -95,6 +95,7 @@ EXPECTED = {
     "SMESC_WIN_T": ParamType.FLOAT,
     "SMESC_WIN_YAW": ParamType.FLOAT,
     "SMESC_WIN_ALT": ParamType.FLOAT,
+    "SMESC_EXC_YAW": ParamType.FLOAT,
     "SMESC_EXC_ATT": ParamType.FLOAT,
     "SMESC_EXC_ALT": ParamType.FLOAT,
     "SMESC_N_UPD": ParamType.INT32,
