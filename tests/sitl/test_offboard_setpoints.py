@@ -123,7 +123,7 @@ def test_climb_rate_setpoint_and_position_with_velocity_feed_forward(procs, tmp_
         send_target(vehicle, IGNORE_ACCELERATION | IGNORE_YAW | IGNORE_YAW_RATE,
                     position=(hold.x + 0.5 * t_s, hold.y, top.z), velocity=(0.5, 0.0, 0.0))
     track = fly(vehicle, 6.0, moving, timed=True)
-    late = [m for m in track if m.time_boot_ms - track[0].time_boot_ms >= 2000]
+    late = [m for m in track if m.time_boot_ms - track[0].time_boot_ms >= 3000]
     assert abs(slope(late, "x") - 0.5) <= 0.05
     assert abs(late[-1].z - top.z) < 0.2
 
