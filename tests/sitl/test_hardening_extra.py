@@ -25,6 +25,9 @@ def test_arming_refused_in_offboard_without_setpoints(procs, tmp_path):
     ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
     assert ack.result == MAV.MAV_RESULT_ACCEPTED
     time.sleep(1.0)               # > COM_OF_LOSS_T (1 s) of simulated time at 4x: set-points stale
+    # the telemetry of that second (at 4x) fills the test socket's receive buffer; read it
+    # first, or the COMMAND_ACK can be dropped by the kernel behind it
+    vehicle.drain()
     ack = vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED
     assert vehicle.recv("STATUSTEXT", 3, lambda m: "Arming denied" in m.text) is not None

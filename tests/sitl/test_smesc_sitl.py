@@ -30,8 +30,8 @@ def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
     assert "with SMESC on" in stdout
     for axis in AXES:
         entry = metrics["smesc"][axis]
-        # every window is measured: 1 s roll/pitch windows, 2 s yaw/altitude ones
-        assert len(entry["cost_history"]) >= (50 if axis in ("roll", "pitch") else 25)
+        # every window is measured: 1 s roll/pitch, 1.5 s yaw and 3 s altitude windows
+        assert len(entry["cost_history"]) >= {"roll": 55, "pitch": 55, "yaw": 35, "altitude": 16}[axis]
         assert len(entry["gains_initial"]) == len(entry["gains_final"]) == 3
     assert "| roll |" in stdout and "J best" in stdout
     tuned = tuned_run / "tuned.params"
