@@ -10,7 +10,7 @@ What is flown (seed ``--seed`` for every evaluation flight, never used by a tuni
   gains fixed;
 * ``pso``      — ``quad-tune pso`` on ``paper-step`` (the evaluation scenario with its
   disturbances: PSO optimizes exactly the reported cost, SMESC never sees it), then flown;
-* ``smesc_long`` — the same with 5 minutes of tuning (75 updates) instead of 60 s;
+* ``smesc_long`` — the same with 5 minutes of tuning instead of 60 s;
 * ``smesc_eq20`` — the same SMESC flight with the paper's literal eq. (20) (``SMESC_LAW=1``);
 * Tables 3–4 and Figs. 6–8 on ``paper-step-nodist`` (noise, no disturbance: the paper's
   comparative study), Fig. 9 on ``paper-step`` (the §4.3 disturbances);
@@ -38,7 +38,8 @@ import yaml
 from autopilot import sitl
 from autopilot.campaign import VEHICLES, CampaignError, run_campaign
 from autopilot.flight_report import AXES, EFFORT_UNITS, axis_signals, markdown_table, plot_smesc_costs
-from autopilot.param_store import ParamSchema, ParamStore, save_atomic
+from autopilot.autotune import GAIN_PARAMS
+from autopilot.param_store import ParamSchema, ParamStore, load_file, save_atomic
 from simlink.scenario import resolve_scenario_path
 
 VARIANTS = {
@@ -129,6 +130,25 @@ def table4(smesc_axes: dict, pso_axes: dict) -> str:
     return "\n".join(lines)
 
 
+def bound_flags(params_files: dict[str, Path]) -> str:
+    """Which tuned gains sit on their param's bound (within 1 %): there the bound, not the
+    vehicle, decides what "optimal" means (params/README.md says where the bounds come from)."""
+    lines = []
+    for label, path in params_files.items():
+        store = ParamStore(ParamSchema.load())
+        load_file(store, path)
+        hits = []
+        for names in GAIN_PARAMS.values():
+            for name in names:
+                defn, value = store.schema[name], float(store.get(name))
+                if value >= 0.99 * defn.max:
+                    hits.append(f"{name} = {value:.4g} (max)")
+                elif defn.min > 0 and value <= 1.01 * defn.min:
+                    hits.append(f"{name} = {value:.4g} (min)")
+        lines.append(f"* {label}: " + (", ".join(hits) if hits else "no gain on a bound"))
+    return "Gains on a bound:\n\n" + "\n".join(lines)
+
+
 def robustness_table(results: dict) -> str:
     lines = ["| Vehicle | Axis | ISE default | ISE PSO (nominal gains) | ISE SMESC (re-tuned online) "
              "| best |", "|---|---|---|---|---|---|"]
@@ -198,8 +218,7 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
     pso_params = _run_pso(out, "paper-step", seed + 1000, swarm, iters, 4.0 if quick else None)
     fly("pso", "--tuner", "fixed", "--params", str(pso_params), "--scenario", "paper-step-nodist",
         "--seed", str(seed), *eval_duration)
-    long_tune = _params_file(out / "smesc-long.params", SMESC_N_UPD=75)
-    fly("smesc_long", "--tuner", "smesc", "--params", str(long_tune), "--scenario", "paper-step-nodist",
+    fly("smesc_long", "--tuner", "smesc", "--scenario", "paper-step-nodist",
         "--seed", str(seed), "--tune-duration", "24" if quick else "300", *eval_duration)
     eq20 = _params_file(out / "eq20.params", SMESC_LAW=1)
     fly("smesc_eq20", "--tuner", "smesc", "--params", str(eq20), "--scenario", "paper-step-nodist",
@@ -234,8 +253,11 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
     (out / "table4.md").write_text(
         f"**Table 4 — SMESC (60 s of online tuning) vs PSO (paper-step-nodist, seed {seed})**\n\n"
         + table4(results["smesc"]["axes"], results["pso"]["axes"]) + "\n\n"
-        + "**The same with 5 min of online tuning (SMESC_N_UPD = 75)**\n\n"
-        + table4(results["smesc_long"]["axes"], results["pso"]["axes"]) + "\n")
+        + "**The same with 5 min of online tuning**\n\n"
+        + table4(results["smesc_long"]["axes"], results["pso"]["axes"]) + "\n\n"
+        + bound_flags({"SMESC (60 s)": flights / "smesc" / "tuned.params",
+                       "SMESC (5 min)": flights / "smesc_long" / "tuned.params",
+                       "PSO": pso_params}) + "\n")
     (out / "robustness.md").write_text("**Robustness — changed vehicles, paper disturbances (seed "
                                        f"{seed})**\n\n" + robustness_table(robustness) + "\n")
     plot_smesc_costs(results["smesc"]["smesc"], out / "fig5_cost.png")
