@@ -54,7 +54,7 @@ GAIN_PARAMS = {"roll": ("ATT_ROLL_KP", "ATT_ROLL_KI", "ATT_ROLL_KD"),
                "altitude": ("ALT_KP", "ALT_KI", "ALT_KD")}
 TELEMETRY_PREFIX = {"roll": "SM_R", "pitch": "SM_P", "yaw": "SM_Y", "altitude": "SM_A"}
 SATURATION_FRACTION_MAX = 0.5   # a window saturated longer than this measures nothing
-EXCURSION_MAX = 0.5             # overshoot beyond the set-point, or a run-away, in steps A
+EXCURSION_MAX = 0.25            # overshoot beyond the set-point, or a run-away, in steps A
 COST_HORIZON_S = 10.0           # the step response a window's cost predicts (paper-step: 10 s)
 TAIL_FRACTION = 0.25            # the last quarter of a window estimates the settled error
 LAW_BY_PARAM = {0: "classic", 1: "paper-eq20"}
@@ -237,7 +237,7 @@ class SmescAutotune:
         ``collective`` is the mean motor command of the step (0..1): over an altitude window,
         which starts and ends at rest, its mean is the hover collective, hence the vehicle's
         thrust-to-weight ratio, which bounds the altitude excitation (see
-        :meth:`_altitude_scale`).
+        :meth:`_rescale_altitude`).
         """
         if self.finished or t_us < self.start_us:
             return

@@ -39,12 +39,15 @@ parameters:
         description:
           short: SMESC adaptation gain K
           long: >-
-            Log-gain step per update at full switching (0.1 = gains move up to ~10 % per
-            update). Paper Table 2: 0.1.
+            Log-gain step per update at full switching (0.15 = gains move up to ~16 % per
+            update). Paper Table 2: 0.1. At most 0.3 (35 % per update): that is part of the
+            safety envelope, since a bigger step lets one update make a loop underdamped
+            enough to leave the flight envelope before its window ends (measured with
+            K = 1, beta = 0.001: 22 % of 200 Monte Carlo runs left 5 +- 2 m).
         type: float
         default: 0.15
         min: 0.001
-        max: 1.0
+        max: 0.3
         unit: ""
         decimal: 3
         increment: 0.01

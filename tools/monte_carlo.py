@@ -4,7 +4,7 @@
 Each run flies ``smesc-tune`` in-process (the SITL's exact code path, no sockets) with a
 sudden plant change part-way through the adaptation — mass ×U(1.0, 1.5) or one random motor at
 efficiency U(0.7, 1.0) — once with SMESC off and once with SMESC on, optionally with adversarial
-SMESC settings (large K, tiny β). A run violates the envelope when |roll| or |pitch| exceeds
+SMESC settings (the largest K and smallest β the params allow). A run violates the envelope when |roll| or |pitch| exceeds
 45° or the altitude leaves 5 ± 2 m. Seeded: run i uses seed base + i for the scenario noise
 and for its plant change. Prints the violation rates side by side and, for SMESC on, whether
 every adapted gain stayed inside its bounds.
@@ -57,8 +57,9 @@ def fly_one(job: tuple[int, float, bool, bool]) -> dict:
     if smesc_on:
         store.set("SMESC_EN", 1)
         if adversarial:
-            store.set("SMESC_K", 1.0)
-            store.set("SMESC_BETA", 0.001)
+            # the most aggressive settings the params allow
+            store.set("SMESC_K", float(store.schema["SMESC_K"].max))
+            store.set("SMESC_BETA", float(store.schema["SMESC_BETA"].min))
     sim, stack = fly_in_process(scenario, store)
     record = sim.record
     tilt = np.maximum(np.abs(record[:, COL["roll_rad"]]), np.abs(record[:, COL["pitch_rad"]]))
@@ -92,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--executor", default="local", metavar="local|dask://HOST:PORT",
                         help="where the runs fly: a local process pool or a Dask cluster")
     parser.add_argument("--adversarial", action="store_true", default=True,
-                        help="SMESC_K = 1, SMESC_BETA = 0.001 (default)")
+                        help="SMESC_K and SMESC_BETA at their most aggressive bounds (default)")
     parser.add_argument("--paper-settings", dest="adversarial", action="store_false",
                         help="SMESC with its default settings instead")
     parser.add_argument("--json", default=None, help="write the runs as JSON (- for stdout)")

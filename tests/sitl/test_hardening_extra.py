@@ -36,7 +36,8 @@ def test_arming_refused_in_offboard_without_setpoints(procs, tmp_path):
 
 
 def test_adversarial_smesc_and_a_mass_jump_stay_in_the_envelope(procs, tmp_path):
-    """SMESC_K = 1 and β = 0.001 (ten times the paper's step, a fiftieth of its band), and the
+    """SMESC_K and β at their most aggressive bounds (K = 0.3, three times the paper's step;
+    β = 0.001, a fiftieth of its band), and the
     vehicle 50 % heavier half-way through the tuning flight: the divergence guard reverts,
     every gain stays inside its bounds, the vehicle stays within 45° and 5 ± 2 m."""
     import numpy as np
@@ -52,8 +53,8 @@ def test_adversarial_smesc_and_a_mass_jump_stay_in_the_envelope(procs, tmp_path)
     scenario = tmp_path / "heavier.yaml"
     scenario.write_text(yaml.safe_dump(raw))
     store = ParamStore(ParamSchema.load())
-    store.set("SMESC_K", 1.0)
-    store.set("SMESC_BETA", 0.001)
+    store.set("SMESC_K", float(store.schema["SMESC_K"].max))
+    store.set("SMESC_BETA", float(store.schema["SMESC_BETA"].min))
     params = tmp_path / "adversarial.params"
     save_atomic(store, params)
 
