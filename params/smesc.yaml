@@ -191,14 +191,14 @@ parameters:
             +-A/2 around the hover altitude). Large on purpose: a climb of a few metres is
             limited by ALT_ACC_MAX, and gains that are best for a small, linear step are
             underdamped for such a climb (measured after 180 s of tuning, ISE on the 5 m step
-            of paper-step-nodist against PSO's: 1 m steps 1.14x, 3 m steps 1.03x). 3 m steps
-            swing a vehicle with a low thrust-to-weight ratio out of a 2 m altitude envelope,
-            so the default is 2 m (1.15x). The session scales it down further from the
+            of paper-step-nodist against PSO's: 1 m steps 1.14x, 2 m 1.08x, 3 m 1.03x). Larger
+            steps swing a vehicle that suddenly gets 50 % heavier out of a 2 m altitude
+            envelope (2 m steps: 2.2 m off), so the default is 1.5 m (1.9 m off). The session scales it down further from the
             measured thrust-to-weight ratio (a vehicle that cannot brake a descent as fast
             as ALT_ACC_MAX gets smaller steps) and reverts gains whose response overshoots
             by more than half a step.
         type: float
-        default: 2.0
+        default: 1.5
         min: 0.05
         max: 5.0
         unit: m

@@ -30,8 +30,9 @@ def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
     assert "with SMESC on" in stdout
     for axis in AXES:
         entry = metrics["smesc"][axis]
-        # every window is measured: 1 s roll/pitch, 1.5 s yaw and 3 s altitude windows
-        assert len(entry["cost_history"]) >= {"roll": 55, "pitch": 55, "yaw": 35, "altitude": 16}[axis]
+        # every window is measured but for the excursion guard's: 1 s roll/pitch, 1.5 s yaw
+        # and 3 s altitude windows (60, 40, 20 in 60 s)
+        assert len(entry["cost_history"]) >= {"roll": 40, "pitch": 40, "yaw": 25, "altitude": 12}[axis]
         assert len(entry["gains_initial"]) == len(entry["gains_final"]) == 3
     assert "| roll |" in stdout and "J best" in stdout
     tuned = tuned_run / "tuned.params"

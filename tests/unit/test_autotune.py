@@ -153,7 +153,7 @@ def test_excitation_staggered_per_axis_and_off_outside_the_session():
                 assert (sp.mode, sp.north_m, sp.east_m, sp.thrust_n) == ("attitude", 4.0, -5.0, None)
     # A = SMESC_EXC_ATT = 5° → ±2.5°; yaw 3.1 + 2.5° wraps past π
     assert session.excite(window_start("yaw", 0), base).yaw_rad < 0
-    assert a["roll"] == pytest.approx(math.radians(5.0)) and a["altitude"] == pytest.approx(2.0)
+    assert a["roll"] == pytest.approx(math.radians(5.0)) and a["altitude"] == pytest.approx(1.5)
     # after the session: untouched
     end = fly(session, FakeController(store), window_start("altitude", 3))
     assert session.finished
