@@ -23,28 +23,28 @@ def airborne(vehicle: Vehicle) -> None:
     assert vehicle.wait_altitude(2.5, 0.2, 20) is not None
 
 
+def enter_offboard(vehicle: Vehicle, mask: int, position_ned_m) -> None:
+    """Stream a SET_POSITION_TARGET_LOCAL_NED, switch to OFFBOARD, and keep streaming until a
+    HEARTBEAT shows it (main mode 6); the stream then stops, as a lost offboard link does."""
+    def target():
+        vehicle.gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED,
+                                                           mask, *position_ned_m, 0, 0, 0, 0, 0,
+                                                           0, 0, 0)
+    target()
+    ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert any(target() or vehicle.recv("HEARTBEAT", 0.05,
+                                        lambda m: (m.custom_mode >> 16) & 0xFF == 6)
+               for _ in range(100)), "not in offboard"
+
+
 def test_offboard_loss_holds_then_lands(procs, tmp_path):
     vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
     vehicle.param_set("COM_FS_HOLD_T", 1.0)
     assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "COM_FS_HOLD_T") is not None
     airborne(vehicle)
     # offboard needs set-points before the switch (as PX4): stream a position target
-    mask = 0b0000_1111_1111_1000          # position only (x, y, z used), yaw ignored
-    def target():
-        vehicle.gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED,
-                                                           mask, 1.0, 0.0, -3.0, 0, 0, 0, 0, 0,
-                                                           0, 0, 0)
-    target()
-    ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
-    assert ack.result == MAV.MAV_RESULT_ACCEPTED
-    # keep streaming until a HEARTBEAT shows OFFBOARD (main mode 6)
-    in_offboard = False
-    for _ in range(100):
-        target()
-        if vehicle.recv("HEARTBEAT", 0.05, lambda m: (m.custom_mode >> 16) & 0xFF == 6):
-            in_offboard = True
-            break
-    assert in_offboard, "not in offboard"
+    enter_offboard(vehicle, 0b0000_1111_1111_1000, (1.0, 0.0, -3.0))   # position, yaw ignored
     # stop streaming: after COM_OF_LOSS_T (1 s simulated) the failsafe holds, then lands
     text = vehicle.recv("STATUSTEXT", 10, lambda m: "offboard lost" in m.text)
     assert text is not None and text.severity == MAV.MAV_SEVERITY_CRITICAL
@@ -76,17 +76,7 @@ def test_manual_disarm_after_a_failsafe_landing_clears_it_for_the_next_flight(pr
         vehicle.param_set(name, value)
         assert vehicle.recv("PARAM_VALUE", 3, lambda m, n=name: m.param_id == n) is not None
     airborne(vehicle)
-    mask = 0b0000_1101_1111_1000          # position (x, y, z) and yaw
-    def target():
-        vehicle.gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED,
-                                                           mask, 0.0, 0.0, -2.5, 0, 0, 0, 0, 0,
-                                                           0, 0, 0)
-    target()
-    ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
-    assert ack.result == MAV.MAV_RESULT_ACCEPTED
-    assert any(target() or vehicle.recv("HEARTBEAT", 0.05,
-                                        lambda m: (m.custom_mode >> 16) & 0xFF == 6)
-               for _ in range(100)), "not in offboard"
+    enter_offboard(vehicle, 0b0000_1101_1111_1000, (0.0, 0.0, -2.5))   # position and yaw
     # the set-points stop: hold, then land
     assert vehicle.recv("STATUSTEXT", 10, lambda m: "offboard lost for too long" in m.text)
     assert vehicle.recv("STATUSTEXT", 30, lambda m: m.text == "Landing detected") is not None
