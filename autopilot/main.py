@@ -1,6 +1,6 @@
 """``quad-autopilot``: the flight-stack process (SPEC §1–3, §5).
 
-One thread, one readiness loop (epoll/poll, :mod:`simlink.readiness`): the sim link is served
+One thread, one readiness loop (epoll/poll, :mod:`simlink.poller`): the sim link is served
 first on every wake-up (it is the lockstep's critical path), and each frame is answered before
 its bookkeeping is done; link supervision (heartbeats, stall detection) runs on the wall clock,
 which never reaches the controllers.
@@ -16,19 +16,24 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.flight_stack import LOG_COLUMNS, FlightStack
-from autopilot import mission as missions
-from autopilot.gcs_link import (API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, GCS_REMOTE_PORT,
-                                GroundLinks, MavlinkEndpoint)
-from autopilot.tlog import TelemetryLog
-from autopilot.param_store import (ParamError, ParamSchema, ParamStore,
-                                   discard_interrupted_saves, load_file, save_atomic)
-from autopilot.signing import SigningKeyError, load_key
-from autopilot.simlink_client import SimLinkClient
+from autopilot.mavlink.gcs_link import GroundLinks, MavlinkEndpoint
+from autopilot.mavlink.signing import SigningKeyError, load_key
+from autopilot.mavlink.simlink_client import SimLinkClient
+from autopilot.mavlink.tlog import TelemetryLog
+from autopilot.vehicle import mission as missions
+from autopilot.vehicle.flight_stack import LOG_COLUMNS, FlightStack
+from params.store import (
+    ParamError,
+    ParamSchema,
+    ParamStore,
+    discard_interrupted_saves,
+    load_file,
+    save_atomic,
+)
 from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
-from simlink.readiness import Readiness
-from simlink.server import SIM_PORT_BASE
+from simlink.poller import Poller
+from simlink.ports import API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, GCS_REMOTE_PORT, SIM_PORT_BASE
 from simlink.scenario import ScenarioError, load_scenario
 
 MAV_SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO",
@@ -103,7 +108,7 @@ class Autopilot:
         sim_fd = sim_sock.fileno()
         on_sim = self.sim_link.on_readable
         endpoints = {e.sock.fileno(): e for e in self.links.endpoints}
-        readiness = Readiness([sim_sock, *(e.sock for e in self.links.endpoints)])
+        readiness = Poller([sim_sock, *(e.sock for e in self.links.endpoints)])
         spin, wait_ready = readiness.spin, readiness.ready
         monotonic = time.monotonic
         last_idle = 0.0

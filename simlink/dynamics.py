@@ -32,11 +32,12 @@ The same functions serve both: they take an ``xp`` namespace providing ``sin`` a
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
-from simlink.vehicle import QuadrotorParams
+from simlink.airframe import QuadrotorParams
 
 STATE_SIZE = 16
 POS = slice(0, 3)
@@ -66,7 +67,7 @@ class PlantConstants(NamedTuple):
     eff4: float | np.ndarray
 
     @classmethod
-    def from_params(cls, params: QuadrotorParams) -> "PlantConstants":
+    def from_params(cls, params: QuadrotorParams) -> PlantConstants:
         e1, e2, e3, e4 = params.motor_efficiency
         return cls(params.thrust_coeff_n_s2, params.drag_coeff_nm_s2, params.arm_length_m,
                    params.mass_kg, params.gravity_m_s2, params.inertia_xx_kg_m2,
@@ -75,7 +76,7 @@ class PlantConstants(NamedTuple):
                    float(e1), float(e2), float(e3), float(e4))
 
     @classmethod
-    def stack(cls, params: Sequence[QuadrotorParams]) -> "PlantConstants":
+    def stack(cls, params: Sequence[QuadrotorParams]) -> PlantConstants:
         """Batch constants, one column per vehicle."""
         rows = [cls.from_params(p) for p in params]
         return cls(*(np.array(column, dtype=float) for column in zip(*rows)))
@@ -311,45 +312,6 @@ def apply_ground_contact_batch(state: np.ndarray) -> np.ndarray:
         for row in (2, 3, 4, 5, 6, 7, 9, 10, 11):
             state[row, contact] = 0.0
     return contact
-
-
-def euler_rates_to_body_rates(phi, theta, dphi, dtheta, dpsi, xp=math):
-    """Body rates (p, q, r) in FRD from ZYX Euler angle rates."""
-    sphi, cphi = xp.sin(phi), xp.cos(phi)
-    sth, cth = xp.sin(theta), xp.cos(theta)
-    return (dphi - sth * dpsi,
-            cphi * dtheta + sphi * cth * dpsi,
-            -sphi * dtheta + cphi * cth * dpsi)
-
-
-def body_rates_to_euler_rates(phi, theta, p, q, r, xp=math):
-    """ZYX Euler angle rates from FRD body rates (singular at θ = ±90°, never flown)."""
-    sphi, cphi = xp.sin(phi), xp.cos(phi)
-    cth = xp.cos(theta)
-    tth = xp.sin(theta) / cth
-    return (p + (q * sphi + r * cphi) * tth,
-            q * cphi - r * sphi,
-            (q * sphi + r * cphi) / cth)
-
-
-def euler_to_quaternion(phi, theta, psi, xp=math):
-    """Quaternion (w, x, y, z) rotating FRD body vectors into NED (MAVLink convention)."""
-    cr, sr = xp.cos(0.5 * phi), xp.sin(0.5 * phi)
-    cp, sp = xp.cos(0.5 * theta), xp.sin(0.5 * theta)
-    cy, sy = xp.cos(0.5 * psi), xp.sin(0.5 * psi)
-    return (cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy)
-
-
-def quaternion_to_euler(qw, qx, qy, qz):
-    """ZYX Euler angles (roll, pitch, yaw) from a unit quaternion (w, x, y, z), one vehicle."""
-    roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    sin_pitch = 2.0 * (qw * qy - qz * qx)
-    pitch = math.asin(max(-1.0, min(1.0, sin_pitch)))
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return roll, pitch, yaw
 
 
 def hover_state(altitude_m: float = 0.0, const: PlantConstants | None = None) -> list[float]:

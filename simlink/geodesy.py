@@ -21,7 +21,7 @@ class Home:
     altitude_amsl_m: float = 488.0
 
     @classmethod
-    def parse(cls, text: str) -> "Home":
+    def parse(cls, text: str) -> Home:
         """``"LAT,LON,ALT"`` in degrees and metres AMSL."""
         try:
             lat, lon, alt = (float(part) for part in text.split(","))

@@ -33,13 +33,18 @@ import numpy as np
 
 from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
-from simlink.readiness import Readiness
+from simlink.poller import Poller
+from simlink.ports import SIM_PORT_BASE
 from simlink.scenario import ScenarioError, load_scenario
 from simlink.simulator import RECORD_COLUMNS, Simulator
-from simlink.wire import (MAV_MODE_FLAG_SAFETY_ARMED, MSG_ID_HEARTBEAT,
-                          MSG_ID_HIL_ACTUATOR_CONTROLS, FrameParser, Mavlink2Encoder)
+from simlink.wire import (
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MSG_ID_HEARTBEAT,
+    MSG_ID_HIL_ACTUATOR_CONTROLS,
+    FrameParser,
+    Mavlink2Encoder,
+)
 
-SIM_PORT_BASE = 4560
 RESEND_TIMEOUT_S = 0.05
 RESEND_TIMEOUT_MAX_S = 1.0   # back off while no autopilot answers at all
 SIM_COMPONENT_ID = 0         # PX4's simulator_mavlink talks to component 0 of its system
@@ -81,7 +86,7 @@ class SimLinkServer:
         self.sock.bind(bind)
         self.sock.setblocking(False)
         self.address = self.sock.getsockname()
-        self.readiness = Readiness([self.sock])
+        self.readiness = Poller([self.sock])
         self.wall_start: float | None = None
         self.wait_s = 0.0     # wall time spent waiting for the autopilot's answers
         self.wall_end: float | None = None

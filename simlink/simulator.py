@@ -13,11 +13,11 @@ from array import array
 
 import numpy as np
 
-from simlink import dynamics
+from simlink import dynamics, frames
+from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.dynamics import PlantConstants
 from simlink.geodesy import Home, ned_to_geodetic_e7
 from simlink.scenario import PlantChange, Scenario
-from simlink.vehicle import NOMINAL, QuadrotorParams
 from simlink.wire import HilSensor, HilStateQuaternion
 
 GRAVITY_STD_M_S2 = 9.80665             # MAVLink's "mG" unit uses standard gravity
@@ -114,14 +114,14 @@ class Simulator:
         s = self.state
         n = self._noise()
         roll, pitch, yaw = s[6] + n[3], s[7] + n[4], s[8] + n[5]
-        quat = dynamics.euler_to_quaternion(roll, pitch, yaw)
+        quat = frames.euler_to_quaternion(roll, pitch, yaw)
         # the true attitude's sines and cosines, shared by the body rates and both rotations
         phi, theta, psi = s[6], s[7], s[8]
         sphi, cphi = _sin(phi), _cos(phi)
         sth, cth = _sin(theta), _cos(theta)
         spsi, cpsi = _sin(psi), _cos(psi)
         dphi, dtheta, dpsi = s[9], s[10], s[11]
-        # dynamics.euler_rates_to_body_rates, with the trig above
+        # frames.euler_rates_to_body_rates, with the trig above
         p = dphi - sth * dpsi + n[9]
         q = cphi * dtheta + sphi * cth * dpsi + n[10]
         r = -sphi * dtheta + cphi * cth * dpsi + n[11]

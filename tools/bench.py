@@ -27,17 +27,13 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import bench_codec
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sitl"))
-
-import bench_codec  # noqa: E402
-
-from autopilot import batch_eval  # noqa: E402
-from autopilot.inprocess import fly_in_process  # noqa: E402
-from autopilot.param_store import ParamSchema, ParamStore  # noqa: E402
-from simlink.readiness import Readiness  # noqa: E402
-from simlink.scenario import load_scenario  # noqa: E402
+from autopilot.sitl.inprocess import fly_in_process
+from autopilot.tuning import batch_eval
+from params.store import ParamSchema, ParamStore
+from simlink.poller import Poller
+from simlink.scenario import load_scenario
 
 
 def lockstep(duration_s: float, runs: int) -> dict:
@@ -74,7 +70,7 @@ def critical_path(steps: int) -> dict:
     """One process, no sockets: the Python work of a lockstep step split as the two processes
     do it (SMESC on, smesc-tune): what must happen between receiving and sending on each side
     (the lockstep's critical path) and what each side does while it waits for the other."""
-    from autopilot.flight_stack import FlightStack
+    from autopilot.vehicle.flight_stack import FlightStack
     from simlink.simulator import Simulator
     from simlink.wire import FrameParser, Mavlink2Encoder
 
@@ -127,7 +123,7 @@ def udp_ceiling(steps: int, busy_poll: bool) -> float:
     def waiter(sock):
         if not busy_poll:
             return lambda: select.select([sock], [], [], 2.0)
-        readiness = Readiness([sock])        # the SITL's own busy-poll
+        readiness = Poller([sock])        # the SITL's own busy-poll
         return lambda: readiness.spin(math.inf)
 
     pid = os.fork()
@@ -203,7 +199,7 @@ def batch(n: int, scalar_runs: int, duration_s: float) -> dict:
 
 def pso(swarm: int, iters: int, duration_s: float | None) -> float:
     target = Path(tempfile.mkdtemp(prefix="bench-pso-")) / "pso.params"
-    argv = [sys.executable, "-m", "autopilot.tune_cli", "pso", "--swarm", str(swarm), "--iters",
+    argv = [sys.executable, "-m", "autopilot.tuning.cli", "pso", "--swarm", str(swarm), "--iters",
             str(iters), "--out", str(target), "--quiet"]
     if duration_s is not None:
         argv += ["--duration", str(duration_s)]
@@ -215,8 +211,8 @@ def pso(swarm: int, iters: int, duration_s: float | None) -> float:
 def params(sets: int, lists: int) -> dict:
     import statistics
 
-    from gcs_vehicle import Vehicle
-    from procs import ProcessRegistry
+    from autopilot.sitl.procs import ProcessRegistry
+    from autopilot.sitl.vehicle import Vehicle
 
     count = len(ParamSchema.load())
     registry = ProcessRegistry()

@@ -33,18 +33,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import sys
 import time
 import timeit
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+import pymavlink
+from pymavlink.dialects.v20 import common as mavcommon
 
-import pymavlink  # noqa: E402
-from pymavlink.dialects.v20 import common as mavcommon  # noqa: E402
-
-from simlink.wire import (  # noqa: E402
+from simlink.wire import (
     FrameParser,
     HilActuatorControls,
     HilSensor,

@@ -14,12 +14,9 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sitl"))
-
-from gcs_vehicle import Vehicle  # noqa: E402  (the same process harness the tests use)
-from procs import ProcessRegistry  # noqa: E402
-
-from autopilot.param_store import ParamSchema  # noqa: E402
+from autopilot.sitl.procs import ProcessRegistry
+from autopilot.sitl.vehicle import Vehicle  # the same process harness the tests use)
+from params.store import ParamSchema
 
 
 def main() -> int:

@@ -1,6 +1,6 @@
 import pytest
 
-from procs import ProcessRegistry
+from autopilot.sitl.procs import ProcessRegistry
 
 
 @pytest.fixture

@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from autopilot.param_store import ParamSchema, ParamStore, ParamType, import_qgc
-from gcs_vehicle import Vehicle
+from autopilot.sitl.vehicle import Vehicle
+from params.store import ParamSchema, ParamStore, ParamType, import_qgc
 
 MAV = mavutil.mavlink
 SCHEMA = ParamSchema.load()

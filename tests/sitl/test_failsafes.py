@@ -8,7 +8,7 @@ import time
 
 from pymavlink import mavutil
 
-from gcs_vehicle import Vehicle
+from autopilot.sitl.vehicle import Vehicle
 
 MAV = mavutil.mavlink
 

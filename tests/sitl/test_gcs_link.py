@@ -11,8 +11,8 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from autopilot.param_store import ParamSchema, ParamStore, import_qgc
-from gcs_vehicle import Vehicle
+from autopilot.sitl.vehicle import Vehicle
+from params.store import ParamSchema, ParamStore, import_qgc
 
 MAV = mavutil.mavlink
 N_PARAMS = len(ParamSchema.load())

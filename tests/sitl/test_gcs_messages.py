@@ -8,8 +8,8 @@ import time
 
 from pymavlink import mavutil
 
-from gcs_vehicle import Vehicle
-from simlink.dynamics import euler_to_quaternion, quaternion_to_euler
+from autopilot.sitl.vehicle import Vehicle
+from simlink.frames import euler_to_quaternion, quaternion_to_euler
 from simlink.geodesy import Home
 
 MAV = mavutil.mavlink

@@ -7,7 +7,7 @@ import math
 
 from pymavlink import mavutil
 
-from gcs_vehicle import Vehicle
+from autopilot.sitl.vehicle import Vehicle
 from simlink.geodesy import Home, ned_to_geodetic_e7
 
 MAV = mavutil.mavlink

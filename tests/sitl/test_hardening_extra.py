@@ -11,7 +11,7 @@ import time
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_vehicle import Vehicle
+from autopilot.sitl.vehicle import Vehicle
 
 MAV = mavutil.mavlink
 
@@ -43,7 +43,7 @@ def test_adversarial_smesc_and_a_mass_jump_stay_in_the_envelope(procs, tmp_path)
     import numpy as np
     import yaml
 
-    from autopilot.param_store import ParamSchema, ParamStore, save_atomic
+    from params.store import ParamSchema, ParamStore, save_atomic
     from simlink.scenario import resolve_scenario_path
     from simlink.simulator import RECORD_COLUMNS
 
@@ -66,7 +66,7 @@ def test_adversarial_smesc_and_a_mass_jump_stay_in_the_envelope(procs, tmp_path)
     smesc = json.loads((out / "smesc-tune" / "smesc.json").read_text())
     assert sum(axis["reverts"] for axis in smesc.values()) >= 1
     schema = ParamSchema.load()
-    from autopilot.autotune import GAIN_PARAMS
+    from autopilot.vehicle.autotune import GAIN_PARAMS
     for axis, entry in smesc.items():
         for gains in entry["gains_history"] + [entry["gains_final"]]:
             for name, gain in zip(GAIN_PARAMS[axis], gains):

@@ -7,8 +7,8 @@ import math
 
 from pymavlink import mavutil
 
-from gcs_vehicle import Vehicle
-from simlink.dynamics import euler_to_quaternion, quaternion_to_euler
+from autopilot.sitl.vehicle import Vehicle
+from simlink.frames import euler_to_quaternion, quaternion_to_euler
 
 MAV = mavutil.mavlink
 IGNORE_RATES_AND_THRUST = 0b0100_0111          # body rates ignored (1|2|4), thrust ignored (64)

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-
-from udp_fault_proxy import FaultPlan, fly_through_proxy
+from autopilot.sitl.fault_proxy import FaultPlan, fly_through_proxy
 
 
 def fly(procs, tmp_path, name, to_sim: FaultPlan | None, to_ap: FaultPlan | None,

@@ -10,10 +10,10 @@ import time
 
 import pytest
 from pymavlink import mavutil
-
-from gcs_vehicle import Vehicle
-from simlink.geodesy import Home, geodetic_e7_to_ned, ned_to_geodetic_e7
 from test_clients import free_udp_port
+
+from autopilot.sitl.vehicle import Vehicle
+from simlink.geodesy import Home, geodetic_e7_to_ned, ned_to_geodetic_e7
 
 MAV = mavutil.mavlink
 SPEED_FACTOR = 4.0

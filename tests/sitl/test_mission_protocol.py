@@ -9,9 +9,9 @@ import math
 import time
 
 from pymavlink import mavutil
-
-from gcs_vehicle import Vehicle
 from test_gcs_services import global_of
+
+from autopilot.sitl.vehicle import Vehicle
 
 MAV = mavutil.mavlink
 REL = MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT

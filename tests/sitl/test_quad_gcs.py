@@ -20,15 +20,15 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.param_store import ParamSchema, ParamStore, import_qgc
-from gcs_vehicle import Vehicle
-from procs import ProcessRegistry
+from autopilot.sitl.procs import ProcessRegistry
+from autopilot.sitl.vehicle import Vehicle
+from params.store import ParamSchema, ParamStore, import_qgc
 
 MAV = mavlink
 SCHEMA = ParamSchema.load()
 N_PARAMS = len(SCHEMA)
 _SCRIPT = Path(sys.executable).with_name("quad-gcs")
-QUAD_GCS = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "autopilot.gcs_cli"]
+QUAD_GCS = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "autopilot.gcs.cli"]
 
 
 def gcs(port: int, *args: str, timeout_s: float = 1.0, wall_s: float = 30.0):

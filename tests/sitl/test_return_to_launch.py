@@ -7,9 +7,9 @@ import math
 import struct
 
 from pymavlink import mavutil
-
-from gcs_vehicle import Vehicle
 from test_gcs_services import command_int, global_of
+
+from autopilot.sitl.vehicle import Vehicle
 
 MAV = mavutil.mavlink
 RTL_CUSTOM_MODE = (4 << 16) | (5 << 24)

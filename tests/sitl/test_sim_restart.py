@@ -18,8 +18,8 @@ import time
 
 from pymavlink import mavutil
 
-from gcs_vehicle import Vehicle
-from procs import read_ready_port
+from autopilot.sitl.procs import read_ready_port
+from autopilot.sitl.vehicle import Vehicle
 
 MAV = mavutil.mavlink
 

@@ -18,12 +18,11 @@ disarmed in flight); the sim-link client now drops such late frames while the li
 
 from __future__ import annotations
 
-
 import numpy as np
 
-from autopilot.flight_report import axis_metrics
+from autopilot.sitl.fault_proxy import FaultPlan, fly_through_proxy
+from autopilot.tuning.report import axis_metrics
 from simlink.scenario import load_scenario
-from udp_fault_proxy import FaultPlan, fly_through_proxy
 
 DURATION_S = 10.0
 BOUNDS = {"altitude": 0.05, "roll": 0.01, "pitch": 0.01, "yaw": 0.01}

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from autopilot.inprocess import fly_in_process
-from autopilot.param_store import ParamSchema, ParamStore
+from autopilot.sitl.inprocess import fly_in_process
+from params.store import ParamSchema, ParamStore
+from simlink.airframe import NOMINAL
 from simlink.scenario import load_scenario
 from simlink.simulator import RECORD_COLUMNS, trajectory_sha256
-from simlink.vehicle import NOMINAL
 
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
 
@@ -90,15 +90,16 @@ def test_two_process_flight_is_bit_identical_to_in_process(procs, tmp_path):
 @pytest.mark.parametrize("instance", [3])
 def test_instances_offset_ports_and_system_id(procs, tmp_path, instance):
     """-i N: sim port 4560+N and system id 1+N, so several SITLs run side by side."""
-    from pymavlink.dialects.v20 import common as mavlink
     import socket
     import sys
+
+    from pymavlink.dialects.v20 import common as mavlink
 
     out = tmp_path / "run"
     sim = procs.start([sys.executable, "-m", "simlink.server", "-i", str(instance),
                        "--duration", "0.05", "--out", str(out)], tmp_path / "sim.log",
                       stdout=__import__("subprocess").PIPE)
-    from procs import read_ready_port, wait_exit
+    from autopilot.sitl.procs import read_ready_port, wait_exit
     assert read_ready_port(sim) == 4560 + instance
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.settimeout(5.0)

@@ -12,7 +12,7 @@ import time
 
 from pymavlink import mavutil
 
-from procs import kill_pid
+from autopilot.sitl.procs import kill_pid
 
 MAV = mavutil.mavlink
 

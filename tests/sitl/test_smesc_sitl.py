@@ -10,8 +10,8 @@ import sys
 
 from pymavlink import mavutil
 
-from autopilot.param_store import ParamSchema, ParamStore, import_qgc
-from gcs_vehicle import Vehicle
+from autopilot.sitl.vehicle import Vehicle
+from params.store import ParamSchema, ParamStore, import_qgc
 
 MAV = mavutil.mavlink
 AXES = ("roll", "pitch", "yaw", "altitude")
@@ -76,7 +76,7 @@ def test_autotune_command_changes_live_params_a_gcs_sees(procs, tmp_path):
                                                                    "ATT_ROLL_KD"))
     assert gain is not None
     # `quad-gcs watch` shows the tuner's J, g, S beside the live gains
-    watch = subprocess.run([sys.executable, "-m", "autopilot.gcs_cli", "--connect",
+    watch = subprocess.run([sys.executable, "-m", "autopilot.gcs.cli", "--connect",
                             f"udpout:127.0.0.1:{vehicle.gcs_port}", "watch", "--count", "8",
                             "--interval", "0.5"], capture_output=True, text=True, timeout=60)
     assert watch.returncode == 0, watch.stderr

@@ -1,4 +1,4 @@
-"""Tests for autopilot.autotune: the in-flight SMESC session (excitation, windows, param store).
+"""Tests for autopilot.vehicle.autotune: the in-flight SMESC session (excitation, windows, param store).
 
 A fake controller stands in for the cascade: its tracking error is constant over a window and
 chosen so that the window's normalized ISE equals a static cost map of the gains currently in
@@ -15,7 +15,9 @@ from dataclasses import dataclass
 
 import pytest
 
-from autopilot.autotune import (
+from autopilot.core.control import FlightSetpoint, wrap_pi
+from autopilot.core.mixer import MixerStatus
+from autopilot.vehicle.autotune import (
     COST_HORIZON_S,
     GAIN_PARAMS,
     PROGRESS_UNKNOWN,
@@ -26,9 +28,7 @@ from autopilot.autotune import (
     SmescAutotune,
     _AxisClock,
 )
-from autopilot.control import FlightSetpoint, wrap_pi
-from autopilot.mixer import MixerStatus
-from autopilot.param_store import ParamSchema, ParamStore, round_float32
+from params.store import ParamSchema, ParamStore, round_float32
 
 START_US = 3_000_000
 DT_US = 5_000

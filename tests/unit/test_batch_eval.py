@@ -1,6 +1,6 @@
-"""Tests for autopilot.batch_eval: the batched closed loop against the SITL's code path.
+"""Tests for autopilot.tuning.batch_eval: the batched closed loop against the SITL's code path.
 
-The batch flies the same controller and plant as the SITL (autopilot.inprocess) but without
+The batch flies the same controller and plant as the SITL (autopilot.sitl.inprocess) but without
 MAVLink in between, so it misses the wire's quantization (float32 attitude quaternion and
 gyro, 1 mm altitude, 1 cm/s velocity, float32 motor commands). Measured on paper-step with
 the default gains (seed 1), the per-axis ISE of the batch and of fly_in_process +
@@ -21,18 +21,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot import batch_eval as be
-from autopilot.control import wrap_pi
-from autopilot.flight_report import axis_metrics
-from autopilot.inprocess import fly_in_process
-from autopilot.mixer import QuadMixer
-from autopilot.param_store import ParamSchema, ParamStore
-from autopilot.pid import Pid, PidGains
+from autopilot.core.control import wrap_pi
+from autopilot.core.mixer import QuadMixer
+from autopilot.core.pid import Pid, PidGains
+from autopilot.sitl.inprocess import fly_in_process
+from autopilot.tuning import batch_eval as be
+from autopilot.tuning.report import axis_metrics
+from params.store import ParamSchema, ParamStore
 from simlink import dynamics
+from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.dynamics import PlantConstants
 from simlink.scenario import load_scenario, parse_scenario
 from simlink.simulator import Simulator
-from simlink.vehicle import NOMINAL, QuadrotorParams
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=200)
 PAPER = load_scenario("paper-step")

@@ -6,10 +6,15 @@ import math
 
 import pytest
 
-from autopilot.commander import (ACCEPTED, OFFBOARD_LEASH_XY_M, OFFBOARD_LEASH_Z_M, Commander,
-                                 OffboardTarget)
-from autopilot.control import VehicleEstimate
-from autopilot.param_store import ParamSchema, ParamStore
+from autopilot.core.control import VehicleEstimate
+from autopilot.vehicle.commander import (
+    ACCEPTED,
+    OFFBOARD_LEASH_XY_M,
+    OFFBOARD_LEASH_Z_M,
+    Commander,
+    OffboardTarget,
+)
+from params.store import ParamSchema, ParamStore
 
 DT_US = 1000
 
@@ -98,8 +103,8 @@ def test_velocity_set_points_are_limited_as_px4_limits_them(flying):
 
 def test_smesc_excitation_keeps_the_velocity_feed_forward():
     """SMESC's excitation moves the references and keeps the velocity feed-forward."""
-    from autopilot.autotune import SmescAutotune
-    from autopilot.flight_stack import FlightStack
+    from autopilot.vehicle.autotune import SmescAutotune
+    from autopilot.vehicle.flight_stack import FlightStack
     from simlink.wire import HilStateQuaternion
 
     stack = FlightStack(ParamStore(ParamSchema.load()))
@@ -288,7 +293,7 @@ def test_low_battery_failsafe_has_px4s_levels_and_actions(flying, action, at_cri
 
 
 def test_simulated_battery_drains_with_thrust_and_stops_at_its_minimum():
-    from autopilot.battery import SimulatedBattery
+    from autopilot.vehicle.battery import SimulatedBattery
     battery = SimulatedBattery()
     battery.update(1.0, 1.0, False, 60.0, 0.5)
     assert battery.remaining == 1.0                    # disarmed: no drain

@@ -1,4 +1,4 @@
-"""Tests for autopilot.control: the PID cascade on the NOMINAL airframe."""
+"""Tests for autopilot.core.control: the PID cascade on the NOMINAL airframe."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.control import (
+from autopilot.core.control import (
     MIN_TILT_COSINE,
     POSITION_LOOP_PERIOD_US,
     ControllerGains,
@@ -18,12 +18,12 @@ from autopilot.control import (
     VehicleEstimate,
     wrap_pi,
 )
-from autopilot.mixer import MixerStatus
-from autopilot.param_store import ParamSchema
-from autopilot.pid import PidGains
+from autopilot.core.mixer import MixerStatus
+from autopilot.core.pid import PidGains
+from params.store import ParamSchema
 from simlink import dynamics as dyn
+from simlink.airframe import NOMINAL
 from simlink.dynamics import PlantConstants
-from simlink.vehicle import NOMINAL
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=300)
 DT = 0.001

@@ -20,10 +20,11 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from simlink import dynamics as dyn
+from simlink import frames
+from simlink.airframe import NOMINAL
 from simlink.dynamics import PlantConstants
 from simlink.scenario import load_scenario
 from simlink.simulator import RECORD_COLUMNS, Simulator
-from simlink.vehicle import NOMINAL
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=200)
 
@@ -60,7 +61,7 @@ def run_reference(state0, command_at, steps, hold_steps, const=C, dt=DT):
         assert all(command_at(k) == cmd for k in range(k0, min(k0 + hold_steps, steps)))
         n = min(hold_steps, steps - k0)
         t_eval = np.arange(1, n + 1) * dt
-        sol = solve_ivp(lambda _t, yy: dyn.state_derivative(list(yy), cmd, const),
+        sol = solve_ivp(lambda _t, yy, cmd=cmd: dyn.state_derivative(list(yy), cmd, const),
                         (0.0, n * dt), y, method="DOP853", rtol=1e-11, atol=1e-12, t_eval=t_eval)
         assert sol.success
         rows.extend(sol.y.T)
@@ -408,13 +409,13 @@ def test_motor_efficiency_scales_thrust():
 def test_euler_quaternion_round_trip(phi, theta, psi):
     # Unit quaternion, equal (up to sign) to scipy's ZYX body->world rotation, and back to
     # the same angles. Tolerance 1e-9: asin near |θ| = 1.5 amplifies rounding by 1/cos θ ≈ 14.
-    q = dyn.euler_to_quaternion(phi, theta, psi)
+    q = frames.euler_to_quaternion(phi, theta, psi)
     assert math.fsum(c * c for c in q) == pytest.approx(1.0, abs=1e-14)
     x, y, z, w = Rotation.from_euler("ZYX", [psi, theta, phi]).as_quat()
     ref = np.array([w, x, y, z])
     sign = 1.0 if np.dot(ref, q) >= 0 else -1.0
     np.testing.assert_allclose(q, sign * ref, rtol=0, atol=1e-12)
-    assert dyn.quaternion_to_euler(*q) == pytest.approx((phi, theta, psi), abs=1e-9)
+    assert frames.quaternion_to_euler(*q) == pytest.approx((phi, theta, psi), abs=1e-9)
 
 
 @PROP
@@ -424,8 +425,8 @@ def test_euler_rates_body_rates_round_trip(phi, theta, psi, dphi, dtheta, dpsi):
     # Both directions invert each other (|θ| <= 1.4 keeps 1/cos θ <= 6, away from the
     # singularity), and the body rates are those of scipy's rotation: R(t-h)ᵀ R(t+h) =
     # exp(2h [ω]x) + O(h³) for angles moving at the given rates (h = 1e-4 -> rel. error ~1e-8).
-    pqr = dyn.euler_rates_to_body_rates(phi, theta, dphi, dtheta, dpsi)
-    back = dyn.body_rates_to_euler_rates(phi, theta, *pqr)
+    pqr = frames.euler_rates_to_body_rates(phi, theta, dphi, dtheta, dpsi)
+    back = frames.body_rates_to_euler_rates(phi, theta, *pqr)
     assert back == pytest.approx((dphi, dtheta, dpsi), abs=1e-10)
     h = 1e-4
     rate = np.array([dpsi, dtheta, dphi])
@@ -529,6 +530,6 @@ def test_simulator_seed_changes_noise_not_truth():
     differing = sum(1 for x, y in zip(ma, mb) if x != y)
     assert differing == STEPS
     # the noise has the scenario's magnitude: attitude σ = 0.1° on roll
-    roll_noise = [dyn.quaternion_to_euler(*hsq.attitude_quaternion)[0] - s
+    roll_noise = [frames.quaternion_to_euler(*hsq.attitude_quaternion)[0] - s
                   for (hsq, _), s in zip(ma, a.record[:, 7])]
     assert np.std(roll_noise) == pytest.approx(math.radians(0.1), rel=0.1)

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot import batch_eval
-from autopilot.executors import ExecutorError, open_executor, parse_spec
-from autopilot.param_store import ParamSchema, ParamStore
-from autopilot.pso import PsoConfig, gain_bounds, tune_gains
+from autopilot.tuning import batch_eval
+from autopilot.tuning.executors import ExecutorError, open_executor, parse_spec
+from autopilot.tuning.pso import PsoConfig, gain_bounds, tune_gains
+from params.store import ParamSchema, ParamStore
 from simlink.scenario import load_scenario
 
 distributed = pytest.importorskip("distributed", reason="dask.distributed not installed "

@@ -18,12 +18,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from simlink import dynamics as dyn
+from simlink import frames
+from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.dynamics import PlantConstants, ScalarRk4
 from simlink.geodesy import EARTH_RADIUS_M, Home, geodetic_e7_to_ned, ned_to_geodetic_e7
 from simlink.scenario import load_scenario
-from simlink.simulator import (EARTH_FIELD_NED_GAUSS, GRAVITY_STD_M_S2, HIL_SENSOR_ALL_FIELDS,
-                               Simulator, _int16)
-from simlink.vehicle import NOMINAL, QuadrotorParams
+from simlink.simulator import (
+    EARTH_FIELD_NED_GAUSS,
+    GRAVITY_STD_M_S2,
+    HIL_SENSOR_ALL_FIELDS,
+    Simulator,
+    _int16,
+)
 from simlink.wire import HilSensor, HilStateQuaternion, Mavlink2Encoder
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=300)
@@ -136,8 +142,8 @@ def reference_measure(sim: Simulator):
     s = sim.state
     n = sim._noise()
     roll, pitch, yaw = s[6] + n[3], s[7] + n[4], s[8] + n[5]
-    quat = dyn.euler_to_quaternion(roll, pitch, yaw)
-    p, q, r = dyn.euler_rates_to_body_rates(s[6], s[7], s[9], s[10], s[11])
+    quat = frames.euler_to_quaternion(roll, pitch, yaw)
+    p, q, r = frames.euler_rates_to_body_rates(s[6], s[7], s[9], s[10], s[11])
     p, q, r = p + n[9], q + n[10], r + n[11]
     lat_e7, lon_e7, alt_mm = reference_ned_to_geodetic_e7(s[0] + n[0], s[1] + n[1], s[2] + n[2],
                                                           sim.home)
@@ -207,7 +213,7 @@ def test_measure_is_bit_identical_to_the_reference(name, noise):
 # --------------------------------------------------------------------------- controller
 def reference_mix(mixer, thrust_n, roll_nm, pitch_nm, yaw_nm):
     """QuadMixer.mix as first written (min/max clamps); returns (motors, status)."""
-    from autopilot.mixer import MixerStatus
+    from autopilot.core.mixer import MixerStatus
     c = thrust_n * mixer._thrust_scale
     r = roll_nm * mixer._roll_pitch_scale
     p = pitch_nm * mixer._roll_pitch_scale
@@ -244,7 +250,7 @@ def reference_mix(mixer, thrust_n, roll_nm, pitch_nm, yaw_nm):
 def reference_update(ctl, est, sp, dt_s):
     """FlightController.update as first written (keyword PID calls, min/max clamps), plus the
     velocity feed-forward: the derivative acts on ``v − v_sp``."""
-    from autopilot.control import MIN_TILT_COSINE, ControlOutput, wrap_pi
+    from autopilot.core.control import MIN_TILT_COSINE, ControlOutput, wrap_pi
     roll, pitch, yaw = est.euler_rad
     droll, dpitch, dyaw = est.euler_rate_rad_s
     mixer_status = ctl._mixer_status
@@ -288,8 +294,8 @@ def _bits(values):
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_controller_update_equals_the_reference(seed):
-    from autopilot.control import ControllerGains, FlightController, FlightSetpoint, VehicleEstimate
-    from autopilot.param_store import ParamSchema, ParamStore
+    from autopilot.core.control import ControllerGains, FlightController, FlightSetpoint, VehicleEstimate
+    from params.store import ParamSchema, ParamStore
     gains = ControllerGains.from_params(ParamStore(ParamSchema.load()).values())
     fast, ref = FlightController(gains, NOMINAL), FlightController(gains, NOMINAL)
     rng = np.random.default_rng(seed)

@@ -1,4 +1,4 @@
-"""The gains' declared maxima sit where the loops lose their phase margin (autopilot.gain_limits)."""
+"""The gains' declared maxima sit where the loops lose their phase margin (autopilot.core.gain_limits)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import control
 import numpy as np
 import pytest
 
-from autopilot.gain_limits import MIN_PHASE_MARGIN_DEG, max_phase_margin_deg, phase_margin_deg
-from autopilot.param_store import ParamSchema
-from simlink.vehicle import NOMINAL
+from autopilot.core.gain_limits import MIN_PHASE_MARGIN_DEG, max_phase_margin_deg, phase_margin_deg
+from params.store import ParamSchema
+from simlink.airframe import NOMINAL
 
 SCHEMA = ParamSchema.load()
 TAU = NOMINAL.motor_time_constant_s

@@ -11,14 +11,28 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot import gcs_cli
-from autopilot.gcs_client import (Telemetry, _ParamSetExact, coerce_param_value,
-                                  decode_param_bytes, encode_param_bytes, euler_to_quaternion,
-                                  format_param_value, raw_param_value, resolve_mode)
-from autopilot.param_store import (ParamFileError, ParamSchema, ParamStore, format_qgc,
-                                   format_qgc_entries, parse_qgc_entries)
-from simlink.dynamics import euler_to_quaternion as sim_euler_to_quaternion
-from simlink.dynamics import quaternion_to_euler
+from autopilot.gcs import cli as gcs_cli
+from autopilot.gcs.client import (
+    Telemetry,
+    _ParamSetExact,
+    coerce_param_value,
+    decode_param_bytes,
+    encode_param_bytes,
+    euler_to_quaternion,
+    format_param_value,
+    raw_param_value,
+    resolve_mode,
+)
+from params.store import (
+    ParamFileError,
+    ParamSchema,
+    ParamStore,
+    format_qgc,
+    format_qgc_entries,
+    parse_qgc_entries,
+)
+from simlink.frames import euler_to_quaternion as sim_euler_to_quaternion
+from simlink.frames import quaternion_to_euler
 
 INT32, REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
 

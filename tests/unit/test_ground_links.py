@@ -13,9 +13,9 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.flight_stack import FlightStack
-from autopilot.gcs_link import GroundLinks, MavlinkEndpoint
-from autopilot.param_store import ParamSchema, ParamStore
+from autopilot.mavlink.gcs_link import GroundLinks, MavlinkEndpoint
+from autopilot.vehicle.flight_stack import FlightStack
+from params.store import ParamSchema, ParamStore
 from simlink.wire import HilStateQuaternion
 
 NAN, INF = float("nan"), float("inf")
@@ -46,7 +46,7 @@ def exchange(ground, endpoint, gcs, *datagrams, expect=None):
     try:
         while True:
             out += parser.parse_buffer(gcs.recv(65535)) or []
-    except (TimeoutError, socket.timeout):
+    except TimeoutError:
         pass
     return [m for m in out if expect is None or m.get_type() == expect]
 
@@ -105,7 +105,7 @@ def test_drop_summary_is_rate_limited(links):
 def test_default_streams_never_share_a_step_and_keep_their_rates(links, monkeypatch):
     """Each stream starts in its own 1 ms slot, so the lockstep never waits for a burst of
     telemetry in one step; the rates are unchanged (10 s of 1 kHz steps)."""
-    from autopilot.gcs_link import DEFAULT_RATES_HZ
+    from autopilot.mavlink.gcs_link import DEFAULT_RATES_HZ
 
     ground, _, _ = links
     sent: list[tuple[int, str]] = []

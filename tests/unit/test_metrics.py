@@ -1,4 +1,4 @@
-"""Tests for autopilot.metrics.
+"""Tests for autopilot.core.metrics.
 
 Shape metrics (rise/settling/overshoot) are cross-checked against
 ``control.step_info`` on the step-relative signal, which is the definition
@@ -18,7 +18,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.metrics import StepMetrics, normalized_ise, step_metrics
+from autopilot.core.metrics import StepMetrics, normalized_ise, step_metrics
 
 SHAPE_KEYS = (
     ("rise_time_s", "RiseTime"),

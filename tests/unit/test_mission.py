@@ -1,4 +1,4 @@
-"""Mission items, their checks and their storage (autopilot/mission.py), on their own."""
+"""Mission items, their checks and their storage (autopilot/vehicle/mission.py), on their own."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot import mission
-from autopilot.mission import ItemRejected, MissionItem, MissionStore, check_item
+from autopilot.vehicle import mission
+from autopilot.vehicle.mission import ItemRejected, MissionItem, MissionStore, check_item
 from simlink.geodesy import Home, ned_to_geodetic_e7
 
 REL = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT

@@ -1,4 +1,4 @@
-"""Tests for autopilot.mixer: exact inverse of eqs. (8)-(11) and the saturation policy.
+"""Tests for autopilot.core.mixer: exact inverse of eqs. (8)-(11) and the saturation policy.
 
 Normalized units used in the comments (NOMINAL airframe, T_max = b Ω_max² = 4.905 N):
 collective c = T / (4 T_max), roll r = τx / (2 l T_max), pitch p = τy / (2 l T_max),
@@ -14,10 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.mixer import MixerStatus, QuadMixer
+from autopilot.core.mixer import MixerStatus, QuadMixer
 from simlink import dynamics as dyn
+from simlink.airframe import NOMINAL
 from simlink.dynamics import PlantConstants
-from simlink.vehicle import NOMINAL
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=500)
 

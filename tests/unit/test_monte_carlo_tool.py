@@ -5,9 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tools"))
-
-import monte_carlo  # noqa: E402
+import autopilot.tuning.monte_carlo as monte_carlo
 
 
 def test_plant_change_is_seeded_and_in_range():

@@ -1,4 +1,4 @@
-"""Unit tests for the param store (autopilot.param_store, autopilot.param_doc)."""
+"""Unit tests for the param store (params.store, params.reference)."""
 
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavcommon
 
 import params
-from autopilot import param_doc
-from autopilot.param_store import (
+from params import reference as param_doc
+from params.store import (
     ImportReport,
     ParamDeclarationError,
     ParamError,
@@ -29,16 +29,15 @@ from autopilot.param_store import (
     ReadOnlyParamError,
     UnknownParamError,
     decode_mavlink_value,
+    discard_interrupted_saves,
     encode_mavlink_bytes,
     encode_mavlink_value,
     export_qgc,
     format_qgc,
     import_qgc,
     load_file,
-    load_file,
     round_float32,
     save_atomic,
-    discard_interrupted_saves,
 )
 
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
@@ -835,7 +834,7 @@ def test_temp_files_of_killed_saves_are_discarded(store, tmp_path):
 def test_param_readme_is_not_stale(schema):
     readme = params.DECLARATION_DIR / "README.md"
     assert readme.read_text(encoding="utf-8") == param_doc.render_markdown(schema), (
-        "params/README.md is stale; run: python -m autopilot.param_doc")
+        "params/README.md is stale; run: python -m params.reference")
 
 
 def test_param_doc_contents_and_check(schema, tmp_path, capsys):

@@ -1,4 +1,4 @@
-"""Tests for autopilot.pid: terms, derivative on measurement, bumpless gains, anti-windup."""
+"""Tests for autopilot.core.pid: terms, derivative on measurement, bumpless gains, anti-windup."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from autopilot.pid import Pid, PidGains, PidStatus
+from autopilot.core.pid import Pid, PidGains, PidStatus
 
 DT = 0.01
 

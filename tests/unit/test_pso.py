@@ -1,4 +1,4 @@
-"""Tests for autopilot.pso (constriction PSO, gain tuner) and the quad-tune CLI."""
+"""Tests for autopilot.tuning.pso (constriction PSO, gain tuner) and the quad-tune CLI."""
 
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot import pso
-from autopilot.batch_eval import GAIN_PARAMS
-from autopilot.param_store import ParamSchema, ParamStore, load_file
+from autopilot.tuning import pso
+from autopilot.tuning.batch_eval import GAIN_PARAMS
+from params.store import ParamSchema, ParamStore, load_file
 from simlink.scenario import load_scenario
 
 SCHEMA = ParamSchema.load()
@@ -142,7 +142,7 @@ def test_tune_gains_refuses_an_axis_the_scenario_does_not_step():
 
 def quad_tune_command() -> list[str]:
     exe = shutil.which("quad-tune")
-    return [exe] if exe else [sys.executable, "-m", "autopilot.tune_cli"]
+    return [exe] if exe else [sys.executable, "-m", "autopilot.tuning.cli"]
 
 
 def test_cli_small_run_writes_a_loadable_params_file(tmp_path: Path):

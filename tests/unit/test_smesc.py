@@ -1,9 +1,9 @@
-"""Tests for autopilot.smesc: the SMESC law on static cost maps, the paper's eq. (20), safeguards.
+"""Tests for autopilot.core.smesc: the SMESC law on static cost maps, the paper's eq. (20), safeguards.
 
 Everything is deterministic: static maps J(θ) evaluated at θ = ln(axis.gains), seeded numpy
 noise, hypothesis with ``derandomize=True, database=None``.
 
-The expected numbers below were measured with the law as written (autopilot/smesc.py at the
+The expected numbers below were measured with the law as written (autopilot/core/smesc.py at the
 time of writing) and are stated next to each tolerance. Each tolerance leaves a margin over the
 measured value and sits well below what a broken law reaches (the phase shifts removed, ε ≥ 1,
 the one-ray eq. (20)); those "broken" numbers are computed in closed form in the comments.
@@ -37,8 +37,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from autopilot.param_store import ParamSchema
-from autopilot.smesc import LAWS, SmescAxis, SmescConfig, saturate
+from autopilot.core.smesc import LAWS, SmescAxis, SmescConfig, saturate
+from params.store import ParamSchema
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=300,
                 suppress_health_check=[HealthCheck.too_slow])

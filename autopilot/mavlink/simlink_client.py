@@ -1,0 +1,163 @@
+"""The autopilot's end of the lockstep sim link (SPEC §3), like PX4's simulator_mavlink.
+
+The autopilot sends HEARTBEAT to the simulator's port until frames arrive (the simulator
+answers to that source address); each frame — one datagram with HIL_STATE_QUATERNION and
+HIL_SENSOR — is handed to the :class:`FlightStack`, whose answer goes back as
+HIL_ACTUATOR_CONTROLS. No frame for ``stall_timeout_s`` of wall-clock time is a stalled
+simulator: reported once, heartbeats resume so a restarted simulator finds us again, and
+the GCS links keep being served by the caller's loop meanwhile.
+
+Only datagrams from the simulator's address are sim frames; anything else reaching this
+socket is counted (``foreign_source``) and dropped. While the link is live, a frame older
+than the last step is a late (delayed or reordered) datagram and is dropped (``late``): the
+simulator is not waiting for it. A simulator restart always goes through a stall first (a
+new simulator waits for our heartbeat, which we send only while stalled), so a backwards
+``time_usec`` after a stall is a restart and reaches the flight stack, which resets.
+"""
+
+from __future__ import annotations
+
+import socket
+import time
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.vehicle.flight_stack import FlightStack
+from simlink.wire import MSG_ID_HIL_SENSOR, MSG_ID_HIL_STATE_QUATERNION, FrameParser, Mavlink2Encoder
+
+HEARTBEAT_PERIOD_S = 1.0
+STALL_TIMEOUT_S = 2.0
+MAX_DATAGRAMS_PER_WAKEUP = 64   # a flood on this socket cannot starve the GCS links
+
+
+@dataclass
+class SimLinkCounters:
+    frames: int = 0
+    replies: int = 0
+    incomplete: int = 0
+    foreign: int = 0
+    stalls: int = 0
+    foreign_source: int = 0   # datagrams from an address other than the simulator's
+    late: int = 0             # frames older than the last step while the link was live
+
+    @property
+    def dropped_datagrams(self) -> int:
+        return self.incomplete + self.foreign_source + self.late
+
+
+class SimLinkClient:
+    """Non-blocking: the owner selects on :attr:`sock` and calls :meth:`on_readable`."""
+
+    def __init__(self, stack: FlightStack, sim_address: tuple[str, int], system_id: int,
+                 component_id: int = 1, stall_timeout_s: float = STALL_TIMEOUT_S,
+                 after_step=None):
+        self.stack = stack
+        self.after_step = after_step   # called with time_usec after every answered frame
+        # numeric, as recvfrom reports it (sim frames are accepted from this address only)
+        try:
+            host = socket.gethostbyname(sim_address[0])
+        except OSError:
+            host = sim_address[0]
+        self.sim_address = (host, int(sim_address[1]))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.encoder = Mavlink2Encoder(system_id, component_id)
+        self.parser = FrameParser()
+        self._mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.counters = SimLinkCounters()
+        self.stall_timeout_s = stall_timeout_s
+        self.connected = False
+        self.stalled = False
+        self._last_frame_wall = 0.0
+        self.answer_s = 0.0      # wall time from receiving frames to sending their answers
+        self._last_heartbeat_wall = -1e9
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def _send_heartbeat(self, now: float) -> None:
+        msg = self._mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                         0, 0, mavlink.MAV_STATE_STANDBY)
+        try:
+            self.sock.sendto(msg.pack(self._mav), self.sim_address)
+        except OSError:
+            pass   # simulator not up yet: the next heartbeat retries
+        self._last_heartbeat_wall = now
+
+    def on_idle(self, now: float) -> None:
+        """Heartbeats while unconnected, and stall detection (wall clock: link supervision)."""
+        if self.connected and not self.stalled and now - self._last_frame_wall > self.stall_timeout_s:
+            self.stalled = True
+            self.counters.stalls += 1
+            self.stack.commander.sim_link_alive = False
+            self.stack.report(4, "Simulator stalled: no sim frame for "
+                                 f"{self.stall_timeout_s:g} s, waiting for it")
+        if (not self.connected or self.stalled) and now - self._last_heartbeat_wall >= HEARTBEAT_PERIOD_S:
+            self._send_heartbeat(now)
+
+    def on_readable(self) -> int:
+        """Drain the socket: answer every complete sim frame; returns how many were answered."""
+        before = self.counters.replies
+        perf = time.perf_counter
+        sock = self.sock
+        parse = self.parser.parse
+        parse_sim_frame = self.parser.parse_sim_frame
+        stack = self.stack
+        counters = self.counters
+        for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return self.counters.replies - before
+            except OSError:
+                return self.counters.replies - before
+            received_at = perf()
+            if addr != self.sim_address:
+                counters.foreign_source += 1
+                continue
+            pair = parse_sim_frame(data)     # the usual datagram, decoded directly
+            if pair is not None:
+                state, sensor = pair
+            else:
+                state = sensor = None
+                for frame in parse(data):
+                    if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
+                        state = frame.message
+                    elif frame.msg_id == MSG_ID_HIL_SENSOR:
+                        sensor = frame.message
+                    else:
+                        counters.foreign += 1
+            if state is None:
+                self.counters.incomplete += 1
+                continue
+            if sensor is not None and sensor.time_usec != state.time_usec:
+                sensor = None
+            last = stack.last_time_us
+            if not self.stalled and last is not None and state.time_usec < last:
+                counters.late += 1
+                continue
+            self.counters.frames += 1
+            self._last_frame_wall = time.monotonic()
+            if not self.connected or self.stalled:
+                if self.stalled:
+                    stack.report(6, "Simulator link restored")
+                self.connected = True
+                self.stalled = False
+            reply = stack.control_step(state, sensor)
+            try:
+                sock.sendto(self.encoder.encode_hil_actuator_controls(reply), addr)
+                self.counters.replies += 1
+            except OSError:
+                pass
+            self.answer_s += perf() - received_at
+            # the simulator is integrating now: do the step's bookkeeping meanwhile
+            stack.finish_step()
+            if self.after_step is not None:
+                self.after_step(state.time_usec)
+        return self.counters.replies - before
+
+    def active(self) -> bool:
+        return self.connected and not self.stalled

@@ -1,0 +1,55 @@
+"""Fly a scenario without processes or sockets, through exactly the SITL's code.
+
+Each step goes simulator → MAVLink bytes → autopilot → MAVLink bytes → simulator, with the
+same encoder/parser, estimator, flight stack and physics as the two-process SITL, so a
+flight here is bit-identical to the same flight over UDP (a test checks it). Useful for
+tuning, batch experiments and fast tests; the SITL remains the product.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from autopilot.vehicle.flight_stack import FlightStack
+from simlink.airframe import NOMINAL, QuadrotorParams
+from simlink.geodesy import Home
+from simlink.scenario import Scenario
+from simlink.simulator import Simulator
+from simlink.wire import (
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MSG_ID_HIL_ACTUATOR_CONTROLS,
+    MSG_ID_HIL_SENSOR,
+    MSG_ID_HIL_STATE_QUATERNION,
+    FrameParser,
+    Mavlink2Encoder,
+)
+
+if TYPE_CHECKING:
+    from params.store import ParamStore
+
+
+def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorParams = NOMINAL,
+                   home: Home = Home(), system_id: int = 1,
+                   stack: FlightStack | None = None) -> tuple[Simulator, FlightStack]:
+    """Run ``scenario`` to its end; returns the simulator (truth record) and the stack."""
+    sim = Simulator(scenario, airframe, home)
+    if stack is None:
+        stack = FlightStack(params, scenario, airframe, home, log_steps=scenario.step_count)
+    sim_encoder = Mavlink2Encoder(system_id, 0)       # PX4's simulator uses component 0
+    ap_encoder = Mavlink2Encoder(system_id, 1)
+    sim_parser, ap_parser = FrameParser(), FrameParser()
+    for _ in range(scenario.step_count):
+        hsq, sensor = sim.measure()
+        state_msg = sensor_msg = None
+        for frame in ap_parser.parse(sim_encoder.encode_sim_datagram(hsq, sensor)):
+            if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
+                state_msg = frame.message
+            elif frame.msg_id == MSG_ID_HIL_SENSOR:
+                sensor_msg = frame.message
+        reply = stack.handle_sim_frame(state_msg, sensor_msg)
+        (frame,) = sim_parser.parse(ap_encoder.encode_hil_actuator_controls(reply))
+        assert frame.msg_id == MSG_ID_HIL_ACTUATOR_CONTROLS
+        controls = frame.message
+        sim.step(controls.controls[:4], bool(controls.mode & MAV_MODE_FLAG_SAFETY_ARMED))
+    stack.end_autotune()     # as the process does when it stops: keep the best gains
+    return sim, stack

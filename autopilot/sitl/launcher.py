@@ -1,0 +1,340 @@
+"""``quad-sitl``: start the simulator and the autopilot, fly, report (like ``make px4_sitl``).
+
+With no arguments it flies ``paper-step`` for 10 s in lockstep, as fast as the two
+processes allow, then prints the paper's Table 3 for the flight and writes, in ``--out``:
+``metrics.json``, ``timeseries.npz`` (truth record + autopilot log), ``responses.png``,
+and the processes' own outputs. ``--keep-running`` keeps both up afterwards (paced at real
+time) until Ctrl-C; without ``--scenario`` it starts the vehicle on the ground, disarmed,
+waiting for a ground station.
+
+Supervision: if either process dies, the other is stopped and the exit code says so. Every
+child is stopped by PID (SIGTERM, then SIGKILL) however this process ends.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.tuning.report import (
+    axis_metrics,
+    markdown_table,
+    plot_responses,
+    plot_smesc_costs,
+    smesc_table,
+)
+from simlink.ports import SIM_PORT_BASE
+from simlink.ready_line import ReadyTimeout, read_ready
+from simlink.scenario import ScenarioError, load_scenario, resolve_scenario_path
+from simlink.simulator import trajectory_sha256
+
+TUNERS = ("smesc", "pso", "fixed")
+STARTUP_TIMEOUT_S = 30.0
+STOP_TIMEOUT_S = 5.0
+
+
+class SitlError(RuntimeError):
+    """The SITL could not start, or a process died during the flight."""
+
+
+def build_arg_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="quad-sitl",
+        description="Run the lockstep quadrotor SITL: simulator + autopilot processes over UDP MAVLink.")
+    parser.add_argument("--scenario", default=None,
+                        help="shipped scenario name or YAML file (default: paper-step; with "
+                             "--keep-running and no scenario: ground-idle)")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="simulated seconds (default: the scenario's)")
+    parser.add_argument("--tuner", choices=TUNERS, default=None,
+                        help="where the gains come from: smesc (the default for a scripted "
+                             "flight: a SMESC tuning flight first, then the scenario flown with "
+                             "the tuned gains, written to OUT/tuned.params), pso (quad-tune pso "
+                             "offline on the scenario first, gains in OUT/pso.params) or fixed "
+                             "(the params as loaded; the default for --keep-running without "
+                             "--scenario)")
+    parser.add_argument("--pso-swarm", type=int, default=30, help="PSO particles (--tuner pso)")
+    parser.add_argument("--pso-iters", type=int, default=50, help="PSO iterations (--tuner pso)")
+    parser.add_argument("--tune-scenario", default="smesc-tune",
+                        help="scenario of the SMESC tuning flight (default: smesc-tune)")
+    parser.add_argument("--tune-duration", type=float, default=None,
+                        help="simulated seconds of the SMESC tuning flight (default: the tuning "
+                             "scenario's, 60 s)")
+    parser.add_argument("--seed", type=int, default=None, help="noise seed (default: the scenario's)")
+    parser.add_argument("--params", default=None, help="QGroundControl .params file for the autopilot")
+    parser.add_argument("--out", default="sitl-out", help="output folder (default: ./sitl-out)")
+    parser.add_argument("--keep-running", action="store_true",
+                        help="keep both processes up after the scenario, until Ctrl-C")
+    parser.add_argument("-i", "--instance", type=int, default=0,
+                        help="instance N: adds N to every port and to the system id")
+    parser.add_argument("--sim-port", type=int, default=None,
+                        help=f"simulator UDP port (default {SIM_PORT_BASE} + instance; 0 = any free port)")
+    parser.add_argument("--gcs-port", type=int, default=None,
+                        help="autopilot GCS link port (default 18570 + instance; 0 = any free port)")
+    parser.add_argument("--api-port", type=int, default=None,
+                        help="autopilot API link port (default 14580 + instance; 0 = any free port)")
+    parser.add_argument("--speed-factor", type=float, default=None,
+                        help="simulated/real time pacing (default: as fast as possible; 1 with --keep-running)")
+    return parser
+
+
+class Child:
+    """A supervised child process with its stdout/stderr in files."""
+
+    def __init__(self, name: str, argv: list[str], out: Path, pipe_stdout: bool = False):
+        self.name = name
+        self.stderr_path = out / f"{name}.stderr.log"
+        self._stderr = open(self.stderr_path, "w")
+        self.proc = subprocess.Popen(
+            argv, stdout=subprocess.PIPE if pipe_stdout else subprocess.DEVNULL,
+            stderr=self._stderr, text=True, start_new_session=True)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def poll(self) -> int | None:
+        return self.proc.poll()
+
+    def stop(self) -> int | None:
+        """SIGTERM, wait, SIGKILL: the child is gone when this returns."""
+        if self.proc.poll() is None:
+            try:
+                os.kill(self.proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                os.kill(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self._stderr.close()
+        return self.proc.returncode
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            return "\n".join(self.stderr_path.read_text().splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+def _ready_words(child: Child) -> list[str]:
+    try:
+        return read_ready(child.proc, STARTUP_TIMEOUT_S)
+    except ReadyTimeout as exc:
+        raise SitlError(f"{child.name} did not start ({exc}):\n{child.tail()}") from exc
+
+
+def run_sitl(args: argparse.Namespace) -> dict:
+    """Run the requested tuner's flights; returns the metrics document of the last flight."""
+    if args.tuner is None:
+        args.tuner = "fixed" if args.keep_running and args.scenario is None else "smesc"
+    if args.scenario is None:
+        args.scenario = "ground-idle" if args.keep_running else "paper-step"
+    scenario_path = resolve_scenario_path(args.scenario)
+    scenario = load_scenario(scenario_path, seed=args.seed)
+    duration = args.duration if args.duration is not None else scenario.duration_s
+    if duration <= 0.0:
+        raise SitlError("--duration must be positive")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = args.params
+    smesc_doc = None
+    if args.tuner == "smesc":
+        # 1. the tuning flight: SMESC adapts online on its own scenario (excitation + gusts)
+        tune_path = resolve_scenario_path(args.tune_scenario)
+        tune_scenario = load_scenario(tune_path)
+        tune_duration = args.tune_duration if args.tune_duration is not None else tune_scenario.duration_s
+        tune_out = out / "smesc-tune"
+        print(f"quad-sitl: SMESC tuning flight: {tune_scenario.name} "
+              f"(seed {tune_scenario.seed}, {tune_duration:g} s)", file=sys.stderr, flush=True)
+        _fly(args, tune_path, tune_scenario, tune_duration, tune_out, params,
+             ["SMESC_EN=1"], keep_running=False, speed=0.0)
+        smesc_doc = json.loads((tune_out / "smesc.json").read_text())
+        shutil.copyfile(tune_out / "tuned.params", out / "tuned.params")
+        params = out / "tuned.params"
+        plot_smesc_costs(smesc_doc, out / "smesc_cost.png")
+    elif args.tuner == "pso":
+        # offline PSO on the batched dynamics, same scenario and cost; seeds disjoint from
+        # the evaluation flight's
+        target = out / "pso.params"
+        argv = [sys.executable, "-m", "autopilot.tuning.cli", "pso", "--scenario", str(scenario_path),
+                "--seed", str(scenario.seed + 1000), "--swarm", str(args.pso_swarm),
+                "--iters", str(args.pso_iters), "--out", str(target)]
+        if args.params:
+            argv += ["--base-params", str(args.params)]
+        print(f"quad-sitl: PSO {args.pso_swarm} x {args.pso_iters} on {scenario.name}",
+              file=sys.stderr, flush=True)
+        if subprocess.run(argv).returncode != 0 or not target.is_file():
+            raise SitlError("quad-tune pso failed")
+        params = target
+    # 2. the flight itself, with the gains the tuner produced (fixed: as loaded)
+    speed = args.speed_factor if args.speed_factor is not None else (1.0 if args.keep_running else 0.0)
+    _fly(args, scenario_path, scenario, duration, out, params, [], args.keep_running, speed)
+    doc = write_report(out, scenario, duration, args.tuner)
+    if smesc_doc is not None:
+        doc["smesc"] = smesc_doc
+        tune_result = json.loads((tune_out / "sim_result.json").read_text())
+        doc["smesc_tuning"] = {"scenario": tune_scenario.name, "seed": tune_scenario.seed,
+                               "duration_s": tune_duration,
+                               # the lockstep speed with SMESC adapting (the flight above has
+                               # the tuned gains fixed)
+                               "real_time_factor": tune_result.get("real_time_factor"),
+                               "flight_sha256": tune_result.get("flight_sha256")}
+        (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    return doc
+
+
+def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params,
+         param_sets: list[str], keep_running: bool, speed: float) -> None:
+    """Start, supervise and stop both processes for one flight, outputs in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    sim_port = args.sim_port if args.sim_port is not None else SIM_PORT_BASE + args.instance
+    param_file = out / "params.params"
+    if not keep_running and param_file.exists():
+        param_file.unlink()    # a scripted flight starts from the declared defaults (+ --params)
+    missions_file = out / "missions.json"
+    if not keep_running and missions_file.exists():
+        missions_file.unlink()    # ... and with no uploaded mission
+    sim_argv = [sys.executable, "-m", "simlink.server", "--scenario", str(scenario_path),
+                "--seed", str(scenario.seed), "--duration", str(duration), "-i", str(args.instance),
+                "--port", str(sim_port), "--speed-factor", str(speed), "--out", str(out)]
+    if keep_running:
+        sim_argv.append("--keep-running")
+    # an unpaced scripted flight is CPU-bound lockstep: poll for the peer's datagram instead
+    # of sleeping in select (a wake-up costs more than a step here); paced or GCS sessions
+    # sleep, leaving the cores to the ground stations
+    busy_poll = ["--busy-poll-ms", "1"] if speed == 0.0 and not keep_running else []
+    sim_argv += busy_poll
+    children: list[Child] = []
+    interrupted = False
+
+    def on_signal(_signum, _frame):
+        nonlocal interrupted
+        interrupted = True
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        sim = Child("quad-sim", sim_argv, out, pipe_stdout=True)
+        children.append(sim)
+        port = int(_ready_words(sim)[1])
+        ap_argv = [sys.executable, "-m", "autopilot.main", "--scenario", str(scenario_path),
+                   "-i", str(args.instance), "--sim-port", str(port), "--out", str(out),
+                   "--param-file", str(param_file)]
+        if params:
+            ap_argv += ["--params", str(params)]
+        for assignment in param_sets:
+            ap_argv += ["--param", assignment]
+        ap_argv += busy_poll
+        for flag, value in (("--gcs-port", args.gcs_port), ("--api-port", args.api_port)):
+            if value is not None:
+                ap_argv += [flag, str(value)]
+        autopilot = Child("quad-autopilot", ap_argv, out, pipe_stdout=True)
+        children.append(autopilot)
+        words = _ready_words(autopilot)
+        gcs_port, api_port = int(words[1]), int(words[3])
+        print(f"quad-sitl: {scenario.name} (seed {scenario.seed}, {duration:g} s), "
+              f"sim pid {sim.pid} on 127.0.0.1:{port}, autopilot pid {autopilot.pid} "
+              f"(GCS link udp 127.0.0.1:{gcs_port}, API link udp 127.0.0.1:{api_port})",
+              file=sys.stderr, flush=True)
+        wall_limit = time.monotonic() + STARTUP_TIMEOUT_S + (
+            duration / speed * 2.0 if speed > 0 else 10.0 * duration)
+        while True:
+            if interrupted:
+                break
+            sim_rc = sim.poll()
+            if sim_rc is not None:
+                if sim_rc != 0:
+                    raise SitlError(f"quad-sim exited with {sim_rc}:\n{sim.tail()}")
+                break
+            if autopilot.poll() is not None:
+                raise SitlError(f"quad-autopilot exited with {autopilot.poll()} during the "
+                                f"flight:\n{autopilot.tail()}")
+            if not keep_running and time.monotonic() > wall_limit:
+                raise SitlError("the flight did not finish in time (lockstep stalled?)\n"
+                                f"sim: {sim.tail(5)}\nautopilot: {autopilot.tail(5)}")
+            time.sleep(0.02)
+    finally:
+        for child in reversed(children):
+            child.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if interrupted and not keep_running:
+        raise SitlError("interrupted")
+
+
+def write_report(out: Path, scenario, duration: float, tuner: str) -> dict:
+    """metrics.json, timeseries.npz and responses.png from the processes' outputs."""
+    result_path = out / "sim_result.json"
+    if not result_path.is_file():
+        raise SitlError(f"the simulator wrote no result in {out}")
+    sim_result = json.loads(result_path.read_text())
+    with np.load(out / "trajectory.npz") as data:
+        record = data["record"]
+        columns = [str(c) for c in data["columns"]]
+    log_path = out / "autopilot_log.npz"
+    ap_log, ap_columns = np.zeros((0, 0)), []
+    if log_path.is_file():
+        with np.load(log_path) as data:
+            ap_log = data["log"]
+            ap_columns = [str(c) for c in data["columns"]]
+    axes = axis_metrics(record, scenario)
+    doc = {
+        "scenario": scenario.name,
+        "tuner": tuner,
+        "seed": scenario.seed,
+        "duration_s": duration,
+        "dt_s": scenario.dt_s,
+        "real_time_factor": sim_result.get("real_time_factor"),
+        "flight_sha256": trajectory_sha256(record),
+        "axes": axes,
+        "steps": int(len(record)),
+        "link": sim_result.get("link"),
+    }
+    np.savez_compressed(out / "timeseries.npz", truth=record, truth_columns=np.array(columns),
+                        autopilot=ap_log, autopilot_columns=np.array(ap_columns))
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    if len(record) > 1:
+        plot_responses(record, scenario, out / "responses.png")
+    return doc
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_arg_parser().parse_args(argv)
+    if not 0 <= args.instance <= 200:
+        print("quad-sitl: --instance must be in [0, 200]", file=sys.stderr)
+        return 2
+    try:
+        doc = run_sitl(args)
+    except (ScenarioError, SitlError, OSError) as exc:
+        print(f"quad-sitl: error: {exc}", file=sys.stderr)
+        return 1
+    title = (f"{doc['scenario']} — tuner {doc['tuner']}, seed {doc['seed']}, "
+             f"{doc['duration_s']:g} s at dt {doc['dt_s'] * 1000:g} ms")
+    if "smesc" in doc:
+        tuning = doc["smesc_tuning"]
+        rtf_note = (f", real-time factor {tuning['real_time_factor']:.1f}x with SMESC on"
+                    if tuning.get("real_time_factor") else "")
+        print(f"**SMESC tuning flight — {tuning['scenario']}, seed {tuning['seed']}, "
+              f"{tuning['duration_s']:g} s** (gains in tuned.params, costs in smesc_cost.png"
+              f"{rtf_note})\n")
+        print(smesc_table(doc["smesc"]) + "\n")
+    print(markdown_table(doc["axes"], title))
+    rtf = doc["real_time_factor"]
+    print(f"\nreal-time factor: {rtf:.1f}x   flight_sha256: {doc['flight_sha256'][:16]}…"
+          if rtf else f"\nflight_sha256: {doc['flight_sha256'][:16]}…")
+    print(f"results in {Path(args.out).resolve()}/ (metrics.json, timeseries.npz, responses.png)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,288 @@
+"""The vehicle's per-step logic, between the sim link and the controllers. No sockets.
+
+:meth:`FlightStack.handle_sim_frame` is called once per received simulator frame and
+returns the HIL_ACTUATOR_CONTROLS to answer with. It owns the lockstep rules of SPEC §3:
+
+* the only clock is the frame's ``time_usec``;
+* a repeated ``time_usec`` (the simulator re-sent a frame whose answer was lost) is
+  answered with the same output, without integrating anything twice;
+* ``time_usec`` going backwards means the simulator restarted: controllers reset, and the
+  event is reported.
+
+Accepted param changes are applied here, at the start of a new step — the loop's one safe
+point (SPEC §11).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from autopilot.core.control import ControllerGains, FlightController
+from autopilot.core.estimator import estimate_from_hil
+from autopilot.vehicle.autotune import SmescAutotune
+from autopilot.vehicle.battery import SimulatedBattery
+from autopilot.vehicle.commander import Commander
+from autopilot.vehicle.mission import MISSION, MissionStore, plan_from_items
+from simlink.airframe import NOMINAL, QuadrotorParams
+from simlink.geodesy import Home
+from simlink.scenario import Scenario
+from simlink.wire import (
+    HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    HilActuatorControls,
+    HilSensor,
+    HilStateQuaternion,
+)
+
+AUTOTUNE_MIN_ALTITUDE_M = 0.5   # SMESC pauses below this (take-off, landing, on the ground)
+DT_MIN_S = 1e-5
+DT_MAX_S = 0.05
+ZERO_CONTROLS = (0.0,) * 16
+UNUSED_CONTROLS = ZERO_CONTROLS[4:]   # HIL_ACTUATOR_CONTROLS has 16 channels; 4 motors
+_isfinite = math.isfinite
+
+LOG_COLUMNS = ("t_s", "roll_sp_rad", "pitch_sp_rad", "yaw_sp_rad", "altitude_sp_m",
+               "thrust_n", "torque_roll_nm", "torque_pitch_nm", "torque_yaw_nm",
+               "motor1", "motor2", "motor3", "motor4", "armed")
+
+if TYPE_CHECKING:
+    from params.store import ParamStore
+
+
+@dataclass(frozen=True)
+class StackEvent:
+    """Something the GCS should hear about (sent as STATUSTEXT by the link layer)."""
+
+    severity: int      # MAV_SEVERITY
+    text: str
+
+
+class FlightStack:
+    """Estimator → commander (set-point) → PID cascade → mixer, one simulator step at a time."""
+
+    def __init__(self, params: ParamStore, scenario: Scenario | None = None,
+                 airframe: QuadrotorParams = NOMINAL, home: Home = Home(),
+                 log_steps: int = 0):
+        self.params = params
+        self.scenario = scenario
+        self.home = home
+        self.airframe = airframe
+        self.controller = FlightController(ControllerGains.from_params(params.values()), airframe)
+        self._applied_version = -1     # the first step applies the params as loaded
+        self.events: list[StackEvent] = []
+        self.missions = MissionStore()   # uploaded missions, fences, rally points
+        self.battery = SimulatedBattery()
+        self._battery_drain_s = 60.0
+        self._battery_min = 0.5
+        self._battery_low = 0.15       # the commander hears about the charge below this
+        self._hover_thrust_n = airframe.mass_kg * airframe.gravity_m_s2
+        self.commander = self._new_commander()
+        self.last_time_us: int | None = None
+        self._last_output = HilActuatorControls(0, ZERO_CONTROLS, 0,
+                                                HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+        self.last_estimate = None
+        self.last_control = None
+        self.steps = 0
+        self.duplicates = 0
+        self.restarts = 0
+        self._was_armed = False
+        self.sim_link_active = None    # set by the process: callable -> bool (link supervision)
+        self.autotune: SmescAutotune | None = None
+        self.finished_autotune: SmescAutotune | None = None   # the last session, for reports
+        self._log = np.zeros((log_steps, len(LOG_COLUMNS))) if log_steps else None
+        self._log_len = 0
+        self._pending = None           # the last step's finish_step work, not yet done
+
+    @property
+    def armed(self) -> bool:
+        return self.commander.armed
+
+    def report(self, severity: int, text: str) -> None:
+        """Queue a STATUSTEXT-worthy event (MAV_SEVERITY, text) for the link layer."""
+        self.events.append(StackEvent(severity, text))
+
+    def _new_commander(self) -> Commander:
+        """A commander as after boot, with the stored mission loaded into its navigator."""
+        commander = Commander(self.params, self.scenario, self.report)
+        commander.set_mission(self.mission_plan(), self.missions.current_seq)
+        return commander
+
+    def mission_plan(self):
+        return plan_from_items(self.missions.items[MISSION], self.home)
+
+    def set_missions(self, missions: MissionStore, mission_changed: bool = True) -> None:
+        """Take a new mission store (an upload or a clear was accepted); a changed mission
+        goes to the navigator at once."""
+        self.missions = missions
+        if mission_changed:
+            self.commander.set_mission(self.mission_plan(), missions.current_seq)
+
+    def _apply_params(self, t_us: int) -> None:
+        """The loop's safe point: take every accepted param change at once."""
+        snapshot = self.params.snapshot()
+        if snapshot.version == self._applied_version:
+            return
+        self._applied_version = snapshot.version
+        enabled = bool(snapshot.values["SMESC_EN"])
+        if enabled and self.autotune is None:
+            self.autotune = SmescAutotune(self.params, t_us, self.report)
+            self.report(5, f"SMESC started on {', '.join(self.autotune.axes)}")
+        elif not enabled and self.autotune is not None:
+            self._end_autotune()
+        snapshot = self.params.snapshot()     # the tuner may have written gains
+        self.controller.set_gains(ControllerGains.from_params(snapshot.values))
+        self._battery_drain_s = float(snapshot.values["SIM_BAT_DRAIN"])
+        self._battery_min = float(snapshot.values["SIM_BAT_MIN_PCT"]) * 0.01
+        self._battery_low = float(snapshot.values["BAT_LOW_THR"])
+        self._applied_version = snapshot.version
+
+    def end_autotune(self) -> None:
+        """Stop a running session on its best gains (at shutdown, or SMESC_EN = 0)."""
+        self.finish_step()
+        if self.autotune is not None:
+            self._end_autotune()
+
+    def _end_autotune(self) -> None:
+        self.autotune.finish()
+        self.finished_autotune = self.autotune
+        self.autotune = None
+        if self.params.get("SMESC_EN"):
+            self.params.set("SMESC_EN", 0)
+
+    def autotune_session(self) -> SmescAutotune | None:
+        return self.autotune or self.finished_autotune
+
+    def _reset_for_restart(self) -> None:
+        self.controller.reset()
+        self.last_time_us = None
+        self.restarts += 1
+        self.commander = self._new_commander()
+        self.report(4, "Simulator restarted (time went backwards): controllers reset")
+
+    def reboot(self) -> None:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN in SITL (disarmed only): the flight stack starts
+        over as after boot (commander, controllers, SMESC session) with the params in effect,
+        which are the saved ones; the simulated clock and the links go on."""
+        self.finish_step()
+        if self.autotune is not None:
+            self._end_autotune()
+        self.controller.reset()
+        self.commander = self._new_commander()
+        self._applied_version = -1
+        self._was_armed = False
+        self.report(5, "Rebooted: flight stack state reset")
+
+    # -- the step ---------------------------------------------------------------------
+    def handle_sim_frame(self, state: HilStateQuaternion,
+                         sensor: HilSensor | None) -> HilActuatorControls:
+        """One lockstep step: the answer to this frame, with the step's bookkeeping done."""
+        reply = self.control_step(state, sensor)
+        self.finish_step()
+        return reply
+
+    def control_step(self, state: HilStateQuaternion,
+                     sensor: HilSensor | None) -> HilActuatorControls:
+        """The lockstep's critical path: estimate → set-point → cascade → motor commands.
+
+        The process sends the answer right away and calls :meth:`finish_step` while the
+        simulator integrates (logging, SMESC's cost accounting and gain updates), so that
+        work overlaps with the simulator's instead of adding to every step. Nothing of
+        ``finish_step`` feeds this step's answer, and it always runs before the next frame
+        is handled, so the results are those of :meth:`handle_sim_frame`.
+        """
+        if self._pending is not None:
+            self.finish_step()
+        t_us = state.time_usec
+        last = self.last_time_us
+        if last is not None:
+            if t_us == last:
+                self.duplicates += 1
+                return self._last_output
+            if t_us < last:
+                self._reset_for_restart()
+                last = None
+        if last is None:
+            dt_s = self.scenario.dt_s if self.scenario is not None else 0.001
+        else:
+            dt_s = min(max((t_us - last) * 1e-6, DT_MIN_S), DT_MAX_S)
+        self.last_time_us = t_us
+        self.steps += 1
+        if self.params.version != self._applied_version:
+            self._apply_params(t_us)
+
+        est = estimate_from_hil(state, sensor, self.home)
+        self.last_estimate = est
+        commander = self.commander
+        setpoint = commander.update(t_us, est)
+        if last is None and self.scenario is not None and self.scenario.auto_arm and t_us == 0:
+            commander.arm()
+            setpoint = commander.update(t_us, est)
+        if commander.armed != self._was_armed:
+            self.controller.reset()      # fresh integrators at every arming
+            self._was_armed = commander.armed
+        tuner = self.autotune
+        if tuner is not None:
+            setpoint = tuner.excite(t_us, setpoint)
+        if commander.armed:
+            out = self.controller.update(est, setpoint, dt_s)
+            self.last_control = out
+            motors = out.motors
+            m1, m2, m3, m4 = motors
+            if not (_isfinite(m1) and _isfinite(m2) and _isfinite(m3) and _isfinite(m4)):
+                # never hand a NaN to the motors; report it (cannot happen with finite input)
+                motors = (0.0, 0.0, 0.0, 0.0)
+                self.report(2, "Controller produced a non-finite output: motors cut")
+            controls = motors + UNUSED_CONTROLS
+            mode = MAV_MODE_FLAG_SAFETY_ARMED
+            self._pending = (t_us, dt_s, est, setpoint, out, motors)
+        else:
+            controls = ZERO_CONTROLS
+            mode = 0
+            self._pending = (t_us, dt_s, est, setpoint, None, None)
+        self._last_output = HilActuatorControls(t_us, controls, mode,
+                                                HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+        return self._last_output
+
+    def finish_step(self) -> None:
+        """The step's work off the critical path: the log row, SMESC's observation."""
+        pending = self._pending
+        if pending is None:
+            return
+        self._pending = None
+        t_us, dt_s, est, setpoint, out, motors = pending
+        battery = self.battery
+        before = battery.remaining
+        battery.update(dt_s, 0.0 if out is None else out.thrust_n / self._hover_thrust_n,
+                       out is not None, self._battery_drain_s, self._battery_min)
+        if battery.remaining != before and battery.remaining <= self._battery_low:
+            self.commander.on_battery(battery.remaining)
+        if out is None:
+            self._log_row(t_us, (setpoint.roll_rad, setpoint.pitch_rad, setpoint.yaw_rad),
+                          setpoint.altitude_m, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), 0.0)
+            return
+        self._log_row(t_us, out.attitude_setpoint_rad, out.altitude_setpoint_m,
+                      out.thrust_n, out.torque_frd_nm, motors, 1.0)
+        tuner = self.autotune
+        if tuner is not None:
+            commander = self.commander
+            flying = (commander.failsafe is None and not commander.landed()
+                      and est.altitude_m > AUTOTUNE_MIN_ALTITUDE_M)
+            tuner.observe(t_us, dt_s, self.controller, flying, sum(motors) * 0.25)
+            if tuner.finished:
+                self._end_autotune()
+
+    def _log_row(self, t_us, att_sp, alt_sp, thrust, torques, motors, armed) -> None:
+        log = self._log
+        if log is not None and self._log_len < len(log):
+            log[self._log_len] = (t_us * 1e-6, *att_sp, alt_sp, thrust, *torques, *motors, armed)
+            self._log_len += 1
+
+    @property
+    def log(self) -> np.ndarray:
+        if self._log is None:
+            return np.zeros((0, len(LOG_COLUMNS)))
+        return self._log[:self._log_len]
