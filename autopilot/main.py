@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
                                       if args.api_port is None else args.api_port),
                               ("127.0.0.1", API_REMOTE_PORT + args.instance
                                if args.api_remote_port is None else args.api_remote_port),
-                              system_id, tlog=tlog, signing_key=signing_key, link_id=1)
+                              system_id, signing_key=signing_key, link_id=1)
     except OSError as exc:
         print(f"quad-autopilot: cannot bind the GCS/API links: {exc}", file=sys.stderr)
         return 1

@@ -1,7 +1,12 @@
-"""Telemetry logs (``.tlog``): every MAVLink frame of the GCS/API links, as MAVProxy and
-QGroundControl write them — an 8-byte big-endian timestamp in microseconds before each frame —
-stamped with *simulated* time, so the log lines up with the flight. pymavlink's
-``mavlogdump.py`` and ``mavutil.mavlink_connection(path)`` read it.
+"""Telemetry logs (``.tlog``): the GCS link as a ground station on it records it — every
+MAVLink frame the vehicle sent on that link and every frame it received there, each once —
+in the format MAVProxy and QGroundControl write (an 8-byte big-endian timestamp in
+microseconds before each frame), stamped with *simulated* time, so the log lines up with the
+flight. pymavlink's ``mavlogdump.py`` and ``mavutil.mavlink_connection(path)`` read it.
+
+Only the GCS link is logged: the streams go out on both links, and a log of both would hold
+every telemetry message twice (with the same ``time_boot_ms``), as a ground station never sees
+it. The API link's traffic (MAVSDK, offboard) is the API client's to log.
 """
 
 from __future__ import annotations

@@ -124,11 +124,10 @@ def test_commands_arm_takeoff_land(procs, tmp_path):
     assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
     assert vehicle.wait_altitude(2.5, 0.2, 20) is not None
     assert vehicle.command(MAV.MAV_CMD_NAV_LAND).result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.recv("STATUSTEXT", 30, lambda m: m.text == "Landing detected") is not None
     landed = vehicle.recv("HEARTBEAT", 30,
                           lambda m: not m.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED)
-    assert landed is not None, "did not land and disarm"
-    text = vehicle.recv("STATUSTEXT", 1)
-    assert text is None or text.text
+    assert landed is not None, "did not disarm after landing"
 
 
 def test_arming_refused_without_sim_link(procs, tmp_path):
@@ -184,6 +183,24 @@ def test_tlog_is_readable_by_mavlogdump(vehicle):
     if out.returncode != 0 or not out.stdout:
         pytest.fail(f"mavlogdump failed: {out.stderr[-500:]}")
     assert "HEARTBEAT" in out.stdout and "ATTITUDE" in out.stdout
+
+
+def test_tlog_holds_each_message_once(vehicle):
+    """The .tlog is the GCS link's record: every ATTITUDE once, at the stream's 20 Hz."""
+    vehicle.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 50_000)
+    first = vehicle.recv("ATTITUDE", 5)
+    assert first is not None
+    assert vehicle.recv("ATTITUDE", 10, lambda m: m.time_boot_ms >= first.time_boot_ms + 3000) is not None
+    vehicle.stop_autopilot()
+    log = mavutil.mavlink_connection(str(vehicle.workdir / "flight.tlog"))
+    stamps = []
+    while (m := log.recv_match(type="ATTITUDE")) is not None:
+        stamps.append(m.time_boot_ms)
+    assert len(stamps) == len(set(stamps)), "an ATTITUDE is logged more than once"
+    assert stamps == sorted(stamps)
+    span_s = (stamps[-1] - stamps[0]) / 1000.0
+    assert span_s >= 3.0
+    assert abs(len(stamps) - (20.0 * span_s + 1)) <= 0.1 * 20.0 * span_s + 2
 
 
 def test_long_statustext_is_sent_in_chunks(procs, tmp_path):

@@ -51,12 +51,36 @@ def exchange(ground, endpoint, gcs, *datagrams, expect=None):
     return [m for m in out if expect is None or m.get_type() == expect]
 
 
+def _stream_for(ground, gcs, state, start_us: int, seconds: float) -> list:
+    """Feed ``state`` for ``seconds`` of sim time; the messages the GCS received meanwhile."""
+    parser = mavlink.MAVLink(None)
+    out = []
+    for t_us in range(start_us, start_us + int(seconds * 1e6), 10_000):
+        ground.stack.handle_sim_frame(state._replace(time_usec=t_us), None)
+        ground.on_sim_step(t_us)      # GLOBAL_POSITION_INT's heading was int(NaN): ValueError
+        try:
+            while True:
+                out += parser.parse_buffer(gcs.recv(65535)) or []
+        except TimeoutError:
+            pass
+    return out
+
+
 def test_nan_estimate_skips_telemetry_instead_of_crashing(links):
-    ground, _, _ = links
+    ground, endpoint, gcs = links
+    gcs.settimeout(0.001)
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    exchange(ground, endpoint, gcs, mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav))  # a peer now
     nan_state = HilStateQuaternion(1000, (NAN, NAN, NAN, NAN), NAN, NAN, NAN, 0, 0, 0,
                                    0, 0, 0, 0, 0, 0, 0, 0)
-    ground.stack.handle_sim_frame(nan_state, None)
-    ground.on_sim_step(1000)          # GLOBAL_POSITION_INT's heading was int(NaN): ValueError
+    during = _stream_for(ground, gcs, nan_state, 1000, 1.2)
+    kinds = {m.get_type() for m in during}
+    assert {"HEARTBEAT", "ATTITUDE"} <= kinds         # the links keep running (float fields carry NaN)
+    assert "GLOBAL_POSITION_INT" not in kinds         # no integer encoding of NaN: skipped
+    level = HilStateQuaternion(0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0, 0, 0,
+                               0, 0, 0, 0, 0, 0, 0, 0)
+    after = _stream_for(ground, gcs, level, 1_300_000, 1.2)
+    assert {"ATTITUDE", "GLOBAL_POSITION_INT"} <= {m.get_type() for m in after}
 
 
 def test_partial_frame_does_not_swallow_the_next_datagram(links):
