@@ -1,4 +1,4 @@
-"""``quad-autopilot``: the flight-stack process (SPEC §1–3, §5).
+"""``quad-autopilot``: the flight-stack process (docs/architecture.md, docs/protocol.md, docs/model.md).
 
 One thread, one readiness loop (epoll/poll, :mod:`simlink.poller`): the sim link is served
 first on every wake-up (it is the lockstep's critical path), and each frame is answered before

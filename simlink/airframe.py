@@ -1,4 +1,4 @@
-"""Physical parameters of the simulated quadrotor (SPEC §4).
+"""Physical parameters of the simulated quadrotor (docs/model.md).
 
 The paper's Table 1 gives m, g, l and the 1 ms step; the inertias, rotor inertia and the
 thrust/drag coefficients are Bouabdallah's OS4 values. Real actuators are added: a rotor
@@ -9,7 +9,7 @@ rotor 1 front (+x), rotor 2 right (+y), rotor 3 back (−x), rotor 4 left (−y)
 Rotors 1 and 3 spin clockwise seen from above, 2 and 4 counter-clockwise, so that the
 paper's eqs. (9)–(11) hold literally in FRD:
 
-    roll torque  = l · b (Ω4² − Ω2²)        (eq. 9 times l, see SPEC §4)
+    roll torque  = l · b (Ω4² − Ω2²)        (eq. 9 times l, see docs/model.md)
     pitch torque = l · b (Ω1² − Ω3²)        (eq. 10 times l)
     yaw torque   = d (−Ω1² + Ω2² − Ω3² + Ω4²)  (eq. 11)
 """

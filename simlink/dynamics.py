@@ -1,11 +1,11 @@
-"""Nonlinear quadrotor dynamics of the paper's §2, corrected (SPEC §4), one code path for
+"""Nonlinear quadrotor dynamics of the paper's §2, corrected (docs/model.md), one code path for
 one vehicle or a batch of thousands.
 
 Frames are MAVLink's: world NED, body FRD, ZYX Euler angles (roll φ, pitch θ, yaw ψ).
 The paper writes the model with z up; expressed in NED the same equations read
 
     ẍ = −(cφ sθ cψ + sφ sψ) U1/m                      eq. (2)
-    ÿ = −(cφ sθ sψ − sφ cψ) U1/m                      eq. (3), corrected (SPEC §4)
+    ÿ = −(cφ sθ sψ − sφ cψ) U1/m                      eq. (3), corrected (docs/model.md)
     z̈ =  g − cφ cθ U1/m                               eq. (4)
     φ̈ = ((Iy − Iz) θ̇ ψ̇ + Jr θ̇ Ω_r + l U2) / Ix       eq. (5), U2 = b(Ω4² − Ω2²)
     θ̈ = ((Iz − Ix) φ̇ ψ̇ − Jr φ̇ Ω_r + l U3) / Iy       eq. (6), U3 = b(Ω1² − Ω3²)

@@ -1,4 +1,4 @@
-"""``quad-sim``: the lockstep simulator process (SPEC §2–3), like PX4's simulator_mavlink peer.
+"""``quad-sim``: the lockstep simulator process (docs/protocol.md), like PX4's simulator_mavlink peer.
 
 Protocol, per physics step k (t_k = k·dt):
 

@@ -98,7 +98,7 @@ MSG_ID_HIL_ACTUATOR_CONTROLS = 93
 MSG_ID_HIL_SENSOR = 107
 MSG_ID_HIL_STATE_QUATERNION = 115
 
-# sim-link protocol values (SPEC §3): HIL_ACTUATOR_CONTROLS.mode bit and flags bit
+# sim-link protocol values (docs/protocol.md): HIL_ACTUATOR_CONTROLS.mode bit and flags bit
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1
 

@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """Monte Carlo soak of SMESC adaptation with sudden plant changes; see
-:mod:`autopilot.tuning.monte_carlo`.
+:mod:`autopilot.experiments.monte_carlo`.
 
     python tools/monte_carlo.py --runs 200 --workers 2
 """
 
 import sys
 
-from autopilot.tuning.monte_carlo import main
+from autopilot.experiments.monte_carlo import main
 
 if __name__ == "__main__":
     sys.exit(main())

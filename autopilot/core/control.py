@@ -1,4 +1,4 @@
-"""The six-loop PID cascade of the paper's §2.2 (SPEC §5). Pure: no I/O, no clock.
+"""The six-loop PID cascade of the paper's §2.2 (docs/model.md). Pure: no I/O, no clock.
 
     x, y  (50 Hz)  --PID-->  roll/pitch set-points (rad)       position mode only
     z     (1 kHz)  --PID-->  vertical acceleration (m/s²) --> thrust, gravity feed-forward,

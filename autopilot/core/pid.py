@@ -1,8 +1,8 @@
-"""PID with derivative on measurement and saturation-aware anti-windup (SPEC §5).
+"""PID with derivative on measurement and saturation-aware anti-windup (docs/model.md).
 
 Pure: no clock, no I/O. ``update(measurement, setpoint, dt_s)`` returns the output; the
 status record of the last update (P, I, D terms, error, saturation) is kept in ``status``
-for telemetry and for SMESC, which read it rather than recompute it (STYLE §6).
+for telemetry and for SMESC, which read it rather than recompute it.
 
 Design notes
 ------------

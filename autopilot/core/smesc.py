@@ -1,4 +1,4 @@
-"""Sliding Mode Extremum Seeking Control of PID gains (SPEC §6). Pure: no I/O, no clock.
+"""Sliding Mode Extremum Seeking Control of PID gains (docs/smesc.md). Pure: no I/O, no clock.
 
 One :class:`SmescAxis` tunes one loop's θ = (Kp, Ki, Kd). It is stepped once per measured
 evaluation window with that window's cost J (the normalized ISE of eq. 15) and returns the
@@ -6,7 +6,7 @@ gains to fly next. It works on log-gains and on log J, so ρ and β are scale-fr
 ρ·100 % per window") and the paper's single parameter set (K = 0.1, β = 0.05, ρ = 0.02)
 serves every axis.
 
-The law (discrete, one update per window; SPEC §6):
+The law (discrete, one update per window; docs/smesc.md):
 
     z_k = ln J_k                      cost of the window just measured
     g_k = g_{k-1} − ρ                 eq. (18), the falling target (g_0 = z_0)

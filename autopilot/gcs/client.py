@@ -1,4 +1,4 @@
-"""Ground-station client: the library behind ``quad-gcs`` (SPEC §2, §10).
+"""Ground-station client: the library behind ``quad-gcs`` (docs/protocol.md).
 
 :class:`GcsClient` talks to a vehicle the way QGroundControl and MAVSDK do, over pymavlink's
 ``mavutil.mavlink_connection`` (MAVLink 2; default ``udpout:127.0.0.1:18570`` + instance):

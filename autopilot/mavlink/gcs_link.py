@@ -1,4 +1,4 @@
-"""GCS and API links (SPEC §2, §10): MAVLink 2 over UDP to ground stations and APIs.
+"""GCS and API links (docs/protocol.md): MAVLink 2 over UDP to ground stations and APIs.
 
 Each :class:`MavlinkEndpoint` is one UDP socket, as PX4's mavlink instances: it binds a local
 port (18570 GCS / 14580 API, + instance), streams to a default remote port (14550 / 14540)

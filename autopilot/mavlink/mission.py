@@ -17,7 +17,7 @@ Mission, fence and rally lists (``mission_type`` 0, 1, 2):
 * MISSION_CLEAR_ALL (type 255: all three lists), MISSION_SET_CURRENT (answered with
   MISSION_CURRENT), MISSION_ACK from a downloading client (nothing to do).
 
-Link timeouts are on the wall clock, as every link timeout here (SPEC: wall time only for
+Link timeouts are on the wall clock, as every link timeout here (wall time only for
 link supervision); nothing of it reaches the flight.
 """
 

@@ -1,4 +1,4 @@
-"""MAVLink 2 message signing for the GCS/API links (SPEC §12).
+"""MAVLink 2 message signing for the GCS/API links (docs/protocol.md).
 
 With a 32-byte key configured, every incoming message must carry a valid signature with a
 timestamp newer than the last one seen on its (link id, system, component) stream;

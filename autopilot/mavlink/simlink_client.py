@@ -1,4 +1,4 @@
-"""The autopilot's end of the lockstep sim link (SPEC §3), like PX4's simulator_mavlink.
+"""The autopilot's end of the lockstep sim link (docs/protocol.md), like PX4's simulator_mavlink.
 
 The autopilot sends HEARTBEAT to the simulator's port until frames arrive (the simulator
 answers to that source address); each frame — one datagram with HIL_STATE_QUATERNION and

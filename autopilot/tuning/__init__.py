@@ -1,3 +1,3 @@
-"""Offline tuning and experiments: the batched closed loop, PSO, the SMESC campaign, the
-paper's experiments, flight reports and the Monte Carlo soak.
+"""Offline tuning: the batched closed loop, PSO (``quad-tune``), the executors that run
+batches, and the per-axis flight report.
 """

@@ -1,4 +1,4 @@
-"""Closed-loop evaluation of thousands of gain sets at once (PSO, Monte Carlo; SPEC §7, §13).
+"""Closed-loop evaluation of thousands of gain sets at once (PSO, Monte Carlo; docs/smesc.md, docs/performance.md).
 
 :func:`evaluate` flies N simulated vehicles through one scenario in lockstep, each with its own
 (Kp, Ki, Kd) per axis, and scores every vehicle with the normalized ISE of eq. (15) exactly
@@ -378,7 +378,7 @@ def mix_batch(thrust_n, roll_nm, pitch_nm, yaw_nm, airframe: QuadrotorParams = N
 
 @dataclass(frozen=True)
 class PlantVariation:
-    """Per-vehicle physical variation, relative to the scenario's plant (SPEC §4).
+    """Per-vehicle physical variation, relative to the scenario's plant (docs/model.md).
 
     Vehicle i's plant at any time is the scenario's (``vehicle`` / ``vehicle_changes``) with
     mass and inertia further scaled by ``mass_scale[i]``, ``inertia_scale[i]`` and motor

@@ -1,4 +1,4 @@
-"""``quad-tune``: offline gain tuning on the batched closed loop (SPEC §7).
+"""``quad-tune``: offline gain tuning on the batched closed loop (docs/smesc.md).
 
     quad-tune pso [--scenario paper-step] [--swarm 30] [--iters 50] [--seed 1]
                   [--out FILE] [--bounds-from params|FILE] [--params FILE] ...

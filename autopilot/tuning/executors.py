@@ -1,4 +1,4 @@
-"""Where batch evaluations run: a local process pool (default) or a Dask cluster (SPEC §13).
+"""Where batch evaluations run: a local process pool (default) or a Dask cluster (docs/performance.md).
 
 ``open_executor("local", workers)`` is a ``concurrent.futures.ProcessPoolExecutor``;
 ``open_executor("dask://HOST:PORT")`` connects to a running ``dask.distributed`` scheduler and

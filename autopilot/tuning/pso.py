@@ -1,4 +1,4 @@
-"""Offline PSO baseline (paper §4.2, SPEC §7): Clerc–Kennedy constriction PSO, pure and seeded.
+"""Offline PSO baseline (paper §4.2, docs/smesc.md): Clerc–Kennedy constriction PSO, pure and seeded.
 
 Two layers:
 
@@ -69,7 +69,7 @@ ProgressFn = Callable[[int, int, np.ndarray], None]
 
 @dataclass(frozen=True)
 class PsoConfig:
-    """Swarm parameters (SPEC §7: χ = 0.7298, c1 = c2 = 2.05; size, iterations, seed free)."""
+    """Swarm parameters (docs/smesc.md: χ = 0.7298, c1 = c2 = 2.05; size, iterations, seed free)."""
 
     swarm_size: int = 30
     iterations: int = 50          # swarm evaluations, the initial one included
@@ -194,7 +194,7 @@ def gain_bounds(schema, overrides: Mapping[str, tuple[float, float]] | None = No
                 axes: Sequence[str] = AXES) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """(low, high) of (Kp, Ki, Kd) per axis, linear units, all > 0 (searched in log space).
 
-    Default per gain param: [max(min, default/10), max] of its declaration (SPEC §7: the
+    Default per gain param: [max(min, default/10), max] of its declaration (docs/smesc.md: the
     params' bounds, which are set from the loops' stability margins; a default of 0 falls
     back to [max/1000, max]). ``overrides`` maps param names to
     explicit (low, high), which must lie inside the declared [min, max] and be > 0.

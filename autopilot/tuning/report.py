@@ -1,4 +1,4 @@
-"""Per-axis step metrics of a flown scenario, from the simulator's truth record (SPEC §8).
+"""Per-axis step metrics of a flown scenario, from the simulator's truth record (docs/model.md).
 
 Windows, per axis, for the step at the first set-point:
 

@@ -2,7 +2,7 @@
 
 Pure (no I/O): the flight stack calls :meth:`SmescAutotune.excite` and
 :meth:`SmescAutotune.observe` once per control step with simulated time. It sits beside the
-PID (STYLE §7): it reads the loops' status records, adds a documented excitation to the
+PID: it reads the loops' status records, adds a documented excitation to the
 set-points, and writes gains only through the param store, so every adapted gain is a live
 param the GCS sees change, and switching the tuner off leaves the PIDs untouched.
 
@@ -33,7 +33,7 @@ The schedule (every axis has its own clock; all enabled axes run in parallel)::
 * **Saturation is part of the response.** A high-gain loop saturates the motors for a few
   tens of milliseconds at each step, exactly as it does in the step it is judged on, so
   such windows count. A window saturated for more than half its steps has no authority
-  left to measure anything: it is discarded and adaptation pauses (SPEC §6).
+  left to measure anything: it is discarded and adaptation pauses (docs/smesc.md).
 * **Pauses.** A window in which the vehicle was disarmed, landed, below the tuning altitude
   or in a failsafe is discarded, and so is the next (the state it starts from is not a
   step response of these gains).

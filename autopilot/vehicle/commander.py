@@ -1,4 +1,4 @@
-"""Commander and navigator: arming, flight modes, set-point source, failsafes (SPEC §12).
+"""Commander and navigator: arming, flight modes, set-point source, failsafes (docs/protocol.md).
 
 Pure: it is told the simulated time and the estimate every step, and it is handed the
 commands the links received. Every timeout is in simulated time. Modes and their PX4

@@ -1,7 +1,7 @@
 """The vehicle's per-step logic, between the sim link and the controllers. No sockets.
 
 :meth:`FlightStack.handle_sim_frame` is called once per received simulator frame and
-returns the HIL_ACTUATOR_CONTROLS to answer with. It owns the lockstep rules of SPEC §3:
+returns the HIL_ACTUATOR_CONTROLS to answer with. It owns the lockstep rules of docs/protocol.md:
 
 * the only clock is the frame's ``time_usec``;
 * a repeated ``time_usec`` (the simulator re-sent a frame whose answer was lost) is
@@ -10,7 +10,7 @@ returns the HIL_ACTUATOR_CONTROLS to answer with. It owns the lockstep rules of 
   event is reported.
 
 Accepted param changes are applied here, at the start of a new step — the loop's one safe
-point (SPEC §11).
+point (params/README.md).
 """
 
 from __future__ import annotations

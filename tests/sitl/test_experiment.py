@@ -12,7 +12,7 @@ from autopilot.sitl.procs import kill_pid
 
 def test_quick_paper_experiment_writes_every_output(tmp_path):
     out = tmp_path / "exp"
-    proc = subprocess.Popen([sys.executable, "-m", "autopilot.tuning.experiment", "paper", "--quick",
+    proc = subprocess.Popen([sys.executable, "-m", "autopilot.experiments.cli", "paper", "--quick",
                              "--swarm", "4", "--iters", "2", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)

@@ -1,4 +1,4 @@
-"""Failsafes fire in simulated time (SPEC §12): offboard set-point loss and GCS link loss."""
+"""Failsafes fire in simulated time (docs/protocol.md): offboard set-point loss and GCS link loss."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Garbage in, nothing out of place (SPEC §3, §10–12): a flying vehicle fuzzed on every port.
+"""Garbage in, nothing out of place (docs/protocol.md): a flying vehicle fuzzed on every port.
 
 Random bytes, truncated / concatenated / bit-flipped MAVLink, valid-CRC frames with absurd
 contents for every message the vehicle handles, spoofed sim frames and floods go to the GCS and

@@ -1,4 +1,4 @@
-"""The remaining GCS-link messages of SPEC §10, each through the real processes."""
+"""The remaining GCS-link messages of docs/protocol.md, each through the real processes."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""No lost or corrupt params (SPEC §11): the autopilot SIGKILLed at random moments while a GCS
+"""No lost or corrupt params (params/README.md): the autopilot SIGKILLed at random moments while a GCS
 sets params back to back; the file always loads strictly, holds the old or the new value of
 every param, and the autopilot restarts from it serving the same values. ``tools/kill_params.py``
 runs the same loop 100+ times; the checks are in :func:`param_kill_loop.run_kills`."""

@@ -1,5 +1,5 @@
 """A gain set by a GCS mid-flight reaches the running loops: the same attitude step flies
-measurably differently before and after the PARAM_SET (SPEC §11)."""
+measurably differently before and after the PARAM_SET (params/README.md)."""
 
 from __future__ import annotations
 

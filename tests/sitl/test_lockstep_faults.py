@@ -1,4 +1,4 @@
-"""Lost and duplicated sim-link datagrams neither deadlock nor double-step (SPEC §3)."""
+"""Lost and duplicated sim-link datagrams neither deadlock nor double-step (docs/protocol.md)."""
 
 from __future__ import annotations
 

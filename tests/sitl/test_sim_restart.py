@@ -1,4 +1,4 @@
-"""The simulator killed mid-flight, then restarted on the same port (SPEC §3).
+"""The simulator killed mid-flight, then restarted on the same port (docs/protocol.md).
 
 The autopilot reports the stall (STATUSTEXT "Simulator stalled"), keeps serving its GCS link
 meanwhile (HEARTBEAT on the wall clock, PARAM_REQUEST_READ and commands answered), finds the

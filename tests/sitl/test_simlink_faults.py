@@ -1,4 +1,4 @@
-"""Random sim-link faults (SPEC §3): loss, duplication, reordering and delay are invisible.
+"""Random sim-link faults (docs/protocol.md): loss, duplication, reordering and delay are invisible.
 
 paper-step (10 s, seed 1, default gains: what ``quad-sitl --tuner fixed`` flies) through the
 fault proxy. Lockstep means the simulator never steps without the answer for the current step,

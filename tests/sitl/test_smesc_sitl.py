@@ -1,4 +1,4 @@
-"""SMESC through the real processes (SPEC §6, issue: SMESC online gain adaptation)."""
+"""SMESC through the real processes (docs/smesc.md, issue: SMESC online gain adaptation)."""
 
 from __future__ import annotations
 

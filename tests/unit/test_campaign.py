@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from autopilot.tuning import experiment
-from autopilot.tuning.campaign import AXES, EVAL_SEED, TUNE_SEED_BASE
+from autopilot.experiments import cli as experiment
+from autopilot.experiments.campaign import AXES, EVAL_SEED, TUNE_SEED_BASE
 
 
 def test_small_campaign_writes_tables_with_ratios_to_pso(tmp_path):

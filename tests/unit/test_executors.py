@@ -1,5 +1,5 @@
 """PSO and Monte Carlo campaigns on a local Dask cluster started by the test give exactly the
-results of the local executor for the same seeds (SPEC §13)."""
+results of the local executor for the same seeds (docs/performance.md)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""GroundLinks against absurd input, on loopback sockets with no simulator process (SPEC §10-12).
+"""GroundLinks against absurd input, on loopback sockets with no simulator process (docs/protocol.md).
 
 Found by the fuzz test (tests/sitl/test_fuzz_links.py): each of these once crashed the
 autopilot, went unanswered, lost a peer's message or acted on a non-finite parameter.

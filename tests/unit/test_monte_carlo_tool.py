@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import autopilot.tuning.monte_carlo as monte_carlo
+import autopilot.experiments.monte_carlo as monte_carlo
 
 
 def test_plant_change_is_seeded_and_in_range():

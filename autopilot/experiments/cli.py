@@ -35,8 +35,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from autopilot.experiments.campaign import VEHICLES, CampaignError, run_campaign
 from autopilot.sitl import launcher as sitl
-from autopilot.tuning.campaign import VEHICLES, CampaignError, run_campaign
 from autopilot.tuning.report import AXES, EFFORT_UNITS, axis_signals, markdown_table, plot_smesc_costs
 from autopilot.vehicle.autotune import GAIN_PARAMS
 from params.store import ParamSchema, ParamStore, load_file, save_atomic
