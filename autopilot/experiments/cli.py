@@ -28,19 +28,21 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from autopilot.experiments.campaign import VEHICLES, CampaignError, run_campaign
-from autopilot.sitl import launcher as sitl
+from autopilot.sitl.launcher import SitlConfig, SitlError, run_sitl
+from autopilot.tuning.cli import ProgressBar, pso_report, tune_params_file
+from autopilot.tuning.pso import PsoConfig
 from autopilot.tuning.report import AXES, EFFORT_UNITS, axis_signals, markdown_table, plot_smesc_costs
 from autopilot.vehicle.autotune import GAIN_PARAMS
 from params.store import ParamSchema, ParamStore, load_file, save_atomic
-from simlink.scenario import resolve_scenario_path
+from simlink.scenario import load_scenario, resolve_scenario_path
 
 VARIANTS = {
     "mass +30 %": {"mass_scale": 1.3},
@@ -56,11 +58,11 @@ class ExperimentError(RuntimeError):
     pass
 
 
-def _sitl(out: Path, *argv: str) -> dict:
-    args = sitl.build_arg_parser().parse_args(
-        ["--out", str(out), "--sim-port", "0", "--gcs-port", "0", "--api-port", "0", *argv])
-    print(f"quad-experiment: flying {' '.join(argv)}", file=sys.stderr, flush=True)
-    return sitl.run_sitl(args)
+def _sitl(out: Path, **options) -> dict:
+    """One ``quad-sitl`` run on ephemeral ports (``options``: :class:`SitlConfig` fields)."""
+    shown = " ".join(f"{k}={v}" for k, v in options.items())
+    print(f"quad-experiment: flying {shown}", file=sys.stderr, flush=True)
+    return run_sitl(SitlConfig(out=out, sim_port=0, gcs_port=0, api_port=0, **options))
 
 
 def _variant_scenario(base: str, variant: dict, folder: Path, name: str) -> Path:
@@ -84,16 +86,14 @@ def _params_file(path: Path, **values) -> Path:
 
 def _run_pso(out: Path, scenario: str, seed: int, swarm: int, iters: int, duration: float | None) -> Path:
     target = out / "pso.params"
-    argv = [sys.executable, "-m", "autopilot.tuning.cli", "pso", "--scenario", scenario,
-            "--seed", str(seed), "--swarm", str(swarm), "--iters", str(iters), "--out", str(target)]
-    if duration is not None:
-        argv += ["--duration", str(duration)]
     print(f"quad-experiment: PSO {swarm} particles x {iters} iterations on {scenario}",
           file=sys.stderr, flush=True)
-    done = subprocess.run(argv, stdout=subprocess.PIPE, text=True)
-    if done.returncode != 0:
-        raise ExperimentError(f"quad-tune pso failed with {done.returncode}")
-    (out / "pso.txt").write_text(done.stdout)
+    flown = load_scenario(resolve_scenario_path(scenario))
+    if duration is not None:
+        flown = replace(flown, duration_s=duration)
+    config = PsoConfig(swarm_size=swarm, iterations=iters, seed=seed)
+    result = tune_params_file(flown, None, target, config, progress=ProgressBar(sys.stderr, AXES))
+    (out / "pso.txt").write_text(pso_report(result, flown, config, None, target) + "\n")
     return target
 
 
@@ -203,32 +203,30 @@ def _plot_overlay(runs: dict[str, Path], path: Path, title: str, efforts: bool =
 def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     flights = out / "flights"
-    tune = ["--tune-duration", "12"] if quick else []
-    eval_duration = ["--duration", "4"] if quick else []
+    tune = {"tune_duration": 12.0} if quick else {}
+    eval_duration = {"duration": 4.0} if quick else {}
     results: dict = {}
 
-    def fly(name, *argv):
-        doc = _sitl(flights / name, *argv)
+    def fly(name, **options):
+        doc = _sitl(flights / name, **options)
         results[name] = doc
         return doc
 
     # the comparative study: no disturbances (Tables 3-4, Figs. 6-8)
-    fly("default", "--tuner", "fixed", "--scenario", "paper-step-nodist", "--seed", str(seed), *eval_duration)
-    fly("smesc", "--tuner", "smesc", "--scenario", "paper-step-nodist", "--seed", str(seed), *tune, *eval_duration)
+    nodist = {"scenario": "paper-step-nodist", "seed": seed, **eval_duration}
+    fly("default", tuner="fixed", **nodist)
+    fly("smesc", tuner="smesc", **nodist, **tune)
     pso_params = _run_pso(out, "paper-step", seed + 1000, swarm, iters, 4.0 if quick else None)
-    fly("pso", "--tuner", "fixed", "--params", str(pso_params), "--scenario", "paper-step-nodist",
-        "--seed", str(seed), *eval_duration)
-    fly("smesc_long", "--tuner", "smesc", "--scenario", "paper-step-nodist",
-        "--seed", str(seed), "--tune-duration", "24" if quick else "300", *eval_duration)
+    fly("pso", tuner="fixed", params=pso_params, **nodist)
+    fly("smesc_long", tuner="smesc", tune_duration=24.0 if quick else 300.0, **nodist)
     eq20 = _params_file(out / "eq20.params", SMESC_LAW=1)
-    fly("smesc_eq20", "--tuner", "smesc", "--params", str(eq20), "--scenario", "paper-step-nodist",
-        "--seed", str(seed), *tune, *eval_duration)
+    fly("smesc_eq20", tuner="smesc", params=eq20, **nodist, **tune)
     # disturbance rejection (Fig. 9)
     disturbance = {}
-    for name, argv in (("default", []), ("smesc", ["--params", str(flights / "smesc" / "tuned.params")]),
-                       ("pso", ["--params", str(pso_params)])):
-        disturbance[name] = _sitl(flights / f"disturbance-{name}", "--tuner", "fixed",
-                                  "--scenario", "paper-step", "--seed", str(seed), *argv, *eval_duration)
+    for name, params in (("default", None), ("smesc", flights / "smesc" / "tuned.params"),
+                         ("pso", pso_params)):
+        disturbance[name] = _sitl(flights / f"disturbance-{name}", tuner="fixed", params=params,
+                                  scenario="paper-step", seed=seed, **eval_duration)
     # robustness: changed vehicles, with the paper's disturbances
     robustness = {}
     variants = dict(list(VARIANTS.items())[:2]) if quick else VARIANTS
@@ -237,12 +235,11 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
         step = _variant_scenario("paper-step", change, out / "scenarios", tag)
         tune_scn = _variant_scenario("smesc-tune", change, out / "scenarios", tag)
         entry = {}
-        entry["default"] = _sitl(flights / f"{tag}-default", "--tuner", "fixed", "--scenario", str(step),
-                                 "--seed", str(seed), *eval_duration)
-        entry["pso"] = _sitl(flights / f"{tag}-pso", "--tuner", "fixed", "--params", str(pso_params),
-                             "--scenario", str(step), "--seed", str(seed), *eval_duration)
-        entry["smesc"] = _sitl(flights / f"{tag}-smesc", "--tuner", "smesc", "--tune-scenario", str(tune_scn),
-                               "--scenario", str(step), "--seed", str(seed), *tune, *eval_duration)
+        flight = {"scenario": str(step), "seed": seed, **eval_duration}
+        entry["default"] = _sitl(flights / f"{tag}-default", tuner="fixed", **flight)
+        entry["pso"] = _sitl(flights / f"{tag}-pso", tuner="fixed", params=pso_params, **flight)
+        entry["smesc"] = _sitl(flights / f"{tag}-smesc", tuner="smesc", tune_scenario=str(tune_scn),
+                               **flight, **tune)
         robustness[variant] = entry
 
     # reports
@@ -311,7 +308,7 @@ def main(argv: list[str] | None = None) -> int:
         return _campaign_main(args)
     try:
         run_paper(Path(args.out), args.seed, args.swarm, args.iters, args.quick)
-    except (ExperimentError, sitl.SitlError, OSError, ValueError) as exc:
+    except (ExperimentError, SitlError, OSError, ValueError) as exc:
         print(f"quad-experiment: error: {exc}", file=sys.stderr)
         return 1
     for name in ("table3.md", "table4.md", "robustness.md"):

@@ -14,6 +14,7 @@ child is stopped by PID (SIGTERM, then SIGKILL) however this process ends.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import shutil
@@ -21,10 +22,14 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from autopilot.tuning.batch_eval import AXES
+from autopilot.tuning.cli import ProgressBar, pso_report, tune_params_file
+from autopilot.tuning.pso import PsoConfig
 from autopilot.tuning.report import (
     axis_metrics,
     markdown_table,
@@ -32,6 +37,7 @@ from autopilot.tuning.report import (
     plot_smesc_costs,
     smesc_table,
 )
+from params.store import ParamError
 from simlink.ports import SIM_PORT_BASE
 from simlink.ready_line import ReadyTimeout, read_ready
 from simlink.scenario import ScenarioError, load_scenario, resolve_scenario_path
@@ -44,6 +50,49 @@ STOP_TIMEOUT_S = 5.0
 
 class SitlError(RuntimeError):
     """The SITL could not start, or a process died during the flight."""
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """What to fly: the options of ``quad-sitl``, one field each (None: the default).
+
+    ``run_sitl(SitlConfig(scenario="paper-step-nodist", tuner="fixed", seed=7, out=...))``
+    is ``quad-sitl --scenario paper-step-nodist --tuner fixed --seed 7 --out ...``.
+    """
+
+    scenario: str | None = None
+    duration: float | None = None
+    tuner: str | None = None
+    pso_swarm: int = 30
+    pso_iters: int = 50
+    tune_scenario: str = "smesc-tune"
+    tune_duration: float | None = None
+    seed: int | None = None
+    params: str | Path | None = None
+    out: str | Path = "sitl-out"
+    keep_running: bool = False
+    instance: int = 0
+    sim_port: int | None = None
+    gcs_port: int | None = None
+    api_port: int | None = None
+    speed_factor: float | None = None
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> SitlConfig:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in vars(args).items() if k in names})
+
+    def resolved(self) -> SitlConfig:
+        """The defaults that depend on other options filled in."""
+        tuner = self.tuner
+        if tuner is None:
+            tuner = "fixed" if self.keep_running and self.scenario is None else "smesc"
+        scenario = self.scenario
+        if scenario is None:
+            scenario = "ground-idle" if self.keep_running else "paper-step"
+        if tuner not in TUNERS:
+            raise SitlError(f"unknown tuner {tuner!r} (choose from {', '.join(TUNERS)})")
+        return replace(self, tuner=tuner, scenario=scenario)
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
@@ -134,12 +183,9 @@ def _ready_words(child: Child) -> list[str]:
         raise SitlError(f"{child.name} did not start ({exc}):\n{child.tail()}") from exc
 
 
-def run_sitl(args: argparse.Namespace) -> dict:
+def run_sitl(config: SitlConfig) -> dict:
     """Run the requested tuner's flights; returns the metrics document of the last flight."""
-    if args.tuner is None:
-        args.tuner = "fixed" if args.keep_running and args.scenario is None else "smesc"
-    if args.scenario is None:
-        args.scenario = "ground-idle" if args.keep_running else "paper-step"
+    args = config.resolved()
     scenario_path = resolve_scenario_path(args.scenario)
     scenario = load_scenario(scenario_path, seed=args.seed)
     duration = args.duration if args.duration is not None else scenario.duration_s
@@ -167,15 +213,14 @@ def run_sitl(args: argparse.Namespace) -> dict:
         # offline PSO on the batched dynamics, same scenario and cost; seeds disjoint from
         # the evaluation flight's
         target = out / "pso.params"
-        argv = [sys.executable, "-m", "autopilot.tuning.cli", "pso", "--scenario", str(scenario_path),
-                "--seed", str(scenario.seed + 1000), "--swarm", str(args.pso_swarm),
-                "--iters", str(args.pso_iters), "--out", str(target)]
-        if args.params:
-            argv += ["--base-params", str(args.params)]
         print(f"quad-sitl: PSO {args.pso_swarm} x {args.pso_iters} on {scenario.name}",
               file=sys.stderr, flush=True)
-        if subprocess.run(argv).returncode != 0 or not target.is_file():
-            raise SitlError("quad-tune pso failed")
+        pso_scenario = load_scenario(scenario_path)
+        config = PsoConfig(swarm_size=args.pso_swarm, iterations=args.pso_iters,
+                           seed=scenario.seed + 1000)
+        result = tune_params_file(pso_scenario, args.params, target, config,
+                                  progress=ProgressBar(sys.stderr, AXES))
+        print(pso_report(result, pso_scenario, config, args.params, target))
         params = target
     # 2. the flight itself, with the gains the tuner produced (fixed: as loaded)
     speed = args.speed_factor if args.speed_factor is not None else (1.0 if args.keep_running else 0.0)
@@ -314,8 +359,8 @@ def main(argv: list[str] | None = None) -> int:
         print("quad-sitl: --instance must be in [0, 200]", file=sys.stderr)
         return 2
     try:
-        doc = run_sitl(args)
-    except (ScenarioError, SitlError, OSError) as exc:
+        doc = run_sitl(SitlConfig.from_args(args))
+    except (ScenarioError, SitlError, ParamError, OSError) as exc:
         print(f"quad-sitl: error: {exc}", file=sys.stderr)
         return 1
     title = (f"{doc['scenario']} — tuner {doc['tuner']}, seed {doc['seed']}, "

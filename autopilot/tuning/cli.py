@@ -32,7 +32,7 @@ import yaml
 
 from autopilot.tuning.batch_eval import AXES, GAIN_PARAMS
 from autopilot.tuning.executors import open_executor
-from autopilot.tuning.pso import PsoConfig, apply_gains, gain_bounds, tune_gains
+from autopilot.tuning.pso import PsoConfig, TuneResult, apply_gains, gain_bounds, tune_gains
 from params.store import (
     ParamError,
     ParamSchema,
@@ -40,7 +40,7 @@ from params.store import (
     load_file,
     save_atomic,
 )
-from simlink.scenario import ScenarioError, load_scenario
+from simlink.scenario import Scenario, ScenarioError, load_scenario
 
 DEFAULT_OUT = "pso_tuned.params"
 
@@ -119,6 +119,50 @@ def _format_gains(values) -> str:
     return ", ".join(f"{v:.5g}" for v in values)
 
 
+def base_store(base_params: str | Path | None) -> ParamStore:
+    """The declared defaults, with a QGroundControl ``.params`` file's values if given."""
+    store = ParamStore(ParamSchema.load())
+    if base_params:
+        load_file(store, base_params)
+    return store
+
+
+def tune_params_file(scenario: Scenario, base_params: str | Path | None, out: str | Path,
+                     config: PsoConfig, axes: tuple[str, ...] = AXES,
+                     bounds_overrides: dict[str, tuple[float, float]] | None = None,
+                     workers: int = 1, executor=None, progress=None) -> TuneResult:
+    """PSO on ``scenario`` from the base params; the base params with the tuned gains are
+    written to ``out`` (QGroundControl format, every param). The library call behind
+    ``quad-tune pso``, ``quad-sitl --tuner pso`` and the experiments."""
+    store = base_store(base_params)
+    bounds = gain_bounds(store.schema, bounds_overrides, axes)
+    result = tune_gains(scenario, store.values(), bounds, config, axes, workers, progress,
+                        executor=executor)
+    apply_gains(store, result.gains)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_atomic(store, out)
+    return result
+
+
+def pso_report(result: TuneResult, scenario: Scenario, config: PsoConfig,
+               base_params: str | Path | None, out: str | Path) -> str:
+    """The per-axis table ``quad-tune pso`` prints."""
+    lines = [f"PSO on {scenario.name}: {result.flights} flights of {scenario.duration_s:g} s in "
+             f"{result.wall_time_s:.1f} s (seed {config.seed})",
+             "| axis | best ISE (search) | ISE tuned (scenario seed) | ISE base | Kp, Ki, Kd tuned "
+             "| Kp, Ki, Kd base |",
+             "|---|---|---|---|---|---|"]
+    base_values = base_store(base_params)
+    for axis in result.axes:
+        base = [base_values.get(name) for name in GAIN_PARAMS[axis]]
+        lines.append(f"| {axis} | {result.best_ise[axis]:.5g} | {result.validation_ise[axis]:.5g} "
+                     f"| {result.default_ise[axis]:.5g} | {_format_gains(result.gains[axis])} "
+                     f"| {_format_gains(base)} |")
+    lines.append(f"wrote {out}")
+    return "\n".join(lines)
+
+
 def run_pso(args, stderr: TextIO, stdout: TextIO) -> int:
     axes = tuple(a.strip() for a in args.axes.split(",") if a.strip())
     unknown = [a for a in axes if a not in AXES]
@@ -129,45 +173,22 @@ def run_pso(args, stderr: TextIO, stdout: TextIO) -> int:
         if not args.duration > 0.0 or not math.isfinite(args.duration):
             raise ValueError("--duration must be a positive number of seconds")
         scenario = replace(scenario, duration_s=args.duration)
-    schema = ParamSchema.load()
-    store = ParamStore(schema)
-    if args.params:
-        load_file(store, args.params)
     overrides = None if args.bounds_from == "params" else _load_bounds_file(args.bounds_from)
-    bounds = gain_bounds(schema, overrides, axes)
     config = PsoConfig(swarm_size=args.swarm, iterations=args.iters, seed=args.seed)
     progress = None if args.quiet else ProgressBar(stderr, axes)
     if progress is not None:
         stderr.write(f"quad-tune pso: {scenario.name} ({scenario.duration_s:g} s), swarm "
                      f"{config.swarm_size} x {config.iterations} iterations, axes "
                      f"{', '.join(axes)}\n")
+    out = Path(args.out)
     if args.executor is None:
-        result = tune_gains(scenario, store.values(), bounds, config, axes, args.workers, progress)
+        result = tune_params_file(scenario, args.params, out, config, axes, overrides,
+                                  args.workers, progress=progress)
     else:
         with open_executor(args.executor, max(args.workers, 1)) as executor:
-            result = tune_gains(scenario, store.values(), bounds, config, axes,
-                                max(args.workers, 1), progress, executor=executor)
-
-    apply_gains(store, result.gains)
-    out = Path(args.out)
-    if out.parent and not out.parent.exists():
-        out.parent.mkdir(parents=True, exist_ok=True)
-    save_atomic(store, out)
-
-    print(f"PSO on {scenario.name}: {result.flights} flights of {scenario.duration_s:g} s in "
-          f"{result.wall_time_s:.1f} s (seed {config.seed})", file=stdout)
-    print("| axis | best ISE (search) | ISE tuned (scenario seed) | ISE base | Kp, Ki, Kd tuned "
-          "| Kp, Ki, Kd base |", file=stdout)
-    print("|---|---|---|---|---|---|", file=stdout)
-    base_values = ParamStore(schema)
-    if args.params:
-        load_file(base_values, args.params)
-    for axis in result.axes:
-        base = [base_values.get(name) for name in GAIN_PARAMS[axis]]
-        print(f"| {axis} | {result.best_ise[axis]:.5g} | {result.validation_ise[axis]:.5g} "
-              f"| {result.default_ise[axis]:.5g} | {_format_gains(result.gains[axis])} "
-              f"| {_format_gains(base)} |", file=stdout)
-    print(f"wrote {out}", file=stdout)
+            result = tune_params_file(scenario, args.params, out, config, axes, overrides,
+                                      max(args.workers, 1), executor, progress)
+    print(pso_report(result, scenario, config, args.params, out), file=stdout)
     if args.json:
         doc = {
             "scenario": scenario.name, "duration_s": scenario.duration_s,

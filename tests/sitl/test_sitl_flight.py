@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from autopilot.sitl.inprocess import fly_in_process
-from params.store import ParamSchema, ParamStore
+from autopilot.sitl.launcher import SitlConfig, build_arg_parser, run_sitl
+from autopilot.vehicle.autotune import GAIN_PARAMS
+from params.store import ParamSchema, ParamStore, import_qgc
 from simlink.airframe import NOMINAL
 from simlink.scenario import load_scenario
 from simlink.simulator import RECORD_COLUMNS, trajectory_sha256
@@ -56,6 +58,38 @@ def test_paper_step_tracks_and_reports(procs, tmp_path):
     assert "| Altitude z (m) |" in stdout and "real-time factor" in stdout
     assert (out / "responses.png").stat().st_size > 10_000
     assert metrics["link"]["resends"] == 0
+
+
+def test_run_sitl_api_flies_what_the_cli_flies(procs, tmp_path):
+    """``run_sitl(SitlConfig(...))`` is ``quad-sitl`` with the same options."""
+    options = {action.dest for action in build_arg_parser()._actions if action.dest != "help"}
+    assert options == {f.name for f in SitlConfig.__dataclass_fields__.values()}
+    doc = run_sitl(SitlConfig(tuner="fixed", seed=3, duration=1.0, out=tmp_path / "api",
+                              sim_port=0, gcs_port=0, api_port=0))
+    rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", "3", "--duration", "1"], tmp_path / "cli")
+    assert rc == 0, stderr
+    metrics, _ = load_outputs(tmp_path / "cli")
+    assert doc["flight_sha256"] == metrics["flight_sha256"]
+    assert doc["seed"] == 3 and doc["tuner"] == "fixed"
+
+
+def test_tuner_pso_tunes_offline_then_flies_the_tuned_gains(procs, tmp_path):
+    out = tmp_path / "pso"
+    rc, stdout, stderr = procs.run_sitl(["--tuner", "pso", "--pso-swarm", "4", "--pso-iters", "2",
+                                         "--duration", "1"], out, timeout_s=240)
+    assert rc == 0, stderr
+    assert "PSO on paper-step" in stdout and f"wrote {out / 'pso.params'}" in stdout
+    tuned = ParamStore(ParamSchema.load())
+    import_qgc(tuned, out / "pso.params")
+    defaults = ParamStore(ParamSchema.load())
+    names = [name for axis in GAIN_PARAMS.values() for name in axis]
+    assert any(tuned.get(n) != defaults.get(n) for n in names)
+    # the flight loaded them: the autopilot's saved params hold the tuned gains
+    flown = ParamStore(ParamSchema.load())
+    import_qgc(flown, out / "params.params")
+    assert all(flown.get(n) == tuned.get(n) for n in names)
+    metrics, _ = load_outputs(out)
+    assert metrics["tuner"] == "pso"
 
 
 def test_same_seed_same_trajectory_other_seed_differs(procs, tmp_path):
