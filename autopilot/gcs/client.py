@@ -37,12 +37,11 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
 from params.store import format_qgc_entries, parse_qgc_entries
 from simlink.px4 import MODES, mode_from_px4
-
-os.environ["MAVLINK20"] = "1"      # mavutil picks the wire protocol from the environment
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 18570                 # the vehicle's GCS link (simlink.ports.GCS_BIND_PORT)
@@ -358,6 +357,17 @@ def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, f
 # the client
 # ---------------------------------------------------------------------------
 
+def _use_mavlink2() -> None:
+    """Make mavutil's connections speak MAVLink 2.
+
+    mavutil picks its wire protocol from ``MAVLINK20`` in the environment when a dialect is
+    set (and sets it itself on the first MAVLink 2 frame it receives); this sets it when a
+    connection is opened, not as a side effect of importing this module."""
+    if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":
+        os.environ["MAVLINK20"] = "1"
+        mavutil.set_dialect("common")
+
+
 class GcsClient:
     """One ground-station connection to one vehicle. Use as a context manager."""
 
@@ -365,7 +375,11 @@ class GcsClient:
                  signing_key: bytes | None = None, timeout_s: float = DEFAULT_TIMEOUT_S,
                  retries: int = DEFAULT_RETRIES, target_system: int | None = None,
                  source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
-                 heartbeat_period_s: float = 1.0):
+                 heartbeat_period_s: float = 1.0,
+                 clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep):
+        """``clock`` (seconds, monotonic) and ``sleep`` time every deadline, retry and
+        set-point stream; tests may pass a simulated pair."""
         if timeout_s <= 0 or not math.isfinite(timeout_s):
             raise ValueError(f"timeout must be a positive number of seconds, got {timeout_s!r}")
         if retries < 0:
@@ -389,7 +403,9 @@ class GcsClient:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._heartbeat_thread: threading.Thread | None = None
-        self._t0 = time.monotonic()
+        self._clock = clock
+        self._sleep = sleep
+        self._t0 = clock()
 
     # -- connection ---------------------------------------------------------------------
     def __enter__(self) -> GcsClient:
@@ -407,6 +423,7 @@ class GcsClient:
     def connect(self) -> GcsClient:
         """Open the link, start the GCS heartbeat and wait for the vehicle's HEARTBEAT."""
         try:
+            _use_mavlink2()
             self.conn = mavutil.mavlink_connection(self.url, source_system=self.source_system,
                                                    source_component=self.source_component,
                                                    dialect="common", autoreconnect=False)
@@ -507,31 +524,31 @@ class GcsClient:
                 if self.target_system is not None and self._from_vehicle(msg):
                     self._dispatch(msg)
                 return msg
-            remaining = deadline - time.monotonic()
+            remaining = deadline - self._clock()
             if remaining <= 0:
                 return None
             fd = getattr(conn, "fd", None)
             if fd is None:
-                time.sleep(min(remaining, 0.01))
+                self._sleep(min(remaining, 0.01))
             else:
                 try:
                     select.select([fd], [], [], min(remaining, 0.02))
                 except (OSError, ValueError):
-                    time.sleep(min(remaining, 0.01))
+                    self._sleep(min(remaining, 0.01))
 
     def _wait(self, match: Callable, timeout_s: float, tick: Callable[[], None] | None = None):
         """The first message ``match`` accepts within ``timeout_s``, or None; ``tick`` is
         called on every pass (a set-point stream keeps running while we wait)."""
-        deadline = time.monotonic() + timeout_s
+        deadline = self._clock() + timeout_s
         while True:
             if tick is not None:
                 tick()
-                msg = self._next_message(min(deadline, time.monotonic() + 0.01))
+                msg = self._next_message(min(deadline, self._clock() + 0.01))
             else:
                 msg = self._next_message(deadline)
             if msg is not None and match(msg):
                 return msg
-            if time.monotonic() >= deadline:
+            if self._clock() >= deadline:
                 return None
 
     def _from_vehicle(self, msg) -> bool:
@@ -545,7 +562,7 @@ class GcsClient:
 
     def _dispatch(self, msg) -> None:
         kind = msg.get_type()
-        now = time.monotonic()
+        now = self._clock()
         state = self.state
         state.heard_at = now
         if kind == "HEARTBEAT":
@@ -659,9 +676,9 @@ class GcsClient:
         other = None
         for _ in range(self.attempts):
             self._send(_ParamSetExact(raw_value, ts, tc, name.encode("ascii"), current.param_type))
-            deadline = time.monotonic() + self.timeout_s
+            deadline = self._clock() + self.timeout_s
             while True:
-                msg = self._wait(self._param_answer(name), max(0.0, deadline - time.monotonic()))
+                msg = self._wait(self._param_answer(name), max(0.0, deadline - self._clock()))
                 if msg is None:
                     break
                 if msg.get_type() == "PARAM_ERROR":
@@ -754,7 +771,7 @@ class GcsClient:
         raise self._timeout(f"no COMMAND_ACK for {command_name(command)} after {self.attempts} attempts")
 
     def _accepted(self, command: int, *params: float, tick=None) -> None:
-        sent_at = time.monotonic()
+        sent_at = self._clock()
         result = self.command(command, *params, tick=tick)
         if result != mavlink.MAV_RESULT_ACCEPTED:
             raise CommandRejected(result, command, self._reason_since(sent_at))
@@ -810,7 +827,7 @@ class GcsClient:
 
     # -- offboard -------------------------------------------------------------------------
     def _time_boot_ms(self) -> int:
-        return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+        return int((self._clock() - self._t0) * 1000) & 0xFFFFFFFF
 
     def attitude(self, roll_deg: float, pitch_deg: float, yaw_deg: float,
                  alt_m: float | None = None, duration_s: float = 5.0,
@@ -836,7 +853,7 @@ class GcsClient:
         ts, tc = self.target_system, self.target_component
         period = 1.0 / rate_hz
         sent = 0
-        next_due = time.monotonic()
+        next_due = self._clock()
 
         def send_setpoint() -> None:
             nonlocal sent
@@ -851,7 +868,7 @@ class GcsClient:
 
         def tick() -> None:
             nonlocal next_due
-            now = time.monotonic()
+            now = self._clock()
             if now >= next_due:
                 send_setpoint()
                 next_due = max(next_due + period, now + 0.5 * period)
@@ -859,13 +876,13 @@ class GcsClient:
                 on_tick()
 
         while sent < OFFBOARD_WARMUP_SETPOINTS:
-            self._wait(lambda m: False, max(0.0, next_due - time.monotonic()), tick)
+            self._wait(lambda m: False, max(0.0, next_due - self._clock()), tick)
         if (self.state.custom_mode is None
                 or (self.state.custom_mode >> 16) & 0xFF != PX4_MAIN_MODE_OFFBOARD):
             self.set_mode("offboard", tick=tick)
-        end = time.monotonic() + duration_s
-        while time.monotonic() < end:
-            self._wait(lambda m: False, end - time.monotonic(), tick)
+        end = self._clock() + duration_s
+        while self._clock() < end:
+            self._wait(lambda m: False, end - self._clock(), tick)
         if then_mode is not None:
             self.set_mode(then_mode, tick=tick)
 
@@ -895,10 +912,10 @@ class GcsClient:
         if gains:
             self.param_list()     # fills self.params
         silent_limit = self.attempts * self.timeout_s
-        next_emit = time.monotonic() + interval_s
+        next_emit = self._clock() + interval_s
         while True:
             self._next_message(next_emit)
-            now = time.monotonic()
+            now = self._clock()
             if now >= next_emit:
                 heard = self.state.heard_at
                 if heard is None or now - heard > silent_limit:

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import io
 import math
+import os
+import socket
 import struct
+import subprocess
+import sys
+import time
 
 import pytest
 from hypothesis import given
@@ -13,6 +18,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.gcs import cli as gcs_cli
 from autopilot.gcs.client import (
+    GcsClient,
+    GcsTimeout,
     Telemetry,
     _ParamSetExact,
     coerce_param_value,
@@ -145,3 +152,37 @@ def test_cli_usage_errors_exit_2_before_connecting(argv, capsys):
 def test_cli_help_exits_0(capsys):
     assert gcs_cli.main(["--help"]) == 0
     assert "param list" in gcs_cli.__doc__ and "quad-gcs" in capsys.readouterr().out
+
+
+def test_importing_the_client_leaves_the_environment_alone():
+    code = ("import os, autopilot.gcs.client, autopilot.gcs.cli\n"
+            "print('MAVLINK20' in os.environ)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                          env={k: v for k, v in os.environ.items() if k != "MAVLINK20"}, check=True)
+    assert done.stdout.strip() == "False"
+
+
+def test_deadlines_follow_the_injected_clock():
+    """A simulated clock times the discovery: nobody answers, and the client gives up after
+    attempts × timeout of *its* clock, not of the wall clock."""
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))
+    now = [1000.0]
+    slept = []
+
+    def clock() -> float:
+        now[0] += 0.25          # every look at the clock costs a quarter second
+        return now[0]
+
+    client = GcsClient(f"udpout:127.0.0.1:{silent.getsockname()[1]}", timeout_s=2.0, retries=1,
+                       clock=clock, sleep=slept.append)
+    started = time.monotonic()
+    try:
+        with pytest.raises(GcsTimeout, match="after 4 s"):
+            client.connect()
+    finally:
+        client.close()
+        silent.close()
+    assert now[0] - 1000.0 >= 4.0
+    assert time.monotonic() - started < 3.0        # far less than the 4 s it waited in its time
+    assert client.conn is None
