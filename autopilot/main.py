@@ -34,6 +34,7 @@ from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
 from simlink.poller import Poller
 from simlink.ports import API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, GCS_REMOTE_PORT, SIM_PORT_BASE
+from simlink.px4 import SEV_ERROR
 from simlink.scenario import ScenarioError, load_scenario
 
 MAV_SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO",
@@ -182,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
             pass                      # none saved yet
         except (ValueError, OSError) as exc:
             # kept on disk untouched (nothing is overwritten until the next accepted upload)
-            stack.report(3, f"Stored missions not loaded: {exc}"[:100])
+            stack.report(SEV_ERROR, f"Stored missions not loaded: {exc}"[:100])
     sim_port = args.sim_port if args.sim_port is not None else SIM_PORT_BASE + args.instance
     try:
         tlog = TelemetryLog(Path(args.out) / "flight.tlog", stack) if args.out else None

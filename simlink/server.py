@@ -52,7 +52,7 @@ PEER_SWITCH_SILENCE_S = 0.5  # a HEARTBEAT from elsewhere takes over only after 
 
 
 @dataclass
-class LinkCounters:
+class LockstepCounters:
     datagrams_sent: int = 0
     resends: int = 0
     stale_replies: int = 0
@@ -77,7 +77,7 @@ class SimLinkServer:
         self.resend_timeout_s = resend_timeout_s
         self.encoder = Mavlink2Encoder(system_id, SIM_COMPONENT_ID)
         self.parser = FrameParser()
-        self.counters = LinkCounters()
+        self.counters = LockstepCounters()
         self.peer: tuple[str, int] | None = None
         self.stop_requested = False
         self.log = log or (lambda text: print(f"quad-sim: {text}", file=sys.stderr, flush=True))

@@ -34,7 +34,17 @@ from params.store import (
 )
 from simlink.frames import euler_to_quaternion, quaternion_to_euler
 from simlink.geodesy import geodetic_e7_to_ned, ned_to_geodetic_e7
-from simlink.px4 import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED, mode_from_px4
+from simlink.px4 import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    SEV_ERROR,
+    SEV_NOTICE,
+    SEV_WARNING,
+    TEMPORARILY_REJECTED,
+    UNSUPPORTED,
+    mode_from_px4,
+)
 
 PEER_TIMEOUT_S = 5.0        # a peer silent this long (5 missed 1 Hz heartbeats) is dropped
 SIGNING_REPORT_PERIOD_S = 5.0
@@ -109,7 +119,7 @@ class Peer:
 
 
 @dataclass
-class LinkCounters:
+class EndpointCounters:
     received: int = 0
     sent: int = 0
     bad_datagrams: int = 0       # datagrams holding no valid MAVLink message: dropped
@@ -136,7 +146,7 @@ class MavlinkEndpoint:
         self.mav.robust_parsing = True
         self.link_id = link_id
         signing.configure(self.mav, signing_key, link_id)
-        self.counters = LinkCounters()
+        self.counters = EndpointCounters()
         self.tlog = tlog
 
     @property
@@ -491,7 +501,7 @@ class GroundLinks:
         if rejected > self._reported_rejections:
             self._last_rejection_report = now_wall
             self._reported_rejections = rejected
-            self.statustext(4, f"Signing: dropped {totals['unsigned_rejected']} unsigned, "
+            self.statustext(SEV_WARNING, f"Signing: dropped {totals['unsigned_rejected']} unsigned, "
                                f"{totals['bad_signature']} bad, {totals['replayed']} replayed")
 
     def dropped_datagrams(self) -> tuple[int, int]:
@@ -520,7 +530,7 @@ class GroundLinks:
         if drops > self._reported_drops:
             self._last_drop_report = now_wall
             self._reported_drops = drops
-            self.statustext(4, self.drop_summary())
+            self.statustext(SEV_WARNING, self.drop_summary())
 
     def _serve_param_downloads(self) -> None:
         if not self._downloads:
@@ -543,7 +553,7 @@ class GroundLinks:
                 self._handle(endpoint, msg, addr)
             except Exception as exc:     # one bad message must not take the vehicle down
                 endpoint.counters.failed_messages += 1
-                self.stack.report(3, f"Dropped {msg.get_type()}: {type(exc).__name__}")
+                self.stack.report(SEV_ERROR, f"Dropped {msg.get_type()}: {type(exc).__name__}")
 
     def _for_us(self, msg) -> bool:
         target_system = getattr(msg, "target_system", 0)
@@ -574,7 +584,7 @@ class GroundLinks:
         elif kind == "SET_MODE":
             result = self._set_mode(msg.base_mode, msg.custom_mode)
             if result != ACCEPTED:
-                self.stack.report(4, "SET_MODE rejected")
+                self.stack.report(SEV_WARNING, "SET_MODE rejected")
         elif kind == "SET_ATTITUDE_TARGET":
             self._attitude_target(msg)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
@@ -630,7 +640,7 @@ class GroundLinks:
             endpoint.send(self.mav.param_error_encode(
                 msg.get_srcSystem(), msg.get_srcComponent(), name.encode()[:16], -1,
                 exc.mav_error), addr)
-            self.stack.report(4, f"PARAM_SET {name} rejected: {exc}"[:50])
+            self.stack.report(SEV_WARNING, f"PARAM_SET {name} rejected: {exc}"[:50])
             if name in self.store.schema:
                 endpoint.send(self._param_value_msg(name), addr)
             return
@@ -638,7 +648,7 @@ class GroundLinks:
             try:
                 save_atomic(self.store, self.param_file, self.system_id, self.component_id)
             except OSError as exc:
-                self.stack.report(3, f"Param save failed: {exc}"[:50])
+                self.stack.report(SEV_ERROR, f"Param save failed: {exc}"[:50])
         # the echo of the value in effect, to every GCS (as PX4 does)
         self._announce_param_changes()
         endpoint.send(self._param_value_msg(name), addr)
@@ -652,7 +662,7 @@ class GroundLinks:
             return UNSUPPORTED
         mode = mode_from_px4(int(custom_mode))
         if mode is None:
-            self.stack.report(4, f"Mode {custom_mode:#x} not supported")
+            self.stack.report(SEV_WARNING, f"Mode {custom_mode:#x} not supported")
             return UNSUPPORTED
         return self.stack.commander.set_mode(mode)
 
@@ -675,7 +685,7 @@ class GroundLinks:
         if cmd in POSITION_COMMANDS:
             frame = msg.frame
             if frame not in GLOBAL_FRAMES:
-                self.stack.report(4, f"COMMAND_INT {cmd}: frame {frame} not supported")
+                self.stack.report(SEV_WARNING, f"COMMAND_INT {cmd}: frame {frame} not supported")
                 self._ack(endpoint, msg, addr, cmd, DENIED)
                 return
             lat = None if msg.x == INT32_MAX else msg.x * 1e-7
@@ -783,7 +793,7 @@ class GroundLinks:
             est = commander.estimate
             if est is None or math.hypot(north - est.position_ned_m[0],
                                          east - est.position_ned_m[1]) > LAND_HERE_M:
-                self.stack.report(4, "Land rejected: landing elsewhere not supported")
+                self.stack.report(SEV_WARNING, "Land rejected: landing elsewhere not supported")
                 return DENIED
         return commander.land()
 
@@ -794,7 +804,7 @@ class GroundLinks:
         try:
             north, east, altitude = self._to_local(location)
         except ValueError as exc:
-            self.stack.report(4, f"Reposition rejected: {exc}")
+            self.stack.report(SEV_WARNING, f"Reposition rejected: {exc}")
             return DENIED
         flags = p[1]
         if not math.isfinite(flags) or flags < 0:
@@ -815,10 +825,10 @@ class GroundLinks:
         try:
             north, east, altitude = self._to_local(location)
         except ValueError as exc:
-            self.stack.report(4, f"Set home rejected: {exc}")
+            self.stack.report(SEV_WARNING, f"Set home rejected: {exc}")
             return DENIED
         if north is None or altitude is None:
-            self.stack.report(4, "Set home rejected: no position given")
+            self.stack.report(SEV_WARNING, "Set home rejected: no position given")
             return DENIED
         return commander.set_home(north, east, -altitude)
 
@@ -840,15 +850,15 @@ class GroundLinks:
             load_file(self.store, self.param_file)
         elif param_action == 2.0:
             if self.stack.commander.armed:
-                self.stack.report(4, "Param reset rejected: armed")
+                self.stack.report(SEV_WARNING, "Param reset rejected: armed")
                 return TEMPORARILY_REJECTED
             self.store.reset_all()
-            self.stack.report(5, "Params reset to defaults")
+            self.stack.report(SEV_NOTICE, "Params reset to defaults")
         if self.param_file is not None:
             try:
                 save_atomic(self.store, self.param_file, self.system_id, self.component_id)
             except OSError as exc:
-                self.stack.report(3, f"Param save failed: {exc}"[:50])
+                self.stack.report(SEV_ERROR, f"Param save failed: {exc}"[:50])
                 return FAILED
         self._announce_param_changes()
         return ACCEPTED
@@ -863,10 +873,10 @@ class GroundLinks:
         if action == 0.0:
             return ACCEPTED
         if self.stack.commander.armed:
-            self.stack.report(4, "Reboot rejected: armed")
+            self.stack.report(SEV_WARNING, "Reboot rejected: armed")
             return DENIED
         if action != 1.0:
-            self.stack.report(4, "Shutdown not supported in SITL: stop the process")
+            self.stack.report(SEV_WARNING, "Shutdown not supported in SITL: stop the process")
             return UNSUPPORTED
         self.stack.reboot()
         return ACCEPTED
@@ -887,7 +897,7 @@ class GroundLinks:
             return mavlink.MAV_RESULT_IN_PROGRESS, session.progress_pct
         commander = self.stack.commander
         if not commander.armed or commander.landed():
-            self.stack.report(4, "Autotune rejected: not flying")
+            self.stack.report(SEV_WARNING, "Autotune rejected: not flying")
             return TEMPORARILY_REJECTED, 0
         if math.isinf(axes):
             return DENIED, 0
@@ -896,7 +906,7 @@ class GroundLinks:
                 self.store.set("SMESC_AXES", int(axes))
             self.store.set("SMESC_EN", 1)
         except (ParamError, ValueError, OverflowError) as exc:
-            self.stack.report(4, f"Autotune rejected: {exc}"[:50])
+            self.stack.report(SEV_WARNING, f"Autotune rejected: {exc}"[:50])
             return DENIED, 0
         return ACCEPTED, 0
 
@@ -942,7 +952,7 @@ class GroundLinks:
         last = self._setpoint_refusals.get(text)
         self._setpoint_refusals[text] = now
         if last is None or now - last > REFUSAL_REPEAT_S:
-            self.stack.report(4, text)
+            self.stack.report(SEV_WARNING, text)
 
     def _attitude_target(self, msg) -> None:
         q = tuple(msg.q)
@@ -1074,7 +1084,7 @@ class GroundLinks:
         key with a zero timestamp disables signing, as the message definition says.
         """
         if not endpoint.signed or not msg.get_signed():
-            self.stack.report(4, "SETUP_SIGNING refused: link not authenticated")
+            self.stack.report(SEV_WARNING, "SETUP_SIGNING refused: link not authenticated")
             return
         key = bytes(msg.secret_key)
         new_key = None if not any(key) and msg.initial_timestamp == 0 else key
@@ -1084,7 +1094,7 @@ class GroundLinks:
                 each.mav.signing.timestamp = max(each.mav.signing.timestamp, msg.initial_timestamp)
         if self.signing_key_file is not None and new_key is not None:
             write_key_atomic(self.signing_key_file, new_key)
-        self.stack.report(5, "Signing key updated" if new_key else "Signing disabled")
+        self.stack.report(SEV_NOTICE, "Signing key updated" if new_key else "Signing disabled")
 
     def _timesync(self, endpoint, msg, addr) -> None:
         """TIMESYNC as PX4 answers it: a request (tc1 = 0) gets tc1 = our time in ns and its

@@ -30,6 +30,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.vehicle import mission as missions
 from autopilot.vehicle.mission import ItemRejected, MissionItem, MissionStore, check_item, check_plan
+from simlink.px4 import SEV_ERROR, SEV_INFO, SEV_WARNING
 
 RETRY_S = 0.25
 TIMEOUT_S = 5.0
@@ -103,12 +104,12 @@ class MissionService:
             return
         upload = self.upload
         if upload is not None and upload.address != addr:
-            self.stack.report(4, "Mission upload denied: another transfer is running")
+            self.stack.report(SEV_WARNING, "Mission upload denied: another transfer is running")
             self._ack(endpoint, msg, addr, mavlink.MAV_MISSION_DENIED, mission_type)
             return
         self.upload = None
         if msg.count > missions.MAX_ITEMS[mission_type]:
-            self.stack.report(4, f"Mission upload rejected: {msg.count} items, at most "
+            self.stack.report(SEV_WARNING, f"Mission upload rejected: {msg.count} items, at most "
                                  f"{missions.MAX_ITEMS[mission_type]}")
             self._ack(endpoint, msg, addr, mavlink.MAV_MISSION_NO_SPACE, mission_type)
             return
@@ -161,7 +162,7 @@ class MissionService:
     def _abort(self, result: int, text: str) -> None:
         upload = self.upload
         self.upload = None
-        self.stack.report(4, text[:100])
+        self.stack.report(SEV_WARNING, text[:100])
         upload.endpoint.send(self.mav.mission_ack_encode(
             upload.system_id, upload.component_id, result, upload.mission_type), upload.address)
 
@@ -172,7 +173,7 @@ class MissionService:
             try:
                 check_plan(items, stack.home, self.links._home_amsl_m())
             except ItemRejected as exc:
-                stack.report(4, f"Mission rejected: {exc}"[:100])
+                stack.report(SEV_WARNING, f"Mission rejected: {exc}"[:100])
                 return exc.result
         new = MissionStore()
         new.items = dict(stack.missions.items)
@@ -182,11 +183,11 @@ class MissionService:
             try:
                 missions.save_atomic(new, self.mission_file)
             except OSError as exc:
-                stack.report(3, f"Mission save failed: {exc}"[:100])
+                stack.report(SEV_ERROR, f"Mission save failed: {exc}"[:100])
                 return mavlink.MAV_MISSION_ERROR
         stack.set_missions(new, mission_changed=mission_type == missions.MISSION)
         name = missions.TYPE_NAMES[mission_type]
-        stack.report(6, f"{name.capitalize()} stored: {len(items)} items" if items
+        stack.report(SEV_INFO, f"{name.capitalize()} stored: {len(items)} items" if items
                      else f"{name.capitalize()} cleared")
         return mavlink.MAV_MISSION_ACCEPTED
 
@@ -217,7 +218,7 @@ class MissionService:
     def set_current(self, endpoint, msg, addr) -> None:
         seq = msg.seq
         if not self.stack.commander.set_mission_current(seq):
-            self.stack.report(4, f"Mission item {seq} does not exist")
+            self.stack.report(SEV_WARNING, f"Mission item {seq} does not exist")
         else:
             self.set_current_seq(seq)
         endpoint.send(self.mission_current(), addr)
@@ -229,7 +230,7 @@ class MissionService:
             try:
                 missions.save_atomic(self.stack.missions, self.mission_file)
             except OSError as exc:
-                self.stack.report(3, f"Mission save failed: {exc}"[:100])
+                self.stack.report(SEV_ERROR, f"Mission save failed: {exc}"[:100])
 
     def mission_current(self):
         commander = self.stack.commander

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.vehicle.flight_stack import FlightStack
+from simlink.px4 import SEV_INFO, SEV_WARNING
 from simlink.wire import MSG_ID_HIL_SENSOR, MSG_ID_HIL_STATE_QUATERNION, FrameParser, Mavlink2Encoder
 
 HEARTBEAT_PERIOD_S = 1.0
@@ -93,7 +94,7 @@ class SimLinkClient:
             self.stalled = True
             self.counters.stalls += 1
             self.stack.commander.sim_link_alive = False
-            self.stack.report(4, "Simulator stalled: no sim frame for "
+            self.stack.report(SEV_WARNING, "Simulator stalled: no sim frame for "
                                  f"{self.stall_timeout_s:g} s, waiting for it")
         if (not self.connected or self.stalled) and now - self._last_heartbeat_wall >= HEARTBEAT_PERIOD_S:
             self._send_heartbeat(now)
@@ -143,7 +144,7 @@ class SimLinkClient:
             self._last_frame_wall = time.monotonic()
             if not self.connected or self.stalled:
                 if self.stalled:
-                    stack.report(6, "Simulator link restored")
+                    stack.report(SEV_INFO, "Simulator link restored")
                 self.connected = True
                 self.stalled = False
             reply = stack.control_step(state, sensor)

@@ -47,6 +47,7 @@ from dataclasses import dataclass, field, replace
 from autopilot.core.control import FlightController, FlightSetpoint, wrap_pi
 from autopilot.core.smesc import SmescAxis, SmescConfig
 from simlink.airframe import NOMINAL
+from simlink.px4 import SEV_NOTICE, SEV_WARNING
 
 AXIS_BITS = {"roll": 1, "pitch": 2, "yaw": 4, "altitude": 8}
 GAIN_PARAMS = {"roll": ("ATT_ROLL_KP", "ATT_ROLL_KI", "ATT_ROLL_KD"),
@@ -324,7 +325,7 @@ class SmescAutotune:
         record.gains_history.append(tuple(gains))
         if step.reverted:
             record.reverts += 1
-            self.report(4, f"SMESC {axis}: cost {cost:.3g} diverged, best gains restored")
+            self.report(SEV_WARNING, f"SMESC {axis}: cost {cost:.3g} diverged, best gains restored")
         prefix = TELEMETRY_PREFIX[axis]
         self.telemetry += [TelemetryValue(t_us, f"{prefix}_J", cost),
                            TelemetryValue(t_us, f"{prefix}_G", math.exp(step.g)),
@@ -345,7 +346,7 @@ class SmescAutotune:
         gains = smesc.revert()
         self.records[axis].reverts += 1
         self._write_gains(dict(zip(GAIN_PARAMS[axis], gains)))
-        self.report(4, f"SMESC {axis}: excursion beyond {EXCURSION_MAX:g} step, best gains restored")
+        self.report(SEV_WARNING, f"SMESC {axis}: excursion beyond {EXCURSION_MAX:g} step, best gains restored")
 
     def _rescale_altitude(self, clock: _AxisClock) -> bool:
         """Bound the altitude excitation by the braking the vehicle has; True if it changed.
@@ -370,7 +371,7 @@ class SmescAutotune:
         self.amplitude["altitude"] = self._altitude_amplitude * scale
         self._excited = None
         self.axes["altitude"].rebase()
-        self.report(5, f"SMESC altitude: excitation {self.amplitude['altitude']:.2f} m "
+        self.report(SEV_NOTICE, f"SMESC altitude: excitation {self.amplitude['altitude']:.2f} m "
                        f"(thrust-to-weight {1.0 / hover:.2f})")
         return True
 
@@ -389,7 +390,7 @@ class SmescAutotune:
         for axis, gains in self.best_gains().items():
             best.update(zip(GAIN_PARAMS[axis], gains))
         self._write_gains(best)
-        self.report(5, f"SMESC done after {self.updates} updates: best gains applied")
+        self.report(SEV_NOTICE, f"SMESC done after {self.updates} updates: best gains applied")
 
     def summary(self) -> dict:
         """The ``smesc`` object of metrics.json (non-finite numbers become None: strict JSON)."""

@@ -31,6 +31,7 @@ from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.geodesy import Home
 from simlink.scenario import Scenario
 from simlink.wire import (
+from simlink.px4 import SEV_CRITICAL, SEV_NOTICE, SEV_WARNING
     HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
     MAV_MODE_FLAG_SAFETY_ARMED,
     HilActuatorControls,
@@ -130,7 +131,7 @@ class FlightStack:
         enabled = bool(snapshot.values["SMESC_EN"])
         if enabled and self.autotune is None:
             self.autotune = SmescAutotune(self.params, t_us, self.report)
-            self.report(5, f"SMESC started on {', '.join(self.autotune.axes)}")
+            self.report(SEV_NOTICE, f"SMESC started on {', '.join(self.autotune.axes)}")
         elif not enabled and self.autotune is not None:
             self._end_autotune()
         snapshot = self.params.snapshot()     # the tuner may have written gains
@@ -161,7 +162,7 @@ class FlightStack:
         self.last_time_us = None
         self.restarts += 1
         self.commander = self._new_commander()
-        self.report(4, "Simulator restarted (time went backwards): controllers reset")
+        self.report(SEV_WARNING, "Simulator restarted (time went backwards): controllers reset")
 
     def reboot(self) -> None:
         """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN in SITL (disarmed only): the flight stack starts
@@ -174,7 +175,7 @@ class FlightStack:
         self.commander = self._new_commander()
         self._applied_version = -1
         self._was_armed = False
-        self.report(5, "Rebooted: flight stack state reset")
+        self.report(SEV_NOTICE, "Rebooted: flight stack state reset")
 
     # -- the step ---------------------------------------------------------------------
     def handle_sim_frame(self, state: HilStateQuaternion,
@@ -235,7 +236,7 @@ class FlightStack:
             if not (_isfinite(m1) and _isfinite(m2) and _isfinite(m3) and _isfinite(m4)):
                 # never hand a NaN to the motors; report it (cannot happen with finite input)
                 motors = (0.0, 0.0, 0.0, 0.0)
-                self.report(2, "Controller produced a non-finite output: motors cut")
+                self.report(SEV_CRITICAL, "Controller produced a non-finite output: motors cut")
             controls = motors + UNUSED_CONTROLS
             mode = MAV_MODE_FLAG_SAFETY_ARMED
             self._pending = (t_us, dt_s, est, setpoint, out, motors)
