@@ -29,9 +29,9 @@ from autopilot.vehicle.commander import Commander
 from autopilot.vehicle.mission import MISSION, MissionStore, plan_from_items
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.geodesy import Home
+from simlink.px4 import SEV_CRITICAL, SEV_NOTICE, SEV_WARNING
 from simlink.scenario import Scenario
 from simlink.wire import (
-from simlink.px4 import SEV_CRITICAL, SEV_NOTICE, SEV_WARNING
     HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
     MAV_MODE_FLAG_SAFETY_ARMED,
     HilActuatorControls,
