@@ -150,3 +150,89 @@ def test_mavsdk_mission_goto_offboard_battery_and_return(procs, tmp_path):
             assert -landed.position.down_m < 0.2
 
     asyncio.run(asyncio.wait_for(fly(), 120))
+
+
+def test_mavsdk_failsafe_landing_then_manual_disarm_then_a_clean_flight(procs, tmp_path):
+    """Issue 13, unsafe bug 2, as MAVSDK users meet it: an offboard app dies mid-flight (its
+    set-point stream stops) → hold → land; on touchdown the user disarms with MAVSDK before
+    COM_DISARM_LAND; then arms and takes off again: the vehicle holds, with no failsafe."""
+    sdk = pytest.importorskip("mavsdk.asyncio",
+                              reason="MAVSDK-Python 4.x (mavsdk.asyncio) is not installed")
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+    from mavsdk.plugins.offboard import PositionNedYaw
+    from mavsdk.plugins.telemetry import FlightMode, LandedState
+
+    port = free_udp_port()
+    vehicle = Vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR, api_remote_port=port)
+    for name, value in (("COM_FS_HOLD_T", 1.0), ("COM_DISARM_LAND", 15.0)):
+        set_param(vehicle, name, value)
+
+    async def first(generator, condition, timeout_s: float, what: str):
+        async def scan():
+            async for item in generator:
+                if condition(item):
+                    return item
+        try:
+            return await asyncio.wait_for(scan(), timeout_s)
+        except TimeoutError:
+            raise AssertionError(f"MAVSDK: no {what} within {timeout_s} s") from None
+
+    async def session():
+        config = sdk.Configuration.create_with_component_type(sdk.ComponentType.GROUND_STATION)
+        mavsdk = sdk.Mavsdk(config)
+        await mavsdk.__aenter__()
+        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await mavsdk.first_autopilot(timeout_s=10.0)
+        assert system is not None, "MAVSDK discovered no autopilot"
+        return mavsdk, ActionAsync(system), OffboardAsync(system), TelemetryAsync(system)
+
+    async def offboard_app_that_dies():
+        mavsdk, action, offboard, telemetry = await session()
+        await first(telemetry.subscribe_health(), lambda h: h.is_armable, 10, "armable state")
+        await action.arm()
+        await action.takeoff()
+        await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.3, 20,
+                    "take-off to 2.5 m")
+        await offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -2.5, 0.0))
+        await offboard.start()
+        await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 5,
+                    "offboard mode")
+        await mavsdk.__aexit__(None, None, None)     # the app is gone; no offboard.stop()
+
+    async def the_user():
+        mavsdk, action, _offboard, telemetry = await session()
+        try:
+            await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.LAND, 15,
+                        "the failsafe's landing")
+            await first(telemetry.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, 30,
+                        "touchdown")
+            await action.disarm()                          # long before COM_DISARM_LAND (15 s)
+            await first(telemetry.subscribe_armed(), lambda armed: not armed, 5, "disarmed")
+            assert await telemetry.flight_mode() == FlightMode.HOLD
+            texts = []
+
+            async def record():
+                async for text in telemetry.subscribe_status_text():
+                    texts.append(text.text)
+            recorder = asyncio.ensure_future(record())
+            await action.arm()
+            await action.takeoff()
+            await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.3, 20,
+                        "the second take-off")
+            # hold for longer than COM_OF_LOSS_T + COM_FS_HOLD_T, in simulated time
+            await asyncio.sleep(6.0 / SPEED_FACTOR)
+            assert await telemetry.flight_mode() == FlightMode.HOLD
+            assert (await telemetry.position()).relative_altitude_m > 2.0
+            recorder.cancel()
+            assert not [t for t in texts if "ailsafe" in t], texts
+            await action.land()
+        finally:
+            await mavsdk.__aexit__(None, None, None)
+
+    async def fly():
+        await offboard_app_that_dies()
+        await the_user()
+
+    asyncio.run(asyncio.wait_for(fly(), 120))
