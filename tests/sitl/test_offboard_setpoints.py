@@ -27,10 +27,10 @@ def airborne(vehicle: Vehicle) -> None:
 
 
 def send_target(vehicle: Vehicle, mask: int, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
-                acceleration=(0.0, 0.0, 0.0), yaw: float = 0.0) -> None:
+                acceleration=(0.0, 0.0, 0.0), yaw: float = 0.0, yaw_rate: float = 0.0) -> None:
     vehicle.gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED, mask,
                                                        *position, *velocity, *acceleration,
-                                                       yaw, 0.0)
+                                                       yaw, yaw_rate)
 
 
 def fly(vehicle: Vehicle, duration_s: float, send, timed: bool = False) -> list:
@@ -126,6 +126,37 @@ def test_climb_rate_setpoint_and_position_with_velocity_feed_forward(procs, tmp_
     late = [m for m in track if m.time_boot_ms - track[0].time_boot_ms >= 3000]
     assert abs(slope(late, "x") - 0.5) <= 0.05
     assert abs(late[-1].z - top.z) < 0.2
+
+
+def test_yaw_rate_setpoint_turns_in_place(procs, tmp_path):
+    """Position held, yaw ignored, yaw rate 0.4 rad/s: the heading turns at 0.4 rad/s."""
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    airborne(vehicle)
+    hold = fly(vehicle, 3.0, lambda: None)[-1]
+    turn = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW
+
+    def send() -> None:
+        send_target(vehicle, turn, position=(hold.x, hold.y, hold.z), yaw_rate=0.4)
+    enter_offboard(vehicle, send)
+    headings, positions = [], []
+    while len(headings) < 2 or headings[-1][0] - headings[0][0] < 6.0:
+        send()
+        msg = vehicle.recv(["ATTITUDE", "LOCAL_POSITION_NED"], 0.05)
+        if msg is not None and msg.get_type() == "ATTITUDE":
+            headings.append((msg.time_boot_ms * 1e-3, msg.yaw))
+        elif msg is not None:
+            positions.append(msg)
+    unwrapped = [headings[0][1]]
+    for (_, prev), (_, yaw) in zip(headings, headings[1:]):
+        unwrapped.append(unwrapped[-1] + math.remainder(yaw - prev, 2 * math.pi))
+    steady = [(t, y) for (t, _), y in zip(headings, unwrapped) if t - headings[0][0] >= 2.0]
+    t_mean = sum(t for t, _ in steady) / len(steady)
+    y_mean = sum(y for _, y in steady) / len(steady)
+    rate = (sum((t - t_mean) * (y - y_mean) for t, y in steady)
+            / sum((t - t_mean) ** 2 for t, _ in steady))
+    assert abs(rate - 0.4) <= 0.04, rate
+    assert max(math.hypot(m.x - hold.x, m.y - hold.y) for m in positions) < 0.3
+    assert max(abs(m.z - hold.z) for m in positions) < 0.3
 
 
 def test_unsupported_setpoints_are_refused_once_and_not_flown(procs, tmp_path):
