@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.mavlink.gcs_link import GroundLinks, MavlinkEndpoint
+from autopilot.mavlink.endpoint import MavlinkEndpoint
+from autopilot.mavlink.gcs_link import GroundLinks
 from autopilot.mavlink.signing import SigningKeyError, load_key
 from autopilot.mavlink.simlink_client import SimLinkClient
 from autopilot.mavlink.tlog import TelemetryLog

@@ -15,6 +15,7 @@ future timestamp would make every genuine frame of that stream look like a repla
 from __future__ import annotations
 
 import hashlib
+import os
 import struct
 import time
 import types
@@ -22,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from simlink.px4 import SEV_NOTICE, SEV_WARNING
 
 KEY_BYTES = 32
 MAVLINK_EPOCH_UNIX_S = 1420070400          # 2015-01-01, the signing timestamp's epoch
@@ -128,3 +131,62 @@ def configure(mav, key: bytes | None, link_id: int) -> None:
     signing.stream_timestamps = {}
     signing.allow_unsigned_callback = _allow_unsigned
     mav.check_signature = types.MethodType(check_signature_strict, mav)
+
+
+SIGNING_REPORT_PERIOD_S = 5.0
+
+
+class SigningService:
+    """Mixed into :class:`autopilot.mavlink.gcs_link.GroundLinks`, whose state it uses."""
+
+    def signing_rejections(self) -> dict[str, int]:
+        totals = {"unsigned_rejected": 0, "bad_signature": 0, "replayed": 0, "accepted": 0}
+        for endpoint in self.endpoints:
+            for key in totals:
+                totals[key] += getattr(endpoint.signing_counters, key)
+        return totals
+
+    def _report_signing(self, now_wall: float) -> None:
+        """Rate-limited STATUSTEXT (every 5 s at most) when messages were dropped."""
+        if now_wall - self._last_rejection_report < SIGNING_REPORT_PERIOD_S:
+            return
+        totals = self.signing_rejections()
+        rejected = totals["unsigned_rejected"] + totals["bad_signature"] + totals["replayed"]
+        if rejected > self._reported_rejections:
+            self._last_rejection_report = now_wall
+            self._reported_rejections = rejected
+            self.statustext(SEV_WARNING, f"Signing: dropped {totals['unsigned_rejected']} unsigned, "
+                               f"{totals['bad_signature']} bad, {totals['replayed']} replayed")
+
+    def _setup_signing(self, endpoint, msg) -> None:
+        """Key rotation: accepted only over a link already authenticated by the current key.
+
+        Without a configured key anybody on the network could install one, so the message
+        is refused then (ArduPilot accepts it only over USB, for the same reason). An all-zero
+        key with a zero timestamp disables signing, as the message definition says.
+        """
+        if not endpoint.signed or not msg.get_signed():
+            self.stack.report(SEV_WARNING, "SETUP_SIGNING refused: link not authenticated")
+            return
+        key = bytes(msg.secret_key)
+        new_key = None if not any(key) and msg.initial_timestamp == 0 else key
+        for each in self.endpoints:
+            configure(each.mav, new_key, each.link_id)
+            if new_key is not None:
+                each.mav.signing.timestamp = max(each.mav.signing.timestamp, msg.initial_timestamp)
+        if self.signing_key_file is not None and new_key is not None:
+            write_key_atomic(self.signing_key_file, new_key)
+        self.stack.report(SEV_NOTICE, "Signing key updated" if new_key else "Signing disabled")
+
+
+def write_key_atomic(path, key: bytes) -> None:
+    """Persist a signing key (temp file, fsync, rename; owner-only permissions)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        os.write(fd, key)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)

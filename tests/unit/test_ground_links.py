@@ -13,7 +13,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.mavlink.gcs_link import GroundLinks, MavlinkEndpoint
+from autopilot.mavlink.endpoint import MavlinkEndpoint
+from autopilot.mavlink.gcs_link import GroundLinks
 from autopilot.vehicle.flight_stack import FlightStack
 from params.store import ParamSchema, ParamStore
 from simlink.wire import HilStateQuaternion
@@ -129,7 +130,7 @@ def test_drop_summary_is_rate_limited(links):
 def test_default_streams_never_share_a_step_and_keep_their_rates(links, monkeypatch):
     """Each stream starts in its own 1 ms slot, so the lockstep never waits for a burst of
     telemetry in one step; the rates are unchanged (10 s of 1 kHz steps)."""
-    from autopilot.mavlink.gcs_link import DEFAULT_RATES_HZ
+    from autopilot.mavlink.streams import DEFAULT_RATES_HZ
 
     ground, _, _ = links
     sent: list[tuple[int, str]] = []
