@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import math
 from array import array
+from typing import NamedTuple
 
 import numpy as np
 
@@ -47,6 +48,51 @@ def _int16(value: float) -> int:
         return 0
     r = round(value)
     return -32768 if r < -32768 else (32767 if r > 32767 else r)
+
+
+class SensorSample(NamedTuple):
+    """One sensor reading in plain floats (SI units, NED/FRD), before the MAVLink field types:
+    what :meth:`Simulator.sample` measures and :func:`quantize` puts on the wire."""
+
+    time_usec: int
+    roll_rad: float            # attitude: truth + noise
+    pitch_rad: float
+    yaw_rad: float
+    p_rad_s: float             # gyro: true body rates + noise
+    q_rad_s: float
+    r_rad_s: float
+    north_m: float             # position: truth + noise
+    east_m: float
+    down_m: float
+    vn_m_s: float              # velocity: truth + noise
+    ve_m_s: float
+    vd_m_s: float
+    ax_m_s2: float             # specific force, FRD, + noise
+    ay_m_s2: float
+    az_m_s2: float
+    mx_gauss: float            # magnetometer (noise-free)
+    my_gauss: float
+    mz_gauss: float
+    alt_amsl_m: float          # barometer: true altitude AMSL and its pressure
+    pressure_hpa: float
+
+
+def quantize(sample: SensorSample, home: Home) -> tuple[HilStateQuaternion, HilSensor]:
+    """The MAVLink step of the sensor model: ``sample`` in HIL_STATE_QUATERNION's and
+    HIL_SENSOR's field types. Attitude as a quaternion, position in degE7 / mm (int32),
+    velocity in cm/s and acceleration in mG (int16, rounded half to even and clamped); the
+    float fields stay Python floats here and become float32 when the wire encodes them
+    (:mod:`simlink.wire`), which :func:`quantize_batch` reproduces for the batch."""
+    (t, roll, pitch, yaw, p, q, r, north, east, down, vn, ve, vd, fx, fy, fz, mx, my, mz,
+     alt_amsl, pressure_hpa) = sample
+    lat_e7, lon_e7, alt_mm = ned_to_geodetic_e7(north, east, down, home)
+    hsq = HilStateQuaternion(
+        t, frames.euler_to_quaternion(roll, pitch, yaw), p, q, r, lat_e7, lon_e7, alt_mm,
+        _int16(vn * 100.0), _int16(ve * 100.0), _int16(vd * 100.0), 0, 0,
+        _int16(fx * MG_PER_M_S2), _int16(fy * MG_PER_M_S2), _int16(fz * MG_PER_M_S2))
+    sensor = HilSensor(t, fx, fy, fz, p, q, r, mx, my, mz, pressure_hpa, 0.0, alt_amsl,
+                       15.0 - 0.0065 * alt_amsl, HIL_SENSOR_ALL_FIELDS, 0)
+    return hsq, sensor
 
 
 class Simulator:
@@ -109,24 +155,26 @@ class Simulator:
         self._noise_row += 1
         return row
 
-    def measure(self, _sin=math.sin, _cos=math.cos) -> tuple[HilStateQuaternion, HilSensor]:
-        """Measured state at the current time: truth plus the seeded noise model (§4)."""
+    def measure(self) -> tuple[HilStateQuaternion, HilSensor]:
+        """Measured state at the current time as the two HIL messages: :meth:`sample`, then
+        :func:`quantize` (the MAVLink field types)."""
+        return quantize(self._sample(), self.home)
+
+    def sample(self) -> SensorSample:
+        """Measured state at the current time in plain floats: truth plus the seeded noise
+        model (§4), before any MAVLink field type. Draws one noise row."""
+        return SensorSample._make(self._sample())
+
+    def _sample(self, _sin=math.sin, _cos=math.cos) -> tuple:
+        """:meth:`sample` as a plain tuple (the per-step path: no NamedTuple to build)."""
         s = self.state
         n = self._noise()
-        roll, pitch, yaw = s[6] + n[3], s[7] + n[4], s[8] + n[5]
-        quat = frames.euler_to_quaternion(roll, pitch, yaw)
         # the true attitude's sines and cosines, shared by the body rates and both rotations
         phi, theta, psi = s[6], s[7], s[8]
         sphi, cphi = _sin(phi), _cos(phi)
         sth, cth = _sin(theta), _cos(theta)
         spsi, cpsi = _sin(psi), _cos(psi)
         dphi, dtheta, dpsi = s[9], s[10], s[11]
-        # frames.euler_rates_to_body_rates, with the trig above
-        p = dphi - sth * dpsi + n[9]
-        q = cphi * dtheta + sphi * cth * dpsi + n[10]
-        r = -sphi * dtheta + cphi * cth * dpsi + n[11]
-        lat_e7, lon_e7, alt_mm = ned_to_geodetic_e7(s[0] + n[0], s[1] + n[1], s[2] + n[2],
-                                                    self.home)
         # R^T v for the true attitude (ZYX Euler), the expressions of the rotation matrix's
         # rows written out so that a zero component keeps its sign
         r00, r01 = cth * cpsi, cth * spsi
@@ -147,22 +195,19 @@ class Simulator:
             b = self.const.b
             thrust = b * (s[12] ** 2 + s[13] ** 2 + s[14] ** 2 + s[15] ** 2) + self._last_wrench[0]
             fx, fy, fz = 0.0, 0.0, -thrust / self.const.m
-        fx, fy, fz = fx + n[12], fy + n[13], fz + n[14]
         en, ee, ed = EARTH_FIELD_NED_GAUSS
-        mx = r00 * en + r01 * ee - sth * ed
-        my = r10 * en + r11 * ee + r12 * ed
-        mz = r20 * en + r21 * ee + r22 * ed
         alt_amsl = self.home.altitude_amsl_m - s[2]
-        pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
-        t = self.step_index * self.dt_us
-        hsq = HilStateQuaternion(
-            t, quat, p, q, r, lat_e7, lon_e7, alt_mm,
-            _int16((s[3] + n[6]) * 100.0), _int16((s[4] + n[7]) * 100.0),
-            _int16((s[5] + n[8]) * 100.0), 0, 0,
-            _int16(fx * MG_PER_M_S2), _int16(fy * MG_PER_M_S2), _int16(fz * MG_PER_M_S2))
-        sensor = HilSensor(t, fx, fy, fz, p, q, r, mx, my, mz, pressure_hpa, 0.0, alt_amsl,
-                           15.0 - 0.0065 * alt_amsl, HIL_SENSOR_ALL_FIELDS, 0)
-        return hsq, sensor
+        return (
+            self.step_index * self.dt_us,
+            s[6] + n[3], s[7] + n[4], s[8] + n[5],
+            # frames.euler_rates_to_body_rates, with the trig above
+            dphi - sth * dpsi + n[9], cphi * dtheta + sphi * cth * dpsi + n[10],
+            -sphi * dtheta + cphi * cth * dpsi + n[11],
+            s[0] + n[0], s[1] + n[1], s[2] + n[2], s[3] + n[6], s[4] + n[7], s[5] + n[8],
+            fx + n[12], fy + n[13], fz + n[14],
+            r00 * en + r01 * ee - sth * ed, r10 * en + r11 * ee + r12 * ed,
+            r20 * en + r21 * ee + r22 * ed,
+            alt_amsl, 1013.25 * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588)
 
     # -- physics ---------------------------------------------------------------------
     def _plant_for(self, t_s: float) -> None:
@@ -256,3 +301,78 @@ class Simulator:
 def trajectory_sha256(record: np.ndarray) -> str:
     """Hash of the recorded trajectory (float64, C order): equal iff bit-identical."""
     return hashlib.sha256(np.ascontiguousarray(record, dtype=np.float64).tobytes()).hexdigest()
+
+
+# ---------------------------------------------------------------------------------------
+# the batch twins (autopilot.tuning.batch_eval): the channels the attitude-mode loop uses
+# ---------------------------------------------------------------------------------------
+
+#: noise channels (of NOISE_CHANNELS) :class:`BatchSensors` uses, in its order:
+#: down, roll, pitch, yaw | vd | p, q, r
+BATCH_NOISE_CHANNELS = (2, 3, 4, 5, 8, 9, 10, 11)
+
+
+class BatchSensors:
+    """:meth:`Simulator.sample` on the fused state ``x`` (12, N; :data:`simlink.dynamics.FUSED_ROWS`)
+    of N vehicles, for the channels the attitude-mode loop reads: down, roll, pitch, yaw, vd
+    and the gyro. Same expressions in the same order (bit-identical per column, tested). The
+    outputs are buffers on this object (``measured``: down, roll, pitch, yaw; ``vd``; ``gyro``:
+    p, q, r), overwritten by the next :meth:`sample`; ``vd`` may be given (a row of the
+    caller's rate array)."""
+
+    def __init__(self, x: np.ndarray, vd: np.ndarray | None = None):
+        n = x.shape[1]
+        self.sin_true, self.cos_true = np.empty((2, n)), np.empty((2, n))
+        self.measured = np.empty((4, n))
+        self.vd = np.empty(n) if vd is None else vd
+        self.gyro = np.empty((3, n))
+        self._tmp = np.empty(n)
+        # views used every step (numpy's per-call cost dominates at small N)
+        self._x_meas, self._x_angles, self._x_vd = x[0:4], x[1:3], x[4]
+        self._dphi, self._dtheta, self._dpsi = x[5], x[6], x[7]
+        self._s0, self._s1 = self.sin_true
+        self._c0, self._c1 = self.cos_true
+        self._p, self._q, self._r = self.gyro
+
+    def sample(self, noise: np.ndarray) -> None:
+        """Measure the state with ``noise`` (8, N) in :data:`BATCH_NOISE_CHANNELS`' order."""
+        mul, add, sub = np.multiply, np.add, np.subtract
+        s0, s1, c0, c1, tmp = self._s0, self._s1, self._c0, self._c1, self._tmp
+        dphi, dtheta, dpsi = self._dphi, self._dtheta, self._dpsi
+        p, q, r = self._p, self._q, self._r
+        np.sin(self._x_angles, self.sin_true)
+        np.cos(self._x_angles, self.cos_true)
+        mul(s1, dpsi, tmp)
+        sub(dphi, tmp, p)                          # p = φ̇ − sθ ψ̇
+        mul(c0, dtheta, q)
+        mul(s0, c1, tmp)
+        mul(tmp, dpsi, tmp)
+        add(q, tmp, q)                             # q = cφ θ̇ + sφ cθ ψ̇
+        np.negative(s0, r)
+        mul(r, dtheta, r)
+        mul(c0, c1, tmp)
+        mul(tmp, dpsi, tmp)
+        add(r, tmp, r)                             # r = −sφ θ̇ + cφ cθ ψ̇
+        add(self.gyro, noise[5:8], self.gyro)
+        add(self._x_meas, noise[0:4], self.measured)
+        add(self._x_vd, noise[4], self.vd)
+
+
+def quantize_batch(sensors: BatchSensors, home: Home = Home()) -> None:
+    """:func:`quantize`, the wire (float32) and the estimator's decoding
+    (:func:`autopilot.core.estimator.estimate_from_hil`) applied to :class:`BatchSensors`'
+    outputs in place, the same way the SITL applies them: attitude through a float32
+    quaternion and back (the scalar :mod:`simlink.frames` functions, column by column:
+    numpy's atan2/asin may differ from libm's in the last bit), gyro to float32, altitude
+    to integer mm and vd to integer cm/s (rounded half to even, clamped to int16). For
+    validation: a Python loop over the vehicles."""
+    measured = sensors.measured
+    for i in range(measured.shape[1]):
+        quat = frames.euler_to_quaternion(*(float(v) for v in measured[1:4, i]))
+        quat32 = np.array(quat, dtype=np.float32).astype(float).tolist()
+        measured[1:4, i] = frames.quaternion_to_euler(*quat32)
+    sensors.gyro[...] = sensors.gyro.astype(np.float32)
+    alt_mm = np.rint((home.altitude_amsl_m - measured[0]) * 1000.0)
+    measured[0] = home.altitude_amsl_m - alt_mm * 1e-3
+    vd_cm_s = np.nan_to_num(np.clip(np.rint(sensors.vd * 100.0), -32768, 32767), nan=0.0)
+    sensors.vd[...] = vd_cm_s * 0.01

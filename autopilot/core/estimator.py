@@ -8,6 +8,8 @@ the controllers, as in its §4.1.
 
 from __future__ import annotations
 
+import numpy as np
+
 from autopilot.core.control import VehicleEstimate
 from simlink.frames import body_rates_to_euler_rates, quaternion_to_euler
 from simlink.geodesy import Home, geodetic_e7_to_ned
@@ -27,3 +29,38 @@ def estimate_from_hil(state: HilStateQuaternion, sensor: HilSensor | None,
     position = geodetic_e7_to_ned(state.lat, state.lon, state.alt, home)
     velocity = (state.vx * 0.01, state.vy * 0.01, state.vz * 0.01)
     return VehicleEstimate(state.time_usec, position, velocity, (roll, pitch, yaw), euler_rates)
+
+
+class BatchEstimator:
+    """:func:`estimate_from_hil`'s Euler rates for N vehicles: the gyro's body rates converted
+    with the *measured* roll and pitch (:func:`simlink.frames.body_rates_to_euler_rates`,
+    same expressions and order, bit-identical per column). Bound to its arrays once (the
+    batch loop calls :meth:`update` every step): measured (φ, θ) ``angles`` (2, N), ``gyro``
+    (3, N) in, Euler rates ``out`` (3, N); the measured angles' cosines stay on
+    ``cos_angles`` for the cascade's tilt compensation."""
+
+    def __init__(self, angles: np.ndarray, gyro: np.ndarray, out: np.ndarray):
+        n = angles.shape[1]
+        self.sin_angles, self.cos_angles = np.empty((2, n)), np.empty((2, n))
+        self._angles, self._gyro, self._out = angles, tuple(gyro), tuple(out)
+        self._sin, self._cos = tuple(self.sin_angles), tuple(self.cos_angles)
+        self._q_sphi_r_cphi, self._tmp = np.empty(n), np.empty(n)
+
+    def update(self) -> None:
+        mul, add = np.multiply, np.add
+        (s0, s1), (c0, c1), tmp = self._sin, self._cos, self._tmp
+        p, q, r = self._gyro
+        roll_rate, pitch_rate, yaw_rate = self._out
+        np.sin(self._angles, self.sin_angles)
+        np.cos(self._angles, self.cos_angles)
+        qs_rc = self._q_sphi_r_cphi
+        mul(q, s0, qs_rc)
+        mul(r, c0, tmp)
+        add(qs_rc, tmp, qs_rc)                        # q sφ + r cφ
+        np.divide(s1, c1, tmp)                        # tan θ
+        mul(qs_rc, tmp, tmp)
+        add(p, tmp, roll_rate)
+        mul(q, c0, pitch_rate)
+        mul(r, s0, tmp)
+        np.subtract(pitch_rate, tmp, pitch_rate)
+        np.divide(qs_rc, c1, yaw_rate)

@@ -1,5 +1,9 @@
 """PID with derivative on measurement and saturation-aware anti-windup (SPEC §5).
 
+:class:`Pid` is one loop on floats (the flight stack); :class:`BatchPid` the same algebra on
+arrays (the batched closed loop of :mod:`autopilot.tuning.batch_eval`); :func:`reference_pid_step`
+the readable version both are tested against (``tests/unit/test_equivalence.py``).
+
 Pure: no clock, no I/O. ``update(measurement, setpoint, dt_s)`` returns the output; the
 status record of the last update (P, I, D terms, error, saturation) is kept in ``status``
 for telemetry and for SMESC, which read it rather than recompute it (STYLE §6).
@@ -20,6 +24,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -109,3 +115,119 @@ class Pid:
         output = lim if output > lim else (-lim if output < -lim else output)
         self._terms = (err, p_term, candidate, d_term, output, saturated or limit)
         return output
+
+
+def reference_pid_step(gains: PidGains, output_limit: float, integrator_limit: float,
+                       integrator: float, err: float, measurement_rate: float, dt_s: float,
+                       limit: bool = False) -> tuple[float, float, bool]:
+    """One PID update written plainly (the reference of the fast paths): returns
+    ``(output, new integrator, saturated)`` for error ``err`` and measured rate."""
+    p_term = gains.kp * err
+    d_term = -gains.kd * measurement_rate
+    candidate = min(max(integrator + gains.ki * err * dt_s, -integrator_limit), integrator_limit)
+    total = p_term + d_term + candidate
+    saturated = abs(total) > output_limit
+    if (limit or saturated) and abs(candidate) > abs(integrator):
+        candidate = integrator          # anti-windup: the integrator may only shrink
+    output = min(max(p_term + d_term + candidate, -output_limit), output_limit)
+    return output, candidate, saturated or limit
+
+
+def _full(value, shape) -> np.ndarray:
+    """A contiguous float array of ``shape`` (same-shape operands are numpy's fastest path)."""
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=float), shape))
+
+
+class BatchPid:
+    """:class:`autopilot.core.pid.Pid` on arrays: every element is an independent loop.
+
+    The loops' shape is that of the gains broadcast together (e.g. (k, N): k axes of N
+    vehicles); limits broadcast to it. Same algebra in the same operation order as the scalar
+    PID, so each element is bit-identical to a scalar ``Pid`` fed the same inputs: derivative
+    on the measured rate, I term stored (bumpless gain changes), output clamped to ±limit,
+    and AC_PID anti-windup -- while the output clamps or ``limit`` (the mixer's flag of the
+    previous cycle) is set, the integrator may only shrink.
+
+    ``update`` computes into preallocated buffers (the batch loop calls it every step): the
+    array it returns is overwritten by the next call; copy it to keep it.
+    """
+
+    def __init__(self, kp, ki, kd, output_limit, integrator_limit=None):
+        shape = np.broadcast_shapes(np.shape(kp), np.shape(ki), np.shape(kd))
+        self.shape = shape
+        self.kp = _full(kp, shape)
+        self.ki = _full(ki, shape)
+        self._neg_kd = -_full(kd, shape)
+        self.output_limit = _full(output_limit, shape)
+        if np.any(~(self.output_limit > 0.0)):
+            raise ValueError("output_limit must be positive")
+        self.integrator_limit = (self.output_limit.copy() if integrator_limit is None
+                                 else _full(integrator_limit, shape))
+        self._neg_lim = -self.output_limit
+        self._neg_lim_i = -self.integrator_limit
+        self.integrator = np.zeros(shape)
+        self._candidate = np.empty(shape)
+        self._err = np.empty(shape)
+        self._p_d = np.empty(shape)
+        self._tmp = np.empty(shape)
+        self._tmp2 = np.empty(shape)
+        self._out = np.empty(shape)
+        self._sat = np.zeros(shape, dtype=bool)
+        self._grow = np.empty(shape, dtype=bool)
+        self._hold = np.empty(shape, dtype=bool)
+        self._limit = False
+        self._last_measurement = None
+
+    @property
+    def kd(self) -> np.ndarray:
+        return -self._neg_kd
+
+    @property
+    def saturated(self) -> np.ndarray:
+        """Output clamped or actuator limit reported on the last update (``PidStatus``)."""
+        return self._sat | self._limit
+
+    def reset(self, mask=None) -> None:
+        """Forget history: every loop, or those where ``mask`` (broadcastable) is True."""
+        if mask is None:
+            self.integrator[...] = 0.0
+            self._last_measurement = None
+        else:
+            np.copyto(self.integrator, 0.0, where=np.broadcast_to(mask, self.shape))
+
+    def update(self, measurement, setpoint, dt_s: float, measurement_rate=None, limit=False,
+               error=None) -> np.ndarray:
+        """Advance every loop by ``dt_s``; returns the clamped outputs (see ``Pid.update``)."""
+        mul, add = np.multiply, np.add
+        if error is None:
+            error = np.subtract(setpoint, measurement, self._err)
+        if measurement_rate is None:
+            last = self._last_measurement
+            measurement_rate = (np.zeros(self.shape) if last is None
+                                else (measurement - last) / dt_s)
+            self._last_measurement = np.array(measurement, dtype=float, copy=True)
+        p_d, tmp, cand = self._p_d, self._tmp, self._candidate
+        mul(self.kp, error, p_d)                          # P = Kp e
+        mul(self._neg_kd, measurement_rate, tmp)          # D = −Kd ẏ
+        add(p_d, tmp, p_d)
+        mul(self.ki, error, cand)                         # I + Ki e dt, clamped
+        mul(cand, dt_s, cand)
+        add(self.integrator, cand, cand)
+        np.maximum(cand, self._neg_lim_i, out=cand)
+        np.minimum(cand, self.integrator_limit, out=cand)
+        add(p_d, cand, tmp)                               # would the output clamp?
+        np.abs(tmp, tmp)
+        np.greater(tmp, self.output_limit, self._sat)
+        np.abs(cand, tmp)                                 # anti-windup: only shrink while
+        np.abs(self.integrator, self._tmp2)               # clamped or the mixer saturated
+        np.greater(tmp, self._tmp2, self._grow)
+        np.logical_or(self._sat, limit, self._hold)
+        np.logical_and(self._hold, self._grow, self._hold)
+        np.copyto(cand, self.integrator, where=self._hold)
+        self._candidate, self.integrator = self.integrator, cand
+        self._limit = limit
+        out = self._out
+        add(p_d, cand, out)
+        np.maximum(out, self._neg_lim, out=out)
+        np.minimum(out, self.output_limit, out=out)
+        return out

@@ -21,7 +21,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.core.control import wrap_pi
+from autopilot.core.control import _wrap_pi_inplace, wrap_pi
 from autopilot.core.mixer import QuadMixer
 from autopilot.core.pid import Pid, PidGains
 from autopilot.sitl.inprocess import fly_in_process
@@ -111,10 +111,10 @@ def test_fused_rk4_is_bit_identical_to_dynamics_rk4_step(airframe, wrench):
     rotor_cmd = rng.uniform(0.0, 396.0, (4, n))
     expected = dynamics.rk4_step(full, tuple(rotor_cmd), const, 1e-3,
                                  wrench or (0.0, 0.0, 0.0, 0.0), xp=np)
-    fused = full[list(be.FULL_ROWS)].copy()
-    be._FusedRk4(fused, 1e-3).step(rotor_cmd, be._PlantArrays(const, n),
+    fused = full[list(dynamics.FUSED_ROWS)].copy()
+    dynamics.FusedRk4(fused, 1e-3).step(rotor_cmd, dynamics.FusedPlant(const, n),
                                    None if wrench is None else np.array(wrench))
-    assert np.array_equal(fused, expected[list(be.FULL_ROWS)])
+    assert np.array_equal(fused, expected[list(dynamics.FUSED_ROWS)])
 
 
 def test_noise_is_the_simulators_stream():
@@ -296,5 +296,5 @@ def test_wrap_pi_batch_equals_wrap_pi(angles):
     wrapped = be.wrap_pi_batch(np.array(angles))
     assert [float(w) for w in wrapped] == [wrap_pi(a) for a in angles]
     inplace = np.array(angles, dtype=float)
-    be._wrap_pi_inplace(inplace, np.empty(len(angles), dtype=bool))
+    _wrap_pi_inplace(inplace, np.empty(len(angles), dtype=bool))
     assert np.array_equal(inplace, wrapped)
