@@ -58,3 +58,22 @@ def geodetic_e7_to_ned(lat_e7: int, lon_e7: int, alt_mm: int,
     east = math.radians(lon_e7 * 1e-7 - home.longitude_deg) * EARTH_RADIUS_M * home.cos_latitude
     down = home.altitude_amsl_m - alt_mm * 1e-3
     return north, east, down
+
+
+def reference_ned_to_geodetic_e7(north_m: float, east_m: float, down_m: float,
+                                 home: Home) -> tuple[int, int, int]:
+    """:func:`ned_to_geodetic_e7` written plainly (no cached home terms): its reference."""
+    lat = home.latitude_deg + math.degrees(north_m / EARTH_RADIUS_M)
+    lon = home.longitude_deg + math.degrees(
+        east_m / (EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg))))
+    return (int(round(lat * 1e7)), int(round(lon * 1e7)),
+            int(round((home.altitude_amsl_m - down_m) * 1000.0)))
+
+
+def reference_geodetic_e7_to_ned(lat_e7: int, lon_e7: int, alt_mm: int,
+                                 home: Home) -> tuple[float, float, float]:
+    """:func:`geodetic_e7_to_ned` written plainly (no cached home terms): its reference."""
+    north = math.radians(lat_e7 * 1e-7 - home.latitude_deg) * EARTH_RADIUS_M
+    east = (math.radians(lon_e7 * 1e-7 - home.longitude_deg)
+            * EARTH_RADIUS_M * math.cos(math.radians(home.latitude_deg)))
+    return north, east, home.altitude_amsl_m - alt_mm * 1e-3

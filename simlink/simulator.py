@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from simlink import dynamics, frames
+from simlink import dynamics, frames, geodesy
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.dynamics import PlantConstants
 from simlink.geodesy import Home, ned_to_geodetic_e7
@@ -296,6 +296,62 @@ class Simulator:
 
     def flight_sha256(self) -> str:
         return trajectory_sha256(self.record)
+
+
+def _reference_clamp_int(value: float, lo: int, hi: int) -> int:
+    """The reference integer clamp (NaN reads as 0) of :func:`_int16`."""
+    if value != value:
+        return 0
+    return int(max(lo, min(hi, round(value))))
+
+
+def reference_measure(sim: Simulator) -> tuple[HilStateQuaternion, HilSensor]:
+    """:meth:`Simulator.measure` as first written, on the generic helpers (:mod:`simlink.frames`,
+    the plain geodesy, a plain integer clamp): the reference the fast path is tested against.
+    Draws the simulator's next noise row, as ``measure`` does."""
+    def rotate_ned_to_body(vn, ve, vd):
+        phi, theta, psi = sim.state[6], sim.state[7], sim.state[8]
+        sphi, cphi = math.sin(phi), math.cos(phi)
+        sth, cth = math.sin(theta), math.cos(theta)
+        spsi, cpsi = math.sin(psi), math.cos(psi)
+        x = cth * cpsi * vn + cth * spsi * ve - sth * vd
+        y = ((sphi * sth * cpsi - cphi * spsi) * vn + (sphi * sth * spsi + cphi * cpsi) * ve
+             + sphi * cth * vd)
+        z = ((cphi * sth * cpsi + sphi * spsi) * vn + (cphi * sth * spsi - sphi * cpsi) * ve
+             + cphi * cth * vd)
+        return x, y, z
+
+    s = sim.state
+    n = sim._noise()
+    roll, pitch, yaw = s[6] + n[3], s[7] + n[4], s[8] + n[5]
+    quat = frames.euler_to_quaternion(roll, pitch, yaw)
+    p, q, r = frames.euler_rates_to_body_rates(s[6], s[7], s[9], s[10], s[11])
+    p, q, r = p + n[9], q + n[10], r + n[11]
+    lat_e7, lon_e7, alt_mm = geodesy.reference_ned_to_geodetic_e7(s[0] + n[0], s[1] + n[1], s[2] + n[2],
+                                                          sim.home)
+    if sim.in_contact:
+        fx, fy, fz = rotate_ned_to_body(0.0, 0.0, -sim.const.g)
+    else:
+        thrust = (sim.const.b * (s[12] ** 2 + s[13] ** 2 + s[14] ** 2 + s[15] ** 2)
+                  + sim._last_wrench[0])
+        fx, fy, fz = 0.0, 0.0, -thrust / sim.const.m
+    fx, fy, fz = fx + n[12], fy + n[13], fz + n[14]
+    mx, my, mz = rotate_ned_to_body(*EARTH_FIELD_NED_GAUSS)
+    alt_amsl = sim.home.altitude_amsl_m - s[2]
+    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
+    mg = 1000.0 / GRAVITY_STD_M_S2
+    t = sim.time_usec
+    hsq = HilStateQuaternion(
+        t, quat, p, q, r, lat_e7, lon_e7, alt_mm,
+        _reference_clamp_int((s[3] + n[6]) * 100.0, -32768, 32767),
+        _reference_clamp_int((s[4] + n[7]) * 100.0, -32768, 32767),
+        _reference_clamp_int((s[5] + n[8]) * 100.0, -32768, 32767),
+        0, 0,
+        _reference_clamp_int(fx * mg, -32768, 32767), _reference_clamp_int(fy * mg, -32768, 32767),
+        _reference_clamp_int(fz * mg, -32768, 32767))
+    sensor = HilSensor(t, fx, fy, fz, p, q, r, mx, my, mz, pressure_hpa, 0.0, alt_amsl,
+                       15.0 - 0.0065 * alt_amsl, HIL_SENSOR_ALL_FIELDS, 0)
+    return hsq, sensor
 
 
 def trajectory_sha256(record: np.ndarray) -> str:

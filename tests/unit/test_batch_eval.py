@@ -1,8 +1,10 @@
 """Tests for autopilot.tuning.batch_eval: the batched closed loop against the SITL's code path.
 
-The batch flies the same controller and plant as the SITL (autopilot.sitl.inprocess) but without
-MAVLink in between, so it misses the wire's quantization (float32 attitude quaternion and
-gyro, 1 mm altitude, 1 cm/s velocity, float32 motor commands). Measured on paper-step with
+With ``quantize=True`` the batch applies the MAVLink field types as the SITL does, and a batch
+of one is the in-process flight bit for bit (test_quantized_batch_of_one_is_the_in_process_flight).
+By default (what PSO and the campaigns fly) it skips them, so it misses the wire's
+quantization (float32 attitude quaternion and gyro, 1 mm altitude, 1 cm/s velocity, float32
+motor commands). Measured on paper-step with
 the default gains (seed 1), the per-axis ISE of the batch and of fly_in_process +
 axis_metrics differ by 1.4e-6 (roll), 2.7e-6 (pitch), 5e-7 (yaw) and 1.4e-6 (altitude),
 relative; a take-off from the ground with disturbances and a mid-flight plant change by at
@@ -22,17 +24,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.core.control import _wrap_pi_inplace, wrap_pi
-from autopilot.core.mixer import QuadMixer
 from autopilot.core.pid import Pid, PidGains
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning import batch_eval as be
 from autopilot.tuning.report import axis_metrics
 from params.store import ParamSchema, ParamStore
-from simlink import dynamics
-from simlink.airframe import NOMINAL, QuadrotorParams
-from simlink.dynamics import PlantConstants
 from simlink.scenario import load_scenario, parse_scenario
-from simlink.simulator import Simulator
+from simlink.simulator import RECORD_COLUMNS, Simulator
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=200)
 PAPER = load_scenario("paper-step")
@@ -90,6 +88,29 @@ def test_ground_takeoff_with_plant_change_matches_in_process_sitl():
         assert batch.ise[axis][0] == pytest.approx(sitl[axis], rel=2e-3), axis
 
 
+@pytest.mark.parametrize("scenario", [replace(PAPER, duration_s=3.0), TAKEOFF],
+                         ids=["paper-step", "takeoff-plant-change"])
+def test_quantized_batch_of_one_is_the_in_process_flight(scenario):
+    """With the MAVLink field types applied as the SITL applies them (quantize=True), an
+    N = 1 batch flies the in-process flight itself: the same truth, bit for bit, at every
+    step (the ground, the gust and the plant change included). The ISE then agrees to the
+    last few bits: the batch sums it step by step, axis_metrics with a trapezoid over the
+    record (another summation order), hence 1e-13 relative (measured: up to 2.5e-15)."""
+    sim, _ = fly_in_process(scenario, ParamStore(ParamSchema.load()))
+    batch = be.evaluate(scenario, base_params=PARAMS, record=True, quantize=True)
+    record = sim.record
+    column = {name: i for i, name in enumerate(RECORD_COLUMNS)}
+    for axis, name, sign in (("roll", "roll_rad", 1.0), ("pitch", "pitch_rad", 1.0),
+                             ("yaw", "yaw_rad", 1.0), ("altitude", "down_m", -1.0)):
+        assert np.array_equal(batch.responses[axis][:, 0], sign * record[:, column[name]]), axis
+    sitl = {axis: m["ise"] for axis, m in axis_metrics(record, scenario).items()}
+    for axis in batch.step_axes:
+        assert batch.ise[axis][0] == pytest.approx(sitl[axis], rel=1e-13, abs=0.0), axis
+    # and without the quantization it is another flight (what the tolerances above measure)
+    plain = be.evaluate(scenario, base_params=PARAMS, record=True)
+    assert not np.array_equal(plain.responses["roll"], batch.responses["roll"])
+
+
 def test_reference_integrator_gives_the_same_numbers():
     # integrator="reference" steps simlink.dynamics.rk4_step itself on the full state
     scenario = replace(TAKEOFF, duration_s=2.2)
@@ -97,24 +118,6 @@ def test_reference_integrator_gives_the_same_numbers():
     fused = be.evaluate(scenario, gains, PARAMS, seeds=[1, 2, 3])
     reference = be.evaluate(scenario, gains, PARAMS, seeds=[1, 2, 3], integrator="reference")
     assert_same_rows(fused, reference, slice(None), slice(None))
-
-
-@pytest.mark.parametrize("airframe", [NOMINAL, QuadrotorParams(inertia_yy_kg_m2=8.1e-3)],
-                         ids=["Ix=Iy", "Ix!=Iy"])
-@pytest.mark.parametrize("wrench", [None, (0.8, 0.1, -0.1, 0.02)], ids=["calm", "gust"])
-def test_fused_rk4_is_bit_identical_to_dynamics_rk4_step(airframe, wrench):
-    rng = np.random.default_rng(7)
-    n = 64
-    const = PlantConstants.from_params(airframe)
-    full = rng.normal(0.0, 1.0, (dynamics.STATE_SIZE, n))
-    full[12:16] = rng.uniform(100.0, 400.0, (4, n))
-    rotor_cmd = rng.uniform(0.0, 396.0, (4, n))
-    expected = dynamics.rk4_step(full, tuple(rotor_cmd), const, 1e-3,
-                                 wrench or (0.0, 0.0, 0.0, 0.0), xp=np)
-    fused = full[list(dynamics.FUSED_ROWS)].copy()
-    dynamics.FusedRk4(fused, 1e-3).step(rotor_cmd, dynamics.FusedPlant(const, n),
-                                   None if wrench is None else np.array(wrench))
-    assert np.array_equal(fused, expected[list(dynamics.FUSED_ROWS)])
 
 
 def test_noise_is_the_simulators_stream():
@@ -232,50 +235,9 @@ def test_rejects_what_it_cannot_fly():
         be.evaluate(SHORT, {"roll": np.ones((3, 3)), "yaw": np.ones((4, 3))})
 
 
-# -- the vectorised controller pieces against the scalar ones ---------------------------------
+# -- the vectorised controller pieces (the rest: reference x scalar x batch, test_equivalence.py)
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
-
-
-@PROP
-@given(st.lists(st.tuples(st.floats(-5.0, 30.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0),
-                          st.floats(-0.6, 0.6), st.sampled_from([1.0, 0.1, 0.01, 0.0])),
-                min_size=1, max_size=40))
-def test_vectorised_mixer_equals_scalar_mixer(demands):
-    # thrusts from below zero to 1.5 x the maximum, torques far beyond the motors' authority:
-    # every branch of the saturation policy; the fourth factor makes small, unsaturated demands
-    thrust, roll, pitch, yaw = (np.array(v) for v in zip(*[(t, r * f, p * f, y * f)
-                                                             for t, r, p, y, f in demands]))
-    motors, flags = be.mix_batch(thrust, roll, pitch, yaw)
-    mixer = QuadMixer(NOMINAL)
-    for i in range(len(thrust)):
-        assert tuple(motors[:, i]) == mixer.mix(thrust[i], roll[i], pitch[i], yaw[i])
-        status = mixer.status
-        assert (flags["roll_pitch_limited"][i], flags["yaw_limited"][i],
-                flags["thrust_limited_high"][i], flags["thrust_limited_low"][i]) == (
-            status.roll_pitch_limited, status.yaw_limited, status.thrust_limited_high,
-            status.thrust_limited_low)
-
-
-@PROP
-@given(st.integers(1, 6), st.integers(1, 25), st.integers(0, 2**32 - 1))
-def test_vectorised_pid_equals_scalar_pid(loops, steps, seed):
-    rng = np.random.default_rng(seed)
-    kp, ki, kd = rng.uniform(0.0, 5.0, (3, loops))
-    limit = rng.uniform(0.05, 3.0, loops)
-    batch = be.BatchPid(kp, ki, kd, limit)
-    scalar = [Pid(PidGains(kp[i], ki[i], kd[i]), limit[i]) for i in range(loops)]
-    for _ in range(steps):
-        measurement, setpoint = rng.normal(0.0, 1.0, (2, loops))
-        rate = rng.normal(0.0, 3.0, loops)
-        saturated = rng.random(loops) < 0.3
-        dt = float(rng.uniform(1e-4, 0.05))
-        out = batch.update(measurement, setpoint, dt, rate, saturated).copy()
-        for i, pid in enumerate(scalar):
-            assert out[i] == pid.update(measurement[i], setpoint[i], dt, measurement_rate=rate[i],
-                                        limit=bool(saturated[i]))
-            assert batch.integrator[i] == pid.integrator
-            assert batch.saturated[i] == pid.status.saturated
 
 
 def test_vectorised_pid_with_explicit_error_and_finite_difference_rate():
