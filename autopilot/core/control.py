@@ -28,6 +28,7 @@ from autopilot.core.pid import BatchPid, Pid, PidGains, PidStatus, reference_pid
 from simlink.airframe import QuadrotorParams
 
 POSITION_LOOP_PERIOD_US = 20_000   # 50 Hz outer loop (paper §4.1)
+#: the tuned axes, in the order every table, gain vector and report uses (defined here only)
 AXES = ("roll", "pitch", "yaw", "altitude")
 
 

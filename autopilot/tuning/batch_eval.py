@@ -6,36 +6,38 @@ as :func:`autopilot.tuning.report.axis_metrics` scores a SITL flight: same fligh
 (from the first set-point to the next set-point change or the end), same initial value (the
 truth at the step), same signals (truth roll/pitch/yaw angles, altitude up), trapezoid rule.
 
-What is flown, per vehicle, is a vectorised copy of the SITL's code path
-(:mod:`autopilot.sitl.inprocess`) in attitude mode (every experiment of the paper):
+What is flown, per vehicle, is the SITL's code path (:mod:`autopilot.sitl.inprocess`) in
+attitude mode (every experiment of the paper), composed of the batch twins that sit next to
+their scalar versions (one source per algorithm; ``tests/unit/test_equivalence.py`` holds
+reference, scalar and batch to the same numbers, bit for bit):
 
-* **sensors** -- the simulator's noise model (:class:`simlink.simulator.Simulator`): the
-  measured attitude is truth plus noise, the gyro is the truth body rate plus noise, converted
-  back to Euler rates with the *measured* angles (as :mod:`autopilot.core.estimator`), altitude and
-  vertical velocity are truth plus noise. There is no MAVLink in between, so none of its
-  quantization (float32 quaternion/gyro, 1 mm altitude, 1 cm/s velocity, float32 motor
-  commands): the batch is not bit-identical to the SITL. ``tests/unit/test_batch_eval.py``
-  measures the difference of the per-axis ISE: a few 1e-6 relative on paper-step's attitude
-  axes, 1.3e-4 on its altitude, up to 3e-4 on a take-off from the ground (the noise is the same, see below, so only the
-  quantization separates the two);
-* **controller** -- :class:`autopilot.core.control.FlightController`'s attitude/altitude cascade:
-  :class:`BatchPid` (derivative on the measured rate, stored I term, clamped output, AC_PID
-  anti-windup from the output clamp and the previous step's mixer flags), gravity
-  feed-forward with tilt compensation (``MIN_TILT_COSINE``), and :func:`mix_batch`, the
-  mixer's saturation policy (roll/pitch first, collective moved, yaw last, flags). Both are
-  elementwise numpy; the tests check them against the scalar ``Pid`` and ``QuadMixer``
-  bit for bit;
-* **plant** -- the equations of :func:`simlink.dynamics.state_derivative` integrated by the
-  same classical RK4 as :func:`simlink.dynamics.rk4_step`, restricted to the 12 states the
-  attitude-mode loop and the metrics depend on (the horizontal position and velocity feed
-  nothing back and cost two of the three trigonometric pairs), with every expression in
-  the reference's operation order, so the retained states are bit-identical to
-  ``dynamics.rk4_step(..., xp=numpy)`` (tested); ``integrator="reference"`` calls
-  ``dynamics.rk4_step`` itself on the full (16, N) state instead (slower, same numbers).
-  Disturbances come from ``scenario.wrench_at``, the plant from ``scenario.plant`` (mid-flight
-  ``vehicle_changes`` included) times an optional per-vehicle :class:`PlantVariation`, the
-  ground from ``apply_ground_contact`` when the scenario has one. The controller always
-  assumes the nominal ``airframe`` (as the SITL's flight stack does).
+* **sensors** -- :class:`simlink.simulator.BatchSensors`, the simulator's noise model
+  (:meth:`Simulator.sample`) on the channels the loop reads: attitude, altitude and vertical
+  velocity are truth plus noise, the gyro the true body rates plus noise;
+* **MAVLink** -- by default none, so none of its quantization (float32 quaternion/gyro, 1 mm
+  altitude, 1 cm/s velocity, float32 motor commands): ``tests/unit/test_batch_eval.py``
+  measures the difference of the per-axis ISE to the in-process SITL: a few 1e-6 relative on
+  paper-step's attitude axes, 1.3e-4 on its altitude, up to 3e-4 on a take-off from the
+  ground (the noise is the same, see below, so only the quantization separates the two).
+  ``quantize=True`` applies it as the SITL does (:func:`simlink.simulator.quantize_batch`,
+  float32 motors; slow, for validation): a batch of one is then the in-process flight, bit
+  for bit;
+* **estimator** -- :class:`autopilot.core.estimator.BatchEstimator`: the gyro converted to
+  Euler rates with the *measured* angles;
+* **controller** -- :class:`autopilot.core.control.BatchCascade`, the attitude/altitude
+  cascade of ``FlightController`` on :class:`autopilot.core.pid.BatchPid` and
+  :class:`autopilot.core.mixer.BatchMixer` (gravity feed-forward with tilt compensation,
+  AC_PID anti-windup from the previous step's mixer flags);
+* **plant** -- :class:`simlink.dynamics.FusedRk4`: the RK4 of
+  :func:`simlink.dynamics.state_derivative` on the 12 states the attitude-mode loop and the
+  metrics depend on (the horizontal position and velocity feed nothing back), bit-identical
+  to ``dynamics.rk4_step(..., xp=numpy)``; ``integrator="reference"`` runs
+  :class:`simlink.dynamics.ReferenceRk4` (``rk4_step`` itself on the full (16, N) state;
+  slower, same numbers). Disturbances come from ``scenario.wrench_at``, the plant from
+  ``scenario.plant`` (mid-flight ``vehicle_changes`` included) times an optional per-vehicle
+  :class:`PlantVariation`, the ground from ``dynamics.apply_ground_contact_batch`` when the
+  scenario has one. The controller always assumes the nominal ``airframe`` (as the SITL's
+  flight stack does).
 
 Noise streams. Vehicle i draws its noise from ``np.random.Generator(PCG64(seeds[i]))`` in
 exactly the simulator's order and scaling (15 channels per step), so a batch row sees the
@@ -48,7 +50,7 @@ plant: N copies of the same inputs give identical rows, and a row equals a batch
 
 Speed (2-core runner, numpy 2.4, one process): a 10 s paper-step flight at dt = 1 ms takes
 about 1 s for N = 30 (numpy's per-call cost dominates: every step is ~350 array operations
-on preallocated buffers, see :class:`_FusedRk4`) and 6 s for N = 1000 (~170 runs/s; ~250
+on preallocated buffers, see :class:`simlink.dynamics.FusedRk4`) and 6 s for N = 1000 (~170 runs/s; ~250
 runs/s when all vehicles share one noise seed, as PSO's do: drawing 1000 independent
 noise streams costs ~2 s). ``workers`` splits a batch over processes.
 

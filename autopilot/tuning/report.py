@@ -20,12 +20,12 @@ import math
 
 import numpy as np
 
+from autopilot.core.control import AXES
 from autopilot.core.metrics import step_metrics
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.scenario import Scenario
 from simlink.simulator import RECORD_COLUMNS
 
-AXES = ("roll", "pitch", "yaw", "altitude")
 _COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
 METRIC_KEYS = ("rise_time_s", "settling_time_s", "overshoot_pct", "sse", "rmse", "iae", "ise",
                "max_effort")

@@ -10,11 +10,11 @@ import sys
 
 from pymavlink import mavutil
 
+from autopilot.core.control import AXES
 from autopilot.sitl.vehicle import Vehicle
 from params.store import ParamSchema, ParamStore, import_qgc
 
 MAV = mavutil.mavlink
-AXES = ("roll", "pitch", "yaw", "altitude")
 
 
 def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
