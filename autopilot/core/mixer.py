@@ -126,10 +126,8 @@ def reference_mix(scales: MixerScales, thrust_n: float, roll_nm: float, pitch_nm
                   yaw_nm: float) -> tuple[tuple[float, float, float, float], MixerStatus]:
     """The mixer written plainly (min/max clamps; the reference :class:`QuadMixer` and
     :class:`BatchMixer` are tested against): returns ``(motors, status)``."""
-    c = thrust_n * scales.thrust
-    r = roll_nm * scales.roll_pitch
-    p = pitch_nm * scales.roll_pitch
-    y = yaw_nm * scales.yaw
+    c, r, p, y = (thrust_n * scales.thrust, roll_nm * scales.roll_pitch,
+                  pitch_nm * scales.roll_pitch, yaw_nm * scales.yaw)
     spread = max(abs(r), abs(p))
     roll_pitch_limited = spread > 0.5
     if roll_pitch_limited:

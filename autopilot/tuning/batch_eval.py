@@ -72,10 +72,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopilot.core.control import AXES, BATCH_ROWS, BatchCascade, wrap_pi_batch
+from autopilot.core.control import AXES, BATCH_ROWS, BatchCascade
 from autopilot.core.estimator import BatchEstimator
-from autopilot.core.mixer import BatchMixer, MixerScales, mix_batch
-from autopilot.core.pid import BatchPid
 from autopilot.tuning.report import flight_windows
 from autopilot.vehicle.flight_stack import DT_MAX_S, DT_MIN_S
 from simlink import dynamics
@@ -87,17 +85,12 @@ from simlink.simulator import BATCH_NOISE_CHANNELS, NOISE_CHANNELS, BatchSensors
 __all__ = [
     "AXES",
     "GAIN_PARAMS",
-    "BatchMixer",
-    "BatchPid",
     "BatchResult",
-    "MixerScales",
     "PlantVariation",
     "default_gains",
     "evaluate",
     "independent_seeds",
-    "mix_batch",
     "scored_axes",
-    "wrap_pi_batch",
 ]
 
 #: param names of each axis' (Kp, Ki, Kd), as in ``params/*.yaml``

@@ -23,8 +23,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.core.control import _wrap_pi_inplace, wrap_pi
-from autopilot.core.pid import Pid, PidGains
+from autopilot.core.control import _wrap_pi_inplace, wrap_pi, wrap_pi_batch
+from autopilot.core.pid import BatchPid, Pid, PidGains
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning import batch_eval as be
 from autopilot.tuning.report import axis_metrics
@@ -241,7 +241,7 @@ finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 
 
 def test_vectorised_pid_with_explicit_error_and_finite_difference_rate():
-    batch = be.BatchPid([1.0, 2.0], [0.5, 0.0], [0.1, 0.3], [10.0, 10.0])
+    batch = BatchPid([1.0, 2.0], [0.5, 0.0], [0.1, 0.3], [10.0, 10.0])
     scalar = [Pid(PidGains(1.0, 0.5, 0.1), 10.0), Pid(PidGains(2.0, 0.0, 0.3), 10.0)]
     for meas in ([0.0, 0.1], [0.2, -0.3], [0.25, 0.4]):
         error = [0.7, -0.2]
@@ -255,7 +255,7 @@ def test_vectorised_pid_with_explicit_error_and_finite_difference_rate():
                           st.sampled_from([math.pi, -math.pi, -1e-300, -math.pi - 1e-15,
                                            3 * math.pi, -3 * math.pi])), min_size=1))
 def test_wrap_pi_batch_equals_wrap_pi(angles):
-    wrapped = be.wrap_pi_batch(np.array(angles))
+    wrapped = wrap_pi_batch(np.array(angles))
     assert [float(w) for w in wrapped] == [wrap_pi(a) for a in angles]
     inplace = np.array(angles, dtype=float)
     _wrap_pi_inplace(inplace, np.empty(len(angles), dtype=bool))
