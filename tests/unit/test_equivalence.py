@@ -48,7 +48,10 @@ NUDGE = 1.0 + 1e-9      # the mutation of test_the_check_can_fail
 SPECIALS = (math.nan, -0.0, 0.0, 1.0, -1.0, 3.0, -3.0, 1e6)
 AIRFRAMES = (NOMINAL, QuadrotorParams(inertia_yy_kg_m2=8.1e-3, mass_kg=0.9),
              NOMINAL.with_variation(1.3, 0.7, (0.8, 1.0, 1.0, 0.9)))
-GAINS = ControllerGains.from_params(ParamStore(ParamSchema.load()).values())
+_DEFAULTS = ControllerGains.from_params(ParamStore(ParamSchema.load()).values())
+# the defaults with an integral term in the position loop (POS_KI is 0 by default, which
+# would leave the position loop's dt and integrator unchecked)
+GAINS = replace(_DEFAULTS, position=replace(_DEFAULTS.position, ki=0.05))
 
 
 def _draw(rng, shape, scale, specials=0.03):
