@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import time
@@ -99,6 +100,26 @@ class Vehicle:
 
     def param_set(self, name: str, value: float, param_type: int = 9):
         self.gcs.mav.param_set_send(1, 1, name.encode(), value, param_type)
+
+    def param_value(self, name: str, timeout_s: float = 2.0) -> float:
+        """The vehicle's value of ``name`` (the raw PARAM_VALUE float), read with up to three
+        PARAM_REQUEST_READs on this harness link."""
+        for _ in range(3):
+            self.gcs.mav.param_request_read_send(1, 1, name.encode(), -1)
+            msg = self.recv("PARAM_VALUE", timeout_s, lambda m: m.param_id == name)
+            if msg is not None:
+                return msg.param_value
+        raise AssertionError(f"no PARAM_VALUE for {name}")
+
+    def take_off(self, timeout_s: float = 30.0) -> None:
+        """Arm, MAV_CMD_NAV_TAKEOFF to MIS_TAKEOFF_ALT (NaN altitude, as MAVSDK sends it), and
+        wait until the vehicle is there (2.5 m ± 0.2 by default)."""
+        mav = mavutil.mavlink
+        ack = self.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED, ack
+        ack = self.command(mav.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7))
+        assert ack is not None and ack.result == mav.MAV_RESULT_ACCEPTED, ack
+        assert self.wait_altitude(2.5, 0.2, timeout_s) is not None, "take-off did not reach 2.5 m"
 
     def wait_altitude(self, altitude_m: float, tol_m: float, timeout_s: float) -> float | None:
         msg = self.recv("LOCAL_POSITION_NED", timeout_s, lambda m: abs(-m.z - altitude_m) < tol_m)

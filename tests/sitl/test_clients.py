@@ -31,12 +31,19 @@ NEW_ROLL_KP = 0.3
 
 def param_value(vehicle: Vehicle, name: str) -> float:
     """The vehicle's value of ``name``, read by the harness's own pymavlink GCS."""
-    for _ in range(3):
-        vehicle.gcs.mav.param_request_read_send(1, 1, name.encode(), -1)
-        msg = vehicle.recv("PARAM_VALUE", 2, lambda m: m.param_id == name)
-        if msg is not None:
-            return msg.param_value
-    raise AssertionError(f"no PARAM_VALUE for {name}")
+    return vehicle.param_value(name)
+
+
+async def first(generator, condition, timeout_s: float, what: str):
+    """The first item of a MAVSDK subscription that meets ``condition``, within ``timeout_s``."""
+    async def scan():
+        async for item in generator:
+            if condition(item):
+                return item
+    try:
+        return await asyncio.wait_for(scan(), timeout_s)
+    except TimeoutError:
+        raise AssertionError(f"MAVSDK: no {what} within {timeout_s} s") from None
 
 
 def drain(vehicle: Vehicle) -> None:
@@ -212,16 +219,6 @@ def test_mavsdk_params_gain_and_flight(procs, tmp_path):
     port = free_udp_port()
     vehicle = Vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR, api_remote_port=port)
     target_alt = 2.0
-
-    async def first(generator, condition, timeout_s: float, what: str):
-        async def scan():
-            async for item in generator:
-                if condition(item):
-                    return item
-        try:
-            return await asyncio.wait_for(scan(), timeout_s)
-        except TimeoutError:
-            raise AssertionError(f"MAVSDK: no {what} within {timeout_s} s") from None
 
     async def harness(fn, *args):
         return await asyncio.get_running_loop().run_in_executor(None, fn, *args)

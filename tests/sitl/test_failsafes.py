@@ -18,9 +18,7 @@ def int_param(value: int) -> float:
 
 
 def airborne(vehicle: Vehicle) -> None:
-    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
-    assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
-    assert vehicle.wait_altitude(2.5, 0.2, 20) is not None
+    vehicle.take_off(timeout_s=20)
 
 
 def enter_offboard(vehicle: Vehicle, mask: int, position_ned_m) -> None:

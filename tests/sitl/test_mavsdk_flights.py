@@ -10,7 +10,7 @@ import time
 
 import pytest
 from pymavlink import mavutil
-from test_clients import free_udp_port
+from test_clients import first, free_udp_port
 
 from autopilot.sitl.vehicle import Vehicle
 from simlink.geodesy import Home, geodetic_e7_to_ned, ned_to_geodetic_e7
@@ -50,16 +50,6 @@ def test_mavsdk_mission_goto_offboard_battery_and_return(procs, tmp_path):
     for name, value in (("RTL_RETURN_ALT", 5.0), ("RTL_DESCEND_ALT", 3.0),
                         ("SIM_BAT_DRAIN", 120.0), ("MPC_XY_CRUISE", 4.0)):
         set_param(vehicle, name, value)
-
-    async def first(generator, condition, timeout_s: float, what: str):
-        async def scan():
-            async for item in generator:
-                if condition(item):
-                    return item
-        try:
-            return await asyncio.wait_for(scan(), timeout_s)
-        except TimeoutError:
-            raise AssertionError(f"MAVSDK: no {what} within {timeout_s} s") from None
 
     def waypoint(north: float, east: float) -> MissionItem:
         lat, lon = degrees_of(north, east)
@@ -168,16 +158,6 @@ def test_mavsdk_failsafe_landing_then_manual_disarm_then_a_clean_flight(procs, t
     vehicle = Vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR, api_remote_port=port)
     for name, value in (("COM_FS_HOLD_T", 1.0), ("COM_DISARM_LAND", 15.0)):
         set_param(vehicle, name, value)
-
-    async def first(generator, condition, timeout_s: float, what: str):
-        async def scan():
-            async for item in generator:
-                if condition(item):
-                    return item
-        try:
-            return await asyncio.wait_for(scan(), timeout_s)
-        except TimeoutError:
-            raise AssertionError(f"MAVSDK: no {what} within {timeout_s} s") from None
 
     async def session():
         config = sdk.Configuration.create_with_component_type(sdk.ComponentType.GROUND_STATION)

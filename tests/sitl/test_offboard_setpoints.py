@@ -21,9 +21,7 @@ POSITION_AND_YAW = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW_RATE
 
 
 def airborne(vehicle: Vehicle) -> None:
-    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
-    assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
-    assert vehicle.wait_altitude(2.5, 0.2, 30) is not None
+    vehicle.take_off(timeout_s=30)
 
 
 def send_target(vehicle: Vehicle, mask: int, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),

@@ -72,12 +72,7 @@ def drain(vehicle: Vehicle, limit_s: float = 1.0) -> None:
 def harness_value(vehicle: Vehicle, name: str) -> float:
     """param_value as the harness reads it (raw float field)."""
     drain(vehicle)
-    for _ in range(3):
-        vehicle.gcs.mav.param_request_read_send(1, 1, name.encode(), -1)
-        msg = vehicle.recv("PARAM_VALUE", 1, lambda m: m.param_id == name)
-        if msg is not None:
-            return msg.param_value
-    raise AssertionError(f"no PARAM_VALUE {name} for the harness")
+    return vehicle.param_value(name, timeout_s=1.0)
 
 
 def get(vehicle: Vehicle, name: str) -> str:

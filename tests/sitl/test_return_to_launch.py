@@ -28,10 +28,7 @@ def set_params(vehicle: Vehicle, **values) -> None:
 def test_auto_rtl_climbs_returns_descends_and_lands_at_home(procs, tmp_path):
     vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
     set_params(vehicle, RTL_RETURN_ALT=5.0, RTL_DESCEND_ALT=3.0, MPC_XY_CRUISE=4.0)
-    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
-    assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == \
-        MAV.MAV_RESULT_ACCEPTED
-    assert vehicle.wait_altitude(2.5, 0.2, 30) is not None
+    vehicle.take_off()
     lat, lon = global_of(10.0, 6.0)
     ack = command_int(vehicle, MAV.MAV_CMD_DO_REPOSITION, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                       params=(-1, 1, 0, math.nan), x=lat, y=lon, z=2.5)
@@ -73,10 +70,7 @@ def test_auto_rtl_climbs_returns_descends_and_lands_at_home(procs, tmp_path):
 def test_gcs_link_loss_returns_with_nav_dll_act_2(procs, tmp_path):
     vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
     set_params(vehicle, COM_DL_LOSS_T=2.0, NAV_DLL_ACT=2, RTL_RETURN_ALT=4.0)
-    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
-    assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == \
-        MAV.MAV_RESULT_ACCEPTED
-    assert vehicle.wait_altitude(2.5, 0.2, 30) is not None
+    vehicle.take_off()
     text = vehicle.recv("STATUSTEXT", 10, lambda m: "gcs link lost" in m.text, heartbeat=False)
     assert text is not None and "returning" in text.text
     hb = vehicle.recv("HEARTBEAT", 5, lambda m: m.custom_mode == RTL_CUSTOM_MODE, heartbeat=False)

@@ -164,12 +164,17 @@ def test_a_manual_disarm_ends_the_failsafe_and_the_next_flight_has_none(flying):
     assert not [e for e in events if "Failsafe" in e], events
 
 
+def lose_offboard(commander, after_s: float) -> None:
+    """Offboard set-points for 0.5 s, OFFBOARD selected, then ``after_s`` with none."""
+    run(commander, 0.5, offboard_target=lambda t: OffboardTarget(t, altitude_m=3.0))
+    assert commander.set_mode("offboard") == ACCEPTED
+    run(commander, after_s)
+
+
 def test_auto_disarm_after_a_failsafe_landing_leaves_hold(flying):
     commander, events = flying
     commander.params.set("COM_FS_HOLD_T", 0.0)
-    run(commander, 0.5, offboard_target=lambda t: OffboardTarget(t, altitude_m=3.0))
-    assert commander.set_mode("offboard") == ACCEPTED
-    run(commander, 1.5)
+    lose_offboard(commander, 1.5)
     assert commander.mode == "land"
     run(commander, 2.0, altitude=0.0)         # COM_DISARM_LAND (1 s) after touchdown
     assert not commander.armed and commander.failsafe is None and commander.mode == "hold"
@@ -178,9 +183,7 @@ def test_auto_disarm_after_a_failsafe_landing_leaves_hold(flying):
 def test_a_mode_the_user_selects_supersedes_an_offboard_loss(flying):
     commander, events = flying
     commander.params.set("COM_FS_HOLD_T", 2.0)
-    run(commander, 0.5, offboard_target=lambda t: OffboardTarget(t, altitude_m=3.0))
-    assert commander.set_mode("offboard") == ACCEPTED
-    run(commander, 1.5)
+    lose_offboard(commander, 1.5)
     assert commander.failsafe == "offboard lost"
     assert commander.set_mode("position") == ACCEPTED      # the user takes over
     assert commander.failsafe is None
@@ -267,9 +270,7 @@ def test_failsafe_actions_have_px4s_values(flying, param, value, mode):
         commander.on_gcs_heartbeat()
         run(commander, commander.params.get("COM_DL_LOSS_T") + 0.1)
     else:
-        run(commander, 0.5, offboard_target=lambda t: OffboardTarget(t, altitude_m=3.0))
-        assert commander.set_mode("offboard") == ACCEPTED
-        run(commander, 1.1)
+        lose_offboard(commander, 1.1)
     assert commander.failsafe is not None and commander.mode == mode, events
 
 
