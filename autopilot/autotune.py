@@ -68,6 +68,44 @@ WINDOW_PARAMS = {"roll": "SMESC_WIN_T", "pitch": "SMESC_WIN_T", "yaw": "SMESC_WI
                  "altitude": "SMESC_WIN_ALT"}
 
 
+def predicted_step_cost(sum_sq: float, duration_s: float, tail_sum_sq: float,
+                        tail_s: float) -> float:
+    """The normalized ISE (eq. 15) of a step held for ``COST_HORIZON_S``, predicted from
+    one window: the window's ∫(e/A)² dt (``sum_sq`` over ``duration_s``), plus its tail's
+    mean (e/A)² (``tail_sum_sq`` over ``tail_s``) for the rest of the horizon, all over
+    the horizon. NaN when the window or its tail is empty.
+
+    A loop that has settled by the window's end adds only its noise floor; one that is
+    still ringing or creeping back on a slow integral mode pays for it as if it kept
+    on for the horizon — the way a 10 s step response (paper-step) pays for it. Without
+    the tail, a lightly damped loop whose oscillation period is near the window length
+    can look as good as a well-damped one (measured: yaw with ζ ≈ 0.14 scored like
+    PSO's gains in 1 s windows, and was 3.9x worse on paper-step-nodist).
+
+    Pure: the onboard session (:class:`SmescAutotune`) and the ground-side tuner
+    (:mod:`autopilot.ground_tuner`) score their windows with it.
+    """
+    if duration_s <= 0.0 or tail_s <= 0.0:
+        return math.nan
+    rest_s = max(COST_HORIZON_S - duration_s, 0.0)
+    return (sum_sq + rest_s * tail_sum_sq / tail_s) / max(COST_HORIZON_S, duration_s)
+
+
+def excursion(error: float, direction: float) -> bool:
+    """The excursion guard's test on one normalized error sample (e / A): the response has
+    overshot its set-point by more than ``EXCURSION_MAX`` steps (``direction`` is the sign
+    of the error at the window's step) or runs away from it."""
+    return error * direction < -EXCURSION_MAX or abs(error) > 1.0 + EXCURSION_MAX
+
+
+def span_bounds(value: float, lower: float, upper: float, span: float) -> tuple[float, float]:
+    """The bounds a tuned gain ``value`` moves in: [value / span, value · span] inside the
+    hard [lower, upper], and always containing ``value`` itself."""
+    lo = max(value / span, lower)
+    hi = min(value * span, upper)
+    return min(lo, value), max(hi, value)
+
+
 @dataclass
 class AxisRecord:
     """What an axis did during the session (for metrics.json and plots)."""
@@ -127,22 +165,8 @@ class _AxisClock:
         return -0.5 if ((t_us - self.first_us) // self.period_us) % 2 else 0.5
 
     def cost(self) -> float:
-        """The normalized ISE (eq. 15) of a step held for ``COST_HORIZON_S``, predicted from
-        one window: the window's ∫(e/A)² dt, plus its tail's mean (e/A)² for the rest of
-        the horizon, all over the horizon.
-
-        A loop that has settled by the window's end adds only its noise floor; one that is
-        still ringing or creeping back on a slow integral mode pays for it as if it kept
-        on for the horizon — the way a 10 s step response (paper-step) pays for it. Without
-        the tail, a lightly damped loop whose oscillation period is near the window length
-        can look as good as a well-damped one (measured: yaw with ζ ≈ 0.14 scored like
-        PSO's gains in 1 s windows, and was 3.9x worse on paper-step-nodist).
-        """
-        if self.duration_s <= 0.0 or self.tail_s <= 0.0:
-            return math.nan
-        rest_s = max(COST_HORIZON_S - self.duration_s, 0.0)
-        return (self.sum_sq + rest_s * self.tail_sum_sq / self.tail_s) / max(
-            COST_HORIZON_S, self.duration_s)
+        """The window's predicted step cost (:func:`predicted_step_cost`)."""
+        return predicted_step_cost(self.sum_sq, self.duration_s, self.tail_sum_sq, self.tail_s)
 
 
 class SmescAutotune:
@@ -174,11 +198,11 @@ class SmescAutotune:
             for name in names:
                 defn = store.schema[name]
                 value = max(float(values[name]), float(defn.increment))   # log needs > 0
-                lo = max(value / span, float(defn.min), float(defn.increment) * 0.1)
-                hi = min(value * span, float(defn.max))
+                lo, hi = span_bounds(value, max(float(defn.min), float(defn.increment) * 0.1),
+                                     float(defn.max), span)
                 initial.append(value)
-                lower.append(min(lo, value))
-                upper.append(max(hi, value))
+                lower.append(lo)
+                upper.append(hi)
             self.axes[axis] = SmescAxis(config, tuple(initial), tuple(lower), tuple(upper))
             self.records[axis] = AxisRecord(tuple(float(values[n]) for n in names))
             period = int(round(values[WINDOW_PARAMS[axis]] * 1e6))
@@ -264,8 +288,7 @@ class SmescAutotune:
             error = controller.axis_status(axis).error / self.amplitude[axis]
             if clock.direction == 0.0:
                 clock.direction = 1.0 if error >= 0.0 else -1.0
-            elif not clock.tripped and (error * clock.direction < -EXCURSION_MAX
-                                        or abs(error) > 1.0 + EXCURSION_MAX):
+            elif not clock.tripped and excursion(error, clock.direction):
                 self._excursion(clock, t_us)
             sq = error * error * dt_s
             clock.sum_sq += sq
