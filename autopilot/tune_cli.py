@@ -2,6 +2,11 @@
 
     quad-tune pso [--scenario paper-step] [--swarm 30] [--iters 50] [--seed 1]
                   [--out FILE] [--bounds-from params|FILE] [--params FILE] ...
+    quad-tune smesc --connect URL [--axes roll,pitch,yaw,altitude] [--duration S]
+                    [--map native|FILE] [--on-exit best|original] [--signing-key FILE] --out DIR
+
+``smesc`` tunes a flying vehicle from the ground over standard MAVLink
+(:mod:`autopilot.ground_tuner`); the rest of this docstring is about ``pso``.
 
 Runs the Clerc–Kennedy PSO of :mod:`autopilot.pso` (one swarm per axis, all particles
 flown together by :mod:`autopilot.batch_eval`), shows a progress bar on stderr, prints the
@@ -30,6 +35,7 @@ from typing import TextIO
 import numpy as np
 import yaml
 
+from autopilot import ground_tuner
 from autopilot.batch_eval import AXES, GAIN_PARAMS
 from autopilot.executors import open_executor
 from autopilot.param_store import (
@@ -98,6 +104,11 @@ def build_arg_parser() -> argparse.ArgumentParser:
     pso.add_argument("--json", default=None, metavar="FILE",
                      help="also write the result (gains, ISE, history) as JSON")
     pso.add_argument("--quiet", action="store_true", help="no progress bar")
+    smesc = sub.add_parser("smesc", help="SMESC on a flying MAVLink vehicle's gains, from the ground",
+                           description="Tune a running vehicle's PID gains by SMESC over "
+                                       "standard MAVLink (offboard steps, telemetry, PARAM_SET); "
+                                       "see autopilot/ground_tuner.py.")
+    ground_tuner.add_arguments(smesc)
     return parser
 
 
@@ -193,6 +204,8 @@ def run_pso(args, stderr: TextIO, stdout: TextIO) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = build_arg_parser()
     args = parser.parse_args(argv)
+    if args.method == "smesc":
+        return ground_tuner.run_cli(args, sys.stdout, sys.stderr)
     if args.method == "pso":
         if args.swarm < 2 or args.iters < 1:
             parser.error("--swarm must be >= 2 and --iters >= 1")
