@@ -53,6 +53,7 @@ import signal
 import statistics
 import sys
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -268,6 +269,9 @@ class GroundSession:
 
     # -- outputs ------------------------------------------------------------------------
     def target(self) -> Target:
+        if self.stopped:
+            return self.base
+
         def value(axis: str, base: float) -> float:
             state = self._axes.get(axis)
             return base if state is None or self.stopped else state.commanded
@@ -963,7 +967,9 @@ def write_outputs(out: Path, result: SessionResult, tuned: dict[str, float], typ
     tmp.replace(out / "tuned.params")
     (out / "smesc.json").write_text(json.dumps(result.doc, indent=1, allow_nan=False) + "\n",
                                     encoding="utf-8")
-    plot_smesc_costs(result.doc["smesc"], out / "smesc_cost.png")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")         # a session ended before any update: no lines
+        plot_smesc_costs(result.doc["smesc"], out / "smesc_cost.png")
 
 
 # ---------------------------------------------------------------------------

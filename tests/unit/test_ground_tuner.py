@@ -1,0 +1,303 @@
+"""Tests for autopilot.ground_tuner (the pure session) and autopilot.tuning_map.
+
+A fake vehicle stands in for the link: each axis is a first-order loop y' = (target − y)/τ
+(or, with ``damping``, a second-order one) integrated at 1 ms; it streams ATTITUDE and
+ATTITUDE_TARGET every 4 ms (250 Hz, in slots 1 ms apart as our autopilot does) and
+LOCAL_POSITION_NED every 20 ms, all stamped with its own clock, and applies a set-point
+``delay_ms`` after the session hands it out (the uplink). Its exact normalized ISE,
+integrated at 1 ms from the true step instant, is what the session's cost must match.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from autopilot import ground_tuner
+from autopilot.autotune import (
+    COST_HORIZON_S,
+    STEP_OFFSETS,
+    excursion,
+    predicted_step_cost,
+    span_bounds,
+)
+from autopilot.control import wrap_pi
+from autopilot.ground_tuner import CLOSE_LEAD_MS, GroundSession, SessionConfig, Target
+from autopilot.param_store import ParamSchema
+from autopilot.tuning_map import MapError, load_map, native_map, parse_map
+
+SCHEMA = ParamSchema.load()
+NATIVE = native_map(SCHEMA)
+DEFAULT_GAINS = {e.axis: tuple(float(SCHEMA[n].default) for n in e.params) for e in NATIVE.axes}
+START_MS = 10_000
+BASE = Target(0.0, 0.0, 0.3, 5.0)
+
+
+class FakeVehicle:
+    """First-order loops driven by the session's targets (see the module docstring)."""
+
+    def __init__(self, session: GroundSession, tau_s: dict[str, float], delay_ms: int = 3,
+                 verify=True, damping: float | None = None):
+        self.session = session
+        self.tau_s = tau_s
+        self.delay_ms = delay_ms
+        self.verify = verify
+        self.damping = damping
+        self.rate = {"roll": 0.0, "pitch": 0.0, "yaw": 0.0, "altitude": 0.0}
+        self.t_ms = START_MS
+        base = {"roll": BASE.roll_rad, "pitch": BASE.pitch_rad, "yaw": BASE.yaw_rad,
+                "altitude": BASE.altitude_m}
+        self.y = dict(base)
+        self.applied = dict(base)
+        self.pending: list[tuple[int, dict]] = []
+        self.writes: list[tuple[int, str, tuple]] = []
+        self.steps: dict[str, list[int]] = {a: [] for a in base}   # true step instants
+        self.exact: dict[str, list[tuple[int, float]]] = {a: [] for a in base}  # (t, e²) at 1 ms
+
+    def _hand_out(self) -> None:
+        target = self.session.target()
+        self.pending.append((self.t_ms + self.delay_ms, {
+            "roll": target.roll_rad, "pitch": target.pitch_rad, "yaw": target.yaw_rad,
+            "altitude": target.altitude_m}))
+        for axis, gains in self.session.take_writes().items():
+            self.writes.append((self.t_ms, axis, gains))
+            if self.verify:
+                self.session.gains_written(axis)
+
+    def run(self, until_ms: int) -> None:
+        session = self.session
+        while self.t_ms < until_ms and session.fault is None:
+            self.t_ms += 1
+            while self.pending and self.pending[0][0] <= self.t_ms:
+                _, values = self.pending.pop(0)
+                for axis, value in values.items():
+                    if abs(value - self.applied[axis]) > 1e-9:
+                        self.steps[axis].append(self.t_ms)
+                    self.applied[axis] = value
+            for axis, tau in self.tau_s.items():
+                diff = self.applied[axis] - self.y[axis]
+                if axis == "yaw":
+                    diff = wrap_pi(diff)
+                if self.damping is None:                  # first order, time constant τ
+                    self.y[axis] += diff * 1e-3 / tau
+                else:                                     # second order, ω = 1/τ
+                    omega = 1.0 / tau
+                    accel = omega * omega * diff - 2.0 * self.damping * omega * self.rate[axis]
+                    self.rate[axis] += accel * 1e-3
+                    self.y[axis] += self.rate[axis] * 1e-3
+                amplitude = session.config.amplitude[axis]
+                diff = self.applied[axis] - self.y[axis]
+                if axis == "yaw":
+                    diff = wrap_pi(diff)
+                self.exact[axis].append((self.t_ms, (diff / amplitude) ** 2))
+            t = self.t_ms
+            if t % 4 == 0:
+                session.on_attitude(t, self.y["roll"], self.y["pitch"], self.y["yaw"])
+                self._hand_out()
+            if t % 4 == 1:
+                session.on_attitude_target(t, self.applied["roll"], self.applied["pitch"],
+                                           self.applied["yaw"], 0.5)
+                self._hand_out()
+            if t % 20 == 2:
+                session.on_position(t, self.y["altitude"])
+                self._hand_out()
+
+    def exact_cost(self, axis: str, start_ms: int, end_ms: int, tail_from_ms: float) -> float:
+        """The cost of one window from the 1 ms truth, as onboard would integrate it."""
+        rows = [(t, sq) for t, sq in self.exact[axis] if start_ms < t <= end_ms]
+        total = sum(sq for _, sq in rows) * 1e-3
+        tail = [sq for t, sq in rows if t > tail_from_ms]
+        return predicted_step_cost(total, len(rows) * 1e-3, sum(tail) * 1e-3, len(tail) * 1e-3)
+
+
+def make_session(axes=("roll", "pitch", "yaw", "altitude"), duration_s=20.0, **overrides):
+    config = SessionConfig.from_schema(axes, duration_s, SCHEMA)
+    if overrides:
+        from dataclasses import replace
+        config = replace(config, **overrides)
+    return GroundSession(config, NATIVE.select(axes), DEFAULT_GAINS, START_MS, BASE)
+
+
+# -- the cost -----------------------------------------------------------------------------
+
+def test_window_cost_matches_the_onboard_1khz_integral():
+    session = make_session(axes=("roll",), duration_s=6.0)
+    vehicle = FakeVehicle(session, {"roll": 0.08, "pitch": 0.08, "yaw": 0.2, "altitude": 0.6})
+    vehicle.run(START_MS + 6_000)
+    record = session.records["roll"]
+    # window 0 is the warm-up half step; the first scored window is window 1
+    assert len(record.cost_history) >= 3
+    steps = vehicle.steps["roll"]
+    for i, cost in enumerate(record.cost_history[:3]):
+        step, nxt = steps[i + 1], session._axes["roll"].first_ms + (i + 2) * 1000
+        exact = vehicle.exact_cost("roll", step, nxt - CLOSE_LEAD_MS, nxt - 250)
+        # first order, τ = 80 ms: ∫e² = τ/2 = 0.04 s over a 10 s horizon, J ≈ 0.004; the
+        # ground-side integral (250 Hz trapezoid, step placed within ±2 ms) is within 5 %
+        assert exact == pytest.approx(0.004, rel=0.05)
+        assert cost == pytest.approx(exact, rel=0.05), (i, cost, exact)
+
+
+def test_steps_follow_the_onboard_schedule_in_vehicle_time():
+    session = make_session(duration_s=8.0)
+    vehicle = FakeVehicle(session, {"roll": 0.08, "pitch": 0.08, "yaw": 0.2, "altitude": 0.6})
+    vehicle.run(START_MS + 8_000)
+    for axis in ("roll", "pitch", "yaw", "altitude"):
+        first = START_MS + STEP_OFFSETS[axis] * 1000
+        # handed out at the first ATTITUDE sample at or after the due time, applied after
+        # the uplink delay (3 ms): within 8 ms of the schedule
+        assert first <= vehicle.steps[axis][0] <= first + 8, axis
+    periods = {"roll": 1000, "pitch": 1000, "yaw": 1500, "altitude": 3000}
+    for axis, period in periods.items():
+        gaps = [b - a for a, b in zip(vehicle.steps[axis], vehicle.steps[axis][1:])]
+        assert gaps and all(abs(g - period) <= 8 for g in gaps), (axis, gaps)
+
+
+def test_an_axis_steps_again_only_once_its_gains_are_verified():
+    session = make_session(axes=("roll",), duration_s=10.0)
+    vehicle = FakeVehicle(session, {"roll": 0.08}, verify=False)
+    vehicle.run(START_MS + 3_500)
+    # steps at 0 and 1 s; window 1 scored at 2 s − lead, its gains never confirmed
+    assert len(vehicle.writes) == 1
+    assert len(vehicle.steps["roll"]) == 2
+    session.gains_written("roll")
+    vehicle.run(START_MS + 3_600)
+    assert len(vehicle.steps["roll"]) == 3           # the late step goes out at once
+
+
+def test_gains_stay_inside_the_map_and_span_bounds():
+    axes = ("roll", "yaw")
+    session = make_session(axes=axes, duration_s=40.0)
+    vehicle = FakeVehicle(session, {"roll": 0.08, "yaw": 0.2})
+    vehicle.run(START_MS + 40_000)
+    assert vehicle.writes
+    for _, axis, gains in vehicle.writes:
+        entry = NATIVE.axis(axis)
+        for g, g0, lo, hi in zip(gains, DEFAULT_GAINS[axis], entry.lower, entry.upper):
+            assert lo <= g <= hi
+            assert g0 / session.config.span * (1 - 1e-9) <= g <= g0 * session.config.span * (1 + 1e-9)
+    assert session.finished
+
+
+def test_a_runaway_response_reverts_at_once():
+    session = make_session(axes=("roll",), duration_s=5.0)
+    # ζ = 0.05: the step overshoots by ~85 %, far beyond EXCURSION_MAX (25 %)
+    vehicle = FakeVehicle(session, {"roll": 0.05}, damping=0.05)
+    vehicle.run(START_MS + 2_000)
+    assert session.records["roll"].reverts >= 1
+    assert vehicle.writes and vehicle.writes[0][2] == DEFAULT_GAINS["roll"]   # best = initial
+    assert session.records["roll"].cost_history == []
+
+
+def test_envelope_breach_and_a_vehicle_reboot_are_faults():
+    session = make_session(axes=("roll",))
+    session.on_attitude(START_MS + 4, math.radians(25.0), 0.0, 0.0)
+    assert session.fault is not None and "tilt" in session.fault
+    session = make_session(axes=("roll",))
+    session.on_position(START_MS + 4, BASE.altitude_m - 2.5)
+    assert session.fault is not None and "altitude" in session.fault
+    session = make_session(axes=("roll",))
+    session.on_attitude(START_MS + 5_000, 0.0, 0.0, 0.0)
+    session.on_attitude(100, 0.0, 0.0, 0.0)
+    assert session.fault is not None and "went back" in session.fault
+
+
+def test_a_step_the_vehicle_does_not_fly_is_a_fault():
+    session = make_session(axes=("roll",))
+    for t in range(START_MS, START_MS + 1_000, 4):
+        session.on_attitude(t, 0.0, 0.0, 0.0)
+        session.on_attitude_target(t + 1, 0.0, 0.0, 0.0, 0.5)     # never the new target
+    assert session.fault is not None and "does not fly" in session.fault
+
+
+def test_stop_returns_the_targets_to_the_base_set_point():
+    session = make_session(axes=("roll", "altitude"))
+    vehicle = FakeVehicle(session, {"roll": 0.08, "altitude": 0.6})
+    vehicle.run(START_MS + 1_500)
+    assert session.target() != BASE
+    session.stop()
+    assert session.target() == BASE
+
+
+def test_yaw_error_wraps_across_pi():
+    session = GroundSession(SessionConfig.from_schema(("yaw",), 5.0, SCHEMA),
+                            NATIVE.select(("yaw",)), DEFAULT_GAINS, START_MS,
+                            Target(0.0, 0.0, math.pi - 0.01, 5.0))
+    vehicle = FakeVehicle(session, {"yaw": 0.2})
+    vehicle.y["yaw"] = vehicle.applied["yaw"] = math.pi - 0.01
+    vehicle.run(START_MS + 4_000)
+    # the +2.5 deg step crosses +pi: without wrapping the error would be ~2 pi / A
+    assert session.fault is None
+    assert session.records["yaw"].cost_history
+    assert all(c < 0.1 for c in session.records["yaw"].cost_history)
+
+
+# -- the onboard session's pure helpers (shared, unchanged behaviour) ----------------------
+
+def test_predicted_step_cost_extrapolates_the_tail_to_the_horizon():
+    # 1 s window, ∫e² = 0.2, last 0.25 s mean e² = 0.04: J = (0.2 + 9 × 0.04) / 10
+    assert predicted_step_cost(0.2, 1.0, 0.01, 0.25) == pytest.approx(0.056)
+    assert predicted_step_cost(0.2, 12.0, 0.01, 0.25) == pytest.approx(0.2 / 12.0)
+    assert math.isnan(predicted_step_cost(0.0, 0.0, 0.0, 0.0))
+    assert COST_HORIZON_S == 10.0
+
+
+def test_excursion_and_span_bounds():
+    assert not excursion(0.5, 1.0) and excursion(-0.3, 1.0) and excursion(1.3, 1.0)
+    assert span_bounds(1.0, 0.0005, 5.0, 30.0) == (1.0 / 30.0, 5.0)
+    assert span_bounds(0.001, 0.01, 5.0, 30.0) == (0.001, 0.03)     # the value stays inside
+
+
+# -- maps -----------------------------------------------------------------------------------
+
+def test_native_map_is_the_declared_gains_with_positive_lower_bounds():
+    roll = NATIVE.axis("roll")
+    assert roll.params == ("ATT_ROLL_KP", "ATT_ROLL_KI", "ATT_ROLL_KD")
+    assert roll.upper == tuple(float(SCHEMA[n].max) for n in roll.params)
+    assert all(lo > 0 for e in NATIVE.axes for lo in e.lower)
+    assert NATIVE.axis("altitude").params == ("ALT_KP", "ALT_KI", "ALT_KD")
+
+
+def test_px4_example_map_loads():
+    px4 = load_map("px4_rate")
+    assert px4.axis("roll").params == ("MC_ROLLRATE_P", "MC_ROLLRATE_I", "MC_ROLLRATE_D")
+    assert px4.axis_names == ("roll", "pitch", "yaw", "altitude")
+
+
+@pytest.mark.parametrize("doc, words", [
+    ({"axes": {"rol": {"params": ["A", "B", "C"], "bounds": [[1, 2]] * 3}}}, "unknown axis"),
+    ({"axes": {"roll": {"params": ["A", "B"], "bounds": [[1, 2]] * 3}}}, "three names"),
+    ({"axes": {"roll": {"params": ["A", "B", "C"], "bounds": [[0, 2]] * 3}}}, "0 < low < high"),
+    ({"axes": {"roll": {"params": ["A", "B", "C"], "bounds": [[2, 1]] * 3}}}, "0 < low < high"),
+    ({"axes": {"roll": {"params": ["A", "B", "C"], "bounds": [[1, "x"]] * 3}}}, "not a number"),
+    ({"axes": {"roll": {"params": ["A", "B", "C"], "bounds": [[1, 2]] * 3},
+               "pitch": {"params": ["A", "E", "F"], "bounds": [[1, 2]] * 3}}}, "already mapped"),
+    ({"axes": {"roll": {"params": ["A", "B", "C"], "bound": [[1, 2]] * 3}}}, "exactly"),
+    ({"axes": {"roll": {"params": ["A" * 17, "B", "C"], "bounds": [[1, 2]] * 3}}}, "1 to 16"),
+    ({"axis": {}}, "unknown keys"),
+])
+def test_bad_maps_are_refused_with_the_reason(doc, words):
+    with pytest.raises(MapError, match=words):
+        parse_map(doc)
+
+
+def test_a_vehicle_gain_outside_the_map_is_refused():
+    with pytest.raises(MapError, match="outside the map's bounds"):
+        NATIVE.axis("roll").check_gains((9.0, 0.2, 0.15))
+
+
+# -- the CLI's checks before any link is opened ----------------------------------------------
+
+@pytest.mark.parametrize("argv, words", [
+    (["--connect", "foo"], "bad URL"),
+    (["--connect", "udpout:127.0.0.1"], "bad URL"),
+    (["--connect", "udpout:127.0.0.1:99999"], "bad URL"),
+    (["--connect", "udpout:127.0.0.1:9", "--axes", "roll,spin"], "--axes"),
+    (["--connect", "udpout:127.0.0.1:9", "--duration", "0"], "--duration"),
+    (["--connect", "udpout:127.0.0.1:9", "--map", "/nonexistent/map.yaml"], "cannot read the map"),
+])
+def test_cli_refuses_bad_input_before_connecting(argv, words, tmp_path, capsys):
+    from autopilot.tune_cli import main
+    assert main(["smesc", *argv, "--out", str(tmp_path)]) == ground_tuner.EXIT_REFUSED
+    assert words in capsys.readouterr().err
+    assert not (tmp_path / "smesc.json").exists()
