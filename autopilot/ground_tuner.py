@@ -31,8 +31,10 @@ the same excursion guard and warm-up windows. What changes is where the numbers 
   LOCAL_POSITION_NED altitude), over the step size, integrated by the trapezoid rule
   between samples (from the step, where the measurement has not moved yet).
 * **Gains change between windows:** a window is closed :data:`CLOSE_LEAD_MS` before the
-  axis's next step, its gains are written and verified, and the next step is sent only
-  once they are: every measured window flies gains the vehicle has confirmed.
+  axis's next step, its gains are written (the three PARAM_SETs at once) and verified, and
+  the next step is sent only once they are: every measured window flies gains the vehicle
+  has confirmed. A step whose gains are not verified within :data:`STEP_LATE_MS` of its
+  slot is skipped, so the axes' steps stay staggered on a slow link.
 * **Saturation** is not in the standard telemetry, except the collective
   (ATTITUDE_TARGET.thrust): an altitude window with the collective at a limit for more
   than half its samples is discarded, as onboard.
@@ -50,6 +52,7 @@ import argparse
 import json
 import math
 import signal
+import socket
 import statistics
 import sys
 import time
@@ -79,7 +82,11 @@ from autopilot.gcs_client import (
     GcsTimeout,
     Param,
     ParamRejected,
+    _ParamSetExact,
+    decode_param_bytes,
+    encode_param_bytes,
     euler_to_quaternion,
+    values_equal,
 )
 from autopilot.param_store import ParamSchema, format_qgc_entries
 from autopilot.signing import SigningKeyError, load_key
@@ -99,7 +106,8 @@ STREAM_NAMES = {mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
 RATE_TOLERANCE = 0.8           # a stream below 80 % of the rate asked for is refused
 RATE_CHECK_S = 0.5             # vehicle seconds of telemetry the rates are measured on
 STREAM_PERIOD_MS = 50          # offboard set-points every 50 ms of vehicle time (PX4: > 2 Hz)
-CLOSE_LEAD_MS = 40             # a window closes this long before its axis's next step
+CLOSE_LEAD_MS = 60             # a window closes this long before its axis's next step
+STEP_LATE_MS = 60              # a step this late (gains not yet verified) is skipped
 ECHO_TIMEOUT_MS = 500          # an attitude step not echoed by ATTITUDE_TARGET by then: fault
 ECHO_TOLERANCE = 0.1           # echo matches the new target within this fraction of the step
 LINK_TIMEOUT_S = 0.5           # no telemetry for this long (wall clock): link lost
@@ -191,7 +199,8 @@ class _Axis:
         self.amplitude = amplitude
         self.base = base
         self.commanded = base
-        self.k = 0                       # index of the next step
+        self.slot = 0                    # index of the next step slot in the schedule
+        self.flips = 0                   # steps made (the sign of the next one)
         self.phase = "idle"              # idle | echo | open | closed
         self.sent_ms = 0
         self.ready = True                # the gains to fly are verified on the vehicle
@@ -201,7 +210,7 @@ class _Axis:
 
     @property
     def next_step_ms(self) -> int:
-        return self.first_ms + self.k * self.period_ms
+        return self.first_ms + self.slot * self.period_ms
 
     def reset(self) -> None:
         self.step_ms = 0
@@ -214,6 +223,7 @@ class _Axis:
         self.tripped = False
         self.samples = 0
         self.saturated = 0
+        self.max_gap_ms = 0.0
 
     def error(self, measured: float) -> float:
         """(target − measurement) / A, the normalized error of eq. (15)."""
@@ -245,6 +255,8 @@ class GroundSession:
         self.stopped = False
         self.updates = 0
         self.records: dict[str, AxisRecord] = {}
+        self.events: list[dict] = []            # excursions and discarded windows, why
+        self.windows: list[dict] = []           # every closed window: timing and sampling
         self._axes: dict[str, _Axis] = {}
         self._writes: dict[str, tuple[float, ...]] = {}
         self._echo_delays_ms: deque[float] = deque(maxlen=16)
@@ -380,17 +392,25 @@ class GroundSession:
                 return
             if state.phase == "open" and now >= state.next_step_ms - CLOSE_LEAD_MS:
                 self._close(state)
-            if (state.phase in ("idle", "closed") and state.ready and now >= state.next_step_ms
-                    and now < self.end_ms):
-                self._step(state)
+            if state.phase in ("idle", "closed") and now >= state.next_step_ms:
+                if now > state.next_step_ms + STEP_LATE_MS:
+                    # the gains were not verified in time: skip this slot rather than step
+                    # late into another axis's step (the staggering is what keeps each
+                    # window one axis's response)
+                    state.slot += (now - state.next_step_ms) // state.period_ms + 1
+                    self.events.append({"t_s": now * 1e-3, "axis": state.name,
+                                        "event": "step skipped (gains not verified in time)"})
+                elif state.ready and now < self.end_ms:
+                    self._step(state)
         if now >= self.end_ms:
             # as onboard at the flight's end: a window still open is not scored
             self.finished = True
 
     def _step(self, state: _Axis) -> None:
         """Send the axis's next step: ±A/2 alternately (the first, from the base, is A/2)."""
-        sign = 0.5 if state.k % 2 == 0 else -0.5
-        state.k += 1
+        sign = 0.5 if state.flips % 2 == 0 else -0.5
+        state.flips += 1
+        state.slot += 1
         if state.name == "yaw":
             state.commanded = wrap_pi(state.base + sign * state.amplitude)
         else:
@@ -430,6 +450,7 @@ class GroundSession:
         if t_ms <= t0:
             return
         dt_s = (t_ms - t0) * 1e-3
+        state.max_gap_ms = max(state.max_gap_ms, t_ms - t0)
         sq = 0.5 * (e0 * e0 + e * e) * dt_s          # trapezoid rule on e²
         state.sum_sq += sq
         state.duration_s += dt_s
@@ -442,10 +463,12 @@ class GroundSession:
         if state.direction == 0.0:
             state.direction = 1.0 if e >= 0.0 else -1.0
         elif not state.tripped and excursion(e, state.direction):
-            self._excursion(state)
+            self._excursion(state, e)
 
-    def _excursion(self, state: _Axis) -> None:
+    def _excursion(self, state: _Axis, error: float) -> None:
         """As onboard: back to the best gains at once, the window discarded, a warm-up next."""
+        self.events.append({"t_s": self.now_ms * 1e-3, "axis": state.name, "event": "excursion",
+                            "error": error, "step_s": state.step_ms * 1e-3})
         state.tripped = True
         gains = state.smesc.revert()
         self.records[state.name].reverts += 1
@@ -455,6 +478,10 @@ class GroundSession:
         """Score the window, hand out the next gains (written before the next step)."""
         state.phase = "closed"
         record = self.records[state.name]
+        self.windows.append({"axis": state.name, "sent_s": state.sent_ms * 1e-3,
+                             "step_s": state.step_ms * 1e-3, "samples": state.samples,
+                             "duration_s": state.duration_s, "max_gap_ms": state.max_gap_ms,
+                             "tripped": state.tripped, "warm_up": bool(state.skip)})
         if state.tripped:
             state.skip = 1
             record.discarded += 1
@@ -466,9 +493,12 @@ class GroundSession:
                 or (state.name == "altitude"
                     and state.saturated > SATURATION_FRACTION_MAX * state.samples)):
             record.discarded += 1
+            self.events.append({"t_s": self.now_ms * 1e-3, "axis": state.name,
+                                "event": "saturated" if state.samples else "no samples"})
             return
         cost = predicted_step_cost(state.sum_sq, state.duration_s, state.tail_sum_sq,
                                    state.tail_s)
+        self.windows[-1]["cost"] = cost if math.isfinite(cost) else None
         gains = state.smesc.update(cost)
         step = state.smesc.last
         record.cost_history.append(cost)
@@ -531,6 +561,14 @@ class TuningLink(GcsClient):
 
     on_message = None
     watchdog = None
+    RECEIVE_BUFFER_BYTES = 1 << 22      # 250 Hz x 2 streams: ride out a busy ground station
+
+    def connect(self) -> TuningLink:
+        super().connect()
+        sock = getattr(self.conn, "port", None)
+        if isinstance(sock, socket.socket):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.RECEIVE_BUFFER_BYTES)
+        return self
 
     def _next_message(self, deadline: float):
         while True:
@@ -560,6 +598,52 @@ class TuningLink(GcsClient):
     def write_param(self, current: Param, value: float) -> Param:
         """PARAM_SET of ``current`` (its type known), verified by the PARAM_VALUE echo."""
         return self._set(current, value)
+
+    def write_params(self, writes: list[tuple[Param, float]]) -> dict[str, Param]:
+        """Several PARAM_SETs sent together, each verified by its PARAM_VALUE echo (one
+        round trip instead of one per param); the same rules as :meth:`GcsClient.param_set`:
+        a PARAM_ERROR raises :class:`ParamRejected`, an echo of another value after every
+        attempt too, no echo :class:`GcsTimeout`."""
+        wanted = {}
+        for current, value in writes:
+            raw = encode_param_bytes(value, current.param_type, current.name)
+            wanted[current.name] = (current, raw, decode_param_bytes(raw, current.param_type))
+        done: dict[str, Param] = {}
+        other: dict[str, float] = {}
+        ts, tc = self.target_system, self.target_component
+
+        def answer(m) -> bool:
+            return (self._from_vehicle(m) and m.get_type() in ("PARAM_VALUE", "PARAM_ERROR")
+                    and m.param_id in wanted and m.param_id not in done)
+
+        for _ in range(self.attempts):
+            for name, (current, raw, _) in wanted.items():
+                if name not in done:
+                    self._send(_ParamSetExact(raw, ts, tc, name.encode("ascii"),
+                                              current.param_type))
+            deadline = time.monotonic() + self.timeout_s
+            while len(done) < len(wanted):
+                msg = self._wait(answer, max(0.0, deadline - time.monotonic()))
+                if msg is None:
+                    break
+                name = msg.param_id
+                current, _, requested = wanted[name]
+                if msg.get_type() == "PARAM_ERROR":
+                    raise ParamRejected(msg.error, None, name, requested, current.param_type)
+                echoed = self._param_from(msg)
+                if values_equal(echoed.value, requested):
+                    done[name] = echoed
+                else:
+                    other[name] = echoed.value       # an older value still in flight
+            if len(done) == len(wanted):
+                return done
+        missing = [n for n in wanted if n not in done]
+        for name in missing:
+            if name in other:
+                current, _, requested = wanted[name]
+                raise ParamRejected(None, other[name], name, requested, current.param_type)
+        raise self._timeout(f"no PARAM_VALUE echo for {', '.join(missing)} after "
+                            f"{self.attempts} attempts")
 
 
 def _float32(value: float) -> float:
@@ -809,11 +893,11 @@ class GroundTuner:
                 return "done", False
 
     def _write_axis(self, axis: str, gains) -> None:
-        for name, value in zip(self.map.axis(axis).params, gains):
-            current = self.params[name]
-            if _float32(value) == current.value:
-                continue
-            self.params[name] = self.link.write_param(current, value)
+        writes = [(self.params[name], value)
+                  for name, value in zip(self.map.axis(axis).params, gains)
+                  if _float32(value) != self.params[name].value]
+        if writes:
+            self.params.update(self.link.write_params(writes))
 
     def _exit_gains(self, fault: bool) -> tuple[str, dict[str, tuple[float, ...]]]:
         choice = self.on_exit or ("original" if fault else "best")
@@ -868,6 +952,8 @@ class GroundTuner:
             if self.session is not None else 0.0,
             "wall_s": time.monotonic() - started_wall,
             "updates": self.session.updates if self.session is not None else 0,
+            "events": self.session.events if self.session is not None else [],
+            "windows": self.session.windows if self.session is not None else [],
             "smesc": self.session.summary() if self.session is not None else {},
         }
         return SessionResult(code, reason, doc)

@@ -156,13 +156,30 @@ def test_steps_follow_the_onboard_schedule_in_vehicle_time():
 def test_an_axis_steps_again_only_once_its_gains_are_verified():
     session = make_session(axes=("roll",), duration_s=10.0)
     vehicle = FakeVehicle(session, {"roll": 0.08}, verify=False)
-    vehicle.run(START_MS + 3_500)
-    # steps at 0 and 1 s; window 1 scored at 2 s − lead, its gains never confirmed
-    assert len(vehicle.writes) == 1
+    vehicle.run(START_MS + 2_030)
+    # steps at 0 and 1 s; window 1 scored at 2 s − lead; its gains not confirmed yet
+    assert len(vehicle.writes) == 1 and len(vehicle.steps["roll"]) == 2
+    session.gains_written("roll")                    # 30 ms late: within STEP_LATE_MS
+    vehicle.run(START_MS + 2_100)
+    assert len(vehicle.steps["roll"]) == 3
+    assert START_MS + 2_030 <= vehicle.steps["roll"][2] <= START_MS + 2_040
+
+
+def test_a_step_whose_gains_come_too_late_is_skipped():
+    session = make_session(axes=("roll", "pitch"), duration_s=10.0)
+    vehicle = FakeVehicle(session, {"roll": 0.08, "pitch": 0.08}, verify=False)
+    vehicle.run(START_MS + 3_200)
+    # roll's 2 s and 3 s slots pass without verified gains: skipped, not stepped late
+    # (a late roll step would land on pitch's steps at 2.5 s, 3.5 s)
     assert len(vehicle.steps["roll"]) == 2
+    skipped = [e for e in session.events if e["axis"] == "roll" and "skipped" in e["event"]]
+    assert len(skipped) == 2
     session.gains_written("roll")
-    vehicle.run(START_MS + 3_600)
-    assert len(vehicle.steps["roll"]) == 3           # the late step goes out at once
+    vehicle.run(START_MS + 4_100)
+    assert len(vehicle.steps["roll"]) == 3
+    assert START_MS + 4_000 <= vehicle.steps["roll"][2] <= START_MS + 4_008    # on its slot
+    assert session._axes["roll"].commanded == pytest.approx(BASE.roll_rad + 0.5
+                                                            * session.config.amplitude["roll"])
 
 
 def test_gains_stay_inside_the_map_and_span_bounds():
