@@ -30,8 +30,9 @@ the same excursion guard and warm-up windows. What changes is where the numbers 
 * **The error** is the target sent minus the vehicle's telemetry (ATTITUDE angles,
   LOCAL_POSITION_NED altitude), over the step size, integrated by the trapezoid rule
   between samples (from the step, where the measurement has not moved yet).
-* **Gains change between windows:** a window is closed :data:`CLOSE_LEAD_MS` before the
-  axis's next step, its gains are written (the three PARAM_SETs at once) and verified, and
+* **Gains change between windows:** a window is closed before the axis's next step by
+  :data:`CLOSE_LEAD_MS`, or by 1.5x the longest of the last gain writes (in vehicle time,
+  up to :data:`CLOSE_LEAD_MAX_MS`) when the link is slower, its gains are written (the three PARAM_SETs at once) and verified, and
   the next step is sent only once they are: every measured window flies gains the vehicle
   has confirmed. A step whose gains are not verified within :data:`STEP_LATE_MS` of its
   slot is skipped, so the axes' steps stay staggered on a slow link.
@@ -106,9 +107,12 @@ STREAM_NAMES = {mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
 RATE_TOLERANCE = 0.8           # a stream below 80 % of the rate asked for is refused
 RATE_CHECK_S = 0.5             # vehicle seconds of telemetry the rates are measured on
 STREAM_PERIOD_MS = 50          # offboard set-points every 50 ms of vehicle time (PX4: > 2 Hz)
-CLOSE_LEAD_MS = 60             # a window closes this long before its axis's next step
+CLOSE_LEAD_MS = 60             # a window closes at least this long before its axis's next step
+CLOSE_LEAD_MAX_MS = 300        # ... and at most this long (a slow link: see close_lead_ms)
 STEP_LATE_MS = 60              # a step this late (gains not yet verified) is skipped
-ECHO_TIMEOUT_MS = 500          # an attitude step not echoed by ATTITUDE_TARGET by then: fault
+ECHO_TIMEOUT_S = 1.0           # an attitude step not echoed by ATTITUDE_TARGET after this
+                               # long (wall clock: a busy ground station reads telemetry late,
+                               # so vehicle time cannot tell a lost step from a late read): fault
 ECHO_TOLERANCE = 0.1           # echo matches the new target within this fraction of the step
 LINK_TIMEOUT_S = 0.5           # no telemetry for this long (wall clock): link lost
 RECOVERY_S = 15.0              # how long restoring the gains is retried after a fault
@@ -204,6 +208,7 @@ class _Axis:
         self.phase = "idle"              # idle | echo | open | closed
         self.sent_ms = 0
         self.ready = True                # the gains to fly are verified on the vehicle
+        self.requested_ms = 0            # when the gains being written were handed out
         self.skip = 1                    # windows still to discard (warm-up)
         self.history: deque[tuple[int, float]] = deque(maxlen=256)   # (t_ms, measurement)
         self.reset()
@@ -214,6 +219,8 @@ class _Axis:
 
     def reset(self) -> None:
         self.step_ms = 0
+        self.close_ms = 0.0
+        self.tail_ms = 0.0
         self.last: tuple[int, float] | None = None    # last integrated (t_ms, e)
         self.sum_sq = 0.0
         self.duration_s = 0.0
@@ -260,6 +267,7 @@ class GroundSession:
         self._axes: dict[str, _Axis] = {}
         self._writes: dict[str, tuple[float, ...]] = {}
         self._echo_delays_ms: deque[float] = deque(maxlen=16)
+        self._write_ms: deque[float] = deque(maxlen=8)     # gain writes, request to verified
         self._last_echo_ms: int | None = None
         self._changed = False
         roll_window_ms = round(config.window_s["roll"] * 1000)
@@ -303,8 +311,17 @@ class GroundSession:
 
     def gains_written(self, axis: str) -> None:
         """The gains handed out for ``axis`` are verified on the vehicle."""
-        self._axes[axis].ready = True
+        state = self._axes[axis]
+        state.ready = True
+        self._write_ms.append(self.now_ms - state.requested_ms)
         self._advance()
+
+    @property
+    def close_lead_ms(self) -> float:
+        """How long before its next step a window closes: long enough for the gains to be
+        written and verified in time (1.5x the slowest of the last writes, vehicle time)."""
+        slowest = max(self._write_ms, default=0.0)
+        return min(max(CLOSE_LEAD_MS, 1.5 * slowest), CLOSE_LEAD_MAX_MS)
 
     def best_gains(self) -> dict[str, tuple[float, ...]]:
         return {axis: state.smesc.best_gains for axis, state in self._axes.items()}
@@ -316,6 +333,10 @@ class GroundSession:
             last = record.cost_history[-1] if record.cost_history else math.nan
             out[axis] = (last, self._axes[axis].smesc.best_cost)
         return out
+
+    def echo_waits(self) -> list[tuple[str, int]]:
+        """(axis, step number) of the attitude steps the vehicle has not echoed yet."""
+        return [(a, s.flips) for a, s in self._axes.items() if s.phase == "echo"]
 
     def stop(self) -> None:
         """Stop exciting: the targets go back to the base set-point."""
@@ -386,11 +407,7 @@ class GroundSession:
             return
         now = self.now_ms
         for state in self._axes.values():
-            if state.phase == "echo" and now - state.sent_ms > ECHO_TIMEOUT_MS:
-                self._fail(f"the vehicle does not fly the offboard {state.name} target "
-                           f"(no ATTITUDE_TARGET echo {ECHO_TIMEOUT_MS} ms after the step)")
-                return
-            if state.phase == "open" and now >= state.next_step_ms - CLOSE_LEAD_MS:
+            if state.phase == "open" and now >= state.close_ms:
                 self._close(state)
             if state.phase in ("idle", "closed") and now >= state.next_step_ms:
                 if now > state.next_step_ms + STEP_LATE_MS:
@@ -429,6 +446,10 @@ class GroundSession:
         state.reset()
         state.phase = "open"
         state.step_ms = step_ms
+        # the window's end and its tail (its last TAIL_FRACTION, as onboard) are fixed when
+        # it opens: the lead may grow while it runs
+        state.close_ms = max(state.next_step_ms - self.close_lead_ms, step_ms + 1.0)
+        state.tail_ms = state.close_ms - TAIL_FRACTION * (state.close_ms - step_ms)
         before = [s for s in state.history if s[0] <= step_ms]
         after = [s for s in state.history if s[0] > step_ms]
         if before:
@@ -454,8 +475,7 @@ class GroundSession:
         sq = 0.5 * (e0 * e0 + e * e) * dt_s          # trapezoid rule on e²
         state.sum_sq += sq
         state.duration_s += dt_s
-        tail_start = state.next_step_ms - TAIL_FRACTION * state.period_ms
-        if 0.5 * (t0 + t_ms) >= tail_start:
+        if 0.5 * (t0 + t_ms) >= state.tail_ms:
             state.tail_sum_sq += sq
             state.tail_s += dt_s
         state.last = (t_ms, e)
@@ -481,7 +501,8 @@ class GroundSession:
         self.windows.append({"axis": state.name, "sent_s": state.sent_ms * 1e-3,
                              "step_s": state.step_ms * 1e-3, "samples": state.samples,
                              "duration_s": state.duration_s, "max_gap_ms": state.max_gap_ms,
-                             "tripped": state.tripped, "warm_up": bool(state.skip)})
+                             "tripped": state.tripped, "warm_up": bool(state.skip),
+                             "close_lead_ms": self.close_lead_ms})
         if state.tripped:
             state.skip = 1
             record.discarded += 1
@@ -513,6 +534,7 @@ class GroundSession:
 
     def _request(self, state: _Axis, gains) -> None:
         state.ready = False
+        state.requested_ms = self.now_ms
         self._writes[state.name] = tuple(gains)
 
     def _fail(self, reason: str) -> None:
@@ -683,6 +705,7 @@ class GroundTuner:
         self._landed_state: int | None = None
         self._last_progress = 0.0
         self._streaming = False
+        self._echo_since: dict[tuple[str, int], float] = {}
         self.rates_hz: dict[str, float] = {}
         self._watch_link = False
         link.on_message = self._on_message
@@ -885,6 +908,13 @@ class GroundTuner:
                 return f"the vehicle left OFFBOARD (mode {link.mode})", True
             if not link.armed:
                 return "the vehicle disarmed", True
+            now = time.monotonic()
+            waits = session.echo_waits()
+            self._echo_since = {w: self._echo_since.get(w, now) for w in waits}
+            for (axis, _), since in self._echo_since.items():
+                if now - since > ECHO_TIMEOUT_S:
+                    return (f"the vehicle does not fly the offboard {axis} target (no "
+                            f"ATTITUDE_TARGET echo {ECHO_TIMEOUT_S:g} s after the step)"), True
             for axis, gains in session.take_writes().items():
                 self._write_axis(axis, gains)
                 session.gains_written(axis)

@@ -23,7 +23,7 @@ from autopilot.autotune import (
     span_bounds,
 )
 from autopilot.control import wrap_pi
-from autopilot.ground_tuner import CLOSE_LEAD_MS, GroundSession, SessionConfig, Target
+from autopilot.ground_tuner import GroundSession, SessionConfig, Target
 from autopilot.param_store import ParamSchema
 from autopilot.tuning_map import MapError, load_map, native_map, parse_map
 
@@ -131,7 +131,7 @@ def test_window_cost_matches_the_onboard_1khz_integral():
     steps = vehicle.steps["roll"]
     for i, cost in enumerate(record.cost_history[:3]):
         step, nxt = steps[i + 1], session._axes["roll"].first_ms + (i + 2) * 1000
-        exact = vehicle.exact_cost("roll", step, nxt - CLOSE_LEAD_MS, nxt - 250)
+        exact = vehicle.exact_cost("roll", step, nxt - session.close_lead_ms, nxt - 250)
         # first order, τ = 80 ms: ∫e² = τ/2 = 0.04 s over a 10 s horizon, J ≈ 0.004; the
         # ground-side integral (250 Hz trapezoid, step placed within ±2 ms) is within 5 %
         assert exact == pytest.approx(0.004, rel=0.05)
@@ -178,6 +178,8 @@ def test_a_step_whose_gains_come_too_late_is_skipped():
     vehicle.run(START_MS + 4_100)
     assert len(vehicle.steps["roll"]) == 3
     assert START_MS + 4_000 <= vehicle.steps["roll"][2] <= START_MS + 4_008    # on its slot
+    # the write took 1.5 s of vehicle time: windows now close 300 ms (the cap) early
+    assert session.close_lead_ms == ground_tuner.CLOSE_LEAD_MAX_MS
     assert session._axes["roll"].commanded == pytest.approx(BASE.roll_rad + 0.5
                                                             * session.config.amplitude["roll"])
 
@@ -219,12 +221,15 @@ def test_envelope_breach_and_a_vehicle_reboot_are_faults():
     assert session.fault is not None and "went back" in session.fault
 
 
-def test_a_step_the_vehicle_does_not_fly_is_a_fault():
+def test_a_step_the_vehicle_does_not_echo_stays_pending():
     session = make_session(axes=("roll",))
     for t in range(START_MS, START_MS + 1_000, 4):
         session.on_attitude(t, 0.0, 0.0, 0.0)
         session.on_attitude_target(t + 1, 0.0, 0.0, 0.0, 0.5)     # never the new target
-    assert session.fault is not None and "does not fly" in session.fault
+    # no window opens on an unconfirmed step; the shell times the wait (wall clock) and
+    # ends the session after ECHO_TIMEOUT_S
+    assert session.echo_waits() == [("roll", 1)]
+    assert session.records["roll"].cost_history == [] and session.fault is None
 
 
 def test_stop_returns_the_targets_to_the_base_set_point():
