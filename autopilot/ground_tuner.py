@@ -30,9 +30,10 @@ the same excursion guard and warm-up windows. What changes is where the numbers 
 * **The error** is the target sent minus the vehicle's telemetry (ATTITUDE angles,
   LOCAL_POSITION_NED altitude), over the step size, integrated by the trapezoid rule
   between samples (from the step, where the measurement has not moved yet).
-* **Gains change between windows:** a window is closed before the axis's next step by
-  :data:`CLOSE_LEAD_MS`, or by 1.5x the longest of the last gain writes (in vehicle time,
-  up to :data:`CLOSE_LEAD_MAX_MS`) when the link is slower, its gains are written (the three PARAM_SETs at once) and verified, and
+* **Gains change between windows:** every window is measured for the same time from its
+  step, its axis's period less :data:`CLOSE_LEAD_MS` + :data:`STEP_LATE_MS` (so windows
+  of one axis are comparable, and the gains can be written before the next step even after
+  a late step); then its gains are written (the three PARAM_SETs at once) and verified, and
   the next step is sent only once they are: every measured window flies gains the vehicle
   has confirmed. A step whose gains are not verified within :data:`STEP_LATE_MS` of its
   slot is skipped, so the axes' steps stay staggered on a slow link.
@@ -107,8 +108,7 @@ STREAM_NAMES = {mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
 RATE_TOLERANCE = 0.8           # a stream below 80 % of the rate asked for is refused
 RATE_CHECK_S = 0.5             # vehicle seconds of telemetry the rates are measured on
 STREAM_PERIOD_MS = 50          # offboard set-points every 50 ms of vehicle time (PX4: > 2 Hz)
-CLOSE_LEAD_MS = 60             # a window closes at least this long before its axis's next step
-CLOSE_LEAD_MAX_MS = 300        # ... and at most this long (a slow link: see close_lead_ms)
+CLOSE_LEAD_MS = 60             # time to write and verify the gains before the next step
 STEP_LATE_MS = 60              # a step this late (gains not yet verified) is skipped
 ECHO_TIMEOUT_S = 1.0           # an attitude step not echoed by ATTITUDE_TARGET after this
                                # long (wall clock: a busy ground station reads telemetry late,
@@ -267,7 +267,7 @@ class GroundSession:
         self._axes: dict[str, _Axis] = {}
         self._writes: dict[str, tuple[float, ...]] = {}
         self._echo_delays_ms: deque[float] = deque(maxlen=16)
-        self._write_ms: deque[float] = deque(maxlen=8)     # gain writes, request to verified
+        self.write_ms: list[float] = []      # each gain write, request to verified (vehicle ms)
         self._last_echo_ms: int | None = None
         self._changed = False
         roll_window_ms = round(config.window_s["roll"] * 1000)
@@ -313,15 +313,12 @@ class GroundSession:
         """The gains handed out for ``axis`` are verified on the vehicle."""
         state = self._axes[axis]
         state.ready = True
-        self._write_ms.append(self.now_ms - state.requested_ms)
+        self.write_ms.append(self.now_ms - state.requested_ms)
         self._advance()
 
-    @property
-    def close_lead_ms(self) -> float:
-        """How long before its next step a window closes: long enough for the gains to be
-        written and verified in time (1.5x the slowest of the last writes, vehicle time)."""
-        slowest = max(self._write_ms, default=0.0)
-        return min(max(CLOSE_LEAD_MS, 1.5 * slowest), CLOSE_LEAD_MAX_MS)
+    def window_ms(self, axis: str) -> int:
+        """How long each of the axis's windows is measured, from its step."""
+        return self._axes[axis].period_ms - CLOSE_LEAD_MS - STEP_LATE_MS
 
     def best_gains(self) -> dict[str, tuple[float, ...]]:
         return {axis: state.smesc.best_gains for axis, state in self._axes.items()}
@@ -446,10 +443,10 @@ class GroundSession:
         state.reset()
         state.phase = "open"
         state.step_ms = step_ms
-        # the window's end and its tail (its last TAIL_FRACTION, as onboard) are fixed when
-        # it opens: the lead may grow while it runs
-        state.close_ms = max(state.next_step_ms - self.close_lead_ms, step_ms + 1.0)
-        state.tail_ms = state.close_ms - TAIL_FRACTION * (state.close_ms - step_ms)
+        # the same length for every window of the axis, its tail the last TAIL_FRACTION
+        length = state.period_ms - CLOSE_LEAD_MS - STEP_LATE_MS
+        state.close_ms = step_ms + length
+        state.tail_ms = state.close_ms - TAIL_FRACTION * length
         before = [s for s in state.history if s[0] <= step_ms]
         after = [s for s in state.history if s[0] > step_ms]
         if before:
@@ -501,8 +498,7 @@ class GroundSession:
         self.windows.append({"axis": state.name, "sent_s": state.sent_ms * 1e-3,
                              "step_s": state.step_ms * 1e-3, "samples": state.samples,
                              "duration_s": state.duration_s, "max_gap_ms": state.max_gap_ms,
-                             "tripped": state.tripped, "warm_up": bool(state.skip),
-                             "close_lead_ms": self.close_lead_ms})
+                             "tripped": state.tripped, "warm_up": bool(state.skip)})
         if state.tripped:
             state.skip = 1
             record.discarded += 1
@@ -671,6 +667,13 @@ class TuningLink(GcsClient):
 def _float32(value: float) -> float:
     import struct
     return struct.unpack("<f", struct.pack("<f", float(value)))[0]
+
+
+def _write_stats(write_ms: list[float]) -> dict:
+    """Median and largest gain-write time (request to verified echo, vehicle ms)."""
+    if not write_ms:
+        return {"count": 0, "median": None, "max": None}
+    return {"count": len(write_ms), "median": statistics.median(write_ms), "max": max(write_ms)}
 
 
 @dataclass
@@ -984,6 +987,7 @@ class GroundTuner:
             "updates": self.session.updates if self.session is not None else 0,
             "events": self.session.events if self.session is not None else [],
             "windows": self.session.windows if self.session is not None else [],
+            "gain_write_ms": _write_stats(self.session.write_ms if self.session else []),
             "smesc": self.session.summary() if self.session is not None else {},
         }
         return SessionResult(code, reason, doc)

@@ -130,8 +130,9 @@ def test_window_cost_matches_the_onboard_1khz_integral():
     assert len(record.cost_history) >= 3
     steps = vehicle.steps["roll"]
     for i, cost in enumerate(record.cost_history[:3]):
-        step, nxt = steps[i + 1], session._axes["roll"].first_ms + (i + 2) * 1000
-        exact = vehicle.exact_cost("roll", step, nxt - session.close_lead_ms, nxt - 250)
+        step = steps[i + 1]
+        end = step + session.window_ms("roll")              # 880 ms of each 1 s window
+        exact = vehicle.exact_cost("roll", step, end, end - 0.25 * session.window_ms("roll"))
         # first order, τ = 80 ms: ∫e² = τ/2 = 0.04 s over a 10 s horizon, J ≈ 0.004; the
         # ground-side integral (250 Hz trapezoid, step placed within ±2 ms) is within 5 %
         assert exact == pytest.approx(0.004, rel=0.05)
@@ -178,8 +179,6 @@ def test_a_step_whose_gains_come_too_late_is_skipped():
     vehicle.run(START_MS + 4_100)
     assert len(vehicle.steps["roll"]) == 3
     assert START_MS + 4_000 <= vehicle.steps["roll"][2] <= START_MS + 4_008    # on its slot
-    # the write took 1.5 s of vehicle time: windows now close 300 ms (the cap) early
-    assert session.close_lead_ms == ground_tuner.CLOSE_LEAD_MAX_MS
     assert session._axes["roll"].commanded == pytest.approx(BASE.roll_rad + 0.5
                                                             * session.config.amplitude["roll"])
 
