@@ -75,9 +75,9 @@ def first_update_seen(monitor: TuningLink, name: str = "ATT_ROLL_KI") -> bool:
 
 
 def test_ground_session_beats_the_defaults_on_every_axis(procs, tmp_path):
-    # paced at 2x: a loaded machine delays the tuner's gain writes in wall time, and at 2x
-    # that costs half as much vehicle time (fewer steps skipped for late gains)
-    with SitlVehicle(tmp_path / "vehicle", seed=101, speed_factor=2.0,
+    # paced at 3x, not 4x: a loaded machine delays the tuner's gain writes in wall time, and
+    # a slower vehicle loses less of its time to them (fewer steps skipped for late gains)
+    with SitlVehicle(tmp_path / "vehicle", seed=101, speed_factor=3.0,
                      register=procs.pids.add) as vehicle:
         rc, stdout, stderr = tune_from_ground(vehicle.url, tmp_path / "tune", 30.0, timeout_s=180)
         assert rc == EXIT_OK, stdout + stderr
