@@ -873,9 +873,13 @@ class GroundTuner:
         """Tune; always end on verified gains (or say which could not be verified)."""
         self._read_gains()
         self._check_flying()
-        self._request_streams()
-        self._measure_rates()
-        self._base = self._capture_base()
+        try:
+            self._request_streams()
+            self._measure_rates()
+            self._base = self._capture_base()
+        except BaseException:
+            self._reset_streams()          # refused: leave the vehicle's telemetry as it was
+            raise
         started_wall = time.monotonic()
         reason, fault = "done", False
         try:

@@ -322,3 +322,30 @@ def test_cli_refuses_bad_input_before_connecting(argv, words, tmp_path, capsys):
     assert main(["smesc", *argv, "--out", str(tmp_path)]) == ground_tuner.EXIT_REFUSED
     assert words in capsys.readouterr().err
     assert not (tmp_path / "smesc.json").exists()
+
+
+# -- what the shell leaves on the vehicle ---------------------------------------------------
+
+class _Link:
+    """Stands in for the TuningLink where only the choice of exit gains is exercised."""
+
+    on_message = None
+    watchdog = None
+
+
+@pytest.mark.parametrize("on_exit, fault, expected", [
+    (None, True, "original"), (None, False, "best"),
+    ("best", True, "best"), ("original", False, "original")])
+def test_exit_gains_default_to_original_on_a_fault_and_best_on_a_normal_end(on_exit, fault,
+                                                                             expected):
+    config = SessionConfig.from_schema(("roll",), 10.0, SCHEMA)
+    tuner = ground_tuner.GroundTuner(_Link(), NATIVE, config, on_exit)
+    tuner.original = {"roll": DEFAULT_GAINS["roll"]}
+    tuner.session = make_session(axes=("roll",), duration_s=10.0)
+    vehicle = FakeVehicle(tuner.session, {"roll": 0.08})
+    vehicle.run(START_MS + 5_000)
+    best = tuner.session.best_gains()
+    assert best["roll"] != DEFAULT_GAINS["roll"]          # the session has moved on
+    choice, gains = tuner._exit_gains(fault)
+    assert choice == expected
+    assert gains == ({"roll": DEFAULT_GAINS["roll"]} if expected == "original" else best)
