@@ -613,10 +613,6 @@ class TuningLink(GcsClient):
     def send(self, msg) -> None:
         self._send(msg)
 
-    def write_param(self, current: Param, value: float) -> Param:
-        """PARAM_SET of ``current`` (its type known), verified by the PARAM_VALUE echo."""
-        return self._set(current, value)
-
     def write_params(self, writes: list[tuple[Param, float]]) -> dict[str, Param]:
         """Several PARAM_SETs sent together, each verified by its PARAM_VALUE echo (one
         round trip instead of one per param); the same rules as :meth:`GcsClient.param_set`:
@@ -1004,18 +1000,22 @@ class GroundTuner:
         deadline = time.monotonic() + RECOVERY_S
         problems: dict[str, str] = {}
         while pending and time.monotonic() < deadline:
-            for name in list(pending):
-                try:
-                    self.params[name] = self.link.write_param(self.params[name], pending[name])
-                    del pending[name]
-                    problems.pop(name, None)
-                except GcsTimeout as exc:
+            # all of them in each round trip (a PARAM_SET is idempotent: resending one the
+            # vehicle already took, whose echo was lost, is harmless)
+            try:
+                verified = self.link.write_params([(self.params[n], v) for n, v in pending.items()])
+            except ParamRejected as exc:
+                problems[exc.name] = str(exc)
+                pending.pop(exc.name, None)          # the vehicle said no: retrying will not help
+                continue
+            except GcsTimeout as exc:
+                for name in pending:
                     problems[name] = str(exc)
-                except ParamRejected as exc:
-                    problems[name] = str(exc)
-                    del pending[name]                    # the vehicle said no: retrying will not help
-                if time.monotonic() >= deadline:
-                    break
+                continue
+            self.params.update(verified)
+            for name in verified:
+                pending.pop(name, None)
+                problems.pop(name, None)
         for name in pending:
             problems.setdefault(name, "not verified before the recovery deadline")
         return [f"{name}: {text}" for name, text in problems.items()]
