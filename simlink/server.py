@@ -1,4 +1,4 @@
-"""``quad-sim``: the lockstep simulator process (SPEC §2–3), like PX4's simulator_mavlink peer.
+"""``quad-sim``: the lockstep simulator process (docs/protocol.md), like PX4's simulator_mavlink peer.
 
 Protocol, per physics step k (t_k = k·dt):
 
@@ -33,13 +33,18 @@ import numpy as np
 
 from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
-from simlink.readiness import Readiness
+from simlink.poller import Poller
+from simlink.ports import SIM_PORT_BASE
 from simlink.scenario import ScenarioError, load_scenario
 from simlink.simulator import RECORD_COLUMNS, Simulator
-from simlink.wire import (MAV_MODE_FLAG_SAFETY_ARMED, MSG_ID_HEARTBEAT,
-                          MSG_ID_HIL_ACTUATOR_CONTROLS, FrameParser, Mavlink2Encoder)
+from simlink.wire import (
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MSG_ID_HEARTBEAT,
+    MSG_ID_HIL_ACTUATOR_CONTROLS,
+    FrameParser,
+    Mavlink2Encoder,
+)
 
-SIM_PORT_BASE = 4560
 RESEND_TIMEOUT_S = 0.05
 RESEND_TIMEOUT_MAX_S = 1.0   # back off while no autopilot answers at all
 SIM_COMPONENT_ID = 0         # PX4's simulator_mavlink talks to component 0 of its system
@@ -47,7 +52,7 @@ PEER_SWITCH_SILENCE_S = 0.5  # a HEARTBEAT from elsewhere takes over only after 
 
 
 @dataclass
-class LinkCounters:
+class LockstepCounters:
     datagrams_sent: int = 0
     resends: int = 0
     stale_replies: int = 0
@@ -72,7 +77,7 @@ class SimLinkServer:
         self.resend_timeout_s = resend_timeout_s
         self.encoder = Mavlink2Encoder(system_id, SIM_COMPONENT_ID)
         self.parser = FrameParser()
-        self.counters = LinkCounters()
+        self.counters = LockstepCounters()
         self.peer: tuple[str, int] | None = None
         self.stop_requested = False
         self.log = log or (lambda text: print(f"quad-sim: {text}", file=sys.stderr, flush=True))
@@ -81,7 +86,7 @@ class SimLinkServer:
         self.sock.bind(bind)
         self.sock.setblocking(False)
         self.address = self.sock.getsockname()
-        self.readiness = Readiness([self.sock])
+        self.readiness = Poller([self.sock])
         self.wall_start: float | None = None
         self.wait_s = 0.0     # wall time spent waiting for the autopilot's answers
         self.wall_end: float | None = None

@@ -28,7 +28,8 @@ import sys
 import time
 from pathlib import Path
 
-from autopilot.campaign import (
+from autopilot.core.control import AXES
+from autopilot.experiments.campaign import (
     EVAL_SCENARIO,
     EVAL_SEED,
     TUNE_SCENARIO,
@@ -38,9 +39,8 @@ from autopilot.campaign import (
     evaluate_gains,
     run_tuning,
 )
-from autopilot.control import AXES
-from autopilot.param_store import parse_qgc_entries
-from autopilot.tuning_map import native_map
+from autopilot.tuning.tuning_map import native_map
+from params.store import parse_qgc_entries
 
 PORTS = re.compile(r"sim pid (\d+) .* autopilot pid (\d+) \(GCS link udp ([\d.]+):(\d+)")
 TARGET_RATIO = 1.3
@@ -105,7 +105,7 @@ class SitlVehicle:
 
 def tune_from_ground(url: str, out: Path, duration_s: float, extra=(), timeout_s: float = 600.0):
     """``quad-tune smesc`` as a user runs it; (returncode, stdout, stderr)."""
-    argv = [sys.executable, "-m", "autopilot.tune_cli", "smesc", "--connect", url,
+    argv = [sys.executable, "-m", "autopilot.tuning.cli", "smesc", "--connect", url,
             "--duration", str(duration_s), "--out", str(out), "--quiet", *extra]
     done = subprocess.run(argv, check=False, capture_output=True, text=True, timeout=timeout_s)
     return done.returncode, done.stdout, done.stderr

@@ -1,4 +1,4 @@
-"""The remaining GCS-link messages of SPEC §10, each through the real processes."""
+"""The remaining GCS-link messages of docs/protocol.md, each through the real processes."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import time
 
 from pymavlink import mavutil
 
-from gcs_vehicle import Vehicle
-from simlink.dynamics import euler_to_quaternion, quaternion_to_euler
+from autopilot.sitl.vehicle import Vehicle
+from simlink.frames import euler_to_quaternion, quaternion_to_euler
 from simlink.geodesy import Home
 
 MAV = mavutil.mavlink

@@ -19,19 +19,19 @@ import time
 from pathlib import Path
 
 import pytest
-from gcs_vehicle import Vehicle
-from udp_fault_proxy import FaultPlan, UdpFaultProxy
 
-from autopilot.flight_report import axis_metrics
-from autopilot.ground_tuner import (
+from autopilot.sitl.fault_proxy import FaultPlan, UdpFaultProxy
+from autopilot.sitl.inprocess import fly_in_process
+from autopilot.sitl.vehicle import Vehicle
+from autopilot.tuning.ground_tuner import (
     EXIT_ABORTED,
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_REFUSED,
     TuningLink,
 )
-from autopilot.inprocess import fly_in_process
-from autopilot.param_store import ParamSchema, ParamStore
+from autopilot.tuning.report import axis_metrics
+from params.store import ParamSchema, ParamStore
 from simlink.scenario import load_scenario
 
 # the measurement tool's vehicle and tuner runners (tools/ is not a package)
@@ -54,7 +54,7 @@ def default(name: str) -> float:
 
 
 def tuner_argv(url: str, out: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "autopilot.tune_cli", "smesc", "--connect", url,
+    return [sys.executable, "-m", "autopilot.tuning.cli", "smesc", "--connect", url,
             "--out", str(out), "--quiet", *extra]
 
 

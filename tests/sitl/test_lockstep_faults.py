@@ -1,9 +1,8 @@
-"""Lost and duplicated sim-link datagrams neither deadlock nor double-step (SPEC §3)."""
+"""Lost and duplicated sim-link datagrams neither deadlock nor double-step (docs/protocol.md)."""
 
 from __future__ import annotations
 
-
-from udp_fault_proxy import FaultPlan, fly_through_proxy
+from autopilot.sitl.fault_proxy import FaultPlan, fly_through_proxy
 
 
 def fly(procs, tmp_path, name, to_sim: FaultPlan | None, to_ap: FaultPlan | None,

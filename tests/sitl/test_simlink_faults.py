@@ -1,4 +1,4 @@
-"""Random sim-link faults (SPEC §3): loss, duplication, reordering and delay are invisible.
+"""Random sim-link faults (docs/protocol.md): loss, duplication, reordering and delay are invisible.
 
 paper-step (10 s, seed 1, default gains: what ``quad-sitl --tuner fixed`` flies) through the
 fault proxy. Lockstep means the simulator never steps without the answer for the current step,
@@ -18,12 +18,11 @@ disarmed in flight); the sim-link client now drops such late frames while the li
 
 from __future__ import annotations
 
-
 import numpy as np
 
-from autopilot.flight_report import axis_metrics
+from autopilot.sitl.fault_proxy import FaultPlan, fly_through_proxy
+from autopilot.tuning.report import axis_metrics
 from simlink.scenario import load_scenario
-from udp_fault_proxy import FaultPlan, fly_through_proxy
 
 DURATION_S = 10.0
 BOUNDS = {"altitude": 0.05, "roll": 0.01, "pitch": 0.01, "yaw": 0.01}

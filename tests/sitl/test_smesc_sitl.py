@@ -1,4 +1,4 @@
-"""SMESC through the real processes (SPEC §6, issue: SMESC online gain adaptation)."""
+"""SMESC through the real processes (docs/smesc.md, issue: SMESC online gain adaptation)."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import sys
 
 from pymavlink import mavutil
 
-from autopilot.param_store import ParamSchema, ParamStore, import_qgc
-from gcs_vehicle import Vehicle
+from autopilot.core.control import AXES
+from autopilot.sitl.vehicle import Vehicle
+from params.store import ParamSchema, ParamStore, import_qgc
 
 MAV = mavutil.mavlink
-AXES = ("roll", "pitch", "yaw", "altitude")
 
 
 def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
@@ -76,7 +76,7 @@ def test_autotune_command_changes_live_params_a_gcs_sees(procs, tmp_path):
                                                                    "ATT_ROLL_KD"))
     assert gain is not None
     # `quad-gcs watch` shows the tuner's J, g, S beside the live gains
-    watch = subprocess.run([sys.executable, "-m", "autopilot.gcs_cli", "--connect",
+    watch = subprocess.run([sys.executable, "-m", "autopilot.gcs.cli", "--connect",
                             f"udpout:127.0.0.1:{vehicle.gcs_port}", "watch", "--count", "8",
                             "--interval", "0.5"], capture_output=True, text=True, timeout=60)
     assert watch.returncode == 0, watch.stderr

@@ -1,4 +1,4 @@
-"""GroundLinks against absurd input, on loopback sockets with no simulator process (SPEC §10-12).
+"""GroundLinks against absurd input, on loopback sockets with no simulator process (docs/protocol.md).
 
 Found by the fuzz test (tests/sitl/test_fuzz_links.py): each of these once crashed the
 autopilot, went unanswered, lost a peer's message or acted on a non-finite parameter.
@@ -13,9 +13,10 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.flight_stack import FlightStack
-from autopilot.gcs_link import GroundLinks, MavlinkEndpoint
-from autopilot.param_store import ParamSchema, ParamStore
+from autopilot.mavlink.endpoint import MavlinkEndpoint
+from autopilot.mavlink.gcs_link import GroundLinks
+from autopilot.vehicle.flight_stack import FlightStack
+from params.store import ParamSchema, ParamStore
 from simlink.wire import HilStateQuaternion
 
 NAN, INF = float("nan"), float("inf")
@@ -46,17 +47,41 @@ def exchange(ground, endpoint, gcs, *datagrams, expect=None):
     try:
         while True:
             out += parser.parse_buffer(gcs.recv(65535)) or []
-    except (TimeoutError, socket.timeout):
+    except TimeoutError:
         pass
     return [m for m in out if expect is None or m.get_type() == expect]
 
 
+def _stream_for(ground, gcs, state, start_us: int, seconds: float) -> list:
+    """Feed ``state`` for ``seconds`` of sim time; the messages the GCS received meanwhile."""
+    parser = mavlink.MAVLink(None)
+    out = []
+    for t_us in range(start_us, start_us + int(seconds * 1e6), 10_000):
+        ground.stack.handle_sim_frame(state._replace(time_usec=t_us), None)
+        ground.on_sim_step(t_us)      # GLOBAL_POSITION_INT's heading was int(NaN): ValueError
+        try:
+            while True:
+                out += parser.parse_buffer(gcs.recv(65535)) or []
+        except TimeoutError:
+            pass
+    return out
+
+
 def test_nan_estimate_skips_telemetry_instead_of_crashing(links):
-    ground, _, _ = links
+    ground, endpoint, gcs = links
+    gcs.settimeout(0.001)
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    exchange(ground, endpoint, gcs, mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav))  # a peer now
     nan_state = HilStateQuaternion(1000, (NAN, NAN, NAN, NAN), NAN, NAN, NAN, 0, 0, 0,
                                    0, 0, 0, 0, 0, 0, 0, 0)
-    ground.stack.handle_sim_frame(nan_state, None)
-    ground.on_sim_step(1000)          # GLOBAL_POSITION_INT's heading was int(NaN): ValueError
+    during = _stream_for(ground, gcs, nan_state, 1000, 1.2)
+    kinds = {m.get_type() for m in during}
+    assert {"HEARTBEAT", "ATTITUDE"} <= kinds         # the links keep running (float fields carry NaN)
+    assert "GLOBAL_POSITION_INT" not in kinds         # no integer encoding of NaN: skipped
+    level = HilStateQuaternion(0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0, 0, 0,
+                               0, 0, 0, 0, 0, 0, 0, 0)
+    after = _stream_for(ground, gcs, level, 1_300_000, 1.2)
+    assert {"ATTITUDE", "GLOBAL_POSITION_INT"} <= {m.get_type() for m in after}
 
 
 def test_partial_frame_does_not_swallow_the_next_datagram(links):
@@ -105,7 +130,7 @@ def test_drop_summary_is_rate_limited(links):
 def test_default_streams_never_share_a_step_and_keep_their_rates(links, monkeypatch):
     """Each stream starts in its own 1 ms slot, so the lockstep never waits for a burst of
     telemetry in one step; the rates are unchanged (10 s of 1 kHz steps)."""
-    from autopilot.gcs_link import DEFAULT_RATES_HZ
+    from autopilot.mavlink.streams import DEFAULT_RATES_HZ
 
     ground, _, _ = links
     sent: list[tuple[int, str]] = []

@@ -14,18 +14,18 @@ import math
 
 import pytest
 
-from autopilot import ground_tuner
-from autopilot.autotune import (
+from autopilot.core.control import wrap_pi
+from autopilot.tuning import ground_tuner
+from autopilot.tuning.ground_tuner import GroundSession, SessionConfig, Target
+from autopilot.tuning.tuning_map import MapError, load_map, native_map, parse_map
+from autopilot.vehicle.autotune import (
     COST_HORIZON_S,
     STEP_OFFSETS,
     excursion,
     predicted_step_cost,
     span_bounds,
 )
-from autopilot.control import wrap_pi
-from autopilot.ground_tuner import GroundSession, SessionConfig, Target
-from autopilot.param_store import ParamSchema
-from autopilot.tuning_map import MapError, load_map, native_map, parse_map
+from params.store import ParamSchema
 
 SCHEMA = ParamSchema.load()
 NATIVE = native_map(SCHEMA)
@@ -318,7 +318,7 @@ def test_a_vehicle_gain_outside_the_map_is_refused():
     (["--connect", "udpout:127.0.0.1:9", "--map", "/nonexistent/map.yaml"], "cannot read the map"),
 ])
 def test_cli_refuses_bad_input_before_connecting(argv, words, tmp_path, capsys):
-    from autopilot.tune_cli import main
+    from autopilot.tuning.cli import main
     assert main(["smesc", *argv, "--out", str(tmp_path)]) == ground_tuner.EXIT_REFUSED
     assert words in capsys.readouterr().err
     assert not (tmp_path / "smesc.json").exists()

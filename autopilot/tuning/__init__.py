@@ -1,0 +1,3 @@
+"""Offline tuning: the batched closed loop, PSO (``quad-tune``), the executors that run
+batches, and the per-axis flight report.
+"""
