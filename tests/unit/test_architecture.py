@@ -34,7 +34,9 @@ ALLOWED: dict[str, set[str]] = {
     "autopilot.mavlink": VEHICLE | CORE | PARAMS | SIMLINK_CONTRACT,
     "autopilot.main": MAVLINK | VEHICLE | CORE | PARAMS | SIMLINK_CONTRACT,
     "autopilot.gcs": {"autopilot.mavlink.signing"} | PARAMS | SIMLINK_CONTRACT,
-    "autopilot.tuning": VEHICLE | CORE | PARAMS | SIMLINK_ALL,
+    # the ground-side tuner (quad-tune smesc --connect) talks to its vehicle as a ground station
+    "autopilot.tuning": {"autopilot.gcs", "autopilot.mavlink.signing"} | VEHICLE | CORE | PARAMS
+                        | SIMLINK_ALL,
     "autopilot.sitl": {"autopilot.main", "autopilot.tuning", "autopilot.gcs"} | MAVLINK | VEHICLE
                       | CORE | PARAMS | SIMLINK_ALL,
     "autopilot.experiments": {"autopilot"} | PARAMS | SIMLINK_ALL,
