@@ -858,12 +858,14 @@ class GcsClient:
         def send_setpoint() -> None:
             nonlocal sent
             t_ms = self._time_boot_ms()
-            self._send(self.conn.mav.set_attitude_target_encode(
-                t_ms, ts, tc, ATTITUDE_TYPE_MASK, q, 0.0, 0.0, 0.0, 0.0))
+            # the altitude first: a z-only position target replaces the attitude target's
+            # yaw on the vehicle, so the attitude target must come last
             if alt_m is not None:
                 self._send(self.conn.mav.set_position_target_local_ned_encode(
                     t_ms, ts, tc, mavlink.MAV_FRAME_LOCAL_NED, POSITION_Z_ONLY_MASK,
                     0.0, 0.0, -float(alt_m), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            self._send(self.conn.mav.set_attitude_target_encode(
+                t_ms, ts, tc, ATTITUDE_TYPE_MASK, q, 0.0, 0.0, 0.0, 0.0))
             sent += 1
 
         def tick() -> None:

@@ -73,7 +73,11 @@ class MavlinkEndpoint:
         return dests
 
     def send(self, msg, address: tuple[str, int] | None = None) -> None:
-        data = msg.pack(self.mav)
+        """Encode once (the sequence number advances per message, as pymavlink's
+        ``MAVLink.send`` does) and send to ``address``, or to every peer and the remote."""
+        mav = self.mav
+        data = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
         for dest in ([address] if address is not None else self.destinations()):
             try:
                 self.sock.sendto(data, dest)

@@ -153,3 +153,16 @@ def test_default_streams_never_share_a_step_and_keep_their_rates(links, monkeypa
     for msg_id, hz in DEFAULT_RATES_HZ.items():
         name = mavlink.mavlink_map[msg_id].msgname
         assert abs(counts.get(name, 0) - 10.0 * hz) <= 1, (name, counts.get(name))
+
+
+def test_sequence_numbers_advance_per_message(links):
+    """Each message the vehicle sends carries the next sequence number, so a ground station
+    can count what the link lost (the seq was 0 on every message once)."""
+    ground, endpoint, gcs = links
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    requests = [mav.param_request_read_encode(1, 1, name, -1).pack(mav)
+                for name in (b"ALT_KP", b"ALT_KI", b"ALT_KD")]
+    values = exchange(ground, endpoint, gcs, *requests, expect="PARAM_VALUE")
+    assert len(values) == 3
+    seqs = [m.get_seq() for m in values]
+    assert seqs == [(seqs[0] + i) % 256 for i in range(3)], seqs
