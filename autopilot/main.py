@@ -22,15 +22,9 @@ from autopilot.mavlink.simlink_client import SimLinkClient
 from autopilot.mavlink.tlog import TelemetryLog
 from autopilot.vehicle import mission as missions
 from autopilot.vehicle.flight_stack import LOG_COLUMNS, FlightStack
-from params.store import (
-    ParamError,
-    ParamSchema,
-    ParamStore,
-    discard_interrupted_saves,
-    load_file,
-    save_atomic,
-)
-from simlink.atomic_io import write_json_atomic
+from params.schema import ParamError, ParamSchema
+from params.store import ParamStore, load_file, save_atomic
+from simlink.atomic_io import discard_interrupted_writes, write_json_atomic
 from simlink.geodesy import Home
 from simlink.poller import Poller
 from simlink.ports import API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, GCS_REMOTE_PORT, SIM_PORT_BASE
@@ -152,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         signing_key = load_key(args.signing_key) if args.signing_key else None
         store = ParamStore(ParamSchema.load())
         if args.param_file:
-            discard_interrupted_saves(args.param_file)    # left by a kill mid-save
+            discard_interrupted_writes(args.param_file)    # left by a kill mid-save
         if args.param_file and Path(args.param_file).is_file():
             load_file(store, args.param_file)
         if args.params:

@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from params.store import ParamDef, ParamSchema, ParamType
+from params.schema import ParamDef, ParamSchema, ParamType
 
 _COLUMNS = ("Name", "Description", "Type", "Default", "Min", "Max", "Unit", "Reboot")
 

@@ -31,7 +31,8 @@ import bench_codec
 
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning import batch_eval
-from params.store import ParamSchema, ParamStore
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.poller import Poller
 from simlink.scenario import load_scenario
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from autopilot.sitl.procs import ProcessRegistry
 from autopilot.sitl.vehicle import Vehicle  # the same process harness the tests use)
-from params.store import ParamSchema
+from params.schema import ParamSchema
 
 
 def main() -> int:

@@ -23,6 +23,7 @@ from typing import NamedTuple
 
 from autopilot.core.mixer import MixerStatus, QuadMixer
 from autopilot.core.pid import Pid, PidGains, PidStatus
+from params.names import ALT_ACC_MAX, ATT_TILT_MAX, GAIN_PARAMS, POS_GAIN_PARAMS
 from simlink.airframe import QuadrotorParams
 
 POSITION_LOOP_PERIOD_US = 20_000   # 50 Hz outer loop (paper §4.1)
@@ -75,12 +76,12 @@ class ControllerGains:
     @classmethod
     def from_params(cls, values: Mapping[str, float]) -> ControllerGains:
         """Gains from the param store's values (names of ``params/*.yaml``)."""
-        def gains(prefix: str) -> PidGains:
-            return PidGains(float(values[f"{prefix}_KP"]), float(values[f"{prefix}_KI"]),
-                            float(values[f"{prefix}_KD"]))
-        return cls(gains("ATT_ROLL"), gains("ATT_PITCH"), gains("ATT_YAW"), gains("ALT"),
-                   gains("POS"), math.radians(float(values["ATT_TILT_MAX"])),
-                   float(values["ALT_ACC_MAX"]))
+        def gains(names: tuple[str, str, str]) -> PidGains:
+            kp, ki, kd = names
+            return PidGains(float(values[kp]), float(values[ki]), float(values[kd]))
+        return cls(gains(GAIN_PARAMS["roll"]), gains(GAIN_PARAMS["pitch"]), gains(GAIN_PARAMS["yaw"]),
+                   gains(GAIN_PARAMS["altitude"]), gains(POS_GAIN_PARAMS),
+                   math.radians(float(values[ATT_TILT_MAX])), float(values[ALT_ACC_MAX]))
 
     def for_axis(self, axis: str) -> PidGains:
         return getattr(self, axis)

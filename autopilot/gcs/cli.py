@@ -27,10 +27,10 @@ from autopilot.gcs.client import (
     GcsTimeout,
     ParamRejected,
     default_url,
-    format_param_value,
     resolve_mode,
 )
-from params.store import ParamFileError
+from params.mavlink_codec import format_param_value
+from params.qgc_file import ParamFileError
 from simlink.px4 import MODES
 
 PROG = "quad-gcs"

@@ -29,15 +29,22 @@ import math
 import os
 import re
 import select
-import struct
 import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 
-from params.store import format_qgc_entries, parse_qgc_entries
+from params.mavlink_codec import (
+    ParamSetExact,
+    format_param_value,
+    pack_param_value,
+    raw_param_value,
+    unpack_param_value,
+)
+from params.qgc_file import format_qgc_entries, parse_qgc_entries
+from params.schema import ParamError
+from simlink.atomic_io import write_atomic
 from simlink.px4 import MODES, mode_from_px4
 
 os.environ["MAVLINK20"] = "1"      # mavutil picks the wire protocol from the environment
@@ -67,10 +74,6 @@ MODE_ALIASES = {
 _PARAM_ERROR_NAMES = {1: "DOES_NOT_EXIST", 2: "VALUE_OUT_OF_RANGE", 3: "PERMISSION_DENIED",
                       4: "COMPONENT_NOT_FOUND", 5: "READ_ONLY", 6: "TYPE_UNSUPPORTED",
                       7: "TYPE_MISMATCH", 8: "READ_FAIL"}
-# MAV_PARAM_TYPE -> struct format of the (bytewise-encoded) integer types
-_INT_FORMATS = {mavlink.MAV_PARAM_TYPE_UINT8: "<B", mavlink.MAV_PARAM_TYPE_INT8: "<b",
-                mavlink.MAV_PARAM_TYPE_UINT16: "<H", mavlink.MAV_PARAM_TYPE_INT16: "<h",
-                mavlink.MAV_PARAM_TYPE_UINT32: "<I", mavlink.MAV_PARAM_TYPE_INT32: "<i"}
 _GAIN_RE = re.compile(r"^(?P<loop>[A-Z0-9_]+)_K(?P<term>[PID])$")
 
 
@@ -138,108 +141,11 @@ class ParamRejected(GcsError):
 
 
 # ---------------------------------------------------------------------------
-# param values on the wire
+# param values on the wire: params.mavlink_codec (the vehicle's codec)
 # ---------------------------------------------------------------------------
-
-def _is_float_type(param_type: int | None) -> bool:
-    return param_type in (None, mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_REAL64)
-
-
-def coerce_param_value(value, param_type: int, name: str = "value") -> int | float:
-    """A number (or its text) as a value of ``param_type``; ValueError if it is not one."""
-    if isinstance(value, bool):
-        raise ValueError(f"{name}: {value!r} is not a number")
-    if param_type in _INT_FORMATS:
-        if isinstance(value, str):
-            text = value.strip()
-            try:
-                value = int(text, 0)
-            except ValueError:
-                try:
-                    value = float(text)
-                except ValueError:
-                    raise ValueError(f"{name} is an integer parameter; {text!r} is not an integer") from None
-        if isinstance(value, float):
-            if not value.is_integer():
-                raise ValueError(f"{name} is an integer parameter; {value!r} is not an integer")
-            value = int(value)
-        if not isinstance(value, int):
-            raise ValueError(f"{name}: {value!r} is not an integer")
-        return value
-    if param_type == mavlink.MAV_PARAM_TYPE_REAL32:
-        try:
-            return float(value.strip() if isinstance(value, str) else value)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} is a float parameter; {value!r} is not a number") from None
-    raise ValueError(f"{name}: MAV_PARAM_TYPE {param_type} is not supported")
-
-
-def encode_param_bytes(value, param_type: int, name: str = "value") -> bytes:
-    """The 4 bytes of ``param_value``: float32, or the integer bytewise (PX4's encoding)."""
-    value = coerce_param_value(value, param_type, name)
-    if param_type in _INT_FORMATS:
-        try:
-            return struct.pack(_INT_FORMATS[param_type], value).ljust(4, b"\0")
-        except struct.error:
-            raise ValueError(f"{name}: {value} does not fit MAV_PARAM_TYPE {param_type}") from None
-    try:
-        return struct.pack("<f", value)
-    except OverflowError:
-        raise ValueError(f"{name}: {value!r} is outside the float32 range") from None
-
-
-def decode_param_bytes(raw: bytes, param_type: int) -> int | float:
-    if param_type in _INT_FORMATS:
-        fmt = _INT_FORMATS[param_type]
-        return struct.unpack(fmt, raw[:struct.calcsize(fmt)])[0]
-    return struct.unpack("<f", raw)[0]
-
-
-def raw_param_value(msg) -> bytes:
-    """``param_value``'s 4 bytes as received (PARAM_VALUE / PARAM_SET: the first field),
-    exact even for INT32 bit patterns that are float NaNs."""
-    buf = bytes(msg.get_msgbuf())
-    offset = 10 if buf[0] == mavlink.PROTOCOL_MARKER_V2 else 6
-    return buf[offset:offset + 4].ljust(4, b"\0")
-
 
 def values_equal(a, b) -> bool:
     return a == b     # NaN never equals: a NaN is never "accepted"
-
-
-def format_param_value(value, param_type: int | None = None) -> str:
-    """Integers as integers, floats as the shortest text that reads back as the same float32."""
-    if value is None:
-        return "?"
-    if not _is_float_type(param_type):
-        return str(int(value))
-    x = float(value)
-    if not math.isfinite(x):
-        return repr(x)
-    if param_type == mavlink.MAV_PARAM_TYPE_REAL64:
-        return repr(x)
-    for digits in range(1, 10):
-        text = f"{x:.{digits}g}"
-        if struct.unpack("<f", struct.pack("<f", float(text)))[0] == x:
-            return repr(float(text))
-    return repr(x)
-
-
-class _ParamSetExact(mavlink.MAVLink_param_set_message):
-    """PARAM_SET whose ``param_value`` bytes are written as given: pymavlink's float packing
-    would quieten the INT32 bit patterns that happen to be signalling NaNs."""
-
-    def __init__(self, raw: bytes, target_system: int, target_component: int, name: bytes,
-                 param_type: int):
-        super().__init__(target_system, target_component, name, struct.unpack("<f", raw)[0],
-                         param_type)
-        self._raw_value = raw
-
-    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
-        payload = self._raw_value + struct.pack("<BB16sB", self.target_system,
-                                                self.target_component, self._param_id_raw,
-                                                self.param_type)
-        return self._pack(mav, self.crc_extra, payload, force_mavlink1=force_mavlink1)
 
 
 # ---------------------------------------------------------------------------
@@ -567,7 +473,7 @@ class GcsClient:
 
     @staticmethod
     def _param_from(msg) -> Param:
-        return Param(msg.param_id, decode_param_bytes(raw_param_value(msg), msg.param_type),
+        return Param(msg.param_id, unpack_param_value(raw_param_value(msg), msg.param_type),
                      msg.param_type, msg.param_index, msg.param_count)
 
     def _is(self, msg, kind: str) -> bool:
@@ -653,12 +559,15 @@ class GcsClient:
 
     def _set(self, current: Param, value) -> Param:
         name = current.name
-        raw_value = encode_param_bytes(value, current.param_type, name)
-        requested = decode_param_bytes(raw_value, current.param_type)
+        try:
+            raw_value = pack_param_value(value, current.param_type, name)
+        except ParamError as exc:          # the codec's type/range errors: the caller's input
+            raise ValueError(str(exc)) from None
+        requested = unpack_param_value(raw_value, current.param_type)
         ts, tc = self.target_system, self.target_component
         other = None
         for _ in range(self.attempts):
-            self._send(_ParamSetExact(raw_value, ts, tc, name.encode("ascii"), current.param_type))
+            self._send(ParamSetExact(raw_value, ts, tc, name.encode("ascii"), current.param_type))
             deadline = time.monotonic() + self.timeout_s
             while True:
                 msg = self._wait(self._param_answer(name), max(0.0, deadline - time.monotonic()))
@@ -683,20 +592,13 @@ class GcsClient:
         params = self.param_list()
         text = format_qgc_entries(((p.name, p.value, p.param_type) for p in params),
                                   self.target_system, self.target_component)
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp")
-        try:
-            tmp.write_text(text, encoding="utf-8", newline="\n")
-            os.replace(tmp, path)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
+        write_atomic(path, text)
         return params
 
     def param_load(self, path, on_change: Callable[[str, str, str], None] | None = None) -> LoadReport:
         """Set every param of a ``.params`` file that differs from the vehicle's value.
 
-        A badly formed file raises :class:`~params.store.ParamFileError` (a
+        A badly formed file raises :class:`~params.qgc_file.ParamFileError` (a
         ValueError) before anything is sent. Each param the vehicle refuses (or does not
         have, or that times out) is listed in ``LoadReport.failed``; the rest still load.
         """
@@ -713,9 +615,9 @@ class GcsClient:
                                                   f"{current.param_type} (TYPE_MISMATCH)"))
                 continue
             try:
-                wanted = decode_param_bytes(encode_param_bytes(entry.value, current.param_type,
-                                                               entry.name), current.param_type)
-            except ValueError as exc:
+                wanted = unpack_param_value(pack_param_value(entry.value, current.param_type,
+                                                             entry.name), current.param_type)
+            except ParamError as exc:
                 report.failed.append((entry.name, str(exc)))
                 continue
             if values_equal(current.value, wanted):

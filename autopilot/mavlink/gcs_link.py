@@ -11,7 +11,6 @@ time), the parameter protocol, commands, offboard set-points and an FTP NAK.
 from __future__ import annotations
 
 import math
-import os
 import socket
 import struct
 from dataclasses import dataclass, field
@@ -23,15 +22,10 @@ from autopilot.core.control import wrap_pi
 from autopilot.mavlink import signing
 from autopilot.mavlink.mission import MissionService
 from autopilot.vehicle.commander import OffboardTarget
-from params.store import (
-    ParamError,
-    ParamStore,
-    UnknownParamError,
-    decode_mavlink_value,
-    encode_mavlink_value,
-    load_file,
-    save_atomic,
-)
+from params.mavlink_codec import decode_mavlink_value, encode_mavlink_value
+from params.schema import ParamError, UnknownParamError
+from params.store import ParamStore, load_file, save_atomic
+from simlink.atomic_io import write_atomic
 from simlink.frames import euler_to_quaternion, quaternion_to_euler
 from simlink.geodesy import geodetic_e7_to_ned, ned_to_geodetic_e7
 from simlink.px4 import ACCEPTED, DENIED, FAILED, TEMPORARILY_REJECTED, UNSUPPORTED, mode_from_px4
@@ -1121,13 +1115,5 @@ class GroundLinks:
 
 
 def write_key_atomic(path, key: bytes) -> None:
-    """Persist a signing key (temp file, fsync, rename; owner-only permissions)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    try:
-        os.write(fd, key)
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(tmp, path)
+    """Persist a signing key atomically (:func:`simlink.atomic_io.write_atomic`), owner-only."""
+    write_atomic(path, key, mode=0o600)

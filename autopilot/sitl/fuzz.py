@@ -29,7 +29,9 @@ from collections import Counter
 from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import common as mavlink
 
-from params.store import ParamError, ParamSchema, ParamStore, decode_mavlink_value
+from params.mavlink_codec import decode_mavlink_value
+from params.schema import ParamError, ParamSchema
+from params.store import ParamStore
 from simlink.px4 import mode_from_px4
 from simlink.wire import HilActuatorControls, HilSensor, HilStateQuaternion, Mavlink2Encoder
 

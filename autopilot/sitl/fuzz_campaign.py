@@ -28,7 +28,7 @@ from pymavlink import mavutil
 
 from autopilot.sitl.fuzz import PORTS, FuzzGenerator
 from autopilot.sitl.vehicle import Vehicle
-from params.store import ParamSchema
+from params.schema import ParamSchema
 
 MAV = mavutil.mavlink
 HOLD_ALTITUDE_M = 2.5

@@ -22,15 +22,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autopilot.sitl.vehicle import Vehicle
-from params.store import (
-    ParamSchema,
-    ParamStore,
-    ParamType,
-    decode_mavlink_value,
-    encode_mavlink_value,
-    import_qgc,
-    round_float32,
-)
+from params.float32 import round_float32
+from params.mavlink_codec import decode_mavlink_value, encode_mavlink_value
+from params.qgc_file import import_qgc
+from params.schema import ParamSchema, ParamType
+from params.store import ParamStore
 
 # params the GCS sets: gains and timeouts (FLOAT) and an INT32 enum (bytewise on the wire)
 SET_PARAMS = ("ATT_ROLL_KP", "ALT_KP", "POS_KP", "MPC_LAND_SPEED", "COM_DL_LOSS_T",

@@ -72,6 +72,7 @@ import numpy as np
 
 from autopilot.core.control import MIN_TILT_COSINE
 from autopilot.tuning.report import flight_windows
+from params.names import ALT_ACC_MAX, ATT_TILT_MAX, GAIN_PARAMS
 from simlink import dynamics
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.dynamics import PlantConstants
@@ -80,7 +81,6 @@ from simlink.simulator import NOISE_CHANNELS
 
 __all__ = [
     "AXES",
-    "GAIN_PARAMS",
     "BatchMixer",
     "BatchPid",
     "BatchResult",
@@ -95,13 +95,6 @@ __all__ = [
 ]
 
 AXES = ("roll", "pitch", "yaw", "altitude")
-#: param names of each axis' (Kp, Ki, Kd), as in ``params/*.yaml``
-GAIN_PARAMS = {
-    "roll": ("ATT_ROLL_KP", "ATT_ROLL_KI", "ATT_ROLL_KD"),
-    "pitch": ("ATT_PITCH_KP", "ATT_PITCH_KI", "ATT_PITCH_KD"),
-    "yaw": ("ATT_YAW_KP", "ATT_YAW_KI", "ATT_YAW_KD"),
-    "altitude": ("ALT_KP", "ALT_KI", "ALT_KD"),
-}
 DIVERGED_ANGLE_RAD = 1.0
 DIVERGED_ALTITUDE_M = 20.0
 DIVERGENCE_CHECK_STEPS = 10
@@ -705,7 +698,8 @@ def _initial_state(scenario: Scenario, plant: _PlantArrays) -> np.ndarray:
 
 
 def _param_defaults() -> dict[str, float]:
-    from params.store import ParamSchema, ParamStore
+    from params.schema import ParamSchema
+    from params.store import ParamStore
     return dict(ParamStore(ParamSchema.load()).values())
 
 
@@ -913,12 +907,12 @@ def _simulate(scenario: Scenario, gains: dict[str, np.ndarray], base: Mapping[st
     t_max = airframe.rotor_thrust_max_n
     rp_torque_max = airframe.arm_length_m * t_max
     yaw_torque_max = 2.0 * airframe.drag_coeff_nm_s2 / airframe.thrust_coeff_n_s2 * t_max
-    tilt_max = math.radians(float(base["ATT_TILT_MAX"]))
+    tilt_max = math.radians(float(base[ATT_TILT_MAX]))
     order = ("altitude", "roll", "pitch", "yaw")             # PID rows
     pid = BatchPid(np.stack([gains[a][:, 0] for a in order]),
                    np.stack([gains[a][:, 1] for a in order]),
                    np.stack([gains[a][:, 2] for a in order]),
-                   np.array([float(base["ALT_ACC_MAX"]), rp_torque_max, rp_torque_max,
+                   np.array([float(base[ALT_ACC_MAX]), rp_torque_max, rp_torque_max,
                              yaw_torque_max])[:, None])
     mixer = BatchMixer(airframe, (n,))
     mass_kg, gravity = _full(airframe.mass_kg, (n,)), _full(airframe.gravity_m_s2, (n,))

@@ -35,8 +35,9 @@ from autopilot.core.control import AXES
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning.batch_eval import evaluate
 from autopilot.tuning.pso import PsoConfig, gain_bounds, tune_gains
-from autopilot.vehicle.autotune import GAIN_PARAMS
-from params.store import ParamSchema, ParamStore
+from params.names import GAIN_PARAMS
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.scenario import PlantChange, Scenario, load_scenario
 
 TUNE_SCENARIO = "smesc-tune"

@@ -30,16 +30,12 @@ from typing import TextIO
 import numpy as np
 import yaml
 
-from autopilot.tuning.batch_eval import AXES, GAIN_PARAMS
+from autopilot.tuning.batch_eval import AXES
 from autopilot.tuning.executors import open_executor
 from autopilot.tuning.pso import PsoConfig, apply_gains, gain_bounds, tune_gains
-from params.store import (
-    ParamError,
-    ParamSchema,
-    ParamStore,
-    load_file,
-    save_atomic,
-)
+from params.names import GAIN_PARAMS
+from params.schema import ParamError, ParamSchema
+from params.store import ParamStore, load_file, save_atomic
 from simlink.scenario import ScenarioError, load_scenario
 
 DEFAULT_OUT = "pso_tuned.params"

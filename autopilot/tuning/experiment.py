@@ -38,8 +38,9 @@ import yaml
 from autopilot.sitl import launcher as sitl
 from autopilot.tuning.campaign import VEHICLES, CampaignError, run_campaign
 from autopilot.tuning.report import AXES, EFFORT_UNITS, axis_signals, markdown_table, plot_smesc_costs
-from autopilot.vehicle.autotune import GAIN_PARAMS
-from params.store import ParamSchema, ParamStore, load_file, save_atomic
+from params.names import GAIN_PARAMS
+from params.schema import ParamSchema
+from params.store import ParamStore, load_file, save_atomic
 from simlink.scenario import resolve_scenario_path
 
 VARIANTS = {

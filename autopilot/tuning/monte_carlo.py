@@ -27,8 +27,9 @@ import numpy as np
 
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning.executors import open_executor
-from autopilot.vehicle.autotune import GAIN_PARAMS
-from params.store import ParamSchema, ParamStore
+from params.names import GAIN_PARAMS
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.scenario import PlantChange, load_scenario
 from simlink.simulator import RECORD_COLUMNS
 

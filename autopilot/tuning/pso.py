@@ -41,7 +41,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopilot.tuning.batch_eval import AXES, GAIN_PARAMS, default_gains, evaluate, scored_axes
+from autopilot.tuning.batch_eval import AXES, default_gains, evaluate, scored_axes
+from params.names import GAIN_PARAMS
 from simlink.scenario import Scenario
 
 __all__ = [

@@ -46,13 +46,10 @@ from dataclasses import dataclass, field, replace
 
 from autopilot.core.control import FlightController, FlightSetpoint, wrap_pi
 from autopilot.core.smesc import SmescAxis, SmescConfig
+from params.names import ALT_ACC_MAX, GAIN_PARAMS
 from simlink.airframe import NOMINAL
 
 AXIS_BITS = {"roll": 1, "pitch": 2, "yaw": 4, "altitude": 8}
-GAIN_PARAMS = {"roll": ("ATT_ROLL_KP", "ATT_ROLL_KI", "ATT_ROLL_KD"),
-               "pitch": ("ATT_PITCH_KP", "ATT_PITCH_KI", "ATT_PITCH_KD"),
-               "yaw": ("ATT_YAW_KP", "ATT_YAW_KI", "ATT_YAW_KD"),
-               "altitude": ("ALT_KP", "ALT_KI", "ALT_KD")}
 TELEMETRY_PREFIX = {"roll": "SM_R", "pitch": "SM_P", "yaw": "SM_Y", "altitude": "SM_A"}
 SATURATION_FRACTION_MAX = 0.5   # a window saturated longer than this measures nothing
 EXCURSION_MAX = 0.25            # overshoot beyond the set-point, or a run-away, in steps A
@@ -189,7 +186,7 @@ class SmescAutotune:
         self._altitude_amplitude = self.amplitude["altitude"]     # SMESC_EXC_ALT
         self._altitude_scale = 1.0
         self._gravity = NOMINAL.gravity_m_s2     # the airframe the controller assumes
-        self._acc_max = float(values["ALT_ACC_MAX"])
+        self._acc_max = float(values[ALT_ACC_MAX])
         self.telemetry: list[TelemetryValue] = []
         self._excited: tuple | None = None   # (set-point, signs, excited set-point) of the last step
         self.finished = False

@@ -24,6 +24,7 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home, geodetic_e7_to_ned
 
 MISSION, FENCE, RALLY = (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
@@ -234,15 +235,9 @@ class MissionStore:
 
 
 def save_atomic(store: MissionStore, path: os.PathLike | str) -> None:
-    """Persist the store as JSON: temp file, fsync, rename (the old file or the new one,
-    never a torn one), like the param file."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as handle:
-        json.dump(store.to_json(), handle, indent=1)
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    """Persist the store as JSON with :func:`simlink.atomic_io.write_atomic` (the old file
+    or the new one, never a torn one), like the param file."""
+    write_json_atomic(path, store.to_json(), indent=1, sort_keys=False)
 
 
 def load(path: os.PathLike | str) -> MissionStore:

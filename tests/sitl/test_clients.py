@@ -20,7 +20,9 @@ import pytest
 from pymavlink import mavutil
 
 from autopilot.sitl.vehicle import Vehicle
-from params.store import ParamSchema, ParamStore, ParamType, import_qgc
+from params.qgc_file import import_qgc
+from params.schema import ParamSchema, ParamType
+from params.store import ParamStore
 
 MAV = mavutil.mavlink
 SCHEMA = ParamSchema.load()

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from autopilot.sitl.fuzz import PORTS, FuzzGenerator
 from autopilot.sitl.fuzz_campaign import run_campaign
-from params.store import ParamSchema
+from params.schema import ParamSchema
 
 
 def test_corpus_is_absurd_but_well_formed():

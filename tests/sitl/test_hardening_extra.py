@@ -43,7 +43,8 @@ def test_adversarial_smesc_and_a_mass_jump_stay_in_the_envelope(procs, tmp_path)
     import numpy as np
     import yaml
 
-    from params.store import ParamSchema, ParamStore, save_atomic
+    from params.schema import ParamSchema
+    from params.store import ParamStore, save_atomic
     from simlink.scenario import resolve_scenario_path
     from simlink.simulator import RECORD_COLUMNS
 
@@ -66,7 +67,7 @@ def test_adversarial_smesc_and_a_mass_jump_stay_in_the_envelope(procs, tmp_path)
     smesc = json.loads((out / "smesc-tune" / "smesc.json").read_text())
     assert sum(axis["reverts"] for axis in smesc.values()) >= 1
     schema = ParamSchema.load()
-    from autopilot.vehicle.autotune import GAIN_PARAMS
+    from params.names import GAIN_PARAMS
     for axis, entry in smesc.items():
         for gains in entry["gains_history"] + [entry["gains_final"]]:
             for name, gain in zip(GAIN_PARAMS[axis], gains):

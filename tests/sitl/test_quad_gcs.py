@@ -22,7 +22,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.sitl.procs import ProcessRegistry
 from autopilot.sitl.vehicle import Vehicle
-from params.store import ParamSchema, ParamStore, import_qgc
+from params.qgc_file import import_qgc
+from params.schema import ParamSchema
+from params.store import ParamStore
 
 MAV = mavlink
 SCHEMA = ParamSchema.load()

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from autopilot.sitl.inprocess import fly_in_process
-from params.store import ParamSchema, ParamStore
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.airframe import NOMINAL
 from simlink.scenario import load_scenario
 from simlink.simulator import RECORD_COLUMNS, trajectory_sha256

@@ -11,7 +11,9 @@ import sys
 from pymavlink import mavutil
 
 from autopilot.sitl.vehicle import Vehicle
-from params.store import ParamSchema, ParamStore, import_qgc
+from params.qgc_file import import_qgc
+from params.schema import ParamSchema
+from params.store import ParamStore
 
 MAV = mavutil.mavlink
 AXES = ("roll", "pitch", "yaw", "altitude")

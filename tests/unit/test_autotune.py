@@ -28,7 +28,9 @@ from autopilot.vehicle.autotune import (
     SmescAutotune,
     _AxisClock,
 )
-from params.store import ParamSchema, ParamStore, round_float32
+from params.float32 import round_float32
+from params.schema import ParamSchema
+from params.store import ParamStore
 
 START_US = 3_000_000
 DT_US = 5_000

@@ -27,7 +27,8 @@ from autopilot.core.pid import Pid, PidGains
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning import batch_eval as be
 from autopilot.tuning.report import axis_metrics
-from params.store import ParamSchema, ParamStore
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink import dynamics
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.dynamics import PlantConstants

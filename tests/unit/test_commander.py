@@ -14,7 +14,8 @@ from autopilot.vehicle.commander import (
     Commander,
     OffboardTarget,
 )
-from params.store import ParamSchema, ParamStore
+from params.schema import ParamSchema
+from params.store import ParamStore
 
 DT_US = 1000
 

@@ -20,7 +20,7 @@ from autopilot.core.control import (
 )
 from autopilot.core.mixer import MixerStatus
 from autopilot.core.pid import PidGains
-from params.store import ParamSchema
+from params.schema import ParamSchema
 from simlink import dynamics as dyn
 from simlink.airframe import NOMINAL
 from simlink.dynamics import PlantConstants

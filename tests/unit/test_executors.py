@@ -13,7 +13,8 @@ import pytest
 from autopilot.tuning import batch_eval
 from autopilot.tuning.executors import ExecutorError, open_executor, parse_spec
 from autopilot.tuning.pso import PsoConfig, gain_bounds, tune_gains
-from params.store import ParamSchema, ParamStore
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.scenario import load_scenario
 
 distributed = pytest.importorskip("distributed", reason="dask.distributed not installed "

@@ -295,7 +295,8 @@ def _bits(values):
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_controller_update_equals_the_reference(seed):
     from autopilot.core.control import ControllerGains, FlightController, FlightSetpoint, VehicleEstimate
-    from params.store import ParamSchema, ParamStore
+    from params.schema import ParamSchema
+    from params.store import ParamStore
     gains = ControllerGains.from_params(ParamStore(ParamSchema.load()).values())
     fast, ref = FlightController(gains, NOMINAL), FlightController(gains, NOMINAL)
     rng = np.random.default_rng(seed)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from autopilot.core.gain_limits import MIN_PHASE_MARGIN_DEG, max_phase_margin_deg, phase_margin_deg
-from params.store import ParamSchema
+from params.schema import ParamSchema
 from simlink.airframe import NOMINAL
 
 SCHEMA = ParamSchema.load()

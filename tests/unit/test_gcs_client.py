@@ -12,25 +12,18 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.gcs import cli as gcs_cli
-from autopilot.gcs.client import (
-    Telemetry,
-    _ParamSetExact,
-    coerce_param_value,
-    decode_param_bytes,
-    encode_param_bytes,
-    euler_to_quaternion,
+from autopilot.gcs.client import Telemetry, euler_to_quaternion, resolve_mode
+from params.mavlink_codec import (
+    ParamSetExact,
+    coerce_wire_value,
     format_param_value,
+    pack_param_value,
     raw_param_value,
-    resolve_mode,
+    unpack_param_value,
 )
-from params.store import (
-    ParamFileError,
-    ParamSchema,
-    ParamStore,
-    format_qgc,
-    format_qgc_entries,
-    parse_qgc_entries,
-)
+from params.qgc_file import ParamFileError, format_qgc, format_qgc_entries, parse_qgc_entries
+from params.schema import ParamError, ParamSchema
+from params.store import ParamStore
 from simlink.frames import euler_to_quaternion as sim_euler_to_quaternion
 from simlink.frames import quaternion_to_euler
 
@@ -48,28 +41,28 @@ def test_quaternion_is_the_vehicles_convention(roll, pitch, yaw):
 def test_int32_param_set_bytes_are_exact_on_the_wire(value):
     """Even the int32 patterns that are signalling NaNs as a float32 reach the wire intact."""
     sender = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-    raw = encode_param_bytes(value, INT32)
-    frame = _ParamSetExact(raw, 1, 1, b"NAV_DLL_ACT", INT32).pack(sender)
+    raw = pack_param_value(value, INT32)
+    frame = ParamSetExact(raw, 1, 1, b"NAV_DLL_ACT", INT32).pack(sender)
     msg = mavlink.MAVLink(None).decode(bytearray(frame))
     assert msg.get_type() == "PARAM_SET" and msg.param_id == "NAV_DLL_ACT"
-    assert decode_param_bytes(raw_param_value(msg), msg.param_type) == value
+    assert unpack_param_value(raw_param_value(msg), msg.param_type) == value
 
 
 def test_signalling_nan_pattern_explicitly():
     value = -8388607                              # 0xFF800001: a float32 signalling NaN
-    raw = encode_param_bytes(value, INT32)
+    raw = pack_param_value(value, INT32)
     assert raw == struct.pack("<i", value)
-    frame = _ParamSetExact(raw, 1, 1, b"X", INT32).pack(mavlink.MAVLink(None))
+    frame = ParamSetExact(raw, 1, 1, b"X", INT32).pack(mavlink.MAVLink(None))
     assert raw in frame
 
 
 def test_float_values_and_text():
-    assert decode_param_bytes(encode_param_bytes("0.31", REAL32), REAL32) == struct.unpack(
+    assert unpack_param_value(pack_param_value("0.31", REAL32), REAL32) == struct.unpack(
         "<f", struct.pack("<f", 0.31))[0]
     assert format_param_value(struct.unpack("<f", struct.pack("<f", 0.31))[0], REAL32) == "0.31"
     assert format_param_value(3, INT32) == "3"
     assert format_param_value(float("nan"), REAL32) == "nan"
-    assert math.isnan(decode_param_bytes(encode_param_bytes("nan", REAL32), REAL32))
+    assert math.isnan(unpack_param_value(pack_param_value("nan", REAL32), REAL32))
 
 
 @pytest.mark.parametrize("value, ptype, message", [
@@ -80,16 +73,18 @@ def test_float_values_and_text():
     (2**31, INT32, "does not fit"),
     ("1e39", REAL32, "outside the float32 range"),
 ])
-def test_bad_values_are_value_errors(value, ptype, message):
-    with pytest.raises(ValueError, match=message):
-        encode_param_bytes(value, ptype, "P")
+def test_bad_values_are_rejected_by_the_codec(value, ptype, message):
+    """The shared codec raises the store's errors (the client turns them into ValueError)."""
+    with pytest.raises(ParamError, match=message) as info:
+        pack_param_value(value, ptype, "P")
+    assert info.value.mav_error in (mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE, 7)   # 7: TYPE_MISMATCH
 
 
 def test_integer_text_forms():
-    assert coerce_param_value("3", INT32) == 3
-    assert coerce_param_value("3.0", INT32) == 3
-    assert coerce_param_value("0x10", INT32) == 16
-    assert coerce_param_value(" -2 ", INT32) == -2
+    assert coerce_wire_value("3", INT32) == 3
+    assert coerce_wire_value("3.0", INT32) == 3
+    assert coerce_wire_value("0x10", INT32) == 16
+    assert coerce_wire_value(" -2 ", INT32) == -2
 
 
 def test_qgc_entries_round_trip_the_vehicles_format():

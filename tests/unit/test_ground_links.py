@@ -15,7 +15,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink.gcs_link import GroundLinks, MavlinkEndpoint
 from autopilot.vehicle.flight_stack import FlightStack
-from params.store import ParamSchema, ParamStore
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.wire import HilStateQuaternion
 
 NAN, INF = float("nan"), float("inf")

@@ -16,29 +16,21 @@ from pymavlink.dialects.v20 import common as mavcommon
 
 import params
 from params import reference as param_doc
-from params.store import (
-    ImportReport,
+from params.float32 import round_float32
+from params.mavlink_codec import decode_mavlink_value, encode_mavlink_bytes, encode_mavlink_value
+from params.qgc_file import ImportReport, ParamFileError, export_qgc, format_qgc, import_qgc
+from params.schema import (
     ParamDeclarationError,
     ParamError,
-    ParamFileError,
     ParamRangeError,
     ParamSchema,
-    ParamStore,
     ParamType,
     ParamTypeError,
     ReadOnlyParamError,
     UnknownParamError,
-    decode_mavlink_value,
-    discard_interrupted_saves,
-    encode_mavlink_bytes,
-    encode_mavlink_value,
-    export_qgc,
-    format_qgc,
-    import_qgc,
-    load_file,
-    round_float32,
-    save_atomic,
 )
+from params.store import ParamStore, load_file, save_atomic
+from simlink.atomic_io import discard_interrupted_writes
 
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 
@@ -821,10 +813,10 @@ def test_temp_files_of_killed_saves_are_discarded(store, tmp_path):
     (tmp_path / f".{path.name}.abc123.tmp").write_text("half a snap")
     (tmp_path / f".{path.name}.xyz.tmp").write_text("")
     (tmp_path / ".other.params.abc.tmp").write_text("not ours")
-    assert discard_interrupted_saves(path) == 2
+    assert discard_interrupted_writes(path) == 2
     assert _leftovers(tmp_path, path) == [tmp_path / ".other.params.abc.tmp"]
     load_file(ParamStore(store.schema), path)
-    assert discard_interrupted_saves(tmp_path / "absent" / "x.params") == 0
+    assert discard_interrupted_writes(tmp_path / "absent" / "x.params") == 0
 
 
 # ---------------------------------------------------------------------------

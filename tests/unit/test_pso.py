@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 
 from autopilot.tuning import pso
-from autopilot.tuning.batch_eval import GAIN_PARAMS
-from params.store import ParamSchema, ParamStore, load_file
+from params.names import GAIN_PARAMS
+from params.schema import ParamSchema
+from params.store import ParamStore, load_file
 from simlink.scenario import load_scenario
 
 SCHEMA = ParamSchema.load()

@@ -38,7 +38,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from autopilot.core.smesc import LAWS, SmescAxis, SmescConfig, saturate
-from params.store import ParamSchema
+from params.schema import ParamSchema
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=300,
                 suppress_health_check=[HealthCheck.too_slow])
