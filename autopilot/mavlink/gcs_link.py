@@ -1077,7 +1077,7 @@ class GroundLinks:
             if new_key is not None:
                 each.mav.signing.timestamp = max(each.mav.signing.timestamp, msg.initial_timestamp)
         if self.signing_key_file is not None and new_key is not None:
-            write_key_atomic(self.signing_key_file, new_key)
+            write_atomic(self.signing_key_file, new_key, mode=0o600)   # owner-only
         self.stack.report(5, "Signing key updated" if new_key else "Signing disabled")
 
     def _timesync(self, endpoint, msg, addr) -> None:
@@ -1113,7 +1113,3 @@ class GroundLinks:
         endpoint.send(self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(),
                                                              msg.get_srcComponent(), reply), addr)
 
-
-def write_key_atomic(path, key: bytes) -> None:
-    """Persist a signing key atomically (:func:`simlink.atomic_io.write_atomic`), owner-only."""
-    write_atomic(path, key, mode=0o600)

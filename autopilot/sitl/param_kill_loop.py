@@ -6,7 +6,7 @@ One round: the autopilot (no simulator needed for the param protocol) is started
 ``--param-file``; the GCS sets params back to back (PARAM_SET, wait for the PARAM_VALUE echo,
 next), which keeps the autopilot in :func:`params.store.save_atomic` most of the time;
 a timer SIGKILLs it at a random moment. Then the file must load with the strict importer
-(:func:`params.store.import_qgc`), hold for every param either the last value echoed
+(:func:`params.qgc_file.import_qgc`), hold for every param either the last value echoed
 or, for the one set in flight, the new value; and the autopilot must start again from it and
 serve those same values (PARAM_REQUEST_READ).
 """
