@@ -16,12 +16,14 @@ from autopilot.gcs.client import Telemetry, euler_to_quaternion, resolve_mode
 from params.mavlink_codec import (
     ParamSetExact,
     coerce_wire_value,
+    decode_mavlink_value,
+    encode_mavlink_bytes,
     format_param_value,
     pack_param_value,
     raw_param_value,
     unpack_param_value,
 )
-from params.qgc_file import ParamFileError, format_qgc, format_qgc_entries, parse_qgc_entries
+from params.qgc_file import ParamFileError, format_qgc, format_qgc_entries, import_qgc, parse_qgc_entries
 from params.schema import ParamError, ParamSchema
 from params.store import ParamStore
 from simlink.frames import euler_to_quaternion as sim_euler_to_quaternion
@@ -140,3 +142,25 @@ def test_cli_usage_errors_exit_2_before_connecting(argv, capsys):
 def test_cli_help_exits_0(capsys):
     assert gcs_cli.main(["--help"]) == 0
     assert "param list" in gcs_cli.__doc__ and "quad-gcs" in capsys.readouterr().out
+
+
+@given(st.integers(-2**31, 2**31 - 1))
+def test_the_vehicle_decodes_what_the_ground_station_sends(value):
+    """One codec at both ends: a GCS PARAM_SET frame decodes on the vehicle to the value sent."""
+    defn = ParamSchema.load()["MAV_SYS_ID"]       # INT32
+    raw = pack_param_value(value, INT32)
+    assert raw == encode_mavlink_bytes(defn, value)
+    msg = mavlink.MAVLink(None).decode(bytearray(ParamSetExact(raw, 1, 1, b"MAV_SYS_ID", INT32)
+                                                 .pack(mavlink.MAVLink(None))))
+    assert decode_mavlink_value(defn, raw_param_value(msg), msg.param_type) == value
+
+
+def test_ground_station_and_vehicle_read_a_params_file_alike():
+    """One line parser: the GCS (no schema) and the vehicle's importer reject the same form errors."""
+    text = "1\t1\tALT_KP\t4.0\t9\n1 1 POS_KP\n300\t1\tPOS_KD\t0.5\t9\n1\t1\tALT_KI\tx\t9\n1\t1\tALT_KP\t4.5\t9\n"
+    with pytest.raises(ParamFileError) as gcs:
+        parse_qgc_entries(io.StringIO(text))
+    with pytest.raises(ParamFileError) as vehicle:
+        import_qgc(ParamStore(ParamSchema.load()), io.StringIO(text))
+    assert [p.lineno for p in gcs.value.problems] == [p.lineno for p in vehicle.value.problems] == [2, 3, 4, 5]
+    assert [p.reason for p in gcs.value.problems] == [p.reason for p in vehicle.value.problems]
