@@ -1112,4 +1112,3 @@ class GroundLinks:
         reply[12] = 1     # ERR_FAIL: the protocol is not supported here
         endpoint.send(self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(),
                                                              msg.get_srcComponent(), reply), addr)
-
