@@ -40,7 +40,7 @@ from autopilot.experiments.campaign import (
     run_tuning,
 )
 from autopilot.tuning.tuning_map import native_map
-from params.store import parse_qgc_entries
+from params.qgc_file import parse_qgc_entries
 
 PORTS = re.compile(r"sim pid (\d+) .* autopilot pid (\d+) \(GCS link udp ([\d.]+):(\d+)")
 TARGET_RATIO = 1.3

@@ -40,8 +40,9 @@ from autopilot.sitl.launcher import SitlConfig, SitlError, run_sitl
 from autopilot.tuning.cli import ProgressBar, pso_report, tune_params_file
 from autopilot.tuning.pso import PsoConfig
 from autopilot.tuning.report import AXES, EFFORT_UNITS, axis_signals, markdown_table, plot_smesc_costs
-from autopilot.vehicle.autotune import GAIN_PARAMS
-from params.store import ParamSchema, ParamStore, load_file, save_atomic
+from params.names import GAIN_PARAMS
+from params.schema import ParamSchema
+from params.store import ParamStore, load_file, save_atomic
 from simlink.scenario import load_scenario, resolve_scenario_path
 
 VARIANTS = {

@@ -10,11 +10,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from params.store import (
-    ParamError,
-    load_file,
-    save_atomic,
-)
+from params.schema import ParamError
+from params.store import load_file, save_atomic
 from simlink.geodesy import geodetic_e7_to_ned
 from simlink.px4 import (
     ACCEPTED,

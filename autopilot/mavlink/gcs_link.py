@@ -34,9 +34,7 @@ from autopilot.mavlink.parameters import ParamDownload, ParameterService
 from autopilot.mavlink.signing import SigningService
 from autopilot.mavlink.streams import DEFAULT_RATES_HZ, Streams, TelemetryStreams
 from autopilot.mavlink.timesync import TimesyncService
-from params.store import (
-    ParamStore,
-)
+from params.store import ParamStore
 from simlink.px4 import (
     ACCEPTED,
     SEV_ERROR,

@@ -10,13 +10,9 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink.endpoint import MavlinkEndpoint
-from params.store import (
-    ParamError,
-    UnknownParamError,
-    decode_mavlink_value,
-    encode_mavlink_value,
-    save_atomic,
-)
+from params.mavlink_codec import decode_mavlink_value, encode_mavlink_value
+from params.schema import ParamError, UnknownParamError
+from params.store import save_atomic
 from simlink.px4 import (
     SEV_ERROR,
     SEV_WARNING,

@@ -15,7 +15,6 @@ future timestamp would make every genuine frame of that stream look like a repla
 from __future__ import annotations
 
 import hashlib
-import os
 import struct
 import time
 import types
@@ -24,6 +23,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from simlink.atomic_io import write_atomic
 from simlink.px4 import SEV_NOTICE, SEV_WARNING
 
 KEY_BYTES = 32
@@ -175,18 +175,5 @@ class SigningService:
             if new_key is not None:
                 each.mav.signing.timestamp = max(each.mav.signing.timestamp, msg.initial_timestamp)
         if self.signing_key_file is not None and new_key is not None:
-            write_key_atomic(self.signing_key_file, new_key)
+            write_atomic(self.signing_key_file, new_key, mode=0o600)   # owner-only
         self.stack.report(SEV_NOTICE, "Signing key updated" if new_key else "Signing disabled")
-
-
-def write_key_atomic(path, key: bytes) -> None:
-    """Persist a signing key (temp file, fsync, rename; owner-only permissions)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-    try:
-        os.write(fd, key)
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    os.replace(tmp, path)

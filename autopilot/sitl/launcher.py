@@ -37,7 +37,7 @@ from autopilot.tuning.report import (
     plot_smesc_costs,
     smesc_table,
 )
-from params.store import ParamError
+from params.schema import ParamError
 from simlink.ports import SIM_PORT_BASE
 from simlink.ready_line import ReadyTimeout, read_ready
 from simlink.scenario import ScenarioError, load_scenario, resolve_scenario_path

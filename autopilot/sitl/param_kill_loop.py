@@ -6,7 +6,7 @@ One round: the autopilot (no simulator needed for the param protocol) is started
 ``--param-file``; the GCS sets params back to back (PARAM_SET, wait for the PARAM_VALUE echo,
 next), which keeps the autopilot in :func:`params.store.save_atomic` most of the time;
 a timer SIGKILLs it at a random moment. Then the file must load with the strict importer
-(:func:`params.store.import_qgc`), hold for every param either the last value echoed
+(:func:`params.qgc_file.import_qgc`), hold for every param either the last value echoed
 or, for the one set in flight, the new value; and the autopilot must start again from it and
 serve those same values (PARAM_REQUEST_READ).
 """
@@ -22,15 +22,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from autopilot.sitl.vehicle import Vehicle
-from params.store import (
-    ParamSchema,
-    ParamStore,
-    ParamType,
-    decode_mavlink_value,
-    encode_mavlink_value,
-    import_qgc,
-    round_float32,
-)
+from params.float32 import round_float32
+from params.mavlink_codec import decode_mavlink_value, encode_mavlink_value
+from params.qgc_file import import_qgc
+from params.schema import ParamSchema, ParamType
+from params.store import ParamStore
 
 # params the GCS sets: gains and timeouts (FLOAT) and an INT32 enum (bytewise on the wire)
 SET_PARAMS = ("ATT_ROLL_KP", "ALT_KP", "POS_KP", "MPC_LAND_SPEED", "COM_DL_LOSS_T",

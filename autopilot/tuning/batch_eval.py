@@ -76,6 +76,7 @@ from autopilot.core.control import AXES, BATCH_ROWS, BatchCascade
 from autopilot.core.estimator import BatchEstimator
 from autopilot.tuning.report import flight_windows
 from autopilot.vehicle.flight_stack import DT_MAX_S, DT_MIN_S
+from params.names import ALT_ACC_MAX, ATT_TILT_MAX, GAIN_PARAMS
 from simlink import dynamics
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.dynamics import F_PHI, F_PSI, F_Z, PlantConstants
@@ -84,7 +85,6 @@ from simlink.simulator import BATCH_NOISE_CHANNELS, NOISE_CHANNELS, BatchSensors
 
 __all__ = [
     "AXES",
-    "GAIN_PARAMS",
     "BatchResult",
     "PlantVariation",
     "default_gains",
@@ -93,13 +93,6 @@ __all__ = [
     "scored_axes",
 ]
 
-#: param names of each axis' (Kp, Ki, Kd), as in ``params/*.yaml``
-GAIN_PARAMS = {
-    "roll": ("ATT_ROLL_KP", "ATT_ROLL_KI", "ATT_ROLL_KD"),
-    "pitch": ("ATT_PITCH_KP", "ATT_PITCH_KI", "ATT_PITCH_KD"),
-    "yaw": ("ATT_YAW_KP", "ATT_YAW_KI", "ATT_YAW_KD"),
-    "altitude": ("ALT_KP", "ALT_KI", "ALT_KD"),
-}
 DIVERGED_ANGLE_RAD = 1.0
 DIVERGED_ALTITUDE_M = 20.0
 DIVERGENCE_CHECK_STEPS = 10
@@ -261,7 +254,8 @@ def _initial_state(scenario: Scenario, plant: dynamics.FusedPlant) -> np.ndarray
 
 
 def _param_defaults() -> dict[str, float]:
-    from params.store import ParamSchema, ParamStore
+    from params.schema import ParamSchema
+    from params.store import ParamStore
     return dict(ParamStore(ParamSchema.load()).values())
 
 
@@ -472,8 +466,8 @@ def _simulate(scenario: Scenario, gains: dict[str, np.ndarray], base: Mapping[st
 
     # --- controller (autopilot.core.control.FlightController, attitude mode) -------------
     cascade = BatchCascade(*(np.stack([gains[a][:, c] for a in BATCH_ROWS]) for c in range(3)),
-                           airframe, float(base["ALT_ACC_MAX"]),
-                           math.radians(float(base["ATT_TILT_MAX"])), n)
+                           airframe, float(base[ALT_ACC_MAX]),
+                           math.radians(float(base[ATT_TILT_MAX])), n)
 
     def controller_setpoint(sp):
         return cascade.setpoint(sp.altitude_m, sp.roll_rad, sp.pitch_rad, sp.yaw_rad)

@@ -35,17 +35,13 @@ from typing import TextIO
 import numpy as np
 import yaml
 
+from autopilot.core.control import AXES
 from autopilot.tuning import ground_tuner
-from autopilot.tuning.batch_eval import AXES, GAIN_PARAMS
 from autopilot.tuning.executors import open_executor
 from autopilot.tuning.pso import PsoConfig, TuneResult, apply_gains, gain_bounds, tune_gains
-from params.store import (
-    ParamError,
-    ParamSchema,
-    ParamStore,
-    load_file,
-    save_atomic,
-)
+from params.names import GAIN_PARAMS
+from params.schema import ParamError, ParamSchema
+from params.store import ParamStore, load_file, save_atomic
 from simlink.scenario import Scenario, ScenarioError, load_scenario
 
 DEFAULT_OUT = "pso_tuned.params"

@@ -93,7 +93,8 @@ from autopilot.vehicle.autotune import (
     predicted_step_cost,
     span_bounds,
 )
-from params.store import ParamSchema, format_qgc_entries
+from params.qgc_file import format_qgc_entries
+from params.schema import ParamSchema
 from simlink.frames import quaternion_to_euler
 
 # telemetry the cost needs, Hz of vehicle time: the attitude loops' step responses rise in

@@ -34,8 +34,8 @@ from pathlib import Path
 import yaml
 
 from autopilot.core.control import AXES
-from autopilot.vehicle.autotune import GAIN_PARAMS
-from params.store import ParamSchema
+from params.names import GAIN_PARAMS
+from params.schema import ParamSchema
 
 TERMS = ("P", "I", "D")
 NATIVE = "native"

@@ -31,7 +31,8 @@ from autopilot.tuning.ground_tuner import (
     TuningLink,
 )
 from autopilot.tuning.report import axis_metrics
-from params.store import ParamSchema, ParamStore
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.scenario import load_scenario
 
 # the measurement tool's vehicle and tuner runners (tools/ is not a package)

@@ -10,8 +10,10 @@ import pytest
 
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.sitl.launcher import SitlConfig, build_arg_parser, run_sitl
-from autopilot.vehicle.autotune import GAIN_PARAMS
-from params.store import ParamSchema, ParamStore, import_qgc
+from params.names import GAIN_PARAMS
+from params.qgc_file import import_qgc
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.airframe import NOMINAL
 from simlink.scenario import load_scenario
 from simlink.simulator import RECORD_COLUMNS, trajectory_sha256

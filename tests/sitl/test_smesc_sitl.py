@@ -12,7 +12,9 @@ from pymavlink import mavutil
 
 from autopilot.core.control import AXES
 from autopilot.sitl.vehicle import Vehicle
-from params.store import ParamSchema, ParamStore, import_qgc
+from params.qgc_file import import_qgc
+from params.schema import ParamSchema
+from params.store import ParamStore
 
 MAV = mavutil.mavlink
 

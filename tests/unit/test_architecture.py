@@ -29,7 +29,7 @@ ALLOWED: dict[str, set[str]] = {
     "params": {"simlink.atomic_io"},
     "simlink.contract": SIMLINK_CONTRACT,
     "simlink.internal": SIMLINK_ALL,
-    "autopilot.core": SIMLINK_CONTRACT,
+    "autopilot.core": {"params.names"} | SIMLINK_CONTRACT,
     "autopilot.vehicle": CORE | PARAMS | SIMLINK_CONTRACT,
     "autopilot.mavlink": VEHICLE | CORE | PARAMS | SIMLINK_CONTRACT,
     "autopilot.main": MAVLINK | VEHICLE | CORE | PARAMS | SIMLINK_CONTRACT,

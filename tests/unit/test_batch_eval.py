@@ -28,7 +28,8 @@ from autopilot.core.pid import BatchPid, Pid, PidGains
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning import batch_eval as be
 from autopilot.tuning.report import axis_metrics
-from params.store import ParamSchema, ParamStore
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.scenario import load_scenario, parse_scenario
 from simlink.simulator import RECORD_COLUMNS, Simulator
 

@@ -38,7 +38,8 @@ from autopilot.core.control import (
 )
 from autopilot.core.mixer import BatchMixer, MixerScales, QuadMixer, reference_mix
 from autopilot.core.pid import BatchPid, Pid, PidGains, reference_pid_step
-from params.store import ParamSchema, ParamStore
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink import dynamics
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.dynamics import PlantConstants

@@ -17,27 +17,20 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.gcs import cli as gcs_cli
-from autopilot.gcs.client import (
-    GcsClient,
-    GcsTimeout,
-    Telemetry,
-    _ParamSetExact,
-    coerce_param_value,
-    decode_param_bytes,
-    encode_param_bytes,
-    euler_to_quaternion,
+from autopilot.gcs.client import GcsClient, GcsTimeout, Telemetry, euler_to_quaternion, resolve_mode
+from params.mavlink_codec import (
+    ParamSetExact,
+    coerce_wire_value,
+    decode_mavlink_value,
+    encode_mavlink_bytes,
     format_param_value,
+    pack_param_value,
     raw_param_value,
-    resolve_mode,
+    unpack_param_value,
 )
-from params.store import (
-    ParamFileError,
-    ParamSchema,
-    ParamStore,
-    format_qgc,
-    format_qgc_entries,
-    parse_qgc_entries,
-)
+from params.qgc_file import ParamFileError, format_qgc, format_qgc_entries, import_qgc, parse_qgc_entries
+from params.schema import ParamError, ParamSchema
+from params.store import ParamStore
 from simlink.frames import euler_to_quaternion as sim_euler_to_quaternion
 from simlink.frames import quaternion_to_euler
 
@@ -55,28 +48,28 @@ def test_quaternion_is_the_vehicles_convention(roll, pitch, yaw):
 def test_int32_param_set_bytes_are_exact_on_the_wire(value):
     """Even the int32 patterns that are signalling NaNs as a float32 reach the wire intact."""
     sender = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-    raw = encode_param_bytes(value, INT32)
-    frame = _ParamSetExact(raw, 1, 1, b"NAV_DLL_ACT", INT32).pack(sender)
+    raw = pack_param_value(value, INT32)
+    frame = ParamSetExact(raw, 1, 1, b"NAV_DLL_ACT", INT32).pack(sender)
     msg = mavlink.MAVLink(None).decode(bytearray(frame))
     assert msg.get_type() == "PARAM_SET" and msg.param_id == "NAV_DLL_ACT"
-    assert decode_param_bytes(raw_param_value(msg), msg.param_type) == value
+    assert unpack_param_value(raw_param_value(msg), msg.param_type) == value
 
 
 def test_signalling_nan_pattern_explicitly():
     value = -8388607                              # 0xFF800001: a float32 signalling NaN
-    raw = encode_param_bytes(value, INT32)
+    raw = pack_param_value(value, INT32)
     assert raw == struct.pack("<i", value)
-    frame = _ParamSetExact(raw, 1, 1, b"X", INT32).pack(mavlink.MAVLink(None))
+    frame = ParamSetExact(raw, 1, 1, b"X", INT32).pack(mavlink.MAVLink(None))
     assert raw in frame
 
 
 def test_float_values_and_text():
-    assert decode_param_bytes(encode_param_bytes("0.31", REAL32), REAL32) == struct.unpack(
+    assert unpack_param_value(pack_param_value("0.31", REAL32), REAL32) == struct.unpack(
         "<f", struct.pack("<f", 0.31))[0]
     assert format_param_value(struct.unpack("<f", struct.pack("<f", 0.31))[0], REAL32) == "0.31"
     assert format_param_value(3, INT32) == "3"
     assert format_param_value(float("nan"), REAL32) == "nan"
-    assert math.isnan(decode_param_bytes(encode_param_bytes("nan", REAL32), REAL32))
+    assert math.isnan(unpack_param_value(pack_param_value("nan", REAL32), REAL32))
 
 
 @pytest.mark.parametrize("value, ptype, message", [
@@ -87,16 +80,18 @@ def test_float_values_and_text():
     (2**31, INT32, "does not fit"),
     ("1e39", REAL32, "outside the float32 range"),
 ])
-def test_bad_values_are_value_errors(value, ptype, message):
-    with pytest.raises(ValueError, match=message):
-        encode_param_bytes(value, ptype, "P")
+def test_bad_values_are_rejected_by_the_codec(value, ptype, message):
+    """The shared codec raises the store's errors (the client turns them into ValueError)."""
+    with pytest.raises(ParamError, match=message) as info:
+        pack_param_value(value, ptype, "P")
+    assert info.value.mav_error in (mavlink.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE, 7)   # 7: TYPE_MISMATCH
 
 
 def test_integer_text_forms():
-    assert coerce_param_value("3", INT32) == 3
-    assert coerce_param_value("3.0", INT32) == 3
-    assert coerce_param_value("0x10", INT32) == 16
-    assert coerce_param_value(" -2 ", INT32) == -2
+    assert coerce_wire_value("3", INT32) == 3
+    assert coerce_wire_value("3.0", INT32) == 3
+    assert coerce_wire_value("0x10", INT32) == 16
+    assert coerce_wire_value(" -2 ", INT32) == -2
 
 
 def test_qgc_entries_round_trip_the_vehicles_format():
@@ -186,3 +181,23 @@ def test_deadlines_follow_the_injected_clock():
     assert now[0] - 1000.0 >= 4.0
     assert time.monotonic() - started < 3.0        # far less than the 4 s it waited in its time
     assert client.conn is None
+@given(st.integers(-2**31, 2**31 - 1))
+def test_the_vehicle_decodes_what_the_ground_station_sends(value):
+    """One codec at both ends: a GCS PARAM_SET frame decodes on the vehicle to the value sent."""
+    defn = ParamSchema.load()["MAV_SYS_ID"]       # INT32
+    raw = pack_param_value(value, INT32)
+    assert raw == encode_mavlink_bytes(defn, value)
+    msg = mavlink.MAVLink(None).decode(bytearray(ParamSetExact(raw, 1, 1, b"MAV_SYS_ID", INT32)
+                                                 .pack(mavlink.MAVLink(None))))
+    assert decode_mavlink_value(defn, raw_param_value(msg), msg.param_type) == value
+
+
+def test_ground_station_and_vehicle_read_a_params_file_alike():
+    """One line parser: the GCS (no schema) and the vehicle's importer reject the same form errors."""
+    text = "1\t1\tALT_KP\t4.0\t9\n1 1 POS_KP\n300\t1\tPOS_KD\t0.5\t9\n1\t1\tALT_KI\tx\t9\n1\t1\tALT_KP\t4.5\t9\n"
+    with pytest.raises(ParamFileError) as gcs:
+        parse_qgc_entries(io.StringIO(text))
+    with pytest.raises(ParamFileError) as vehicle:
+        import_qgc(ParamStore(ParamSchema.load()), io.StringIO(text))
+    assert [p.lineno for p in gcs.value.problems] == [p.lineno for p in vehicle.value.problems] == [2, 3, 4, 5]
+    assert [p.reason for p in gcs.value.problems] == [p.reason for p in vehicle.value.problems]

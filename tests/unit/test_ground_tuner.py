@@ -25,7 +25,7 @@ from autopilot.vehicle.autotune import (
     predicted_step_cost,
     span_bounds,
 )
-from params.store import ParamSchema
+from params.schema import ParamSchema
 
 SCHEMA = ParamSchema.load()
 NATIVE = native_map(SCHEMA)
