@@ -77,9 +77,6 @@ from autopilot.gcs.client import (
     GcsTimeout,
     Param,
     ParamRejected,
-    _ParamSetExact,
-    decode_param_bytes,
-    encode_param_bytes,
     euler_to_quaternion,
     values_equal,
 )
@@ -93,6 +90,7 @@ from autopilot.vehicle.autotune import (
     predicted_step_cost,
     span_bounds,
 )
+from params.mavlink_codec import ParamSetExact, pack_param_value, unpack_param_value
 from params.qgc_file import format_qgc_entries
 from params.schema import ParamSchema
 from simlink.frames import quaternion_to_euler
@@ -621,8 +619,8 @@ class TuningLink(GcsClient):
         attempt too, no echo :class:`GcsTimeout`."""
         wanted = {}
         for current, value in writes:
-            raw = encode_param_bytes(value, current.param_type, current.name)
-            wanted[current.name] = (current, raw, decode_param_bytes(raw, current.param_type))
+            raw = pack_param_value(value, current.param_type, current.name)
+            wanted[current.name] = (current, raw, unpack_param_value(raw, current.param_type))
         done: dict[str, Param] = {}
         other: dict[str, float] = {}
         ts, tc = self.target_system, self.target_component
@@ -634,7 +632,7 @@ class TuningLink(GcsClient):
         for _ in range(self.attempts):
             for name, (current, raw, _) in wanted.items():
                 if name not in done:
-                    self._send(_ParamSetExact(raw, ts, tc, name.encode("ascii"),
+                    self._send(ParamSetExact(raw, ts, tc, name.encode("ascii"),
                                               current.param_type))
             deadline = time.monotonic() + self.timeout_s
             while len(done) < len(wanted):
