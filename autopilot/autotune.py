@@ -190,7 +190,9 @@ class SmescAutotune:
         self._gravity = NOMINAL.gravity_m_s2     # the airframe the controller assumes
         self._acc_max = float(values["ALT_ACC_MAX"])
         self.telemetry: list[TelemetryValue] = []
-        self._excited: tuple | None = None   # (set-point, signs, excited set-point) of the last step
+        # (set-point, signs, excited set-point, since, until) of the last step: the signs hold
+        # for t in [since, until)
+        self._excited: tuple | None = None
         self.finished = False
         self.updates = 0                     # gain updates, all axes together
 
@@ -216,10 +218,14 @@ class SmescAutotune:
         """
         if self.finished or t_us < self.start_us:
             return sp
-        signs = tuple(clock.sign(t_us) for clock in self._clocks)
         cached = self._excited
+        if cached is not None and cached[0] is sp and cached[3] <= t_us < cached[4]:
+            return cached[2]        # same set-point, inside the same half-windows of every axis
+        signs, since_us, until_us = self._signs(t_us)
         if cached is not None and cached[0] is sp and cached[1] == signs:
-            return cached[2]        # same set-point, same half-windows: the same (frozen) result
+            # same set-point, same half-windows: the same (frozen) result
+            self._excited = (sp, signs, cached[2], since_us, until_us)
+            return cached[2]
         offset = {clock.axis: sign * self.amplitude[clock.axis]
                   for clock, sign in zip(self._clocks, signs)}
         # only the references move: every other field (velocity feed-forward, thrust) is kept
@@ -227,8 +233,27 @@ class SmescAutotune:
                           pitch_rad=sp.pitch_rad + offset.get("pitch", 0.0),
                           yaw_rad=wrap_pi(sp.yaw_rad + offset.get("yaw", 0.0)),
                           altitude_m=sp.altitude_m + offset.get("altitude", 0.0))
-        self._excited = (sp, signs, excited)
+        self._excited = (sp, signs, excited, since_us, until_us)
         return excited
+
+    def _signs(self, t_us: int) -> tuple[tuple[float, ...], float, float]:
+        """Every axis's :meth:`_AxisClock.sign` at ``t_us``, and the interval of simulated time
+        ``[since, until)`` around ``t_us`` in which none of them changes (a sign changes only
+        at an axis's first step and at its window boundaries): :meth:`excite` computes the
+        signs once per half-window instead of once per step."""
+        signs = []
+        since, until = -math.inf, math.inf
+        for clock in self._clocks:
+            signs.append(clock.sign(t_us))
+            first, period = clock.first_us, clock.period_us
+            if t_us < first:
+                lo, hi = -math.inf, first
+            else:
+                lo = first + (t_us - first) // period * period
+                hi = lo + period
+            since = lo if lo > since else since
+            until = hi if hi < until else until
+        return tuple(signs), since, until
 
     def observe(self, t_us: int, dt_s: float, controller: FlightController, active: bool,
                 collective: float = math.nan) -> None:
@@ -261,7 +286,7 @@ class SmescAutotune:
                 saturated = mixer.yaw_limited
             else:
                 saturated = mixer.thrust_limited_high or mixer.thrust_limited_low
-            error = controller.axis_status(axis).error / self.amplitude[axis]
+            error = controller.axis_error(axis) / self.amplitude[axis]
             if clock.direction == 0.0:
                 clock.direction = 1.0 if error >= 0.0 else -1.0
             elif not clock.tripped and (error * clock.direction < -EXCURSION_MAX

@@ -132,6 +132,8 @@ class Commander:
     def __init__(self, params, scenario: Scenario | None,
                  report: Callable[[int, str], None]):
         self.params = params
+        self._param_version = -1          # the param-store version _param_values were copied at
+        self._param_values: dict[str, float] = {}
         self.scenario = scenario
         self.report = report
         self.armed = False
@@ -173,7 +175,15 @@ class Commander:
         return px4_custom_mode(self.mode)
 
     def _param(self, name: str) -> float:
-        return self.params.get(name)
+        """A param's value in effect. The commander reads some every step (failsafe actions and
+        timeouts), so the values are copied once per param-store version, taken with it
+        atomically (``snapshot``), instead of locking the store for every read."""
+        params = self.params
+        if params.version != self._param_version:
+            snapshot = params.snapshot()
+            self._param_values = dict(snapshot.values)
+            self._param_version = snapshot.version
+        return self._param_values[name]
 
     def landed(self) -> bool:
         est = self.estimate

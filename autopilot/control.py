@@ -103,6 +103,8 @@ def wrap_pi(angle: float) -> float:
     return -math.pi if wrapped >= math.pi else wrapped
 
 
+_tnew = tuple.__new__    # a NamedTuple built without its Python-level __new__ (per-step records)
+
 MIN_TILT_COSINE = 0.5   # tilt compensation stops at 60°: beyond that thrust would explode
 
 
@@ -149,6 +151,11 @@ class FlightController:
     def axis_status(self, axis: str) -> PidStatus:
         return getattr(self, axis).status
 
+    def axis_error(self, axis: str) -> float:
+        """``axis_status(axis).error`` without building the status record (SMESC reads it
+        for every tuned axis at every step)."""
+        return getattr(self, axis).last_error
+
     def update(self, est: VehicleEstimate, sp: FlightSetpoint, dt_s: float) -> ControlOutput:
         # (the per-step hot path: PID arguments are passed by position, clamps are written
         # as comparisons; both only for speed)
@@ -192,8 +199,8 @@ class FlightController:
         mixer = self.mixer
         motors = mixer.mix(thrust_n, torque_roll, torque_pitch, torque_yaw)
         self._mixer_status = status = mixer.status
-        return ControlOutput(motors, thrust_n, (torque_roll, torque_pitch, torque_yaw),
-                             (roll_sp, pitch_sp, yaw_sp), sp.altitude_m, status)
+        return _tnew(ControlOutput, (motors, thrust_n, (torque_roll, torque_pitch, torque_yaw),
+                                     (roll_sp, pitch_sp, yaw_sp), sp.altitude_m, status))
 
     def _position_loop(self, est: VehicleEstimate, sp: FlightSetpoint) -> None:
         """North/east PIDs → tilt set-points, rotated into the heading frame, every 20 ms."""

@@ -4,27 +4,51 @@ Like PX4 SITL with ground-truth-based estimation: attitude from HIL_STATE_QUATER
 (noisy) quaternion, body rates from HIL_SENSOR's gyro, position and velocity from the
 (noisy) geodetic position and NED velocity. No filtering: the noise the paper adds reaches
 the controllers, as in its §4.1.
+
+:func:`estimate_from_hil` runs on the lockstep's critical path every step, so it writes out
+:func:`simlink.dynamics.quaternion_to_euler`, :func:`~simlink.dynamics.body_rates_to_euler_rates`
+and :func:`simlink.geodesy.geodetic_e7_to_ned` with the same expressions in the same order
+(bit-identical: ``tests/unit/test_fast_paths.py`` holds it to those helpers).
 """
 
 from __future__ import annotations
 
-from simlink.dynamics import body_rates_to_euler_rates, quaternion_to_euler
-from simlink.geodesy import Home, geodetic_e7_to_ned
+import math
+
+from simlink.geodesy import EARTH_RADIUS_M, Home
 from simlink.wire import HilSensor, HilStateQuaternion
 
 from autopilot.control import VehicleEstimate
 
+_tnew = tuple.__new__
+
 
 def estimate_from_hil(state: HilStateQuaternion, sensor: HilSensor | None,
-                      home: Home) -> VehicleEstimate:
+                      home: Home, _atan2=math.atan2, _asin=math.asin, _sin=math.sin,
+                      _cos=math.cos, _radians=math.radians, _earth=EARTH_RADIUS_M,
+                      _estimate=VehicleEstimate) -> VehicleEstimate:
     """Estimate at ``state.time_usec``; gyro from ``sensor`` when present, else the state's rates."""
     qw, qx, qy, qz = state.attitude_quaternion
-    roll, pitch, yaw = quaternion_to_euler(qw, qx, qy, qz)
+    # quaternion_to_euler (min/max written as comparisons: the same results, NaN included)
+    roll = _atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    sin_pitch = 2.0 * (qw * qy - qz * qx)
+    sin_pitch = sin_pitch if sin_pitch < 1.0 else 1.0
+    pitch = _asin(sin_pitch if sin_pitch > -1.0 else -1.0)
+    yaw = _atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
     if sensor is not None:
         p, q, r = sensor.xgyro, sensor.ygyro, sensor.zgyro
     else:
         p, q, r = state.rollspeed, state.pitchspeed, state.yawspeed
-    euler_rates = body_rates_to_euler_rates(roll, pitch, p, q, r)
-    position = geodetic_e7_to_ned(state.lat, state.lon, state.alt, home)
-    velocity = (state.vx * 0.01, state.vy * 0.01, state.vz * 0.01)
-    return VehicleEstimate(state.time_usec, position, velocity, (roll, pitch, yaw), euler_rates)
+    # body_rates_to_euler_rates
+    sphi, cphi = _sin(roll), _cos(roll)
+    cth = _cos(pitch)
+    tth = _sin(pitch) / cth
+    # geodetic_e7_to_ned
+    north = _radians(state.lat * 1e-7 - home.latitude_deg) * _earth
+    east = _radians(state.lon * 1e-7 - home.longitude_deg) * _earth * home.cos_latitude
+    down = home.altitude_amsl_m - state.alt * 1e-3
+    return _tnew(_estimate, (state.time_usec, (north, east, down),
+                             (state.vx * 0.01, state.vy * 0.01, state.vz * 0.01),
+                             (roll, pitch, yaw),
+                             (p + (q * sphi + r * cphi) * tth, q * cphi - r * sphi,
+                              (q * sphi + r * cphi) / cth)))

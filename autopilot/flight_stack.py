@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import math
+from array import array
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -40,6 +41,7 @@ DT_MAX_S = 0.05
 ZERO_CONTROLS = (0.0,) * 16
 UNUSED_CONTROLS = ZERO_CONTROLS[4:]   # HIL_ACTUATOR_CONTROLS has 16 channels; 4 motors
 _isfinite = math.isfinite
+_tnew = tuple.__new__     # NamedTuple construction without the Python-level __new__ frame
 
 LOG_COLUMNS = ("t_s", "roll_sp_rad", "pitch_sp_rad", "yaw_sp_rad", "altitude_sp_m",
                "thrust_n", "torque_roll_nm", "torque_pitch_nm", "torque_yaw_nm",
@@ -89,7 +91,10 @@ class FlightStack:
         self.sim_link_active = None    # set by the process: callable -> bool (link supervision)
         self.autotune: SmescAutotune | None = None
         self.finished_autotune: SmescAutotune | None = None   # the last session, for reports
-        self._log = np.zeros((log_steps, len(LOG_COLUMNS))) if log_steps else None
+        # the log grows row by row in a flat float64 array (an append is far cheaper than a
+        # numpy row assignment), up to log_steps rows
+        self._log = array("d") if log_steps else None
+        self._log_capacity = log_steps
         self._log_len = 0
         self._pending = None           # the last step's finish_step work, not yet done
 
@@ -239,9 +244,9 @@ class FlightStack:
             controls = ZERO_CONTROLS
             mode = 0
             self._pending = (t_us, dt_s, est, setpoint, None, None)
-        self._last_output = HilActuatorControls(t_us, controls, mode,
-                                                HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
-        return self._last_output
+        self._last_output = reply = _tnew(HilActuatorControls, (
+            t_us, controls, mode, HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP))
+        return reply
 
     def finish_step(self) -> None:
         """The step's work off the critical path: the log row, SMESC's observation."""
@@ -273,12 +278,19 @@ class FlightStack:
 
     def _log_row(self, t_us, att_sp, alt_sp, thrust, torques, motors, armed) -> None:
         log = self._log
-        if log is not None and self._log_len < len(log):
-            log[self._log_len] = (t_us * 1e-6, *att_sp, alt_sp, thrust, *torques, *motors, armed)
+        if log is not None and self._log_len < self._log_capacity:
+            log.append(t_us * 1e-6)
+            log.extend(att_sp)
+            log.append(alt_sp)
+            log.append(thrust)
+            log.extend(torques)
+            log.extend(motors)
+            log.append(armed)
             self._log_len += 1
 
     @property
     def log(self) -> np.ndarray:
         if self._log is None:
             return np.zeros((0, len(LOG_COLUMNS)))
-        return self._log[:self._log_len]
+        return np.frombuffer(self._log, dtype=np.float64).reshape(
+            self._log_len, len(LOG_COLUMNS)).copy()

@@ -243,6 +243,9 @@ class GroundLinks:
         self.missions = MissionService(self, mission_file)
         self._mission_current_sent = None
         self.unix_time_at_boot_us = 0     # SYSTEM_TIME: set by the process (wall clock once)
+        # simulated time [since, until) in which no stream is due (see _send_due_streams);
+        # None: not known, every stream is looked at on the next step
+        self._streams_quiet: tuple[float, float] | None = None
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -427,7 +430,21 @@ class GroundLinks:
             if self._mission_current_sent is not None:
                 self._broadcast(self.missions.mission_current())
             self._mission_current_sent = current
+        quiet = self._streams_quiet
+        if quiet is None or not quiet[0] <= t_us < quiet[1]:
+            self._streams_quiet = self._send_due_streams(t_us)
+        if self.store.version != self._announced_version:
+            self._announce_param_changes()
+
+    def _send_due_streams(self, t_us: int) -> tuple[float, float]:
+        """Send the streams due at ``t_us``; returns the interval of simulated time
+        ``[since, until)`` in which none will be due, with the intervals as they are: a
+        stream is skipped while ``next_due - interval <= t < next_due``, so until the
+        earliest next due time and back to the latest of those lower bounds (time can go
+        backwards: a restarted simulator). :meth:`on_sim_step` skips the loop inside that
+        interval; changing a stream's rate (:meth:`_set_interval`) ends it."""
         due = self.streams.next_due_us
+        since, until = -math.inf, math.inf
         for msg_id, interval in self.streams.intervals_us.items():
             if interval <= 0:
                 continue
@@ -437,18 +454,20 @@ class GroundLinks:
                 # intervals are multiples of 50 ms, so no two of them fall on the same step and
                 # the lockstep never waits for a burst of telemetry
                 next_t = due[msg_id] = t_us + STREAM_SLOT_US * STREAM_SLOTS.get(msg_id, 0)
-            if t_us < next_t and next_t - t_us <= interval:
-                continue
-            due[msg_id] = t_us + interval
-            try:
-                msg = self._stream_message(msg_id)
-            except (ValueError, OverflowError, struct.error):
-                # a non-finite estimate (a NaN in a sim frame) has no integer encoding: skip
-                # this sample rather than take the process, and the lockstep, down
-                msg = None
-            if msg is not None:
-                self._broadcast(msg)
-        self._announce_param_changes()
+            if not (t_us < next_t and next_t - t_us <= interval):
+                next_t = due[msg_id] = t_us + interval
+                try:
+                    msg = self._stream_message(msg_id)
+                except (ValueError, OverflowError, struct.error):
+                    # a non-finite estimate (a NaN in a sim frame) has no integer encoding:
+                    # skip this sample rather than take the process, and the lockstep, down
+                    msg = None
+                if msg is not None:
+                    self._broadcast(msg)
+            lower = next_t - interval
+            since = lower if lower > since else since
+            until = next_t if next_t < until else until
+        return since, until
 
     def _announce_param_changes(self) -> None:
         version = self.store.version
@@ -909,6 +928,7 @@ class GroundLinks:
         else:
             self.streams.intervals_us[msg_id] = max(int(interval_us), 1000)
         self.streams.next_due_us.pop(msg_id, None)
+        self._streams_quiet = None       # on_sim_step looks at every stream again
         return ACCEPTED
 
     def _autopilot_version(self):

@@ -22,6 +22,9 @@ from typing import NamedTuple
 from simlink.vehicle import QuadrotorParams
 
 
+_tnew = tuple.__new__    # a NamedTuple built without its Python-level __new__ (one per step)
+
+
 class MixerStatus(NamedTuple):
     """Which demands were cut on the last mix (for anti-windup and telemetry; one per step)."""
 
@@ -77,7 +80,7 @@ class QuadMixer:
             yaw_limited = -y > y_max
             if yaw_limited:
                 y = -max(y_max, 0.0)
-        self.status = MixerStatus(roll_pitch_limited, yaw_limited, thrust_high, thrust_low)
+        self.status = _tnew(MixerStatus, (roll_pitch_limited, yaw_limited, thrust_high, thrust_low))
         u1 = c + p - y
         u2 = c - r + y
         u3 = c - p - y

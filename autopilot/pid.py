@@ -68,6 +68,11 @@ class Pid:
         return PidStatus._make(self._terms)
 
     @property
+    def last_error(self) -> float:
+        """``status.error``, read without building the record."""
+        return self._terms[0]
+
+    @property
     def integrator(self) -> float:
         return self._integrator
 

@@ -77,7 +77,8 @@ class _Mixer:
 
 
 class FakeController:
-    """What SmescAutotune reads: ``.mixer.status`` flags and ``axis_status(axis).error``."""
+    """What SmescAutotune reads: ``.mixer.status`` flags and ``axis_error(axis)``
+    (``axis_status(axis).error``)."""
 
     def __init__(self, store: ParamStore, scale: float = 1.0):
         self.store = store
@@ -93,6 +94,9 @@ class FakeController:
 
     def axis_status(self, axis):
         return _Status(self.amplitude[axis] * self.scale[axis] * math.sqrt(cost_map(axis, self.gains(axis))))
+
+    def axis_error(self, axis):
+        return self.axis_status(axis).error
 
 
 def first_step(axis: str) -> int:
@@ -316,3 +320,27 @@ def test_cost_charges_an_unsettled_tail_for_the_rest_of_the_horizon():
     clock.sum_sq, clock.tail_sum_sq = 0.01, 0.01
     assert clock.cost() == pytest.approx((0.01 + (COST_HORIZON_S - 1.0) * 0.04) / COST_HORIZON_S)
     assert TAIL_FRACTION == 0.25
+
+
+def test_excite_cached_per_half_window_equals_excite_computed_every_step():
+    """excite() computes the axes' signs once per half-window (the interval in which none
+    changes); a session made to recompute them at every step gives equal set-points at every
+    step, with time stepping forwards, jumping back (a restarted simulator) and set-point
+    changes."""
+    store = make_store()
+    cached = SmescAutotune(store, START_US)
+    fresh = SmescAutotune(store, START_US)
+    sps = [FlightSetpoint("attitude", 0.01, -0.02, 0.3, 5.0),
+           FlightSetpoint("position", 0.0, 0.0, 3.1, 2.0, 1.0, -1.0, None, 0.5, 0.0, 0.1, 0.2)]
+    times = list(range(0, START_US + 5 * WINDOW_US, DT_US))
+    times += list(range(START_US + WINDOW_US // 3, START_US + 3 * WINDOW_US, 1000))   # back
+    times += [START_US - 1, START_US, first_step("yaw") - 1, first_step("yaw"),
+              first_step("altitude") + WINDOW_US - 1, first_step("altitude") + WINDOW_US]
+    changes = 0
+    for k, t in enumerate(times):
+        sp = sps[(k // 37) % 2]
+        fresh._excited = None                  # the reference: no cache at all
+        got, want = cached.excite(t, sp), fresh.excite(t, sp)
+        assert got == want, t
+        changes += got != sp
+    assert changes > len(times) // 2           # the excitation was on for most steps

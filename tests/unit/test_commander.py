@@ -299,3 +299,25 @@ def test_simulated_battery_drains_with_thrust_and_stops_at_its_minimum():
     before = battery.state.voltage_v
     battery.update(600.0, 1.0, True, 60.0, 0.5)
     assert battery.remaining == 0.5 and battery.state.voltage_v < before
+
+
+def test_cached_params_follow_every_param_change(flying):
+    """The commander copies the params once per param-store version: every read after a
+    change sees the new value, exactly the store's."""
+    commander, _ = flying
+    store = commander.params
+    names = [d.name for d in store.schema]
+    for k, (name, value) in enumerate((("COM_DL_LOSS_T", 7.5), ("NAV_DLL_ACT", 2),
+                                       ("MPC_XY_CRUISE", 3.25), ("COM_DL_LOSS_T", 2.0))):
+        store.set(name, value)
+        assert commander._param(name) == store.get(name) == value
+        assert all(commander._param(n) == store.get(n) for n in names)
+    # and the failsafe timing reads the new value: a GCS heartbeat, then silence
+    t_us = commander.now_us + DT_US
+    commander.on_gcs_heartbeat()
+    store.set("COM_DL_LOSS_T", 1.0)
+    while commander.failsafe is None and t_us < 5_000_000:
+        commander.update(t_us, estimate(t_us))
+        t_us += DT_US
+    assert commander.failsafe == "gcs link lost"
+    assert 1_000_000 < t_us - DT_US - commander.gcs_heartbeat_us <= 1_000_000 + 2 * DT_US

@@ -338,3 +338,78 @@ def test_background_work_between_frames_changes_nothing(name):
         plain.step(motors, armed)
     assert np.array_equal(served.record, plain.record)
     assert served.state == plain.state
+
+
+# --------------------------------------------------------------------------- estimator
+def reference_estimate(state, sensor, home):
+    """``estimate_from_hil`` as first written, on the generic helpers (the reference)."""
+    from autopilot.control import VehicleEstimate
+    roll, pitch, yaw = dyn.quaternion_to_euler(*state.attitude_quaternion)
+    if sensor is not None:
+        p, q, r = sensor.xgyro, sensor.ygyro, sensor.zgyro
+    else:
+        p, q, r = state.rollspeed, state.pitchspeed, state.yawspeed
+    rates = dyn.body_rates_to_euler_rates(roll, pitch, p, q, r)
+    position = geodetic_e7_to_ned(state.lat, state.lon, state.alt, home)
+    velocity = (state.vx * 0.01, state.vy * 0.01, state.vz * 0.01)
+    return VehicleEstimate(state.time_usec, position, velocity, (roll, pitch, yaw), rates)
+
+
+quat_part = st.one_of(st.floats(-1.2, 1.2), st.sampled_from([-0.0, 0.0, 1.0, -1.0, math.nan,
+                                                             math.sqrt(0.5), -math.sqrt(0.5)]))
+gyro = st.one_of(st.floats(-20.0, 20.0), st.sampled_from([-0.0, 0.0, math.nan]))
+int16 = st.integers(-32768, 32767)
+
+
+@PROP
+@given(quat=st.tuples(quat_part, quat_part, quat_part, quat_part),
+       rates=st.tuples(gyro, gyro, gyro), gyros=st.none() | st.tuples(gyro, gyro, gyro),
+       lat=st.integers(-900_000_000, 900_000_000), lon=st.integers(-1_800_000_000, 1_800_000_000),
+       alt=st.integers(-2**31, 2**31 - 1), vel=st.tuples(int16, int16, int16),
+       home=st.sampled_from([Home(), Home(-33.9, 151.2, 5.0), Home(64.1, -21.9, 30.0)]))
+def test_estimate_from_hil_is_bit_identical_to_the_helpers(quat, rates, gyros, lat, lon, alt,
+                                                           vel, home):
+    from autopilot.estimator import estimate_from_hil
+    state = HilStateQuaternion(123_000, quat, *rates, lat, lon, alt, *vel, 0, 0, 0, 0, 0)
+    sensor = None if gyros is None else HilSensor(123_000, 0.0, 0.0, -9.8, *gyros, 0.2, 0.0, 0.4,
+                                                  950.0, 0.0, 490.0, 12.0, 0x1FFF)
+    try:
+        expected = reference_estimate(state, sensor, home)
+    except ZeroDivisionError:         # cos(pitch) == 0 exactly: both must raise
+        with pytest.raises(ZeroDivisionError):
+            estimate_from_hil(state, sensor, home)
+        return
+    got = estimate_from_hil(state, sensor, home)
+    assert type(got) is type(expected)
+    assert _bits(tuple(got)) == _bits(tuple(expected))
+
+
+def test_flight_log_rows_are_the_steps_outputs():
+    """The flight stack's log (a flat array grown row by row) holds each step's outputs in
+    LOG_COLUMNS order, disarmed steps included, and stops at its capacity."""
+    from autopilot.flight_stack import LOG_COLUMNS, FlightStack
+    from autopilot.param_store import ParamSchema, ParamStore
+    scenario = replace(load_scenario("paper-step"), duration_s=0.05)
+    stack = FlightStack(ParamStore(ParamSchema.load()), scenario, log_steps=scenario.step_count)
+    sim = Simulator(scenario)
+    expected = []
+    for k in range(scenario.step_count + 5):
+        state, sensor = sim.measure()
+        reply = stack.handle_sim_frame(state, sensor)
+        out, sp = stack.last_control, stack.commander.setpoint
+        if k % 17 == 3:
+            stack.commander.disarm(force=True)     # a disarmed step: zeros but set-points
+        elif k % 17 == 4:
+            stack.commander.arm()
+        if reply.mode:
+            expected.append((state.time_usec * 1e-6, *out.attitude_setpoint_rad,
+                             out.altitude_setpoint_m, out.thrust_n, *out.torque_frd_nm,
+                             *reply.controls[:4], 1.0))
+        else:
+            expected.append((state.time_usec * 1e-6, sp.roll_rad, sp.pitch_rad, sp.yaw_rad,
+                             sp.altitude_m) + (0.0,) * 8 + (0.0,))
+        sim.step(reply.controls[:4], bool(reply.mode))
+    log = stack.log
+    assert log.shape == (scenario.step_count, len(LOG_COLUMNS)) and log.dtype == np.float64
+    assert _bits([tuple(map(float, row)) for row in log]) == \
+        _bits([tuple(map(float, row)) for row in expected[:scenario.step_count]])

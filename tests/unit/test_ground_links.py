@@ -128,3 +128,51 @@ def test_default_streams_never_share_a_step_and_keep_their_rates(links, monkeypa
     for msg_id, hz in DEFAULT_RATES_HZ.items():
         name = mavlink.mavlink_map[msg_id].msgname
         assert abs(counts.get(name, 0) - 10.0 * hz) <= 1, (name, counts.get(name))
+
+
+def test_stream_skip_interval_sends_exactly_what_the_full_loop_sends(monkeypatch):
+    """on_sim_step skips the stream loop while no stream can be due; a twin that runs the
+    loop at every step sends the same messages at the same steps, with rate changes
+    (MAV_CMD_SET_MESSAGE_INTERVAL), a stopped stream and time going backwards."""
+    from autopilot.gcs_link import DEFAULT_RATES_HZ
+
+    def make():
+        store = ParamStore(ParamSchema.load())
+        stack = FlightStack(store)
+        endpoint = MavlinkEndpoint("gcs", ("127.0.0.1", 0), None, 1)
+        ground = GroundLinks(stack, store, [endpoint], 1)
+        sent = []
+        monkeypatch.setattr(ground, "_broadcast", lambda msg, s=sent, g=ground: s.append(
+            (g.stack.last_time_us, msg.get_type(), tuple(sorted(msg.to_dict().items())))))
+        return ground, endpoint, sent
+
+    (fast, fast_ep, fast_sent), (full, full_ep, full_sent) = make(), make()
+    state = HilStateQuaternion(0, (1.0, 0.0, 0.0, 0.0), 0.01, 0.0, 0.0, 473977420, 85455940,
+                               490000, 10, -5, 0, 0, 0, 0, 0, 0)
+    times = [k * 1000 for k in range(3000)] + [k * 1000 for k in range(1200, 2500)] \
+        + [2_500_000 + k * 700 for k in range(2000)]
+    try:
+        for k, t_us in enumerate(times):
+            if k == 800:
+                for ground in (fast, full):
+                    ground._set_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 3000)
+                    ground._set_interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, -1)
+            if k == 3500:
+                for ground in (fast, full):
+                    ground._set_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, 0)
+                    ground._set_interval(mavlink.MAVLINK_MSG_ID_VFR_HUD, 1700)
+            if k == 5000:
+                for ground in (fast, full):
+                    ground.store.set("MPC_XY_CRUISE", 3.5)
+            for ground in (fast, full):
+                ground.stack.handle_sim_frame(state._replace(time_usec=t_us), None)
+            full._streams_quiet = None           # the reference: the loop at every step
+            fast.on_sim_step(t_us)
+            full.on_sim_step(t_us)
+    finally:
+        fast_ep.close()
+        full_ep.close()
+    assert fast_sent == full_sent
+    names = {name for _, name, _ in fast_sent}
+    assert {mavlink.mavlink_map[m].msgname for m in DEFAULT_RATES_HZ} <= names | {"SYS_STATUS"}
+    assert "PARAM_VALUE" in names
