@@ -177,7 +177,7 @@ class ScalarRk4:
     associative, so nothing else is folded.
     """
 
-    __slots__ = ("_inv_tau", "_rotor", "accelerations", "const")
+    __slots__ = ("_consts", "_inv_tau", "_rotor", "accelerations", "const")
 
     def __init__(self, const: PlantConstants):
         self.const = const
@@ -210,6 +210,8 @@ class ScalarRk4:
                     (ixx_iyy * dphi * dtheta + yaw_torque) / izz)
 
         self.accelerations = accelerations
+        # the closure's constants, for step(), which writes the three later stages out
+        self._consts = (b, lb, d, m, g, ixx, iyy, izz, jr, iyy_izz, izz_ixx, ixx_iyy)
 
     def first_stage(self, state, wrench=(0.0, 0.0, 0.0, 0.0)) -> tuple[float, ...]:
         """The accelerations of RK4's first stage (at ``state`` itself), which do not depend
@@ -231,56 +233,99 @@ class ScalarRk4:
         return w * _sqrt(e1 * u1), w * _sqrt(e2 * u2), w * _sqrt(e3 * u3), w * _sqrt(e4 * u4)
 
     def step(self, state, rotor_cmd, dt_s: float, wrench=(0.0, 0.0, 0.0, 0.0),
-             first_stage=None) -> list[float]:
+             first_stage=None, _sin=math.sin, _cos=math.cos) -> list[float]:
         """One RK4 step; ``first_stage``: :meth:`first_stage` of this state and wrench, if
-        already computed."""
-        acc = self.accelerations
+        already computed.
+
+        The lockstep's critical path: stages 2 to 4 are :meth:`accelerations` written out
+        (the same expressions in the same order; no call, no tuple per stage)."""
+        b, lb, d, m, g, ixx, iyy, izz, jr, iyy_izz, izz_ixx, ixx_iyy = self._consts
         inv_tau = self._inv_tau
+        f0, f1, f2, f3 = wrench
         c1, c2, c3, c4 = rotor_cmd
         x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4 = state
         h = 0.5 * dt_s
         # k1 (the kinematic rows' derivatives are the state's own rates)
-        a1 = first_stage if first_stage is not None else acc(
-            vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4, wrench)
+        a10, a11, a12, a13, a14, a15 = first_stage if first_stage is not None else \
+            self.accelerations(vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4, wrench)
         r11, r12, r13, r14 = (c1 - w1) * inv_tau, (c2 - w2) * inv_tau, \
             (c3 - w3) * inv_tau, (c4 - w4) * inv_tau
         # stage 2 at s + h k1
-        vx2, vy2, vz2 = vx + h * a1[0], vy + h * a1[1], vz + h * a1[2]
-        dphi2, dth2, dpsi2 = dphi + h * a1[3], dth + h * a1[4], dpsi + h * a1[5]
+        vx2, vy2, vz2 = vx + h * a10, vy + h * a11, vz + h * a12
+        dphi2, dth2, dpsi2 = dphi + h * a13, dth + h * a14, dpsi + h * a15
         w12, w22, w32, w42 = w1 + h * r11, w2 + h * r12, w3 + h * r13, w4 + h * r14
-        a2 = acc(vx2, vy2, vz2, phi + h * dphi, th + h * dth, psi + h * dpsi,
-                 dphi2, dth2, dpsi2, w12, w22, w32, w42, wrench)
+        w1s, w2s, w3s, w4s = w12 * w12, w22 * w22, w32 * w32, w42 * w42
+        omega_r = -w12 + w22 - w32 + w42
+        ang = phi + h * dphi
+        sphi, cphi = _sin(ang), _cos(ang)
+        ang = th + h * dth
+        sth, cth = _sin(ang), _cos(ang)
+        ang = psi + h * dpsi
+        spsi, cpsi = _sin(ang), _cos(ang)
+        thrust_acc = (b * (w1s + w2s + w3s + w4s) + f0) / m
+        a20 = -(cphi * sth * cpsi + sphi * spsi) * thrust_acc
+        a21 = -(cphi * sth * spsi - sphi * cpsi) * thrust_acc
+        a22 = g - cphi * cth * thrust_acc
+        a23 = (iyy_izz * dth2 * dpsi2 + jr * dth2 * omega_r + (lb * (w4s - w2s) + f1)) / ixx
+        a24 = (izz_ixx * dphi2 * dpsi2 - jr * dphi2 * omega_r + (lb * (w1s - w3s) + f2)) / iyy
+        a25 = (ixx_iyy * dphi2 * dth2 + (d * (-w1s + w2s - w3s + w4s) + f3)) / izz
         r21, r22, r23, r24 = (c1 - w12) * inv_tau, (c2 - w22) * inv_tau, \
             (c3 - w32) * inv_tau, (c4 - w42) * inv_tau
         # stage 3 at s + h k2
-        vx3, vy3, vz3 = vx + h * a2[0], vy + h * a2[1], vz + h * a2[2]
-        dphi3, dth3, dpsi3 = dphi + h * a2[3], dth + h * a2[4], dpsi + h * a2[5]
+        vx3, vy3, vz3 = vx + h * a20, vy + h * a21, vz + h * a22
+        dphi3, dth3, dpsi3 = dphi + h * a23, dth + h * a24, dpsi + h * a25
         w13, w23, w33, w43 = w1 + h * r21, w2 + h * r22, w3 + h * r23, w4 + h * r24
-        a3 = acc(vx3, vy3, vz3, phi + h * dphi2, th + h * dth2, psi + h * dpsi2,
-                 dphi3, dth3, dpsi3, w13, w23, w33, w43, wrench)
+        w1s, w2s, w3s, w4s = w13 * w13, w23 * w23, w33 * w33, w43 * w43
+        omega_r = -w13 + w23 - w33 + w43
+        ang = phi + h * dphi2
+        sphi, cphi = _sin(ang), _cos(ang)
+        ang = th + h * dth2
+        sth, cth = _sin(ang), _cos(ang)
+        ang = psi + h * dpsi2
+        spsi, cpsi = _sin(ang), _cos(ang)
+        thrust_acc = (b * (w1s + w2s + w3s + w4s) + f0) / m
+        a30 = -(cphi * sth * cpsi + sphi * spsi) * thrust_acc
+        a31 = -(cphi * sth * spsi - sphi * cpsi) * thrust_acc
+        a32 = g - cphi * cth * thrust_acc
+        a33 = (iyy_izz * dth3 * dpsi3 + jr * dth3 * omega_r + (lb * (w4s - w2s) + f1)) / ixx
+        a34 = (izz_ixx * dphi3 * dpsi3 - jr * dphi3 * omega_r + (lb * (w1s - w3s) + f2)) / iyy
+        a35 = (ixx_iyy * dphi3 * dth3 + (d * (-w1s + w2s - w3s + w4s) + f3)) / izz
         r31, r32, r33, r34 = (c1 - w13) * inv_tau, (c2 - w23) * inv_tau, \
             (c3 - w33) * inv_tau, (c4 - w43) * inv_tau
         # stage 4 at s + dt k3
-        vx4, vy4, vz4 = vx + dt_s * a3[0], vy + dt_s * a3[1], vz + dt_s * a3[2]
-        dphi4, dth4, dpsi4 = dphi + dt_s * a3[3], dth + dt_s * a3[4], dpsi + dt_s * a3[5]
+        vx4, vy4, vz4 = vx + dt_s * a30, vy + dt_s * a31, vz + dt_s * a32
+        dphi4, dth4, dpsi4 = dphi + dt_s * a33, dth + dt_s * a34, dpsi + dt_s * a35
         w14, w24, w34, w44 = w1 + dt_s * r31, w2 + dt_s * r32, w3 + dt_s * r33, w4 + dt_s * r34
-        a4 = acc(vx4, vy4, vz4, phi + dt_s * dphi3, th + dt_s * dth3, psi + dt_s * dpsi3,
-                 dphi4, dth4, dpsi4, w14, w24, w34, w44, wrench)
+        w1s, w2s, w3s, w4s = w14 * w14, w24 * w24, w34 * w34, w44 * w44
+        omega_r = -w14 + w24 - w34 + w44
+        ang = phi + dt_s * dphi3
+        sphi, cphi = _sin(ang), _cos(ang)
+        ang = th + dt_s * dth3
+        sth, cth = _sin(ang), _cos(ang)
+        ang = psi + dt_s * dpsi3
+        spsi, cpsi = _sin(ang), _cos(ang)
+        thrust_acc = (b * (w1s + w2s + w3s + w4s) + f0) / m
+        a40 = -(cphi * sth * cpsi + sphi * spsi) * thrust_acc
+        a41 = -(cphi * sth * spsi - sphi * cpsi) * thrust_acc
+        a42 = g - cphi * cth * thrust_acc
+        a43 = (iyy_izz * dth4 * dpsi4 + jr * dth4 * omega_r + (lb * (w4s - w2s) + f1)) / ixx
+        a44 = (izz_ixx * dphi4 * dpsi4 - jr * dphi4 * omega_r + (lb * (w1s - w3s) + f2)) / iyy
+        a45 = (ixx_iyy * dphi4 * dth4 + (d * (-w1s + w2s - w3s + w4s) + f3)) / izz
         r41, r42, r43, r44 = (c1 - w14) * inv_tau, (c2 - w24) * inv_tau, \
             (c3 - w34) * inv_tau, (c4 - w44) * inv_tau
         k = dt_s / 6.0
         return [x + k * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4),
                 y + k * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
                 z + k * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4),
-                vx + k * (a1[0] + 2.0 * a2[0] + 2.0 * a3[0] + a4[0]),
-                vy + k * (a1[1] + 2.0 * a2[1] + 2.0 * a3[1] + a4[1]),
-                vz + k * (a1[2] + 2.0 * a2[2] + 2.0 * a3[2] + a4[2]),
+                vx + k * (a10 + 2.0 * a20 + 2.0 * a30 + a40),
+                vy + k * (a11 + 2.0 * a21 + 2.0 * a31 + a41),
+                vz + k * (a12 + 2.0 * a22 + 2.0 * a32 + a42),
                 phi + k * (dphi + 2.0 * dphi2 + 2.0 * dphi3 + dphi4),
                 th + k * (dth + 2.0 * dth2 + 2.0 * dth3 + dth4),
                 psi + k * (dpsi + 2.0 * dpsi2 + 2.0 * dpsi3 + dpsi4),
-                dphi + k * (a1[3] + 2.0 * a2[3] + 2.0 * a3[3] + a4[3]),
-                dth + k * (a1[4] + 2.0 * a2[4] + 2.0 * a3[4] + a4[4]),
-                dpsi + k * (a1[5] + 2.0 * a2[5] + 2.0 * a3[5] + a4[5]),
+                dphi + k * (a13 + 2.0 * a23 + 2.0 * a33 + a43),
+                dth + k * (a14 + 2.0 * a24 + 2.0 * a34 + a44),
+                dpsi + k * (a15 + 2.0 * a25 + 2.0 * a35 + a45),
                 w1 + k * (r11 + 2.0 * r21 + 2.0 * r31 + r41),
                 w2 + k * (r12 + 2.0 * r22 + 2.0 * r32 + r42),
                 w3 + k * (r13 + 2.0 * r23 + 2.0 * r33 + r43),

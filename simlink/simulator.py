@@ -15,7 +15,7 @@ import numpy as np
 
 from simlink import dynamics
 from simlink.dynamics import PlantConstants
-from simlink.geodesy import Home, ned_to_geodetic_e7
+from simlink.geodesy import EARTH_RADIUS_M, Home
 from simlink.scenario import PlantChange, Scenario
 from simlink.vehicle import NOMINAL, QuadrotorParams
 from simlink.wire import HilSensor, HilStateQuaternion
@@ -109,12 +109,31 @@ class Simulator:
         self._noise_row += 1
         return row
 
-    def measure(self, _sin=math.sin, _cos=math.cos) -> tuple[HilStateQuaternion, HilSensor]:
-        """Measured state at the current time: truth plus the seeded noise model (§4)."""
+    def measure(self, _sin=math.sin, _cos=math.cos, _degrees=math.degrees, _round=round,
+                _tnew=tuple.__new__, _earth=EARTH_RADIUS_M) -> tuple[HilStateQuaternion, HilSensor]:
+        """Measured state at the current time: truth plus the seeded noise model (§4).
+
+        On the lockstep's critical path: :meth:`_noise`, :func:`dynamics.euler_to_quaternion`,
+        :func:`ned_to_geodetic_e7` and :func:`_int16` are written out here with the same
+        expressions (``tests/unit/test_fast_paths.py`` holds this to the generic helpers)."""
         s = self.state
-        n = self._noise()
+        # self._noise()
+        block = self._noise_block
+        row = self._noise_row
+        if row >= len(block):
+            self._refill_noise()
+            block, row = self._noise_block, 0
+        n = block[row]
+        self._noise_row = row + 1
+        # dynamics.euler_to_quaternion of the measured attitude
         roll, pitch, yaw = s[6] + n[3], s[7] + n[4], s[8] + n[5]
-        quat = dynamics.euler_to_quaternion(roll, pitch, yaw)
+        cr, sr = _cos(0.5 * roll), _sin(0.5 * roll)
+        cp, sp = _cos(0.5 * pitch), _sin(0.5 * pitch)
+        cy, sy = _cos(0.5 * yaw), _sin(0.5 * yaw)
+        quat = (cr * cp * cy + sr * sp * sy,
+                sr * cp * cy - cr * sp * sy,
+                cr * sp * cy + sr * cp * sy,
+                cr * cp * sy - sr * sp * cy)
         # the true attitude's sines and cosines, shared by the body rates and both rotations
         phi, theta, psi = s[6], s[7], s[8]
         sphi, cphi = _sin(phi), _cos(phi)
@@ -125,8 +144,12 @@ class Simulator:
         p = dphi - sth * dpsi + n[9]
         q = cphi * dtheta + sphi * cth * dpsi + n[10]
         r = -sphi * dtheta + cphi * cth * dpsi + n[11]
-        lat_e7, lon_e7, alt_mm = ned_to_geodetic_e7(s[0] + n[0], s[1] + n[1], s[2] + n[2],
-                                                    self.home)
+        # ned_to_geodetic_e7
+        home = self.home
+        lat_e7 = _round((home.latitude_deg + _degrees((s[0] + n[0]) / _earth)) * 1e7)
+        lon_e7 = _round((home.longitude_deg + _degrees((s[1] + n[1]) / home.east_m_per_rad))
+                        * 1e7)
+        alt_mm = _round((home.altitude_amsl_m - (s[2] + n[2])) * 1000.0)
         # R^T v for the true attitude (ZYX Euler), the expressions of the rotation matrix's
         # rows written out so that a zero component keeps its sign
         r00, r01 = cth * cpsi, cth * spsi
@@ -144,24 +167,43 @@ class Simulator:
             fy = r10 * 0.0 + r11 * 0.0 + r12 * up
             fz = r20 * 0.0 + r21 * 0.0 + r22 * up
         else:
-            b = self.const.b
-            thrust = b * (s[12] ** 2 + s[13] ** 2 + s[14] ** 2 + s[15] ** 2) + self._last_wrench[0]
-            fx, fy, fz = 0.0, 0.0, -thrust / self.const.m
+            const = self.const
+            thrust = const.b * (s[12] ** 2 + s[13] ** 2 + s[14] ** 2 + s[15] ** 2) \
+                + self._last_wrench[0]
+            fx, fy, fz = 0.0, 0.0, -thrust / const.m
         fx, fy, fz = fx + n[12], fy + n[13], fz + n[14]
         en, ee, ed = EARTH_FIELD_NED_GAUSS
         mx = r00 * en + r01 * ee - sth * ed
         my = r10 * en + r11 * ee + r12 * ed
         mz = r20 * en + r21 * ee + r22 * ed
-        alt_amsl = self.home.altitude_amsl_m - s[2]
+        alt_amsl = home.altitude_amsl_m - s[2]
         pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt_amsl) ** 5.25588
         t = self.step_index * self.dt_us
-        hsq = HilStateQuaternion(
-            t, quat, p, q, r, lat_e7, lon_e7, alt_mm,
-            _int16((s[3] + n[6]) * 100.0), _int16((s[4] + n[7]) * 100.0),
-            _int16((s[5] + n[8]) * 100.0), 0, 0,
-            _int16(fx * MG_PER_M_S2), _int16(fy * MG_PER_M_S2), _int16(fz * MG_PER_M_S2))
-        sensor = HilSensor(t, fx, fy, fz, p, q, r, mx, my, mz, pressure_hpa, 0.0, alt_amsl,
-                           15.0 - 0.0065 * alt_amsl, HIL_SENSOR_ALL_FIELDS, 0)
+        # _int16 of the velocities (cm/s) and accelerations (mG): NaN reads 0, then rounded
+        # and clamped to int16
+        vx = (s[3] + n[6]) * 100.0
+        vx = 0 if vx != vx else _round(vx)
+        vx = -32768 if vx < -32768 else (32767 if vx > 32767 else vx)
+        vy = (s[4] + n[7]) * 100.0
+        vy = 0 if vy != vy else _round(vy)
+        vy = -32768 if vy < -32768 else (32767 if vy > 32767 else vy)
+        vz = (s[5] + n[8]) * 100.0
+        vz = 0 if vz != vz else _round(vz)
+        vz = -32768 if vz < -32768 else (32767 if vz > 32767 else vz)
+        ax = fx * MG_PER_M_S2
+        ax = 0 if ax != ax else _round(ax)
+        ax = -32768 if ax < -32768 else (32767 if ax > 32767 else ax)
+        ay = fy * MG_PER_M_S2
+        ay = 0 if ay != ay else _round(ay)
+        ay = -32768 if ay < -32768 else (32767 if ay > 32767 else ay)
+        az = fz * MG_PER_M_S2
+        az = 0 if az != az else _round(az)
+        az = -32768 if az < -32768 else (32767 if az > 32767 else az)
+        hsq = _tnew(HilStateQuaternion, (
+            t, quat, p, q, r, lat_e7, lon_e7, alt_mm, vx, vy, vz, 0, 0, ax, ay, az))
+        sensor = _tnew(HilSensor, (
+            t, fx, fy, fz, p, q, r, mx, my, mz, pressure_hpa, 0.0, alt_amsl,
+            15.0 - 0.0065 * alt_amsl, HIL_SENSOR_ALL_FIELDS, 0))
         return hsq, sensor
 
     # -- physics ---------------------------------------------------------------------

@@ -47,9 +47,14 @@ def test_scalar_rk4_is_bit_identical_to_rk4_step(pos, att, rates, rotors, cmd, w
     state = pos + att + rates + rotors
     const = PlantConstants.from_params(airframe)
     expected = dyn.rk4_step(list(state), tuple(cmd), const, dt, tuple(wrench))
-    got = ScalarRk4(const).step(state, tuple(cmd), dt, tuple(wrench))
+    rk4 = ScalarRk4(const)
+    got = rk4.step(state, tuple(cmd), dt, tuple(wrench))
     assert got == expected            # float ==, element by element: bit-identical
     assert [math.copysign(1.0, v) for v in got] == [math.copysign(1.0, v) for v in expected]
+    # with the first stage computed ahead (the simulator's background work)
+    ahead = rk4.step(state, tuple(cmd), dt, tuple(wrench), rk4.first_stage(state, tuple(wrench)))
+    assert [math.copysign(1.0, v) for v in ahead] == [math.copysign(1.0, v) for v in expected]
+    assert ahead == expected
 
 
 @PROP
