@@ -108,6 +108,7 @@ class SimLinkClient:
         parse_sim_frame = self.parser.parse_sim_frame
         stack = self.stack
         counters = self.counters
+        encode = self.encoder.encode_hil_actuator_controls
         for _ in range(MAX_DATAGRAMS_PER_WAKEUP):
             try:
                 data, addr = sock.recvfrom(65535)
@@ -140,8 +141,7 @@ class SimLinkClient:
             if not self.stalled and last is not None and state.time_usec < last:
                 counters.late += 1
                 continue
-            self.counters.frames += 1
-            self._last_frame_wall = time.monotonic()
+            counters.frames += 1
             if not self.connected or self.stalled:
                 if self.stalled:
                     stack.report(6, "Simulator link restored")
@@ -149,11 +149,13 @@ class SimLinkClient:
                 self.stalled = False
             reply = stack.control_step(state, sensor)
             try:
-                sock.sendto(self.encoder.encode_hil_actuator_controls(reply), addr)
-                self.counters.replies += 1
+                sock.sendto(encode(reply), addr)
+                counters.replies += 1
             except OSError:
                 pass
             self.answer_s += perf() - received_at
+            # (the stall detector's clock, read once the answer is out)
+            self._last_frame_wall = time.monotonic()
             # the simulator is integrating now: do the step's bookkeeping meanwhile
             stack.finish_step()
             if self.after_step is not None:
