@@ -21,7 +21,6 @@ from typing import NamedTuple
 
 from simlink.vehicle import QuadrotorParams
 
-
 _tnew = tuple.__new__    # a NamedTuple built without its Python-level __new__ (one per step)
 
 
