@@ -74,6 +74,9 @@ class GroundLinks(TelemetryStreams, ParameterService, CommandService, OffboardSe
         self.missions = MissionService(self, mission_file)
         self._mission_current_sent = None
         self.unix_time_at_boot_us = 0     # SYSTEM_TIME: set by the process (wall clock once)
+        # simulated time [since, until) in which no stream is due (see _send_due_streams);
+        # None: not known, every stream is looked at on the next step
+        self._streams_quiet: tuple[float, float] | None = None
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -118,8 +121,11 @@ class GroundLinks(TelemetryStreams, ParameterService, CommandService, OffboardSe
             if self._mission_current_sent is not None:
                 self._broadcast(self.missions.mission_current())
             self._mission_current_sent = current
-        self._send_due_streams(t_us)
-        self._announce_param_changes()
+        quiet = self._streams_quiet
+        if quiet is None or not quiet[0] <= t_us < quiet[1]:
+            self._streams_quiet = self._send_due_streams(t_us)
+        if self.store.version != self._announced_version:
+            self._announce_param_changes()
 
     def on_idle(self, now_wall: float) -> None:
         """Wall-clock duties: a heartbeat while the sim is not stepping; param downloads."""

@@ -201,6 +201,7 @@ class TelemetryStreams:
         else:
             self.streams.intervals_us[msg_id] = max(int(interval_us), 1000)
         self.streams.next_due_us.pop(msg_id, None)
+        self._streams_quiet = None       # on_sim_step looks at every stream again
         return ACCEPTED
 
     def _request_message(self, endpoint, addr, msg_id: float) -> int:
@@ -218,9 +219,15 @@ class TelemetryStreams:
         endpoint.send(msg, addr)
         return ACCEPTED
 
-    def _send_due_streams(self, t_us: int) -> None:
-        """Send every stream due at simulated time ``t_us``."""
+    def _send_due_streams(self, t_us: int) -> tuple[float, float]:
+        """Send the streams due at ``t_us``; returns the interval of simulated time
+        ``[since, until)`` in which none will be due, with the intervals as they are: a
+        stream is skipped while ``next_due - interval <= t < next_due``, so until the
+        earliest next due time and back to the latest of those lower bounds (time can go
+        backwards: a restarted simulator). :meth:`on_sim_step` skips the loop inside that
+        interval; changing a stream's rate (:meth:`_set_interval`) ends it."""
         due = self.streams.next_due_us
+        since, until = -math.inf, math.inf
         for msg_id, interval in self.streams.intervals_us.items():
             if interval <= 0:
                 continue
@@ -230,14 +237,17 @@ class TelemetryStreams:
                 # intervals are multiples of 50 ms, so no two of them fall on the same step and
                 # the lockstep never waits for a burst of telemetry
                 next_t = due[msg_id] = t_us + STREAM_SLOT_US * STREAM_SLOTS.get(msg_id, 0)
-            if t_us < next_t and next_t - t_us <= interval:
-                continue
-            due[msg_id] = t_us + interval
-            try:
-                msg = self._stream_message(msg_id)
-            except (ValueError, OverflowError, struct.error):
-                # a non-finite estimate (a NaN in a sim frame) has no integer encoding: skip
-                # this sample rather than take the process, and the lockstep, down
-                msg = None
-            if msg is not None:
-                self._broadcast(msg)
+            if not (t_us < next_t and next_t - t_us <= interval):
+                next_t = due[msg_id] = t_us + interval
+                try:
+                    msg = self._stream_message(msg_id)
+                except (ValueError, OverflowError, struct.error):
+                    # a non-finite estimate (a NaN in a sim frame) has no integer encoding:
+                    # skip this sample rather than take the process, and the lockstep, down
+                    msg = None
+                if msg is not None:
+                    self._broadcast(msg)
+            lower = next_t - interval
+            since = lower if lower > since else since
+            until = next_t if next_t < until else until
+        return since, until

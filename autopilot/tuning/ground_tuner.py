@@ -11,11 +11,11 @@ Standard MAVLink only, so any vehicle that exposes its PID gains as params can b
 * gains: PARAM_REQUEST_READ to read them, PARAM_SET to write them, each write checked
   against its PARAM_VALUE echo (:class:`autopilot.gcs_client.GcsClient`).
 
-The session is the onboard one's (:mod:`autopilot.autotune`), moved to the ground: the same
+The session is the onboard one's (:mod:`autopilot.vehicle.autotune`), moved to the ground: the same
 SMESC law (:class:`autopilot.smesc.SmescAxis`, the same K, β, ρ from params/smesc.yaml),
 the same per-axis windows (SMESC_WIN_T / _YAW / _ALT) and step sizes (SMESC_EXC_*), the
 same staggered step offsets (``STEP_OFFSETS``), the same cost (the normalized ISE of a step
-response with its tail extrapolated to 10 s, :func:`autopilot.autotune.predicted_step_cost`),
+response with its tail extrapolated to 10 s, :func:`autopilot.vehicle.autotune.predicted_step_cost`),
 the same excursion guard and warm-up windows. What changes is where the numbers come from:
 
 * **Vehicle time.** Every sample is placed by its ``time_boot_ms``; the schedule, the
