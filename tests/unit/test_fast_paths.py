@@ -21,6 +21,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from simlink import dynamics as dyn
+from simlink import frames
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.dynamics import PlantConstants, ScalarRk4
 from simlink.geodesy import (
@@ -173,12 +174,12 @@ def test_background_work_between_frames_changes_nothing(name):
 def reference_estimate(state, sensor, home):
     """``estimate_from_hil`` as first written, on the generic helpers (the reference)."""
     from autopilot.core.control import VehicleEstimate
-    roll, pitch, yaw = dyn.quaternion_to_euler(*state.attitude_quaternion)
+    roll, pitch, yaw = frames.quaternion_to_euler(*state.attitude_quaternion)
     if sensor is not None:
         p, q, r = sensor.xgyro, sensor.ygyro, sensor.zgyro
     else:
         p, q, r = state.rollspeed, state.pitchspeed, state.yawspeed
-    rates = dyn.body_rates_to_euler_rates(roll, pitch, p, q, r)
+    rates = frames.body_rates_to_euler_rates(roll, pitch, p, q, r)
     position = geodetic_e7_to_ned(state.lat, state.lon, state.alt, home)
     velocity = (state.vx * 0.01, state.vy * 0.01, state.vz * 0.01)
     return VehicleEstimate(state.time_usec, position, velocity, (roll, pitch, yaw), rates)
