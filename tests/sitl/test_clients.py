@@ -6,6 +6,7 @@ lands. A separate pymavlink GCS (the harness's ``Vehicle.gcs``) checks what the 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import os
 import re
@@ -34,6 +35,18 @@ NEW_ROLL_KP = 0.3
 def param_value(vehicle: Vehicle, name: str) -> float:
     """The vehicle's value of ``name``, read by the harness's own pymavlink GCS."""
     return vehicle.param_value(name)
+
+
+@contextlib.asynccontextmanager
+async def mavsdk_autopilot(sdk, port: int):
+    """A MAVSDK ground-station instance listening on ``udpin://127.0.0.1:port``, and the
+    autopilot it discovered there; the instance closes when the block ends."""
+    config = sdk.Configuration.create_with_component_type(sdk.ComponentType.GROUND_STATION)
+    async with sdk.Mavsdk(config) as mavsdk:
+        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await mavsdk.first_autopilot(timeout_s=10.0)
+        assert system is not None, "MAVSDK discovered no autopilot"
+        yield system
 
 
 async def first(generator, condition, timeout_s: float, what: str):
@@ -226,11 +239,7 @@ def test_mavsdk_params_gain_and_flight(procs, tmp_path):
         return await asyncio.get_running_loop().run_in_executor(None, fn, *args)
 
     async def fly():
-        config = sdk.Configuration.create_with_component_type(sdk.ComponentType.GROUND_STATION)
-        async with sdk.Mavsdk(config) as mavsdk:
-            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-            system = await mavsdk.first_autopilot(timeout_s=10.0)
-            assert system is not None, "MAVSDK discovered no autopilot"
+        async with mavsdk_autopilot(sdk, port) as system:
             assert (await system.autopilot_type()).name == "PX4"
             param, action = ParamAsync(system), ActionAsync(system)
             telemetry = TelemetryAsync(system)

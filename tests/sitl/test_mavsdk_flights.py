@@ -10,7 +10,7 @@ import time
 
 import pytest
 from pymavlink import mavutil
-from test_clients import first, free_udp_port
+from test_clients import first, free_udp_port, mavsdk_autopilot
 
 from autopilot.sitl.vehicle import Vehicle
 from simlink.geodesy import Home, geodetic_e7_to_ned, ned_to_geodetic_e7
@@ -61,11 +61,7 @@ def test_mavsdk_mission_goto_offboard_battery_and_return(procs, tmp_path):
             camera_photo_distance_m=math.nan, vehicle_action=MissionItem.VehicleAction.NONE)
 
     async def fly():
-        config = sdk.Configuration.create_with_component_type(sdk.ComponentType.GROUND_STATION)
-        async with sdk.Mavsdk(config) as mavsdk:
-            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-            system = await mavsdk.first_autopilot(timeout_s=10.0)
-            assert system is not None, "MAVSDK discovered no autopilot"
+        async with mavsdk_autopilot(sdk, port) as system:
             action, mission = ActionAsync(system), MissionAsync(system)
             offboard, telemetry = OffboardAsync(system), TelemetryAsync(system)
             await first(telemetry.subscribe_health(),
@@ -159,17 +155,11 @@ def test_mavsdk_failsafe_landing_then_manual_disarm_then_a_clean_flight(procs, t
     for name, value in (("COM_FS_HOLD_T", 1.0), ("COM_DISARM_LAND", 15.0)):
         set_param(vehicle, name, value)
 
-    async def session():
-        config = sdk.Configuration.create_with_component_type(sdk.ComponentType.GROUND_STATION)
-        mavsdk = sdk.Mavsdk(config)
-        await mavsdk.__aenter__()
-        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
-        system = await mavsdk.first_autopilot(timeout_s=10.0)
-        assert system is not None, "MAVSDK discovered no autopilot"
-        return mavsdk, ActionAsync(system), OffboardAsync(system), TelemetryAsync(system)
-
     async def offboard_app_that_dies():
-        mavsdk, action, offboard, telemetry = await session()
+        async with mavsdk_autopilot(sdk, port) as system:   # leaving it: the app is gone
+            await offboard_app(ActionAsync(system), OffboardAsync(system), TelemetryAsync(system))
+
+    async def offboard_app(action, offboard, telemetry):
         await first(telemetry.subscribe_health(), lambda h: h.is_armable, 10, "armable state")
         await action.arm()
         await action.takeoff()
@@ -178,38 +168,37 @@ def test_mavsdk_failsafe_landing_then_manual_disarm_then_a_clean_flight(procs, t
         await offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -2.5, 0.0))
         await offboard.start()
         await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, 5,
-                    "offboard mode")
-        await mavsdk.__aexit__(None, None, None)     # the app is gone; no offboard.stop()
+                    "offboard mode")                 # and no offboard.stop()
 
     async def the_user():
-        mavsdk, action, _offboard, telemetry = await session()
-        try:
-            await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.LAND, 15,
-                        "the failsafe's landing")
-            await first(telemetry.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, 30,
-                        "touchdown")
-            await action.disarm()                          # long before COM_DISARM_LAND (15 s)
-            await first(telemetry.subscribe_armed(), lambda armed: not armed, 5, "disarmed")
-            assert await telemetry.flight_mode() == FlightMode.HOLD
-            texts = []
+        async with mavsdk_autopilot(sdk, port) as system:
+            await user_flights(ActionAsync(system), TelemetryAsync(system))
 
-            async def record():
-                async for text in telemetry.subscribe_status_text():
-                    texts.append(text.text)
-            recorder = asyncio.ensure_future(record())
-            await action.arm()
-            await action.takeoff()
-            await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.3, 20,
-                        "the second take-off")
-            # hold for longer than COM_OF_LOSS_T + COM_FS_HOLD_T, in simulated time
-            await asyncio.sleep(6.0 / SPEED_FACTOR)
-            assert await telemetry.flight_mode() == FlightMode.HOLD
-            assert (await telemetry.position()).relative_altitude_m > 2.0
-            recorder.cancel()
-            assert not [t for t in texts if "ailsafe" in t], texts
-            await action.land()
-        finally:
-            await mavsdk.__aexit__(None, None, None)
+    async def user_flights(action, telemetry):
+        await first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.LAND, 15,
+                    "the failsafe's landing")
+        await first(telemetry.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, 30,
+                    "touchdown")
+        await action.disarm()                          # long before COM_DISARM_LAND (15 s)
+        await first(telemetry.subscribe_armed(), lambda armed: not armed, 5, "disarmed")
+        assert await telemetry.flight_mode() == FlightMode.HOLD
+        texts = []
+
+        async def record():
+            async for text in telemetry.subscribe_status_text():
+                texts.append(text.text)
+        recorder = asyncio.ensure_future(record())
+        await action.arm()
+        await action.takeoff()
+        await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.3, 20,
+                    "the second take-off")
+        # hold for longer than COM_OF_LOSS_T + COM_FS_HOLD_T, in simulated time
+        await asyncio.sleep(6.0 / SPEED_FACTOR)
+        assert await telemetry.flight_mode() == FlightMode.HOLD
+        assert (await telemetry.position()).relative_altitude_m > 2.0
+        recorder.cancel()
+        assert not [t for t in texts if "ailsafe" in t], texts
+        await action.land()
 
     async def fly():
         await offboard_app_that_dies()
