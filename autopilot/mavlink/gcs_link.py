@@ -35,14 +35,9 @@ from autopilot.mavlink.signing import SigningService
 from autopilot.mavlink.streams import DEFAULT_RATES_HZ, Streams, TelemetryStreams
 from autopilot.mavlink.timesync import TimesyncService
 from params.store import ParamStore
-from simlink.px4 import (
-    ACCEPTED,
-    SEV_ERROR,
-    SEV_WARNING,
-)
+from simlink.px4 import ACCEPTED, SEV_ERROR, SEV_WARNING
 
 DROP_REPORT_PERIOD_S = 5.0    # at most one "dropped datagrams" STATUSTEXT per this period
-
 
 
 class GroundLinks(TelemetryStreams, ParameterService, CommandService, OffboardService,
@@ -51,32 +46,37 @@ class GroundLinks(TelemetryStreams, ParameterService, CommandService, OffboardSe
 
     def __init__(self, stack, store: ParamStore, endpoints: list[MavlinkEndpoint],
                  system_id: int, param_file=None, component_id: int = 1, mission_file=None):
+        # the router's own state
         self.stack = stack
         self.store = store
         self.endpoints = endpoints
         self.system_id = system_id
         self.component_id = component_id
-        self.param_file = param_file
-        self.streams = Streams({mid: int(1e6 / hz) for mid, hz in DEFAULT_RATES_HZ.items()})
-        self._downloads: list[ParamDownload] = []
-        self._boot_wall: float | None = None
-        self._announced_version = store.version
-        self._last_wall_heartbeat = -1e9
-        self._reported_rejections = 0
-        self._statustext_id = 0
-        self._last_rejection_report = -1e9
-        self._reported_drops = 0
-        self._last_drop_report = -1e9
-        self.signing_key_file = None      # where SETUP_SIGNING persists a rotated key
         self.sim_link = None              # the SimLinkClient, whose dropped datagrams count too
         self._now_wall = 0.0              # wall time of the poll being handled (link timeouts)
-        self._setpoint_refusals: dict[str, float] = {}
-        self.missions = MissionService(self, mission_file)
-        self._mission_current_sent = None
+        self._statustext_id = 0
+        self._last_wall_heartbeat = -1e9
+        self._reported_drops = 0
+        self._last_drop_report = -1e9
+        # streams
+        self.streams = Streams({mid: int(1e6 / hz) for mid, hz in DEFAULT_RATES_HZ.items()})
         self.unix_time_at_boot_us = 0     # SYSTEM_TIME: set by the process (wall clock once)
         # simulated time [since, until) in which no stream is due (see _send_due_streams);
         # None: not known, every stream is looked at on the next step
         self._streams_quiet: tuple[float, float] | None = None
+        # parameters
+        self.param_file = param_file
+        self._downloads: list[ParamDownload] = []
+        self._announced_version = store.version
+        # signing
+        self.signing_key_file = None      # where SETUP_SIGNING persists a rotated key
+        self._reported_rejections = 0
+        self._last_rejection_report = -1e9
+        # offboard
+        self._setpoint_refusals: dict[str, float] = {}
+        # missions (a member service)
+        self.missions = MissionService(self, mission_file)
+        self._mission_current_sent = None
 
     # -- helpers ------------------------------------------------------------------------
     @property
