@@ -77,10 +77,14 @@ def first_update_seen(monitor: TuningLink, name: str = "ATT_ROLL_KI") -> bool:
 
 def test_ground_session_beats_the_defaults_on_every_axis(procs, tmp_path):
     # paced at 3x, not 4x: a loaded machine delays the tuner's gain writes in wall time, and
-    # a slower vehicle loses less of its time to them (fewer steps skipped for late gains)
+    # a slower vehicle loses less of its time to them (fewer steps skipped for late gains).
+    # A minute, as the issue measures it: paper-step-nodist steps roll, pitch and yaw at once,
+    # and stiffer roll/pitch gains take the motor headroom yaw needs at the step (default yaw
+    # gains: ISE 0.0325 with the default roll/pitch gains, 0.0359 with PSO's), so yaw must
+    # improve by more than that coupling costs it; 30 s on a loaded CI machine once did not.
     with SitlVehicle(tmp_path / "vehicle", seed=101, speed_factor=3.0,
                      register=procs.pids.add) as vehicle:
-        rc, stdout, stderr = tune_from_ground(vehicle.url, tmp_path / "tune", 30.0, timeout_s=180)
+        rc, stdout, stderr = tune_from_ground(vehicle.url, tmp_path / "tune", 60.0, timeout_s=240)
         assert rc == EXIT_OK, stdout + stderr
         with TuningLink(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
             tuned = gains_from_params(tmp_path / "tune" / "tuned.params")
