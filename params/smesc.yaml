@@ -143,14 +143,15 @@ parameters:
         description:
           short: SMESC altitude evaluation window
           long: >-
-            Length of one altitude window: the altitude set-point steps by SMESC_EXC_ALT at
-            its start and holds to its end; the normalized ISE over it is the cost of the
-            altitude gains. Longer than SMESC_WIN_T: the altitude loop is slower, and its
-            steps are larger (SMESC_EXC_ALT). Keep it a whole multiple of SMESC_WIN_YAW, and
-            both multiples of SMESC_WIN_T / 2, so that yaw and altitude steps stay apart
+            Length of one altitude window. With SMESC_ALT_SHAPE = 1 (the default) a window
+            is one climb and return: the climb of SMESC_EXC_ALT is held and scored for its
+            first half, the ramp back fills the next three eighths and the vehicle rests for
+            the last eighth; with 0, the set-point steps by SMESC_EXC_ALT at the window's
+            start and the whole window is scored. Keep it a whole multiple of SMESC_WIN_YAW,
+            and both multiples of SMESC_WIN_T / 2, so that yaw and altitude steps stay apart
             (the altitude steps one SMESC_WIN_T after a yaw step).
         type: float
-        default: 3.0
+        default: 6.0
         min: 0.5
         max: 20.0
         unit: s
@@ -187,23 +188,46 @@ parameters:
         description:
           short: SMESC altitude excitation
           long: >-
-            Size of the excitation steps added to the altitude set-point (as SMESC_EXC_ATT:
-            +-A/2 around the hover altitude). Large on purpose: a climb of a few metres is
-            limited by ALT_ACC_MAX, and gains that are best for a small, linear step are
-            underdamped for such a climb (measured after 180 s of tuning, ISE on the 5 m step
-            of paper-step-nodist against PSO's: 1 m steps 1.14x, 2 m 1.08x, 3 m 1.03x). Larger
-            steps swing a vehicle that suddenly gets 50 % heavier out of a 2 m altitude
-            envelope (2 m steps: 2.2 m off), so the default is 1.5 m (1.9 m off). The session scales it down further from the
-            measured thrust-to-weight ratio (a vehicle that cannot brake a descent as fast
-            as ALT_ACC_MAX gets smaller steps) and reverts gains whose response overshoots
-            by more than half a step.
+            Size of the altitude excitation: the climb of each window (SMESC_ALT_SHAPE = 1),
+            or the step between +-A/2 around the hover altitude (0). Large on purpose: a
+            climb of a few metres is limited by ALT_ACC_MAX, and the gains that are best for
+            a small step are underdamped for a large one (the altitude Kd the windows prefer
+            at Kp 20: 5 with 1.5 m steps, 6 with 3 m, 7 with 4 m, 8 with 5 m, as the 5 m
+            climb of paper-step-nodist does; python tools/altitude_step_size.py). 4 m climbs
+            end 180 s of tuning at 1.00x PSO's ISE there (1.5 m steps: 1.09x). The session
+            scales it down from the measured thrust-to-weight ratio (a vehicle that cannot
+            brake a descent as fast as ALT_ACC_MAX gets smaller climbs) and reverts gains
+            whose climb overshoots by more than a quarter of it.
         type: float
-        default: 1.5
+        default: 4.0
         min: 0.05
         max: 5.0
         unit: m
         decimal: 2
         increment: 0.05
+      SMESC_ALT_SHAPE:
+        description:
+          short: SMESC altitude excitation shape
+          long: >-
+            1 (default), climb and return: each altitude window opens with a climb of
+            SMESC_EXC_ALT from the altitude the vehicle holds, held and scored for the first
+            half of SMESC_WIN_ALT; the set-point then ramps back down (its rate fed forward)
+            and rests for the last eighth before the next climb. A climb is braked by
+            gravity and a ramp descent needs little braking, so the steps can be as large
+            as the climbs the gains are for, and the vehicle never goes below the altitude
+            it was set to hold. 0, steps: the set-point flips between +-A/2 around the
+            hover altitude at every window, and every window is scored (as the attitude
+            axes are).
+        type: int32
+        default: 1
+        min: 0
+        max: 1
+        unit: ""
+        decimal: 0
+        increment: 1
+        values:
+          0: Steps of +-A/2
+          1: Climb and return
       SMESC_N_UPD:
         description:
           short: SMESC update cap

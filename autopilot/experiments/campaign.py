@@ -202,6 +202,8 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
         ref = references[session["vehicle"]]
         session["ratio"] = {a: session["ise"][a] / ref["pso"][a] for a in AXES}
         session["worse_than_defaults"] = [a for a in AXES if session["ise"][a] > ref["defaults"][a]]
+    if "nominal" in by_vehicle:
+        _axis_alone(by_vehicle["nominal"], pso["nominal"]["gains"], references["nominal"]["pso"])
 
     doc = {"settings": {"seeds": tune_seeds, "durations_s": list(durations),
                         "vehicles": list(vehicles), "eval_scenario": EVAL_SCENARIO,
@@ -218,6 +220,21 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
     (out / "campaign.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
     (out / "campaign.md").write_text(campaign_markdown(doc))
     return doc
+
+
+def _axis_alone(sessions: list[dict], pso_gains: dict, pso_ise: dict) -> None:
+    """Each session's gains on one axis, PSO's on the other three: the ISE of that axis.
+
+    paper-step-nodist steps roll, pitch, yaw and the 5 m climb at once, so an axis's ISE
+    there depends on the other axes' gains too (the climb and the roll/pitch step take the
+    motor headroom yaw needs). ``ise_alone[a] / PSO's ISE[a]`` is what axis a's own gains
+    are worth, with the coupling held at PSO's; ``ratio`` is the full, coupled comparison.
+    """
+    sets = [{**pso_gains, axis: s["gains"][axis]} for s in sessions for axis in AXES]
+    scores = evaluate_gains("nominal", sets)
+    for i, session in enumerate(sessions):
+        session["ise_alone"] = {a: scores[i * len(AXES) + j][a] for j, a in enumerate(AXES)}
+        session["ratio_alone"] = {a: session["ise_alone"][a] / pso_ise[a] for a in AXES}
 
 
 def _g(value: float) -> str:
@@ -257,6 +274,18 @@ def campaign_markdown(doc: dict) -> str:
             lines.append(f"| {duration:g} s | seeds worse than defaults on some axis | "
                          + f"{worse} of {len(group)} |" + " |" * (len(AXES) - 1))
         lines.append("")
+        if all("ratio_alone" in s for s in nominal):
+            lines += ["Each axis's own gains, the other three axes on PSO's gains (paper-step-nodist "
+                      "steps every axis at once, so the ratios above include what the other axes' "
+                      "gains do to an axis): ratio to PSO's ISE.", "",
+                      "| duration | statistic | " + " | ".join(AXES) + " |",
+                      "|---|---|" + "---|" * len(AXES)]
+            for duration in settings["durations_s"]:
+                group = [s for s in nominal if s["duration_s"] == duration]
+                for name, fn in (("median ratio", statistics.median), ("worst ratio", max)):
+                    lines.append(f"| {duration:g} s | {name}, axis alone | " + " | ".join(
+                        f"{fn([s['ratio_alone'][a] for s in group]):.2f}×" for a in AXES) + " |")
+            lines.append("")
         lines += ["PSO gains (nominal): " + "; ".join(
             f"{a} " + ", ".join(f"{v:.4g}" for v in pso['nominal']['gains'][a]) for a in AXES), ""]
     changed = [v for v in settings["vehicles"] if v != "nominal"]

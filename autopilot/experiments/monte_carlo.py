@@ -5,7 +5,9 @@ Each run flies ``smesc-tune`` in-process (the SITL's exact code path, no sockets
 sudden plant change part-way through the adaptation — mass ×U(1.0, 1.5) or one random motor at
 efficiency U(0.7, 1.0) — once with SMESC off and once with SMESC on, optionally with adversarial
 SMESC settings (the largest K and smallest β the params allow). A run violates the envelope
-when |roll| or |pitch| exceeds 45° or the altitude leaves 5 ± 2 m. Seeded: run i uses seed
+when |roll| or |pitch| exceeds 45° or the altitude goes more than 2 m below the 5 m it holds
+or more than 2 m above the highest altitude commanded (5 m; with SMESC on, 5 m plus the
+altitude excitation: SMESC_EXC_ALT for its climbs, half of it for ±A/2 steps). Seeded: run i uses seed
 base + i for the scenario noise
 and for its plant change. Prints the violation rates side by side and, for SMESC on, whether
 every adapted gain stayed inside its bounds.
@@ -27,6 +29,7 @@ import numpy as np
 
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning.executors import open_executor
+from autopilot.vehicle.autotune import AXIS_BITS
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
 from params.store import ParamStore
@@ -36,6 +39,16 @@ from simlink.simulator import RECORD_COLUMNS
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
 TILT_LIMIT_RAD = math.radians(45.0)
 ALTITUDE_BAND_M = 2.0
+HOVER_M = 5.0                     # smesc-tune's altitude
+
+
+def excitation_above_hover(store: ParamStore) -> float:
+    """How far above the held altitude SMESC's altitude excitation commands (m): the whole
+    climb, or half a ±A/2 step; 0 when altitude is not tuned."""
+    if not int(store.get("SMESC_AXES")) & AXIS_BITS["altitude"]:
+        return 0.0
+    size = float(store.get("SMESC_EXC_ALT"))
+    return size if int(store.get("SMESC_ALT_SHAPE")) == 1 else 0.5 * size
 
 
 def plant_change(seed: int, at_s: float) -> tuple[PlantChange, str]:
@@ -67,8 +80,10 @@ def fly_one(job: tuple[int, float, bool, bool]) -> dict:
     tilt = np.maximum(np.abs(record[:, COL["roll_rad"]]), np.abs(record[:, COL["pitch_rad"]]))
     altitude = -record[:, COL["down_m"]]
     finite = bool(np.isfinite(record).all())
+    highest = HOVER_M + (excitation_above_hover(store) if smesc_on else 0.0)
     violation = (not finite or float(np.nanmax(tilt)) > TILT_LIMIT_RAD
-                 or float(np.nanmax(np.abs(altitude - 5.0))) > ALTITUDE_BAND_M)
+                 or float(np.nanmin(altitude)) < HOVER_M - ALTITUDE_BAND_M
+                 or float(np.nanmax(altitude)) > highest + ALTITUDE_BAND_M)
     in_bounds, reverts = True, 0
     session = stack.autotune_session()
     if session is not None:

@@ -117,6 +117,12 @@ LINK_TIMEOUT_S = 0.5           # no telemetry for this long (wall clock): link l
 RECOVERY_S = 15.0              # how long restoring the gains is retried after a fault
 TILT_MAX_DEG = 20.0            # envelope: |roll|, |pitch| from ATTITUDE
 ALTITUDE_BAND_M = 2.0          # envelope: altitude within this of the session's start
+# Altitude flies the square wave of ±A/2 steps on the ground too, not the onboard session's
+# climb-and-return (SMESC_ALT_SHAPE): a return ramp needs a climb-rate feed-forward that
+# the standard position target of another autopilot may not honour. So the steps stay the
+# 1.5 m in 3 s windows that keep a vehicle inside the envelope above (docs/ground_tuner.md).
+ALTITUDE_STEP_M = 1.5
+ALTITUDE_WINDOW_S = 3.0
 SATURATION_FRACTION_MAX = 0.5  # as onboard (autotune.SATURATION_FRACTION_MAX)
 THRUST_LIMIT = 0.01            # ATTITUDE_TARGET.thrust within this of 0 or 1: saturated
 URL_SCHEMES = ("udp:", "udpin:", "udpout:", "udpbcast:", "tcp:", "tcpin:")
@@ -155,10 +161,11 @@ class SessionConfig:
                             rho=values["SMESC_RHO"], boundary_eps=values["SMESC_EPS"],
                             divergence_ratio=values["SMESC_DIV_RAT"])
         window = {axis: values[WINDOW_PARAMS[axis]] for axis in AXES}
+        window["altitude"] = ALTITUDE_WINDOW_S
         amplitude = {"roll": math.radians(values["SMESC_EXC_ATT"]),
                      "pitch": math.radians(values["SMESC_EXC_ATT"]),
                      "yaw": math.radians(values["SMESC_EXC_YAW"]),
-                     "altitude": values["SMESC_EXC_ALT"]}
+                     "altitude": ALTITUDE_STEP_M}
         return cls(tuple(axes), float(duration_s), window, amplitude, smesc,
                    values["SMESC_SPAN"], math.radians(tilt_max_deg), float(altitude_band_m))
 

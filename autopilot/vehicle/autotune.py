@@ -63,6 +63,9 @@ PROGRESS_UNKNOWN = 255          # COMMAND_ACK.progress when there is no update c
 # than a quarter window, and yaw steps a full second away from altitude's steps (an
 # altitude step takes the collective near its limits, which leaves yaw no headroom)
 STEP_OFFSETS = {"roll": 0.0, "pitch": 0.5, "yaw": 0.25, "altitude": 1.25}
+CLIMB_SCORED = 0.5              # a climb window: the climb held and scored for this fraction,
+CLIMB_REST = 0.125              # then the ramp back, ending this fraction before the next climb
+RAMP_TICK_US = 20_000           # the return ramp's staircase tick (50 Hz)
 WINDOW_PARAMS = {"roll": "SMESC_WIN_T", "pitch": "SMESC_WIN_T", "yaw": "SMESC_WIN_YAW",
                  "altitude": "SMESC_WIN_ALT"}
 
@@ -129,20 +132,38 @@ class TelemetryValue:
 
 
 class _AxisClock:
-    """One axis's windows: its step times, the running integral, the pause state."""
+    """One axis's windows: its step times, the running integral, the pause state.
 
-    __slots__ = ("axis", "first_us", "period_us", "index", "next_us", "tail_us", "sum_sq",
-                 "duration_s", "tail_sum_sq", "tail_s", "collective_s", "steps",
-                 "saturated_steps", "paused", "skip", "direction", "tripped")
+    ``shape`` is how the set-point moves in a window (in units of the step A):
 
-    def __init__(self, axis: str, first_us: int, period_us: int):
+    * ``"square"`` — +1/2 in even windows, −1/2 in odd ones: every window is a step of A
+      and the whole window is scored;
+    * ``"climb"`` — a step of +A from the base at the window's start, held for the scored
+      first ``CLIMB_SCORED`` of the window, then a ramp back to the base that ends
+      ``CLIMB_REST`` before the next climb (the altitude excitation, SMESC_ALT_SHAPE = 1:
+      a climb is braked by gravity, a ramp descent needs little braking, so steps as
+      large as a real climb are safe even for a vehicle that cannot stop a fast descent).
+    """
+
+    __slots__ = ("axis", "first_us", "period_us", "shape", "score_us", "index", "next_us",
+                 "score_end_us", "tail_us", "sum_sq", "duration_s", "tail_sum_sq", "tail_s",
+                 "collective_s", "steps", "saturated_steps", "paused", "skip", "direction",
+                 "tripped")
+
+    def __init__(self, axis: str, first_us: int, period_us: int, shape: str = "square"):
         self.axis = axis
         self.first_us = first_us        # the axis's first step
         self.period_us = period_us
+        self.shape = shape
+        # the part of each window that is scored, from its step
+        self.score_us = period_us if shape == "square" else int(CLIMB_SCORED * period_us)
         self.index = -1                 # window index (−1: before the first step)
         self.next_us = first_us         # the next step (window boundary)
+        self.score_end_us = first_us    # the end of the window's scored part
         self.tail_us = first_us         # where the window's tail starts
-        self.skip = 1                   # windows still to skip (warm-up)
+        # windows still to skip (warm-up): a square wave's first window is a half step; a
+        # climb starts from the base, where the vehicle hovers on the gains it measures
+        self.skip = 1 if shape == "square" else 0
         self.reset()
 
     def reset(self) -> None:
@@ -157,11 +178,39 @@ class _AxisClock:
         self.saturated_steps = 0
         self.paused = False
 
-    def sign(self, t_us: int) -> float:
-        """+1/2 in even windows, −1/2 in odd ones, 0 before the first step."""
-        if t_us < self.first_us:
-            return 0.0
-        return -0.5 if ((t_us - self.first_us) // self.period_us) % 2 else 0.5
+    def level(self, t_us: int) -> tuple[float, float, float, float]:
+        """The excitation at ``t_us`` in units of A, its rate (A per second: the velocity
+        feed-forward of a ramp), and the interval ``[since, until)`` of simulated time
+        around ``t_us`` in which both hold (0 before the first step)."""
+        first, period = self.first_us, self.period_us
+        if t_us < first:
+            return 0.0, 0.0, -math.inf, first
+        index = (t_us - first) // period
+        start = first + index * period
+        if self.shape == "square":
+            return (-0.5 if index % 2 else 0.5), 0.0, start, start + period
+        into = t_us - start
+        ramp_from = self.score_us
+        ramp_to = period - int(CLIMB_REST * period)
+        if into < ramp_from:
+            return 1.0, 0.0, start, start + ramp_from
+        if into >= ramp_to:
+            return 0.0, 0.0, start + ramp_to, start + period
+        # the return: a linear ramp (its speed is the lowest that covers A in the time, and
+        # a sudden loss of thrust during it costs the least height: measured, a 50 % heavier
+        # vehicle at any phase of a 4 m climb's cycle stays above 2.9 m, as with the old ±0.75 m
+        # steps; a smoothstep's faster middle went down to 2.6 m), as a staircase of
+        # RAMP_TICK_US (the set-point is constant between ticks, so the session's
+        # excitation is computed once per tick, not per step), with its velocity as
+        # feed-forward (the altitude loop's D term acts on v − v_sp: it does not brake
+        # against the ramp)
+        ramp_us = ramp_to - ramp_from
+        tick = (into - ramp_from) // RAMP_TICK_US
+        since = start + ramp_from + tick * RAMP_TICK_US
+        x = min(1.0, (tick + 1) * RAMP_TICK_US / ramp_us)
+        level = 1.0 - x
+        rate = -1e6 / ramp_us if x < 1.0 else 0.0
+        return level, rate, since, min(since + RAMP_TICK_US, start + ramp_to)
 
     def cost(self) -> float:
         """The window's predicted step cost (:func:`predicted_step_cost`)."""
@@ -206,7 +255,9 @@ class SmescAutotune:
             self.records[axis] = AxisRecord(tuple(float(values[n]) for n in names))
             period = int(round(values[WINDOW_PARAMS[axis]] * 1e6))
             offset = int(round(STEP_OFFSETS[axis] * window_att_us))
-            self._clocks.append(_AxisClock(axis, start_us + offset, period))
+            shape = ("climb" if axis == "altitude" and int(values["SMESC_ALT_SHAPE"]) == 1
+                     else "square")
+            self._clocks.append(_AxisClock(axis, start_us + offset, period, shape))
         self.start_us = start_us
         self._altitude_amplitude = self.amplitude["altitude"]     # SMESC_EXC_ALT
         self._altitude_scale = 1.0
@@ -244,39 +295,37 @@ class SmescAutotune:
         cached = self._excited
         if cached is not None and cached[0] is sp and cached[3] <= t_us < cached[4]:
             return cached[2]        # same set-point, inside the same half-windows of every axis
-        signs, since_us, until_us = self._signs(t_us)
+        signs, since_us, until_us = self._levels(t_us)
         if cached is not None and cached[0] is sp and cached[1] == signs:
-            # same set-point, same half-windows: the same (frozen) result
+            # same set-point, same levels: the same (frozen) result
             self._excited = (sp, signs, cached[2], since_us, until_us)
             return cached[2]
-        offset = {clock.axis: sign * self.amplitude[clock.axis]
-                  for clock, sign in zip(self._clocks, signs)}
-        # only the references move: every other field (velocity feed-forward, thrust) is kept
+        offset = {clock.axis: level * self.amplitude[clock.axis]
+                  for clock, (level, _) in zip(self._clocks, signs)}
+        climb_rate = sum(rate * self.amplitude[clock.axis]
+                         for clock, (_, rate) in zip(self._clocks, signs) if clock.axis == "altitude")
+        # only the references move (and a return ramp's climb rate is fed forward): every
+        # other field (thrust, the horizontal set-points) is kept
         excited = replace(sp, roll_rad=sp.roll_rad + offset.get("roll", 0.0),
                           pitch_rad=sp.pitch_rad + offset.get("pitch", 0.0),
                           yaw_rad=wrap_pi(sp.yaw_rad + offset.get("yaw", 0.0)),
-                          altitude_m=sp.altitude_m + offset.get("altitude", 0.0))
+                          altitude_m=sp.altitude_m + offset.get("altitude", 0.0),
+                          up_m_s=sp.up_m_s + climb_rate)
         self._excited = (sp, signs, excited, since_us, until_us)
         return excited
 
-    def _signs(self, t_us: int) -> tuple[tuple[float, ...], float, float]:
-        """Every axis's :meth:`_AxisClock.sign` at ``t_us``, and the interval of simulated time
-        ``[since, until)`` around ``t_us`` in which none of them changes (a sign changes only
-        at an axis's first step and at its window boundaries): :meth:`excite` computes the
-        signs once per half-window instead of once per step."""
-        signs = []
+    def _levels(self, t_us: int) -> tuple[tuple[float, ...], float, float]:
+        """Every axis's :meth:`_AxisClock.level` at ``t_us``, and the interval of simulated
+        time ``[since, until)`` around ``t_us`` in which none of them changes:
+        :meth:`excite` computes the excitation once per interval instead of once per step."""
+        levels = []
         since, until = -math.inf, math.inf
         for clock in self._clocks:
-            signs.append(clock.sign(t_us))
-            first, period = clock.first_us, clock.period_us
-            if t_us < first:
-                lo, hi = -math.inf, first
-            else:
-                lo = first + (t_us - first) // period * period
-                hi = lo + period
+            level, rate, lo, hi = clock.level(t_us)
+            levels.append((level, rate))
             since = lo if lo > since else since
             until = hi if hi < until else until
-        return tuple(signs), since, until
+        return tuple(levels), since, until
 
     def observe(self, t_us: int, dt_s: float, controller: FlightController, active: bool,
                 collective: float = math.nan) -> None:
@@ -310,6 +359,12 @@ class SmescAutotune:
             else:
                 saturated = mixer.thrust_limited_high or mixer.thrust_limited_low
             error = controller.axis_error(axis) / self.amplitude[axis]
+            if t_us >= clock.score_end_us:
+                # a climb's return: not scored, and guarded against a run-away only (the
+                # set-point ramps down past a vehicle still above it, which is no overshoot)
+                if not clock.tripped and abs(error) > 1.0 + EXCURSION_MAX:
+                    self._excursion(clock, t_us)
+                continue
             if clock.direction == 0.0:
                 clock.direction = 1.0 if error >= 0.0 else -1.0
             elif not clock.tripped and excursion(error, clock.direction):
@@ -330,7 +385,8 @@ class SmescAutotune:
         measured = clock.index >= 0
         clock.index = (t_us - clock.first_us) // clock.period_us
         clock.next_us = clock.first_us + (clock.index + 1) * clock.period_us
-        clock.tail_us = clock.next_us - int(TAIL_FRACTION * clock.period_us)
+        clock.score_end_us = clock.next_us - clock.period_us + clock.score_us
+        clock.tail_us = clock.score_end_us - int(TAIL_FRACTION * clock.score_us)
         axis = clock.axis
         record = self.records[axis]
         if not measured:
@@ -396,20 +452,25 @@ class SmescAutotune:
     def _rescale_altitude(self, clock: _AxisClock) -> bool:
         """Bound the altitude excitation by the braking the vehicle has; True if it changed.
 
-        A down step is safe only if the vehicle can stop the descent it starts: the loop
-        may command ALT_ACC_MAX downwards, but upwards it gets only g·(T/W − 1). With
-        T/W = 1 / hover collective measured over the window, the amplitude is scaled by
-        (g·(T/W − 1) / ALT_ACC_MAX)², capped at 1 and quantized to tenths (stopping distance
-        goes with v²/a). The nominal vehicle (T/W ≈ 2) keeps SMESC_EXC_ALT; one 50 % heavier
-        (T/W ≈ 1.3) gets a sixth of it. A change restarts the axis's ramp and best-gains
-        memory: those costs were measured on another vehicle or another step size.
+        The loop may command ALT_ACC_MAX downwards, but upwards it gets only g·(T/W − 1),
+        with T/W = 1 / hover collective measured over the window (it starts and ends at
+        rest). A square wave's down step is safe only if the vehicle can stop the descent
+        it starts: its stopping distance goes with v²/a, so the step is scaled by
+        (g·(T/W − 1) / ALT_ACC_MAX)² (one 50 % heavier, T/W ≈ 1.3, gets a sixth of it).
+        A climb returns on a ramp whose speed goes with the climb A: scaled by the ratio
+        itself, the stopping distance at the ramp's end (∝ A²/braking) shrinks with the
+        braking. Capped at 1 and quantized to tenths; the nominal vehicle (T/W ≈ 2) keeps
+        SMESC_EXC_ALT. A change restarts the axis's ramp and best-gains memory: those costs
+        were measured on another vehicle or another step size.
         """
         if clock.duration_s <= 0.0 or not clock.collective_s > 0.0:
             return False
         hover = clock.collective_s / clock.duration_s
         braking = self._gravity * (1.0 / hover - 1.0)
         ratio = max(braking, 0.0) / self._acc_max
-        scale = max(0.1, math.floor(min(1.0, ratio * ratio) * 10.0 + 1e-9) / 10.0)
+        if clock.shape == "square":
+            ratio *= ratio
+        scale = max(0.1, math.floor(min(1.0, ratio) * 10.0 + 1e-9) / 10.0)
         if scale == self._altitude_scale:
             return False
         self._altitude_scale = scale

@@ -39,7 +39,9 @@ def test_adversarial_smesc_and_a_mass_jump_stay_in_the_envelope(procs, tmp_path)
     """SMESC_K and β at their most aggressive bounds (K = 0.3, three times the paper's step;
     β = 0.001, a fiftieth of its band), and the
     vehicle 50 % heavier half-way through the tuning flight: the divergence guard reverts,
-    every gain stays inside its bounds, the vehicle stays within 45° and 5 ± 2 m."""
+    every gain stays inside its bounds, the vehicle stays within 45°, never more than 2 m
+    below the 5 m it holds nor more than 2 m above its highest climb (SMESC_EXC_ALT above
+    it): the Monte Carlo tool's envelope."""
     import numpy as np
     import yaml
 
@@ -80,7 +82,9 @@ def test_adversarial_smesc_and_a_mass_jump_stay_in_the_envelope(procs, tmp_path)
     col = {name: i for i, name in enumerate(RECORD_COLUMNS)}
     tilt = np.maximum(np.abs(record[:, col["roll_rad"]]), np.abs(record[:, col["pitch_rad"]]))
     assert tilt.max() < math.radians(45.0)
-    assert np.abs(-record[:, col["down_m"]] - 5.0).max() < 2.0
+    altitude = -record[:, col["down_m"]]
+    climb = float(store.get("SMESC_EXC_ALT"))
+    assert altitude.min() > 5.0 - 2.0 and altitude.max() < 5.0 + climb + 2.0
 
 
 def test_bad_signature_flood_does_not_disturb_the_flight(procs, tmp_path):

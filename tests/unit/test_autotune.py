@@ -18,9 +18,12 @@ import pytest
 from autopilot.core.control import FlightSetpoint, wrap_pi
 from autopilot.core.mixer import MixerStatus
 from autopilot.vehicle.autotune import (
+    CLIMB_REST,
+    CLIMB_SCORED,
     COST_HORIZON_S,
     GAIN_PARAMS,
     PROGRESS_UNKNOWN,
+    RAMP_TICK_US,
     SATURATION_FRACTION_MAX,
     STEP_OFFSETS,
     TAIL_FRACTION,
@@ -43,8 +46,10 @@ AXES = tuple(GAIN_PARAMS)
 
 
 def make_store(**values) -> ParamStore:
+    # every axis on the square wave of ±A/2 steps (the climb-and-return altitude shape has
+    # tests of its own below)
     settings = {"SMESC_WIN_T": WIN_T_S, "SMESC_WIN_YAW": WIN_T_S, "SMESC_WIN_ALT": WIN_T_S,
-                "SMESC_N_UPD": 50, "SMESC_AXES": 15}
+                "SMESC_N_UPD": 50, "SMESC_AXES": 15, "SMESC_ALT_SHAPE": 0}
     settings.update(values)
     store = ParamStore(ParamSchema.load())
     for name, value in settings.items():
@@ -159,7 +164,7 @@ def test_excitation_staggered_per_axis_and_off_outside_the_session():
                 assert (sp.mode, sp.north_m, sp.east_m, sp.thrust_n) == ("attitude", 4.0, -5.0, None)
     # A = SMESC_EXC_ATT = 5° → ±2.5°; yaw 3.1 + 2.5° wraps past π
     assert session.excite(window_start("yaw", 0), base).yaw_rad < 0
-    assert a["roll"] == pytest.approx(math.radians(5.0)) and a["altitude"] == pytest.approx(1.5)
+    assert a["roll"] == pytest.approx(math.radians(5.0)) and a["altitude"] == pytest.approx(4.0)
     # after the session: untouched
     end = fly(session, FakeController(store), window_start("altitude", 3))
     assert session.finished
@@ -324,12 +329,13 @@ def test_cost_charges_an_unsettled_tail_for_the_rest_of_the_horizon():
     assert TAIL_FRACTION == 0.25
 
 
-def test_excite_cached_per_half_window_equals_excite_computed_every_step():
-    """excite() computes the axes' signs once per half-window (the interval in which none
-    changes); a session made to recompute them at every step gives equal set-points at every
-    step, with time stepping forwards, jumping back (a restarted simulator) and set-point
-    changes."""
-    store = make_store()
+@pytest.mark.parametrize("shape", [0, 1])
+def test_excite_cached_per_half_window_equals_excite_computed_every_step(shape):
+    """excite() computes the axes' levels once per interval in which none changes (a
+    half-window, a tick of the climb's return ramp); a session made to recompute them at
+    every step gives equal set-points at every step, with time stepping forwards, jumping
+    back (a restarted simulator) and set-point changes."""
+    store = make_store(SMESC_ALT_SHAPE=shape)
     cached = SmescAutotune(store, START_US)
     fresh = SmescAutotune(store, START_US)
     sps = [FlightSetpoint("attitude", 0.01, -0.02, 0.3, 5.0),
@@ -346,3 +352,125 @@ def test_excite_cached_per_half_window_equals_excite_computed_every_step():
         assert got == want, t
         changes += got != sp
     assert changes > len(times) // 2           # the excitation was on for most steps
+
+
+# -- the climb-and-return altitude excitation (SMESC_ALT_SHAPE = 1, the default) ----------------
+
+CLIMB_WINDOW_US = 6_000_000
+
+
+def climb_store(**values) -> ParamStore:
+    """The shipped windows (1 s roll/pitch, 6 s altitude), altitude only, climbs of 4 m."""
+    settings = {"SMESC_AXES": 8, "SMESC_ALT_SHAPE": 1, "SMESC_WIN_ALT": CLIMB_WINDOW_US * 1e-6,
+                "SMESC_EXC_ALT": 4.0, "SMESC_WIN_T": 1.0}
+    settings.update(values)
+    store = ParamStore(ParamSchema.load())
+    for name, value in settings.items():
+        store.set(name, value)
+    return store
+
+
+def climb_start(k: int) -> int:
+    return START_US + int(round(STEP_OFFSETS["altitude"] * 1_000_000)) + k * CLIMB_WINDOW_US
+
+
+def test_climb_excitation_climbs_holds_returns_on_a_fed_forward_ramp_and_rests():
+    store = climb_store()
+    session = SmescAutotune(store, START_US)
+    base = FlightSetpoint("attitude", 0.0, 0.0, 0.0, 5.0)
+    assert session.excite(climb_start(0) - 1, base).altitude_m == 5.0
+    for k in range(2):
+        t0 = climb_start(k)
+        # the climb: A above the held altitude, for the scored first half of the window
+        for t in (t0, t0 + 1_000_000, t0 + CLIMB_SCORED * CLIMB_WINDOW_US - 1):
+            sp = session.excite(int(t), base)
+            assert (sp.altitude_m, sp.up_m_s) == (9.0, 0.0)
+        # the return: falls monotonically from A to 0, its climb rate fed forward, and the
+        # fed-forward rate integrates to the descent (a smoothstep in 20 ms ticks)
+        ramp_from = t0 + int(CLIMB_SCORED * CLIMB_WINDOW_US)
+        ramp_to = t0 + CLIMB_WINDOW_US - int(CLIMB_REST * CLIMB_WINDOW_US)
+        levels, travelled = [], 0.0
+        for t in range(ramp_from, ramp_to, 1000):
+            sp = session.excite(t, base)
+            levels.append(sp.altitude_m)
+            travelled += sp.up_m_s * 1e-3
+            assert sp.up_m_s <= 0.0
+        assert all(a >= b for a, b in zip(levels, levels[1:]))
+        assert 5.0 <= levels[-1] < levels[0] < 9.0
+        assert travelled == pytest.approx(-4.0, rel=0.02)
+        # the rest: back at the held altitude before the next climb
+        for t in (ramp_to, t0 + CLIMB_WINDOW_US - 1):
+            sp = session.excite(t, base)
+            assert (sp.altitude_m, sp.up_m_s) == (5.0, 0.0)
+    assert RAMP_TICK_US == 20_000
+    # the shipped defaults are this shape: climbs of 4 m in 6 s windows
+    shipped = SmescAutotune(ParamStore(ParamSchema.load()), 0)
+    (clock,) = [c for c in shipped._clocks if c.axis == "altitude"]
+    assert (clock.shape, clock.period_us, shipped.amplitude["altitude"]) == ("climb", 6_000_000, 4.0)
+
+
+class _ScriptedAltitude(FakeController):
+    """Altitude error (in m) from a function of simulated time."""
+
+    def __init__(self, store, error_at):
+        super().__init__(store)
+        self.error_at = error_at
+        self.t_us = 0
+
+    def axis_error(self, axis):
+        return self.error_at(self.t_us)
+
+
+def fly_scripted(session, ctrl, until_us, collective=math.nan):
+    t = START_US
+    while t <= until_us:
+        ctrl.t_us = t
+        session.observe(t, DT_S, ctrl, True, collective)
+        t += DT_US
+
+
+def test_climb_scores_the_climb_only_and_its_first_window_counts():
+    store = climb_store()
+    session = SmescAutotune(store, START_US)
+    t0 = climb_start(0)
+    half = int(CLIMB_SCORED * CLIMB_WINDOW_US)
+
+    def error(t):
+        into = (t - t0) % CLIMB_WINDOW_US
+        # 0.4 m during the climb, 3 m (the vehicle far above the falling ramp, no run-away)
+        # during the return and the rest
+        return 0.4 if into < half else -3.0
+    ctrl = _ScriptedAltitude(store, error)
+    fly_scripted(session, ctrl, climb_start(1))
+    record = session.records["altitude"]
+    # the very first climb starts from the held altitude: measured, no warm-up window; its
+    # cost is (0.4 / 4)² whatever the return did, and the return's error tripped nothing
+    assert record.cost_history == [pytest.approx(0.01, rel=1e-9)]
+    assert record.reverts == 0 and record.discarded == 0
+
+
+def test_climb_return_is_guarded_against_a_run_away():
+    store = climb_store()
+    session = SmescAutotune(store, START_US)
+    t0 = climb_start(0)
+    half = int(CLIMB_SCORED * CLIMB_WINDOW_US)
+    gains = store_gains(store, "altitude")
+    # a run-away in the return: beyond (1 + EXCURSION_MAX)·A = 5 m from the set-point
+    ctrl = _ScriptedAltitude(store, lambda t: 0.4 if (t - t0) % CLIMB_WINDOW_US < half else 5.5)
+    fly_scripted(session, ctrl, climb_start(1))
+    record = session.records["altitude"]
+    assert record.reverts == 1                    # best gains restored at once
+    assert record.cost_history == []              # and the window discarded
+    assert store_gains(store, "altitude") == gains
+
+
+@pytest.mark.parametrize("shape, expected_m", [(1, 3.2), (0, 2.4)])
+def test_altitude_excitation_scaled_by_the_measured_thrust_to_weight(shape, expected_m):
+    """Hover collective 0.6 (T/W 1.67): braking g·0.67 = 6.5 m/s² of ALT_ACC_MAX's 8 → ratio
+    0.82. A climb (its return ramp's speed goes with A) is scaled by the ratio: 4 m → 3.2 m;
+    a square wave's down step (stopping distance ∝ v²/a) by its square, 0.67 → 0.6."""
+    store = climb_store(SMESC_ALT_SHAPE=shape)
+    session = SmescAutotune(store, START_US)
+    ctrl = _ScriptedAltitude(store, lambda t: 0.1)
+    fly_scripted(session, ctrl, climb_start(1), collective=0.6)
+    assert session.amplitude["altitude"] == pytest.approx(expected_m)

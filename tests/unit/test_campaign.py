@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from autopilot.experiments import cli as experiment
-from autopilot.experiments.campaign import AXES, EVAL_SEED, TUNE_SEED_BASE
+from autopilot.experiments.campaign import AXES, EVAL_SEED, TUNE_SEED_BASE, evaluate_gains
 
 
 def test_small_campaign_writes_tables_with_ratios_to_pso(tmp_path):
@@ -25,6 +25,16 @@ def test_small_campaign_writes_tables_with_ratios_to_pso(tmp_path):
         for axis in AXES:
             assert session["ratio"][axis] == session["ise"][axis] / ref["pso"][axis]
         assert session["updates"]["roll"] >= 4          # 1 s windows, every one measured
+    # each axis's own gains, judged with PSO's gains on the other three axes
+    assert "axis alone" in md
+    session = nominal[0]
+    pso = doc["pso"]["nominal"]["gains"]
+    for axis in AXES:
+        (alone,) = evaluate_gains("nominal", [{**pso, axis: session["gains"][axis]}])
+        assert session["ise_alone"][axis] == alone[axis]
+        assert session["ratio_alone"][axis] == alone[axis] / doc["references"]["nominal"]["pso"][axis]
+    (reference,) = evaluate_gains("nominal", [pso])
+    assert reference == doc["references"]["nominal"]["pso"]
     # the changed vehicle is tuned cold and warm (from PSO's nominal gains)
     changed = [s for s in doc["sessions"] if s["vehicle"] == "mass+30"]
     assert sorted(s["start"] for s in changed) == ["defaults", "defaults", "pso", "pso"]

@@ -35,3 +35,15 @@ def test_small_campaign_reports_violation_rates_side_by_side():
     assert "SMESC off: envelope violations" in done.stdout
     row = [line for line in done.stdout.splitlines() if line.startswith("| 3 × 12 s")]
     assert row and "| all |" in row[0]          # adapted gains stayed within bounds
+
+
+def test_envelope_top_follows_the_altitude_excitation():
+    from params.schema import ParamSchema
+    from params.store import ParamStore
+    store = ParamStore(ParamSchema.load())
+    assert monte_carlo.excitation_above_hover(store) == 4.0        # the shipped 4 m climbs
+    store.set("SMESC_ALT_SHAPE", 0)
+    store.set("SMESC_EXC_ALT", 1.5)
+    assert monte_carlo.excitation_above_hover(store) == 0.75       # ±A/2 steps
+    store.set("SMESC_AXES", 7)                                     # altitude not tuned
+    assert monte_carlo.excitation_above_hover(store) == 0.0

@@ -89,6 +89,7 @@ EXPECTED = {
     "SMESC_EXC_YAW": ParamType.FLOAT,
     "SMESC_EXC_ATT": ParamType.FLOAT,
     "SMESC_EXC_ALT": ParamType.FLOAT,
+    "SMESC_ALT_SHAPE": ParamType.INT32,
     "SMESC_N_UPD": ParamType.INT32,
     "SMESC_SPAN": ParamType.FLOAT,
     "SMESC_DIV_RAT": ParamType.FLOAT,
