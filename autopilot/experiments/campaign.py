@@ -202,8 +202,9 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
         ref = references[session["vehicle"]]
         session["ratio"] = {a: session["ise"][a] / ref["pso"][a] for a in AXES}
         session["worse_than_defaults"] = [a for a in AXES if session["ise"][a] > ref["defaults"][a]]
-    if "nominal" in by_vehicle:
-        _axis_alone(by_vehicle["nominal"], pso["nominal"]["gains"], references["nominal"]["pso"])
+    for vehicle, group in by_vehicle.items():
+        # the others on PSO's nominal gains: on a changed vehicle those are reference (a)
+        _axis_alone(vehicle, group, pso["nominal"]["gains"], references[vehicle]["pso_nominal"])
 
     doc = {"settings": {"seeds": tune_seeds, "durations_s": list(durations),
                         "vehicles": list(vehicles), "eval_scenario": EVAL_SCENARIO,
@@ -222,8 +223,9 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
     return doc
 
 
-def _axis_alone(sessions: list[dict], pso_gains: dict, pso_ise: dict) -> None:
-    """Each session's gains on one axis, PSO's on the other three: the ISE of that axis.
+def _axis_alone(vehicle: str, sessions: list[dict], pso_gains: dict, pso_ise: dict) -> None:
+    """Each session's gains on one axis, PSO's nominal gains on the other three: the ISE of
+    that axis on the session's vehicle.
 
     paper-step-nodist steps roll, pitch, yaw and the 5 m climb at once, so an axis's ISE
     there depends on the other axes' gains too (the climb and the roll/pitch step take the
@@ -231,7 +233,7 @@ def _axis_alone(sessions: list[dict], pso_gains: dict, pso_ise: dict) -> None:
     are worth, with the coupling held at PSO's; ``ratio`` is the full, coupled comparison.
     """
     sets = [{**pso_gains, axis: s["gains"][axis]} for s in sessions for axis in AXES]
-    scores = evaluate_gains("nominal", sets)
+    scores = evaluate_gains(vehicle, sets)
     for i, session in enumerate(sessions):
         session["ise_alone"] = {a: scores[i * len(AXES) + j][a] for j, a in enumerate(AXES)}
         session["ratio_alone"] = {a: session["ise_alone"][a] / pso_ise[a] for a in AXES}
@@ -294,9 +296,10 @@ def campaign_markdown(doc: dict) -> str:
                   f"median over {len(settings['seeds'])} seeds", "",
                   "(a) PSO's nominal gains fixed, (b) SMESC warm-started from them, (c) SMESC from "
                   "the defaults, (d) PSO re-run on the changed vehicle (oracle). ISE; (b)/(a) and "
-                  "(b)/(d) ratios.", "",
+                  "(b)/(d) ratios; last, (b)/(a) with SMESC's gains on that axis only (PSO's nominal "
+                  "gains on the other three).", "",
                   "| vehicle | axis | (a) PSO nominal | (b) SMESC warm | (c) SMESC cold | (d) PSO oracle "
-                  "| (b)/(a) | (b)/(d) |", "|---|---|---|---|---|---|---|---|"]
+                  "| (b)/(a) | (b)/(d) | (b)/(a), axis alone |", "|---|---|---|---|---|---|---|---|---|"]
         wins = cases = 0
         worst_vs_a = 0.0
         vs_oracle = []
@@ -312,8 +315,9 @@ def campaign_markdown(doc: dict) -> str:
                 vs_oracle.append(rd)
                 cases += 1
                 wins += warm < ref["pso_nominal"][a]
+                alone = statistics.median(s["ratio_alone"][a] for s in group if s["start"] == "pso")
                 lines.append(f"| {vehicle} | {a} | {_g(ref['pso_nominal'][a])} | {_g(warm)} | {_g(cold)} "
-                             f"| {_g(ref['pso'][a])} | {ra:.2f}× | {rd:.2f}× |")
+                             f"| {_g(ref['pso'][a])} | {ra:.2f}× | {rd:.2f}× | {alone:.2f}× |")
         lines += ["", f"Warm-started SMESC beats PSO's fixed nominal gains in {wins} of {cases} "
                   f"(vehicle, axis) cases (median over seeds); worst single seed vs (a): "
                   f"{worst_vs_a:.2f}×; median of (b)/(d): {statistics.median(vs_oracle):.2f}×.", ""]

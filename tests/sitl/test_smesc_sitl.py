@@ -33,8 +33,8 @@ def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
     for axis in AXES:
         entry = metrics["smesc"][axis]
         # every window is measured but for the excursion guard's: 1 s roll/pitch, 1.5 s yaw
-        # and 3 s altitude windows (60, 40, 20 in 60 s)
-        assert len(entry["cost_history"]) >= {"roll": 40, "pitch": 40, "yaw": 25, "altitude": 12}[axis]
+        # windows and 6 s altitude climbs-and-returns (60, 40, 9 in 60 s)
+        assert len(entry["cost_history"]) >= {"roll": 40, "pitch": 40, "yaw": 25, "altitude": 8}[axis]
         assert len(entry["gains_initial"]) == len(entry["gains_final"]) == 3
     assert "| roll |" in stdout and "J best" in stdout
     tuned = tuned_run / "tuned.params"

@@ -1,0 +1,51 @@
+"""The study tools behind the SMESC notes: tools/altitude_step_size.py, tools/coupling_oracle.py."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.tuning.batch_eval import evaluate
+from simlink.scenario import load_scenario
+
+TOOLS = Path(__file__).resolve().parents[2] / "tools"
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_small_altitude_steps_prefer_less_damping_than_the_evaluation_climb():
+    tool = _load("altitude_step_size")
+    gains = np.array([[20.0, 1.5, 5.0], [20.0, 1.5, 8.0]])          # Kd 5 and 8
+    small = tool.window_costs(gains, 1.5, 3.0, 4, seed=3)
+    large = tool.window_costs(gains, 5.0, 3.0, 4, seed=3)
+    evaluation = tool.eval_ise(gains)
+    assert small[0] < small[1]                  # 1.5 m steps: Kd 5 scores better
+    assert large[1] < large[0]                  # 5 m steps: Kd 8, as the 5 m climb itself
+    assert evaluation[1] < evaluation[0]
+    # the windows flip around the hover altitude, one per window
+    scenario = tool.window_scenario(4.0, 3.0, 3)
+    assert [sp.altitude_m for sp in scenario.setpoints] == [5.0, 7.0, 3.0, 7.0]
+
+
+def test_coupling_oracle_search_never_ends_above_its_start():
+    tool = _load("coupling_oracle")
+    scenario = load_scenario("paper-step-nodist", seed=7)
+    others = {"roll": [5.0, 0.5, 0.3], "pitch": [5.0, 0.5, 0.3], "yaw": [0.15, 0.02, 0.06],
+              "altitude": [20.0, 1.5, 8.0]}
+    start = (others["yaw"],)
+    best_ise, best = tool.best_for_axis(scenario, 7, others, "yaw", 4, np.random.default_rng(1), start)
+    flown = evaluate(scenario, {a: np.asarray([others[a] if a != "yaw" else best], dtype=float)
+                                for a in others}, seeds=7).ise["yaw"][0]
+    start_ise = evaluate(scenario, {a: np.asarray([others[a]], dtype=float) for a in others},
+                         seeds=7).ise["yaw"][0]
+    assert best_ise == flown                    # the gains it returns are the ones it scored
+    assert best_ise <= start_ise                # the start is a candidate
+    lo, hi = tool.log_bounds("yaw")
+    assert np.all(np.log(best) >= lo - 1e-12) and np.all(np.log(best) <= hi + 1e-12)
