@@ -98,6 +98,7 @@ def fly_one(job: tuple[int, float, bool, bool]) -> dict:
                 in_bounds &= defn.min <= store.get(name) <= defn.max
     return {"seed": seed, "change": label, "smesc": smesc_on, "violation": violation,
             "max_tilt_deg": math.degrees(float(np.nanmax(tilt))) if finite else None,
+            "altitude_range_m": [float(np.nanmin(altitude)), float(np.nanmax(altitude))] if finite else None,
             "gains_in_bounds": in_bounds, "reverts": reverts}
 
 
@@ -137,6 +138,11 @@ def main(argv: list[str] | None = None) -> int:
           f"| {'all' if all(r['gains_in_bounds'] for r in on) else 'NO'} "
           f"| {sum(r['reverts'] for r in on)} | {wall:.0f} s |")
     print(f"(both violated in {both} runs)")
+    for label, rows in (("off", off), ("on", on)):
+        ranges = [r["altitude_range_m"] for r in rows if r["altitude_range_m"] is not None]
+        if ranges:
+            print(f"altitude, SMESC {label}: lowest {min(lo for lo, _ in ranges):.2f} m, "
+                  f"highest {max(hi for _, hi in ranges):.2f} m (hover at {HOVER_M:g} m)")
     if args.json:
         text = json.dumps({"settings": vars(args), "runs": results}, indent=1)
         if args.json == "-":
