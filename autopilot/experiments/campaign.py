@@ -239,6 +239,13 @@ def _axis_alone(vehicle: str, sessions: list[dict], pso_gains: dict, pso_ise: di
         session["ratio_alone"] = {a: session["ise_alone"][a] / pso_ise[a] for a in AXES}
 
 
+def _ratio_statistics(group: list[dict], duration: float, key: str, label: str) -> list[str]:
+    """The median and worst rows of one duration's ratios (``key``: ratio or ratio_alone)."""
+    return [f"| {duration:g} s | {name}{label} | " + " | ".join(
+                f"{fn([s[key][a] for s in group]):.2f}×" for a in AXES) + " |"
+            for name, fn in (("median ratio", statistics.median), ("worst ratio", max))]
+
+
 def _g(value: float) -> str:
     return f"{value:.3g}"
 
@@ -269,9 +276,7 @@ def campaign_markdown(doc: dict) -> str:
                   "|---|---|" + "---|" * len(AXES)]
         for duration in settings["durations_s"]:
             group = [s for s in nominal if s["duration_s"] == duration]
-            for name, fn in (("median ratio", statistics.median), ("worst ratio", max)):
-                lines.append(f"| {duration:g} s | {name} | " + " | ".join(
-                    f"{fn([s['ratio'][a] for s in group]):.2f}×" for a in AXES) + " |")
+            lines += _ratio_statistics(group, duration, "ratio", "")
             worse = sum(1 for s in group if s["worse_than_defaults"])
             lines.append(f"| {duration:g} s | seeds worse than defaults on some axis | "
                          + f"{worse} of {len(group)} |" + " |" * (len(AXES) - 1))
@@ -284,9 +289,7 @@ def campaign_markdown(doc: dict) -> str:
                       "|---|---|" + "---|" * len(AXES)]
             for duration in settings["durations_s"]:
                 group = [s for s in nominal if s["duration_s"] == duration]
-                for name, fn in (("median ratio", statistics.median), ("worst ratio", max)):
-                    lines.append(f"| {duration:g} s | {name}, axis alone | " + " | ".join(
-                        f"{fn([s['ratio_alone'][a] for s in group]):.2f}×" for a in AXES) + " |")
+                lines += _ratio_statistics(group, duration, "ratio_alone", ", axis alone")
             lines.append("")
         lines += ["PSO gains (nominal): " + "; ".join(
             f"{a} " + ", ".join(f"{v:.4g}" for v in pso['nominal']['gains'][a]) for a in AXES), ""]
