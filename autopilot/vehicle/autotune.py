@@ -19,6 +19,13 @@ The schedule (every axis has its own clock; all enabled axes run in parallel)::
   effect at that step (the PIDs are bumpless), so the window that follows measures them —
   there is no separate settle window. Only an axis's first window (a half step from the
   un-excited set-point) and the window after a pause are warm-ups.
+* **Altitude climbs and returns** (SMESC_ALT_SHAPE = 1, the default). Its window opens with
+  a climb of A from the held altitude, scored for the window's first half; the set-point
+  then ramps back (its climb rate fed forward) and rests before the next climb. The
+  altitude loop is acceleration-limited, so the gains a window prefers depend on its step:
+  the climb is as large as the climbs the gains are for (4 m; docs/smesc.md), and a ramp
+  descent is one a vehicle short of thrust can still brake. The first climb starts from
+  hover and is measured.
 * **Steps never coincide.** The axes step at least a quarter of a roll window apart, so one
   axis's step transient (and the motor headroom it uses) is not inside another axis's step
   transient: the cost of an axis
@@ -197,9 +204,10 @@ class _AxisClock:
         if into >= ramp_to:
             return 0.0, 0.0, start + ramp_to, start + period
         # the return: a linear ramp (its speed is the lowest that covers A in the time, and
-        # a sudden loss of thrust during it costs the least height: measured, a 50 % heavier
-        # vehicle at any phase of a 4 m climb's cycle stays above 2.9 m, as with the old ±0.75 m
-        # steps; a smoothstep's faster middle went down to 2.6 m), as a staircase of
+        # a sudden loss of thrust during it costs the least height: measured, a vehicle
+        # made 50 % heavier at any of 16 phases of a 4 m climb's 6 s cycle stayed above
+        # 2.88 m, 2.90 m with the old ±0.75 m steps; a smoothstep's faster middle went down
+        # to 2.58 m), as a staircase of
         # RAMP_TICK_US (the set-point is constant between ticks, so the session's
         # excitation is computed once per tick, not per step), with its velocity as
         # feed-forward (the altitude loop's D term acts on v − v_sp: it does not brake
@@ -294,7 +302,7 @@ class SmescAutotune:
             return sp
         cached = self._excited
         if cached is not None and cached[0] is sp and cached[3] <= t_us < cached[4]:
-            return cached[2]        # same set-point, inside the same half-windows of every axis
+            return cached[2]        # same set-point, inside the same level interval of every axis
         signs, since_us, until_us = self._levels(t_us)
         if cached is not None and cached[0] is sp and cached[1] == signs:
             # same set-point, same levels: the same (frozen) result
