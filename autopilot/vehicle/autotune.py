@@ -204,10 +204,10 @@ class _AxisClock:
         if into >= ramp_to:
             return 0.0, 0.0, start + ramp_to, start + period
         # the return: a linear ramp (its speed is the lowest that covers A in the time, and
-        # a sudden loss of thrust during it costs the least height: measured, a vehicle
-        # made 50 % heavier at any of 16 phases of a 4 m climb's 6 s cycle stayed above
-        # 2.88 m, 2.90 m with the old ±0.75 m steps; a smoothstep's faster middle went down
-        # to 2.58 m), as a staircase of
+        # a sudden loss of thrust during it costs the least height: a vehicle made 50 %
+        # heavier at any of 16 phases of a 4 m climb's 6 s cycle stays above 2.91 m, 2.90 m
+        # with the old ±0.75 m steps, tools/mass_jump_phases.py; a smoothstep's faster
+        # middle went down to 2.58 m), as a staircase of
         # RAMP_TICK_US (the set-point is constant between ticks, so the session's
         # excitation is computed once per tick, not per step), with its velocity as
         # feed-forward (the altitude loop's D term acts on v − v_sp: it does not brake
