@@ -49,3 +49,14 @@ def test_coupling_oracle_search_never_ends_above_its_start():
     assert best_ise <= start_ise                # the start is a candidate
     lo, hi = tool.log_bounds("yaw")
     assert np.all(np.log(best) >= lo - 1e-12) and np.all(np.log(best) <= hi + 1e-12)
+
+
+def test_climb_excitation_climbs_and_never_goes_below_the_held_altitude():
+    tool = _load("mass_jump_phases")
+    # no mass change: the session's 4 m climbs from 5 m, and returns to 5 m, not below it
+    _, low, high = tool.fly((1, 4.0, 6.0, 1.0, 8.0, 11))
+    assert 5.0 + 0.9 * 4.0 < high < 5.0 + 4.0 + 2.0
+    assert low > 4.5
+    # the ±0.75 m square wave goes at least its half step below it
+    _, low, high = tool.fly((0, 1.5, 3.0, 1.0, 8.0, 11))
+    assert low < 5.0 - 0.75 and high < 6.5
