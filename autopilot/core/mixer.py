@@ -12,7 +12,14 @@ In normalized units, with c the collective, r/p/y the roll/pitch/yaw contributio
 Saturation policy (the order PX4's and ArduPilot's mixers use): roll and pitch first —
 scaled down together only if they alone exceed the motor range; then the collective is
 moved into the range that leaves roll/pitch intact (attitude authority beats altitude);
-yaw gets what headroom remains. The per-axis flags feed the PIDs' anti-windup.
+yaw gets the headroom that remains, and at the top of the range the collective gives up
+to ``YAW_THRUST_MARGIN`` of the motor range for yaw, as PX4's ``mixYaw`` does
+(``MINIMUM_YAW_MARGIN``): it moves down toward the level that balances the headroom of the
+rising and the falling motor pair, only as far as yaw needs. At the bottom of the range yaw
+is cut: the collective is never raised for yaw (PX4 reduces thrust only). The per-axis
+flags feed the PIDs' anti-windup; the thrust flags compare the delivered collective with
+the demand, so the altitude loop also stops integrating while yaw holds the collective
+down.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ import numpy as np
 from simlink.airframe import NOMINAL, QuadrotorParams
 
 _tnew = tuple.__new__    # a NamedTuple built without its Python-level __new__ (one per step)
+YAW_THRUST_MARGIN = 0.15  # the collective given up for yaw at most (PX4: MINIMUM_YAW_MARGIN)
 
 
 class MixerStatus(NamedTuple):
@@ -89,24 +97,39 @@ class QuadMixer:
             p *= scale
             spread = 0.5
         # 2. collective into [spread, 1 - spread] so roll/pitch stay intact
-        thrust_high = c > 1.0 - spread
-        thrust_low = c < spread
-        if thrust_high:
+        c_demand = c
+        if c > 1.0 - spread:
             c = 1.0 - spread
-        elif thrust_low:
+        elif c < spread:
             c = spread
-        # 3. yaw within the remaining headroom of both motor pairs
+        # 3. yaw within the headroom of the motor pair it raises (up) and the one it
+        #    lowers (down); short of room up, the collective gives up to YAW_THRUST_MARGIN
         ar, ap = abs(r), abs(p)
-        if y >= 0.0:
-            y_max = min(1.0 - (c + ar), c - ap)
-            yaw_limited = y > y_max
-            if yaw_limited:
-                y = max(y_max, 0.0)
+        positive = y >= 0.0
+        if positive:
+            ay, up, down = y, 1.0 - (c + ar), c - ap
         else:
-            y_max = min(1.0 - (c + ap), c - ar)
-            yaw_limited = -y > y_max
-            if yaw_limited:
-                y = -max(y_max, 0.0)
+            ay, up, down = -y, 1.0 - (c + ap), c - ar
+        if ay > up:
+            give = ay - up
+            if give > YAW_THRUST_MARGIN:
+                give = YAW_THRUST_MARGIN
+            balance = 0.5 * (down - up)
+            if give > balance:
+                give = balance
+            if give > 0.0:
+                c -= give
+                if positive:
+                    up, down = 1.0 - (c + ar), c - ap
+                else:
+                    up, down = 1.0 - (c + ap), c - ar
+        y_max = down if down < up else up        # min(up, down), NaN included
+        yaw_limited = ay > y_max
+        if yaw_limited:
+            cut = y_max if y_max > 0.0 else 0.0
+            y = cut if positive else -cut
+        thrust_high = c < c_demand
+        thrust_low = c > c_demand
         self.status = _tnew(MixerStatus, (roll_pitch_limited, yaw_limited, thrust_high, thrust_low))
         u1 = c + p - y
         u2 = c - r + y
@@ -134,16 +157,25 @@ def reference_mix(scales: MixerScales, thrust_n: float, roll_nm: float, pitch_nm
     roll_pitch_limited = spread > 0.5
     if roll_pitch_limited:
         r, p, spread = r * (0.5 / spread), p * (0.5 / spread), 0.5
-    thrust_high, thrust_low = c > 1.0 - spread, c < spread
+    c_demand = c
     c = min(max(c, spread), 1.0 - spread)
-    if y >= 0.0:
-        y_max = min(1.0 - (c + abs(r)), c - abs(p))
-        yaw_limited = y > y_max
-        y = max(y_max, 0.0) if yaw_limited else y
-    else:
-        y_max = min(1.0 - (c + abs(p)), c - abs(r))
-        yaw_limited = -y > y_max
-        y = -max(y_max, 0.0) if yaw_limited else y
+
+    def headroom(c):
+        if y >= 0.0:
+            return 1.0 - (c + abs(r)), c - abs(p)
+        return 1.0 - (c + abs(p)), c - abs(r)
+
+    up, down = headroom(c)
+    if abs(y) > up:
+        give = min(abs(y) - up, YAW_THRUST_MARGIN, 0.5 * (down - up))
+        if give > 0.0:
+            c -= give
+            up, down = headroom(c)
+    y_max = min(up, down)
+    yaw_limited = abs(y) > y_max
+    if yaw_limited:
+        y = max(y_max, 0.0) if y >= 0.0 else -max(y_max, 0.0)
+    thrust_high, thrust_low = c < c_demand, c > c_demand
     motors = (c + p - y, c - r + y, c - p - y, c + r + y)
     return (tuple(min(max(u, 0.0), 1.0) for u in motors),
             MixerStatus(roll_pitch_limited, yaw_limited, thrust_high, thrust_low))
@@ -154,7 +186,7 @@ class BatchMixer:
 
     Same saturation policy, elementwise: roll/pitch scaled together only if they alone
     exceed the motor range, then the collective moved into the range that keeps them,
-    yaw last with the headroom left. After :meth:`mix`, the flags of
+    yaw last with the headroom left (the collective giving up to ``YAW_THRUST_MARGIN``). After :meth:`mix`, the flags of
     :class:`autopilot.core.mixer.MixerStatus` are boolean arrays on this object.
     """
 
@@ -165,13 +197,16 @@ class BatchMixer:
         self._rp_scale = np.full(two, scales.roll_pitch)
         self._yaw_scale = np.full(shape, scales.yaw)
         self._half, self._zero = np.full(shape, 0.5), np.full(shape, 0.0)
-        self._one, self._one2 = np.full(shape, 1.0), np.full(two, 1.0)
+        self._one = np.full(shape, 1.0)
         self._zero4, self._one4 = np.full(four, 0.0), np.full(four, 1.0)
         self._c, self._y = np.empty(shape), np.empty(shape)
         self._rp, self._abs_rp = np.empty(two), np.empty(two)
         self._spread, self._tmp, self._one_minus = (np.empty(shape) for _ in range(3))
-        self._up, self._down_reversed, self._y_max2 = (np.empty(two) for _ in range(3))
+        self._margin = np.full(shape, YAW_THRUST_MARGIN)
+        self._c_demand, self._ay, self._give = (np.empty(shape) for _ in range(3))
+        self._a_up, self._a_down, self._up, self._down = (np.empty(shape) for _ in range(4))
         self._y_max, self._y_cut, self._y_signed = (np.empty(shape) for _ in range(3))
+        self._giving = np.empty(shape, dtype=bool)
         self.motors = np.empty(four)
         self._positive = np.empty(shape, dtype=bool)
         self.roll_pitch_limited = np.zeros(shape, dtype=bool)
@@ -181,10 +216,13 @@ class BatchMixer:
         # views used every call (numpy is fastest on contiguous, same-shape operands)
         self._r, self._p = self._rp
         self._abs_r, self._abs_p = self._abs_rp
-        self._up_r, self._up_p = self._up
-        self._down_p, self._down_r = self._down_reversed
-        self._y_max_positive, self._y_max_negative = self._y_max2
         self._u = tuple(self.motors)
+
+    def _headroom(self, c, up, down) -> None:
+        """up = 1 − (c + |raised pair's share|), down = c − |lowered pair's share|."""
+        np.add(c, self._a_up, up)
+        np.subtract(self._one, up, up)
+        np.subtract(c, self._a_down, down)
 
     def mix(self, thrust_n, roll_pitch_nm, yaw_nm) -> np.ndarray:
         """Motor commands (4, ...) in [0, 1] for thrust (N), the (2, ...) stack of roll and
@@ -206,32 +244,43 @@ class BatchMixer:
         mul(p, tmp, p)
         np.minimum(spread, half, out=spread)
         # 2. collective into [spread, 1 − spread] so roll/pitch stay intact
-        one_minus = self._one_minus
+        one_minus, c_demand = self._one_minus, self._c_demand
+        c_demand[...] = c
         sub(self._one, spread, one_minus)
-        np.greater(c, one_minus, self.thrust_limited_high)
-        np.less(c, spread, self.thrust_limited_low)
         np.maximum(c, spread, out=c)
         np.minimum(c, one_minus, out=c)
-        # 3. yaw within the remaining headroom of both motor pairs
+        # 3. yaw within the headroom of the motor pair it raises (up) and the one it
+        #    lowers (down); short of room up, the collective gives up to YAW_THRUST_MARGIN
         np.abs(rp, abs_rp)
-        up, y_max2, y_max = self._up, self._y_max2, self._y_max
-        add(c, abs_r, self._up_r)
-        add(c, abs_p, self._up_p)
-        sub(self._one2, up, up)                    # [1 − (c + |r|), 1 − (c + |p|)]
-        sub(c, abs_p, self._down_p)
-        sub(c, abs_r, self._down_r)                # [c − |p|, c − |r|]
-        np.minimum(up, self._down_reversed, out=y_max2)   # [y_max for y >= 0, for y < 0]
-        positive = self._positive
+        positive, a_up, a_down = self._positive, self._a_up, self._a_down
         np.greater_equal(y, self._zero, positive)
-        y_max[...] = self._y_max_negative
-        np.copyto(y_max, self._y_max_positive, where=positive)
-        np.abs(y, tmp)
-        np.greater(tmp, y_max, self.yaw_limited)
+        a_up[...] = abs_p
+        np.copyto(a_up, abs_r, where=positive)     # the raised pair's roll/pitch share
+        a_down[...] = abs_r
+        np.copyto(a_down, abs_p, where=positive)   # the lowered pair's
+        ay, up, down, give = self._ay, self._up, self._down, self._give
+        np.abs(y, ay)
+        self._headroom(c, up, down)
+        sub(ay, up, give)
+        np.minimum(give, self._margin, out=give)
+        sub(down, up, tmp)
+        mul(tmp, half, tmp)
+        np.minimum(give, tmp, out=give)
+        giving = self._giving
+        np.greater(give, self._zero, giving)
+        if giving.any():
+            np.subtract(c, give, out=c, where=giving)
+            self._headroom(c, up, down)
+        y_max = self._y_max
+        np.minimum(up, down, out=y_max)
+        np.greater(ay, y_max, self.yaw_limited)
         y_cut, y_signed = self._y_cut, self._y_signed
         np.maximum(y_max, self._zero, out=y_cut)
         np.negative(y_cut, y_signed)
         np.copyto(y_signed, y_cut, where=positive)
         np.copyto(y, y_signed, where=self.yaw_limited)
+        np.less(c, c_demand, self.thrust_limited_high)
+        np.greater(c, c_demand, self.thrust_limited_low)
         u1, u2, u3, u4 = self._u
         add(c, p, u1)
         sub(u1, y, u1)                             # u1 = c + p − y

@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autopilot.core.mixer import MixerStatus, QuadMixer
+from autopilot.core.mixer import YAW_THRUST_MARGIN, MixerStatus, QuadMixer
 from simlink import dynamics as dyn
 from simlink.airframe import NOMINAL
 from simlink.dynamics import PlantConstants
@@ -94,9 +94,11 @@ WIDE = st.one_of(st.floats(-1e9, 1e9), st.sampled_from([0.0, -0.0, 1e-300, 1e300
 def test_policy_invariants_over_wide_range(thrust, roll, pitch, yaw):
     # For any finite demand: every motor in [0, 1], and what the motors realize obeys the
     # policy — roll/pitch exact unless flagged (then scaled together to |.| = 0.5 with
-    # their ratio kept), collective exact unless flagged (then moved to the nearest value
-    # that keeps roll/pitch), yaw exact unless flagged (then cut to the remaining headroom,
-    # same sign). Tolerance 1e-12 in normalized units (motor commands are O(1)).
+    # their ratio kept); the collective placed at the nearest value that keeps roll/pitch,
+    # then lowered for yaw only (never raised, by at most YAW_THRUST_MARGIN, only when yaw
+    # lacks room in the pair it raises); the thrust flags say whether the delivered
+    # collective is below or above the demand; yaw exact unless flagged (then cut to the
+    # remaining headroom, same sign). Tolerance 1e-12 in normalized units (O(1) commands).
     mixer = QuadMixer(NOMINAL)
     motors = mixer.mix(thrust, roll, pitch, yaw)
     st_ = mixer.status
@@ -114,11 +116,16 @@ def test_policy_invariants_over_wide_range(thrust, roll, pitch, yaw):
     else:
         assert r == pytest.approx(r0, abs=tol) and p == pytest.approx(p0, abs=tol)
     spread = max(abs(r), abs(p))
+    c_rp = min(max(c0, spread), 1 - spread)           # where roll/pitch alone put it
+    assert c_rp - YAW_THRUST_MARGIN - tol <= c <= c_rp + tol
+    if c < c_rp - tol:                                # lowered: yaw had no room going up
+        raised = abs(r) if y0 >= 0 else abs(p)
+        assert abs(y0) > 1 - (c_rp + raised) and c_rp - c <= abs(y0) + tol
     assert not (st_.thrust_limited_high and st_.thrust_limited_low)
     if st_.thrust_limited_high:
-        assert c0 > 1 - spread - tol and c == pytest.approx(1 - spread, abs=tol)
+        assert c <= c0 + tol
     elif st_.thrust_limited_low:
-        assert c0 < spread + tol and c == pytest.approx(spread, abs=tol)
+        assert c >= c0 - tol
     else:
         assert c == pytest.approx(c0, abs=tol)
     if st_.yaw_limited:
@@ -145,26 +152,75 @@ def test_collective_moves_to_keep_roll():
     assert mixer.status.thrust_limited_low
 
 
-def test_yaw_is_cut_first():
-    # c = 0.5, r = 0.3, y = +0.4: roll and collective fit; yaw headroom is
-    # min(1 - (0.5 + 0.3), 0.5 - 0) = 0.2, so y -> 0.2 and u = (0.3, 0.4, 0.3, 1.0).
+def test_yaw_takes_the_collective_margin_at_the_top():
+    # c = 0.5, r = 0.3, y = +0.4: u2/u4 rise with yaw, and u4 has 1 - (0.5 + 0.3) = 0.2
+    # of room. The collective gives the margin, 0.15 (here also the balance point
+    # (0.5 - 0.2) / 2): c = 0.35, y = min(0.2 + 0.15, 0.5 - 0.15) = 0.35 (PX4's mixYaw
+    # gives the same: yaw cut to u4 = 1.15, then thrust reduced by 0.15).
     mixer = QuadMixer(NOMINAL)
     demand = physical(0.5, 0.3, 0.0, 0.4)
     motors = mixer.mix(*demand)
-    assert motors == pytest.approx((0.3, 0.4, 0.3, 1.0), abs=1e-12)
-    assert mixer.status == MixerStatus(yaw_limited=True)
+    assert motors == pytest.approx((0.0, 0.4, 0.0, 1.0), abs=1e-12)
+    assert mixer.status == MixerStatus(yaw_limited=True, thrust_limited_high=True)
     thrust, roll, pitch, yaw = realized(motors)
-    assert (thrust, roll, pitch) == pytest.approx(demand[:3], rel=1e-12, abs=1e-14)
-    assert yaw == pytest.approx(demand[3] * 0.2 / 0.4, rel=1e-12)
-    # negative yaw with pitch: headroom min(1 - (0.5 + 0.3), 0.5 - 0) = 0.2, y -> -0.2,
-    # u = (0.5 + 0.3 + 0.2, 0.5 - 0.2, 0.5 - 0.3 + 0.2, 0.5 - 0.2)
+    assert roll == pytest.approx(demand[1], rel=1e-12)          # roll intact
+    assert thrust == pytest.approx(demand[0] * 0.35 / 0.5, rel=1e-12)
+    assert yaw == pytest.approx(demand[3] * 0.35 / 0.4, rel=1e-12)
+    # negative yaw raises u1/u3: with pitch 0.3 the same, mirrored
     motors = mixer.mix(*physical(0.5, 0.0, 0.3, -0.4))
-    assert motors == pytest.approx((1.0, 0.3, 0.4, 0.3), abs=1e-12)
-    assert mixer.status == MixerStatus(yaw_limited=True)
-    # no headroom at all (c = 1 with r = 0.5 -> c = 0.5, |u| at 0 and 1): yaw -> 0
+    assert motors == pytest.approx((1.0, 0.0, 0.4, 0.0), abs=1e-12)
+    assert mixer.status == MixerStatus(yaw_limited=True, thrust_limited_high=True)
+
+
+def test_margin_used_only_as_far_as_yaw_needs():
+    # y = 0.25 with 0.2 of room: the collective gives 0.05, yaw is exact
+    mixer = QuadMixer(NOMINAL)
+    motors = mixer.mix(*physical(0.5, 0.3, 0.0, 0.25))
+    assert normalized(motors) == pytest.approx((0.45, 0.3, 0.0, 0.25), abs=1e-12)
+    assert motors == pytest.approx((0.2, 0.4, 0.2, 1.0), abs=1e-12)
+    assert mixer.status == MixerStatus(thrust_limited_high=True)
+    # room enough: nothing moves
+    motors = mixer.mix(*physical(0.5, 0.3, 0.0, 0.15))
+    assert normalized(motors) == pytest.approx((0.5, 0.3, 0.0, 0.15), abs=1e-12)
+    assert mixer.status == MixerStatus()
+
+
+def test_margin_stops_at_the_balance_point():
+    # c = 0.45, r = 0.4, p = 0.2, y = 0.5: room up 1 - 0.85 = 0.15, down 0.45 - 0.2 = 0.25;
+    # lowering c past (0.25 - 0.15) / 2 = 0.05 would take more room down than it gives up:
+    # c = 0.4, y = 0.2, u = (0.4, 0.2, 0.0, 1.0)
+    mixer = QuadMixer(NOMINAL)
+    motors = mixer.mix(*physical(0.45, 0.4, 0.2, 0.5))
+    assert motors == pytest.approx((0.4, 0.2, 0.0, 1.0), abs=1e-12)
+    assert normalized(motors) == pytest.approx((0.4, 0.4, 0.2, 0.2), abs=1e-12)
+    assert mixer.status == MixerStatus(yaw_limited=True, thrust_limited_high=True)
+
+
+def test_full_throttle_full_roll_still_yaws():
+    # c = 1 with r = 0.5: roll puts c at 0.5 (u4 = 1, u2 = 0). Without the margin yaw had
+    # no room at all; the collective now gives 0.1 and yaw 0.1 passes exactly.
+    mixer = QuadMixer(NOMINAL)
     motors = mixer.mix(*physical(1.0, 0.5, 0.0, 0.1))
-    assert normalized(motors)[3] == pytest.approx(0.0, abs=1e-12)
-    assert mixer.status.yaw_limited and mixer.status.thrust_limited_high
+    assert normalized(motors) == pytest.approx((0.4, 0.5, 0.0, 0.1), abs=1e-12)
+    assert mixer.status == MixerStatus(thrust_limited_high=True)
+    # more yaw than the margin allows: cut at 0.15, the collective at 0.35
+    motors = mixer.mix(*physical(1.0, 0.5, 0.0, 0.3))
+    assert normalized(motors) == pytest.approx((0.35, 0.5, 0.0, 0.15), abs=1e-12)
+    assert mixer.status == MixerStatus(yaw_limited=True, thrust_limited_high=True)
+
+
+def test_yaw_is_cut_at_the_bottom():
+    # c = 0.1, y = 0.3: u1/u3 would go below 0. The collective is never raised for yaw
+    # (PX4 reduces thrust only): y is cut to 0.1 and c stays 0.1.
+    mixer = QuadMixer(NOMINAL)
+    motors = mixer.mix(*physical(0.1, 0.0, 0.0, 0.3))
+    assert motors == pytest.approx((0.0, 0.2, 0.0, 0.2), abs=1e-12)
+    assert mixer.status == MixerStatus(yaw_limited=True)
+    # raised for roll (c = 0 -> 0.3 with r = 0.3): yaw still cannot raise it further;
+    # room down is 0.3 - 0 = 0.3, up 1 - 0.6 = 0.4: y = 0.3, c = 0.3
+    motors = mixer.mix(*physical(0.0, 0.3, 0.0, 0.5))
+    assert normalized(motors) == pytest.approx((0.3, 0.3, 0.0, 0.3), abs=1e-12)
+    assert mixer.status == MixerStatus(yaw_limited=True, thrust_limited_low=True)
 
 
 def test_roll_pitch_scaled_together_preserving_ratio():
