@@ -177,8 +177,13 @@ parameters:
           short: SMESC yaw excitation
           long: >-
             Size of the excitation steps added to the yaw set-point (as SMESC_EXC_ATT).
+            10 deg: over 200 random yaw gain sets, the cost of the session's 1.5 s yaw
+            windows ranks them most like the ISE of the paper-step-nodist evaluation
+            among 5-30 deg steps (python tools/yaw_step_size.py); larger steps saturate
+            the yaw torque, whose authority comes from rotor drag only, and the
+            windows then prefer gains the evaluation does not.
         type: float
-        default: 5.0
+        default: 10.0
         min: 0.5
         max: 30.0
         unit: deg
