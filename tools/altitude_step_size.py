@@ -38,36 +38,40 @@ FIRST_STEP_S = 1.0
 EVAL_SEED = 7
 
 
-def window_scenario(size_m: float, window_s: float, windows: int):
-    """smesc-tune's hover with the altitude set-point flipping between 5 ± size/2."""
+def window_scenario(size: float, window_s: float, windows: int, axis: str = "altitude"):
+    """smesc-tune's hover with one axis's set-point flipping by ±size/2 around its hover
+    value every ``window_s`` (``altitude`` in m, ``yaw`` in rad)."""
     base = load_scenario("smesc-tune")
     first = base.setpoints[0]
     setpoints = [first]
     for i in range(windows):
         sign = 0.5 if i % 2 == 0 else -0.5
-        setpoints.append(Setpoint(t_s=FIRST_STEP_S + i * window_s, mode=first.mode,
-                                  altitude_m=HOVER_M + sign * size_m, roll_rad=first.roll_rad,
-                                  pitch_rad=first.pitch_rad, yaw_rad=first.yaw_rad))
+        moved = {"altitude_m": HOVER_M + sign * size} if axis == "altitude" else {
+            "altitude_m": first.altitude_m, f"{axis}_rad": getattr(first, f"{axis}_rad") + sign * size}
+        setpoints.append(Setpoint(**{"t_s": FIRST_STEP_S + i * window_s, "mode": first.mode,
+                                     "roll_rad": first.roll_rad, "pitch_rad": first.pitch_rad,
+                                     "yaw_rad": first.yaw_rad, **moved}))
     return replace(base, setpoints=tuple(setpoints),
                    duration_s=FIRST_STEP_S + windows * window_s)
 
 
-def window_costs(gains: np.ndarray, size_m: float, window_s: float, windows: int,
-                 seed: int) -> np.ndarray:
+def window_costs(gains: np.ndarray, size: float, window_s: float, windows: int,
+                 seed: int, axis: str = "altitude") -> np.ndarray:
     """Mean predicted step cost of the measured windows (the first, a half step, is a warm-up),
-    one per gain set (rows of ``gains``: Kp, Ki, Kd)."""
-    scenario = window_scenario(size_m, window_s, windows)
+    one per gain set (rows of ``gains``: Kp, Ki, Kd of ``axis``)."""
+    scenario = window_scenario(size, window_s, windows, axis)
     every = 10
-    result = evaluate(scenario, {"altitude": gains}, seeds=seed, record=True, record_every=every)
+    result = evaluate(scenario, {axis: gains}, seeds=seed, record=True, record_every=every)
     t = result.time_s
-    altitude = result.responses["altitude"]
+    response = result.responses[axis]
     dt = scenario.dt_s * every
+    hover = HOVER_M if axis == "altitude" else getattr(scenario.setpoints[0], f"{axis}_rad")
     costs = []
     for i in range(1, windows):
         t0 = FIRST_STEP_S + i * window_s
         inside = (t >= t0) & (t < t0 + window_s)
-        reference = HOVER_M + (0.5 if i % 2 == 0 else -0.5) * size_m
-        error = (reference - altitude[inside]) / size_m
+        reference = hover + (0.5 if i % 2 == 0 else -0.5) * size
+        error = (reference - response[inside]) / size
         tail = t[inside] >= t0 + window_s * (1.0 - TAIL_FRACTION)
         costs.append([predicted_step_cost(float(np.sum(error[:, j] ** 2) * dt), inside.sum() * dt,
                                           float(np.sum(error[tail, j] ** 2) * dt), tail.sum() * dt)
@@ -75,17 +79,17 @@ def window_costs(gains: np.ndarray, size_m: float, window_s: float, windows: int
     return np.mean(costs, axis=0)
 
 
-def eval_ise(gains: np.ndarray) -> np.ndarray:
+def eval_ise(gains: np.ndarray, axis: str = "altitude") -> np.ndarray:
     scenario = load_scenario("paper-step-nodist", seed=EVAL_SEED)
-    return evaluate(scenario, {"altitude": gains}, seeds=EVAL_SEED).ise["altitude"]
+    return evaluate(scenario, {axis: gains}, seeds=EVAL_SEED).ise[axis]
 
 
-def random_gains(n: int, seed: int) -> np.ndarray:
-    """Log-uniform altitude gains inside the params' bounds."""
+def random_gains(n: int, seed: int, axis: str = "altitude") -> np.ndarray:
+    """Log-uniform gains of ``axis`` inside the params' bounds."""
     schema = ParamSchema.load()
     rng = np.random.default_rng(seed)
-    lo = np.log([max(float(schema[p].min), 0.1 * float(schema[p].default)) for p in GAIN_PARAMS["altitude"]])
-    hi = np.log([float(schema[p].max) for p in GAIN_PARAMS["altitude"]])
+    lo = np.log([max(float(schema[p].min), 0.1 * float(schema[p].default)) for p in GAIN_PARAMS[axis]])
+    hi = np.log([float(schema[p].max) for p in GAIN_PARAMS[axis]])
     return np.exp(rng.uniform(lo, hi, size=(n, 3)))
 
 

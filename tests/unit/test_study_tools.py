@@ -1,8 +1,11 @@
-"""The study tools behind the SMESC notes: tools/altitude_step_size.py, tools/coupling_oracle.py."""
+"""The study tools behind the SMESC notes: tools/altitude_step_size.py, tools/yaw_step_size.py,
+tools/coupling_oracle.py, tools/mass_jump_phases.py."""
 
 from __future__ import annotations
 
 import importlib.util
+import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +17,8 @@ TOOLS = Path(__file__).resolve().parents[2] / "tools"
 
 
 def _load(name: str):
+    if str(TOOLS) not in sys.path:          # the tools import each other, as scripts do
+        sys.path.insert(0, str(TOOLS))
     spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -32,6 +37,24 @@ def test_small_altitude_steps_prefer_less_damping_than_the_evaluation_climb():
     # the windows flip around the hover altitude, one per window
     scenario = tool.window_scenario(4.0, 3.0, 3)
     assert [sp.altitude_m for sp in scenario.setpoints] == [5.0, 7.0, 3.0, 7.0]
+
+
+def test_yaw_windows_rank_like_the_evaluation_at_10_degrees_not_at_30():
+    tool = _load("altitude_step_size")
+    # the defaults, PSO's nominal yaw gains, a softer set
+    gains = np.array([[0.15, 0.02, 0.06], [8.0, 0.11, 0.57], [2.0, 0.05, 0.3]])
+    evaluation = tool.eval_ise(gains, "yaw")
+    assert list(np.argsort(evaluation)) == [1, 2, 0]
+    ten = tool.window_costs(gains, math.radians(10.0), 1.5, 4, seed=3, axis="yaw")
+    thirty = tool.window_costs(gains, math.radians(30.0), 1.5, 4, seed=3, axis="yaw")
+    assert list(np.argsort(ten)) == [1, 2, 0]
+    assert thirty[2] < thirty[1]                # saturated steps prefer the softer set
+    # the yaw set-point flips around the hover heading; the altitude stays
+    scenario = tool.window_scenario(0.2, 1.5, 3, "yaw")
+    assert [sp.yaw_rad for sp in scenario.setpoints] == [0.0, 0.1, -0.1, 0.1]
+    assert {sp.altitude_m for sp in scenario.setpoints} == {5.0}
+    rows = _load("yaw_step_size").study([10.0], 12, 1.5, 3, seed=3)
+    assert len(rows) == 1 and rows[0][0] == 10.0 and rows[0][3] >= 1.0
 
 
 def test_coupling_oracle_search_never_ends_above_its_start():
