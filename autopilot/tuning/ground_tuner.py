@@ -1178,12 +1178,14 @@ def run_cli(args, stdout: TextIO, stderr: TextIO) -> int:
     except (GcsError, ValueError, OSError) as exc:
         print(f"quad-tune smesc: cannot reach a vehicle on {args.connect}: {exc}", file=stderr)
         return EXIT_REFUSED
-    previous = signal.getsignal(signal.SIGTERM)
-
     def on_term(_signum, _frame):
         raise KeyboardInterrupt
 
-    signal.signal(signal.SIGTERM, on_term)
+    # Ctrl-C must always stop the session (and restore the gains): a process started in the
+    # background by a shell (``cmd &``, CI runners) inherits SIGINT ignored, and Python then
+    # installs no KeyboardInterrupt handler, so the handler is installed here for the session
+    previous = {signal.SIGTERM: signal.signal(signal.SIGTERM, on_term),
+                signal.SIGINT: signal.signal(signal.SIGINT, signal.default_int_handler)}
     try:
         tuner = GroundTuner(link, tuning_map, config, args.on_exit, args.link_timeout,
                             progress=None if args.quiet else stderr)
@@ -1208,7 +1210,8 @@ def run_cli(args, stdout: TextIO, stderr: TextIO) -> int:
         types = {name: p.param_type for name, p in tuner.params.items()}
         write_outputs(out, result, tuned, types, link.target_system, link.target_component)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         link.close()
     end = result.doc["end"]
     rates = ", ".join(f"{k} {v:.0f} Hz" for k, v in result.doc["telemetry_rates_hz"]["measured"].items())

@@ -191,9 +191,12 @@ def test_signing_key_needed_and_ctrl_c_restores_the_original_gains(procs, tmp_pa
     assert done.returncode == EXIT_REFUSED
     assert "signing-key" in done.stderr and "nothing was written" in done.stderr
 
+    # started with SIGINT ignored, as a shell's background job (or a CI runner) starts it:
+    # Ctrl-C must still stop it
     tuner = procs.start(tuner_argv(url, tmp_path / "signed", "--axes", "roll", "--duration",
                                    "300", "--signing-key", str(key_file)),
-                        tmp_path / "tuner.log")
+                        tmp_path / "tuner.log",
+                        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     latest: dict[str, float] = {}
 
     def watch() -> None:
