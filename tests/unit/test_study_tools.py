@@ -1,5 +1,5 @@
 """The study tools behind the SMESC notes: tools/altitude_step_size.py, tools/yaw_step_size.py,
-tools/coupling_oracle.py, tools/mass_jump_phases.py."""
+tools/coupling_oracle.py, tools/mass_jump_phases.py, tools/default_gains_tradeoff.py."""
 
 from __future__ import annotations
 
@@ -83,3 +83,11 @@ def test_climb_excitation_climbs_and_never_goes_below_the_held_altitude():
     # the ±0.75 m square wave goes at least its half step below it
     _, low, high = tool.fly((0, 1.5, 3.0, 1.0, 8.0, 11))
     assert low < 5.0 - 0.75 and high < 6.5
+
+
+def test_shipped_defaults_survive_a_motor_loss_that_the_old_ones_do_not():
+    tool = _load("default_gains_tradeoff")
+    gains = np.array([tool.OLD_DEFAULTS, [1.0, 0.2, 0.15]])
+    tilt, low = tool.motor_loss(gains, 0.3)
+    assert not np.isfinite(tilt[0]) or tilt[0] > 80.0        # the old defaults tip over
+    assert tilt[1] < 25.0 and low[1] > 4.5                    # the shipped ones hold (14.8°)
