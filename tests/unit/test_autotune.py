@@ -59,7 +59,8 @@ def make_store(**values) -> ParamStore:
 
 def amplitudes(store) -> dict[str, float]:
     att = math.radians(store.get("SMESC_EXC_ATT"))
-    return {"roll": att, "pitch": att, "yaw": att, "altitude": store.get("SMESC_EXC_ALT")}
+    return {"roll": att, "pitch": att, "yaw": math.radians(store.get("SMESC_EXC_YAW")),
+            "altitude": store.get("SMESC_EXC_ALT")}
 
 
 _DEFAULTS = ParamSchema.load().defaults()
@@ -162,9 +163,10 @@ def test_excitation_staggered_per_axis_and_off_outside_the_session():
                     expected = wrap_pi(expected)
                 assert getattr(sp, field[axis]) == pytest.approx(expected, abs=1e-12)
                 assert (sp.mode, sp.north_m, sp.east_m, sp.thrust_n) == ("attitude", 4.0, -5.0, None)
-    # A = SMESC_EXC_ATT = 5° → ±2.5°; yaw 3.1 + 2.5° wraps past π
+    # A = SMESC_EXC_ATT = 5° → ±2.5°; SMESC_EXC_YAW = 10°: yaw 3.1 + 5° wraps past π
     assert session.excite(window_start("yaw", 0), base).yaw_rad < 0
     assert a["roll"] == pytest.approx(math.radians(5.0)) and a["altitude"] == pytest.approx(4.0)
+    assert a["yaw"] == pytest.approx(math.radians(10.0))
     # after the session: untouched
     end = fly(session, FakeController(store), window_start("altitude", 3))
     assert session.finished
