@@ -53,8 +53,9 @@ def test_yaw_windows_rank_like_the_evaluation_at_10_degrees_not_at_30():
     scenario = tool.window_scenario(0.2, 1.5, 3, "yaw")
     assert [sp.yaw_rad for sp in scenario.setpoints] == [0.0, 0.1, -0.1, 0.1]
     assert {sp.altitude_m for sp in scenario.setpoints} == {5.0}
-    rows = _load("yaw_step_size").study([10.0], 12, 1.5, 3, seed=3)
+    rows = _load("yaw_step_size").study([10.0], 12, 1.5, 3, seed=3, noise_seeds=8)
     assert len(rows) == 1 and rows[0][0] == 10.0 and rows[0][3] >= 1.0
+    assert 0.0 < rows[0][4] < 0.05              # ln J noise of one window: far below β
 
 
 def test_coupling_oracle_search_never_ends_above_its_start():
