@@ -180,7 +180,8 @@ def main(argv=None) -> int:
     parser.add_argument("--duration", type=float, default=60.0, help="seconds of tuning (60)")
     parser.add_argument("--speed-factor", type=float, default=4.0,
                         help="pace of the ground session's SITL, x real time (4)")
-    parser.add_argument("--out", default="ground-vs-onboard", help="output folder")
+    parser.add_argument("--out", default="out/ground-vs-onboard",
+                        help="output folder (default out/ground-vs-onboard: out/ is git-ignored)")
     args = parser.parse_args(argv)
     if args.seeds < 1 or not args.duration > 0 or not args.speed_factor > 0:
         parser.error("need --seeds >= 1, --duration > 0, --speed-factor > 0")
