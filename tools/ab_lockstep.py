@@ -4,10 +4,14 @@ see the same machine load (on a shared VM a figure measured minutes apart means 
 
     python tools/ab_lockstep.py 7d20e38 HEAD            # --tuner fixed, 4 runs each
     python tools/ab_lockstep.py 7d20e38 HEAD --smesc    # the SMESC-on tuning flight (10 s)
+    python tools/ab_lockstep.py b5428a8 HEAD --inprocess  # per-step work, no sockets
 
 Each revision is checked out in a temporary git worktree and run from it (PYTHONPATH), with
 the installed dependencies of this environment. Prints the median real-time factor and the
-runs of each.
+runs of each. ``--inprocess`` flies paper-step (10 s, default gains) in one process with each
+revision's in-process runner instead, best of 3 per run, and prints microseconds per step:
+the Python work of the simulator and the autopilot together, without the link and the
+scheduling noise of two processes.
 """
 
 from __future__ import annotations
@@ -36,12 +40,43 @@ def run_once(tree: Path, smesc: bool) -> float:
     return json.loads(result.read_text())["real_time_factor"]
 
 
+# runs inside the revision's tree: the layout before the restructure (autopilot/inprocess.py,
+# autopilot/param_store.py) and after it (autopilot/sitl/inprocess.py, params/store.py)
+INPROCESS = """
+import time
+from dataclasses import replace
+try:
+    from autopilot.sitl.inprocess import fly_in_process
+    from params.schema import ParamSchema
+    from params.store import ParamStore
+except ImportError:
+    from autopilot.inprocess import fly_in_process
+    from autopilot.param_store import ParamSchema, ParamStore
+from simlink.scenario import load_scenario
+scenario = replace(load_scenario("paper-step"), duration_s=10.0)
+best = float("inf")
+for _ in range(3):
+    t0 = time.perf_counter()
+    fly_in_process(scenario, ParamStore(ParamSchema.load()))
+    best = min(best, time.perf_counter() - t0)
+print(best / scenario.step_count * 1e6)
+"""
+
+
+def run_inprocess(tree: Path) -> float:
+    done = subprocess.run([sys.executable, "-c", INPROCESS], env=dict(os.environ, PYTHONPATH=str(tree)),
+                          cwd=tempfile.gettempdir(), check=True, capture_output=True, text=True)
+    return float(done.stdout.split()[-1])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("revisions", nargs=2, help="two git revisions (e.g. 7d20e38 HEAD)")
     parser.add_argument("--runs", type=int, default=4, help="runs of each (default 4)")
     parser.add_argument("--smesc", action="store_true",
                         help="measure the SMESC tuning flight instead of --tuner fixed")
+    parser.add_argument("--inprocess", action="store_true",
+                        help="measure the per-step work in one process (us per step)")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="ab-trees-") as root:
         trees = []
@@ -54,14 +89,19 @@ def main(argv: list[str] | None = None) -> int:
             results: list[list[float]] = [[], []]
             for _ in range(args.runs):
                 for i, tree in enumerate(trees):
-                    results[i].append(run_once(tree, args.smesc))
+                    results[i].append(run_inprocess(tree) if args.inprocess
+                                      else run_once(tree, args.smesc))
         finally:
             for tree in trees:
                 subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force",
                                 str(tree)], check=False)
-    flight = "SMESC tuning flight" if args.smesc else "quad-sitl --tuner fixed"
+    if args.inprocess:
+        flight, unit = "in-process paper-step, us per step:", " us"
+    else:
+        flight = "SMESC tuning flight" if args.smesc else "quad-sitl --tuner fixed"
+        unit = "x"
     for rev, values in zip(args.revisions, results):
-        print(f"{rev}: {flight} median {statistics.median(values):.1f}x  "
+        print(f"{rev}: {flight} median {statistics.median(values):.1f}{unit}  "
               f"({', '.join(f'{v:.1f}' for v in values)})")
     return 0
 
