@@ -29,16 +29,20 @@ def test_small_campaign_writes_tables_with_ratios_to_pso(tmp_path):
     assert "axis alone" in md
     session = nominal[0]
     pso = doc["pso"]["nominal"]["gains"]
-    for axis in AXES:
-        (alone,) = evaluate_gains("nominal", [{**pso, axis: session["gains"][axis]}])
+    # (one batch here, another in the campaign: a batch run does not depend on its neighbours)
+    *alones, reference = evaluate_gains(
+        "nominal", [{**pso, axis: session["gains"][axis]} for axis in AXES] + [pso])
+    for axis, alone in zip(AXES, alones):
         assert session["ise_alone"][axis] == alone[axis]
         assert session["ratio_alone"][axis] == alone[axis] / doc["references"]["nominal"]["pso"][axis]
-    (reference,) = evaluate_gains("nominal", [pso])
     assert reference == doc["references"]["nominal"]["pso"]
     # the changed vehicle is tuned cold and warm (from PSO's nominal gains)
     changed = [s for s in doc["sessions"] if s["vehicle"] == "mass+30"]
     assert sorted(s["start"] for s in changed) == ["defaults", "defaults", "pso", "pso"]
-    # same seeds, same numbers: a second run reproduces the tuned gains exactly
+    # same seeds, same numbers: a second run reproduces the tuned gains exactly (with 2 workers;
+    # PSO's nominal result reused from the first run's cache, as the campaign does)
+    (tmp_path / "again").mkdir()
+    (tmp_path / "again" / "pso-nominal.json").write_bytes((out / "pso-nominal.json").read_bytes())
     rc = experiment.main(["smesc-campaign", "--out", str(tmp_path / "again"), "--seeds", "2",
                           "--durations", "6", "--workers", "2", "--swarm", "4", "--iters", "2"])
     again = json.loads((tmp_path / "again" / "campaign.json").read_text())
