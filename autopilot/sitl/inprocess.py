@@ -38,18 +38,27 @@ def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorPa
     sim_encoder = Mavlink2Encoder(system_id, 0)       # PX4's simulator uses component 0
     ap_encoder = Mavlink2Encoder(system_id, 1)
     sim_parser, ap_parser = FrameParser(), FrameParser()
+    # each side decodes as its process does: the direct decoder of the usual datagram, the
+    # general parser for anything else
     for _ in range(scenario.step_count):
-        hsq, sensor = sim.measure()
-        state_msg = sensor_msg = None
-        for frame in ap_parser.parse(sim_encoder.encode_sim_datagram(hsq, sensor)):
-            if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
-                state_msg = frame.message
-            elif frame.msg_id == MSG_ID_HIL_SENSOR:
-                sensor_msg = frame.message
+        datagram = sim_encoder.encode_sim_datagram(*sim.measure())
+        pair = ap_parser.parse_sim_frame(datagram)
+        if pair is not None:
+            state_msg, sensor_msg = pair
+        else:
+            state_msg = sensor_msg = None
+            for frame in ap_parser.parse(datagram):
+                if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
+                    state_msg = frame.message
+                elif frame.msg_id == MSG_ID_HIL_SENSOR:
+                    sensor_msg = frame.message
         reply = stack.handle_sim_frame(state_msg, sensor_msg)
-        (frame,) = sim_parser.parse(ap_encoder.encode_hil_actuator_controls(reply))
-        assert frame.msg_id == MSG_ID_HIL_ACTUATOR_CONTROLS
-        controls = frame.message
+        answer = ap_encoder.encode_hil_actuator_controls(reply)
+        controls = sim_parser.parse_actuator_controls(answer)
+        if controls is None:
+            (frame,) = sim_parser.parse(answer)
+            assert frame.msg_id == MSG_ID_HIL_ACTUATOR_CONTROLS
+            controls = frame.message
         sim.step(controls.controls[:4], bool(controls.mode & MAV_MODE_FLAG_SAFETY_ARMED))
     stack.end_autotune()     # as the process does when it stops: keep the best gains
     return sim, stack

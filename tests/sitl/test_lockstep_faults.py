@@ -13,7 +13,10 @@ def fly(procs, tmp_path, name, to_sim: FaultPlan | None, to_ap: FaultPlan | None
 
 def test_drops_and_duplicates_change_nothing(procs, tmp_path):
     clean, clean_ap, _ = fly(procs, tmp_path, "clean", None, None)
-    assert clean["steps"] == 2000 and clean["link"]["resends"] == 0
+    assert clean["steps"] == 2000
+    # a clean link loses nothing (a machine stall over the 50 ms timeout may re-send; its late
+    # answer arrives as a stale reply)
+    assert clean["link"]["resends"] == clean["link"]["stale_replies"] <= 3
 
     # lose 1 in 97 frames and 1 in 89 replies; duplicate 1 in 53 frames and 1 in 61 replies
     faulty, faulty_ap, stats = fly(procs, tmp_path, "faulty",

@@ -56,8 +56,7 @@ def test_random_faults_are_invisible_to_the_flight(procs, tmp_path):
     # nothing is lost on a clean link: a re-send happens only when a step's answer takes
     # longer than the 50 ms timeout (a stall of this shared machine), and then that late
     # answer arrives too, as a stale reply
-    assert clean["link"]["resends"] == clean["link"]["stale_replies"]
-    assert clean["link"]["resends"] <= 3
+    assert clean["link"]["resends"] == clean["link"]["stale_replies"] <= 3
     check(clean, clean_ap, clean_axes, clean["flight_sha256"])
 
     # 5 % loss each way (seeded): ~1000 re-sends, the same flight

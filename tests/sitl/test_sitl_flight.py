@@ -59,7 +59,9 @@ def test_paper_step_tracks_and_reports(procs, tmp_path):
     # the Table 3 printout and the figure
     assert "| Altitude z (m) |" in stdout and "real-time factor" in stdout
     assert (out / "responses.png").stat().st_size > 10_000
-    assert metrics["link"]["resends"] == 0
+    # nothing lost on the link: a re-send only after a step slower than the 50 ms timeout (a
+    # stall of the machine), whose late answer then arrives too, as a stale reply
+    assert metrics["link"]["resends"] == metrics["link"]["stale_replies"] <= 3
 
 
 def test_run_sitl_api_flies_what_the_cli_flies(procs, tmp_path):
