@@ -31,11 +31,14 @@ from autopilot.tuning.batch_eval import evaluate
 from autopilot.vehicle.autotune import TAIL_FRACTION, predicted_step_cost
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
-from simlink.scenario import Setpoint, load_scenario
+from simlink.scenario import load_scenario
 
-HOVER_M = 5.0
 FIRST_STEP_S = 1.0
 EVAL_SEED = 7
+
+
+def _setpoint_field(axis: str) -> str:
+    return "altitude_m" if axis == "altitude" else f"{axis}_rad"
 
 
 def window_scenario(size: float, window_s: float, windows: int, axis: str = "altitude"):
@@ -43,14 +46,12 @@ def window_scenario(size: float, window_s: float, windows: int, axis: str = "alt
     value every ``window_s`` (``altitude`` in m, ``yaw`` in rad)."""
     base = load_scenario("smesc-tune")
     first = base.setpoints[0]
+    field = _setpoint_field(axis)
     setpoints = [first]
     for i in range(windows):
         sign = 0.5 if i % 2 == 0 else -0.5
-        moved = {"altitude_m": HOVER_M + sign * size} if axis == "altitude" else {
-            "altitude_m": first.altitude_m, f"{axis}_rad": getattr(first, f"{axis}_rad") + sign * size}
-        setpoints.append(Setpoint(**{"t_s": FIRST_STEP_S + i * window_s, "mode": first.mode,
-                                     "roll_rad": first.roll_rad, "pitch_rad": first.pitch_rad,
-                                     "yaw_rad": first.yaw_rad, **moved}))
+        setpoints.append(replace(first, t_s=FIRST_STEP_S + i * window_s,
+                                 **{field: getattr(first, field) + sign * size}))
     return replace(base, setpoints=tuple(setpoints),
                    duration_s=FIRST_STEP_S + windows * window_s)
 
@@ -65,7 +66,7 @@ def window_costs(gains: np.ndarray, size: float, window_s: float, windows: int,
     t = result.time_s
     response = result.responses[axis]
     dt = scenario.dt_s * every
-    hover = HOVER_M if axis == "altitude" else getattr(scenario.setpoints[0], f"{axis}_rad")
+    hover = getattr(scenario.setpoints[0], _setpoint_field(axis))
     costs = []
     for i in range(1, windows):
         t0 = FIRST_STEP_S + i * window_s

@@ -17,9 +17,6 @@ from simlink.scenario import Scenario
 from simlink.simulator import Simulator
 from simlink.wire import (
     MAV_MODE_FLAG_SAFETY_ARMED,
-    MSG_ID_HIL_ACTUATOR_CONTROLS,
-    MSG_ID_HIL_SENSOR,
-    MSG_ID_HIL_STATE_QUATERNION,
     FrameParser,
     Mavlink2Encoder,
 )
@@ -38,27 +35,14 @@ def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorPa
     sim_encoder = Mavlink2Encoder(system_id, 0)       # PX4's simulator uses component 0
     ap_encoder = Mavlink2Encoder(system_id, 1)
     sim_parser, ap_parser = FrameParser(), FrameParser()
-    # each side decodes as its process does: the direct decoder of the usual datagram, the
-    # general parser for anything else
+    # each side decodes the usual datagram with the direct decoder its process uses (the
+    # processes fall back to the general parser for anything else; nothing else comes here)
     for _ in range(scenario.step_count):
-        datagram = sim_encoder.encode_sim_datagram(*sim.measure())
-        pair = ap_parser.parse_sim_frame(datagram)
-        if pair is not None:
-            state_msg, sensor_msg = pair
-        else:
-            state_msg = sensor_msg = None
-            for frame in ap_parser.parse(datagram):
-                if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
-                    state_msg = frame.message
-                elif frame.msg_id == MSG_ID_HIL_SENSOR:
-                    sensor_msg = frame.message
-        reply = stack.handle_sim_frame(state_msg, sensor_msg)
-        answer = ap_encoder.encode_hil_actuator_controls(reply)
-        controls = sim_parser.parse_actuator_controls(answer)
-        if controls is None:
-            (frame,) = sim_parser.parse(answer)
-            assert frame.msg_id == MSG_ID_HIL_ACTUATOR_CONTROLS
-            controls = frame.message
+        pair = ap_parser.parse_sim_frame(sim_encoder.encode_sim_datagram(*sim.measure()))
+        assert pair is not None, "the sim frame did not decode"
+        reply = stack.handle_sim_frame(*pair)
+        controls = sim_parser.parse_actuator_controls(ap_encoder.encode_hil_actuator_controls(reply))
+        assert controls is not None, "the actuator controls did not decode"
         sim.step(controls.controls[:4], bool(controls.mode & MAV_MODE_FLAG_SAFETY_ARMED))
     stack.end_autotune()     # as the process does when it stops: keep the best gains
     return sim, stack
