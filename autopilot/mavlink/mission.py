@@ -29,7 +29,14 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.vehicle import mission as missions
-from autopilot.vehicle.mission import ItemRejected, MissionItem, MissionStore, check_item, check_plan
+from autopilot.vehicle.mission import (
+    ItemRejected,
+    MissionItem,
+    MissionStore,
+    check_fence,
+    check_item,
+    check_plan,
+)
 from simlink.px4 import SEV_ERROR, SEV_INFO, SEV_WARNING
 
 RETRY_S = 0.25
@@ -169,12 +176,15 @@ class MissionService:
     def _store(self, mission_type: int, items: tuple) -> int:
         """Check, save, then apply the new list (in that order: nothing changes on failure)."""
         stack = self.stack
-        if mission_type == missions.MISSION:
-            try:
+        try:
+            if mission_type == missions.MISSION:
                 check_plan(items, stack.home, self.links._home_amsl_m())
-            except ItemRejected as exc:
-                stack.report(SEV_WARNING, f"Mission rejected: {exc}"[:100])
-                return exc.result
+            elif mission_type == missions.FENCE:
+                check_fence(items)
+        except ItemRejected as exc:
+            stack.report(SEV_WARNING, f"{missions.TYPE_NAMES[mission_type].capitalize()} "
+                                      f"rejected: {exc}"[:100])
+            return exc.result
         new = MissionStore()
         new.items = dict(stack.missions.items)
         new.current_seq = stack.missions.current_seq

@@ -33,6 +33,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 from autopilot.core.control import FlightSetpoint, VehicleEstimate, wrap_pi
+from autopilot.vehicle import geofence
+from autopilot.vehicle.geofence import Fence
 from autopilot.vehicle.mission import NavStep
 from simlink.px4 import (  # noqa: F401  (re-exported for the links)
     ACCEPTED,
@@ -68,9 +70,13 @@ NAV_ACC_M_S2 = 1.5
 NAV_LEASH_M = 0.25
 NAV_REACHED_M = 0.3          # the vehicle is this close to a carrot that stopped: arrived
 MAX_NAV_DISTANCE_M = 10_000.0
+# the geofence's prediction (GF_PREDICT) models a stop as the navigator flies one: at most
+# NAV_ACC_M_S2, reached at PX4's default MPC_JERK_AUTO (the vehicle lags its carrot)
+FENCE_BRAKE_JERK_M_S3 = 4.0
 # failsafe actions, by PX4's param values: NAV_DLL_ACT (0 disabled) and COM_OBL_ACT
 DLL_ACTIONS = {1: "hold", 2: "rtl", 3: "land"}
 OBL_ACTIONS = {0: "land", 1: "hold", 2: "rtl"}
+ACTION_BY_GF = {geofence.ACTION_HOLD: "hold", geofence.ACTION_RTL: "rtl", geofence.ACTION_LAND: "land"}
 # MAV_CMD of the mission items the navigator flies
 CMD_WAYPOINT, CMD_LOITER_TIME, CMD_RTL, CMD_LAND, CMD_TAKEOFF = 16, 19, 20, 21, 22
 CMD_CHANGE_SPEED = 178
@@ -144,6 +150,9 @@ class Commander:
         self._mission_hold_until_us = 0
         self.battery_level = "ok"             # ok, low, critical, emergency (PX4's warnings)
         self._rtl_loiter_us = 0
+        self.fence = Fence()                  # the uploaded fence (GF_* params bound it too)
+        self.fence_breached: str | None = None    # why the last check found the vehicle outside
+        self._fence_check_us: int | None = None
 
     # -- queries ----------------------------------------------------------------------
     @property
@@ -178,6 +187,14 @@ class Commander:
             return TEMPORARILY_REJECTED
         if self.battery_level in ("critical", "emergency"):
             self.report(SEV_CRITICAL, f"Arming denied: battery {self.battery_level}")
+            return TEMPORARILY_REJECTED
+        est = self.estimate
+        outside = self._fence_violation(est.position_ned_m[0], est.position_ned_m[1],
+                                        est.altitude_m, ignore=(geofence.ACTION_NONE,))
+        if outside is not None:
+            self.report(SEV_CRITICAL, f"Arming denied: Geofence violation: {outside}")
+            return TEMPORARILY_REJECTED
+        if self.mode == "mission" and not self.scripted and not self._mission_inside_fence():
             return TEMPORARILY_REJECTED
         self.armed = True
         self._landed_since_us = None
@@ -268,6 +285,8 @@ class Commander:
         if mode == "mission" and not self.scripted and not self.mission_plan:
             self.report(SEV_CRITICAL, "Mission mode rejected: no mission uploaded")
             return TEMPORARILY_REJECTED
+        if mode == "mission" and not self.scripted and not self._mission_inside_fence():
+            return TEMPORARILY_REJECTED
         if mode == "offboard" and not self._offboard_fresh():
             self.report(SEV_CRITICAL, "Offboard mode rejected: no recent offboard set-point")
             return TEMPORARILY_REJECTED
@@ -283,8 +302,10 @@ class Commander:
     def _user_choice(self, mode: str) -> None:
         """The user's explicit choice supersedes a failsafe whose cause no longer applies: an
         offboard loss does not apply outside offboard, and offboard is only (re-)entered on
-        fresh set-points. (A GCS link loss clears with the link's next HEARTBEAT.)"""
-        if self.failsafe == "offboard lost":
+        fresh set-points. A geofence breach is cleared by a mode change, as PX4's (so the user
+        can fly back in; it triggers again only on a new breach). (A GCS link loss clears with
+        the link's next HEARTBEAT.)"""
+        if self.failsafe in ("offboard lost", "geofence"):
             self.report(SEV_INFO, f"Failsafe cleared ({self.failsafe}): {mode} selected")
             self.failsafe = None
 
@@ -312,6 +333,14 @@ class Commander:
         if not 0.5 <= altitude - home_alt <= 500.0:
             self.report(SEV_WARNING, f"Reposition rejected: {altitude - home_alt:.1f} m above home")
             return DENIED
+        if self._fence_violation(north, east, altitude) is not None:
+            # as PX4: the command is taken (commander acks it, the mode changes) but the
+            # navigator keeps the vehicle where it is
+            self.report(SEV_CRITICAL, "Reposition is outside geofence")
+            if self.mode != "hold":
+                self._user_choice("hold")
+                self._enter("hold")
+            return ACCEPTED
         if speed_m_s is not None and speed_m_s > 0.0:
             self.speed_override_m_s = min(speed_m_s, self._param("MPC_XY_VEL_MAX"))
         self._user_choice("hold")
@@ -418,6 +447,9 @@ class Commander:
         self.estimate = est
         self.sim_link_alive = True
         self._check_failsafes(t_us)
+        if self._fence_check_us is None or t_us - self._fence_check_us >= geofence.CHECK_INTERVAL_US:
+            self._fence_check_us = t_us
+            self._check_geofence(est)
         sp = self._mode_setpoint(t_us, est)
         self.setpoint = sp
         if self.armed and self._landing():
@@ -810,12 +842,13 @@ class Commander:
         elif t_us - self._landed_since_us >= self._param("COM_DISARM_LAND") * 1e6:
             self._disarmed("Disarmed after landing")
 
-    def _trigger(self, cause: str, action: str, t_us: int) -> None:
+    def _trigger(self, cause: str, action: str, t_us: int, detail: str | None = None) -> None:
         """Take a failsafe action: "hold", "land" or "rtl" (from the action param's value)."""
         self.failsafe = cause
         self._failsafe_since_us = t_us
         text = {"land": "landing", "rtl": "returning", "hold": "holding position"}[action]
-        self.report(SEV_CRITICAL, f"Failsafe: {cause}, {text}")
+        why = cause if detail is None else f"{cause} ({detail})"
+        self.report(SEV_CRITICAL, f"Failsafe: {why}, {text}")
         if action == "rtl" and self.mode == "rtl":
             return        # already returning: keep the leg it is on
         self._enter(action)
@@ -831,6 +864,99 @@ class Commander:
                 self._trigger("gcs link lost", dll_action, t_us)
             elif self.mode == "offboard" and not self._offboard_fresh():
                 self._trigger("offboard lost", OBL_ACTIONS[int(self._param("COM_OBL_ACT"))], t_us)
-        elif self.mode == "hold" and t_us - self._failsafe_since_us > self._param("COM_FS_HOLD_T") * 1e6:
+        elif self.mode == "hold" and self.failsafe != "geofence" \
+                and t_us - self._failsafe_since_us > self._param("COM_FS_HOLD_T") * 1e6:
             self.report(SEV_CRITICAL, f"Failsafe: {self.failsafe} for too long, landing")
             self._enter("land")
+
+    # -- the geofence (PX4's navigator geofence_breach_check and the commander's failsafe) ----
+    def set_fence(self, fence: Fence) -> None:
+        """A new uploaded fence (or none): checked at the next interval."""
+        self.fence = fence
+        self._fence_check_us = None
+
+    def _fence_limits(self) -> geofence.Limits:
+        return geofence.Limits(int(self._param("GF_ACTION")), self._param("GF_MAX_HOR_DIST"),
+                               self._param("GF_MAX_VER_DIST"), bool(self._param("GF_PREDICT")))
+
+    def _fence_violation(self, north_m: float, east_m: float, altitude_m: float,
+                         ignore: tuple[int, ...] = (geofence.ACTION_NONE, geofence.ACTION_WARN)
+                         ) -> str | None:
+        """Why the local point is outside the fence, or None (also when GF_ACTION is in
+        ``ignore``: as PX4, a target is checked unless the action is None or Warning, arming
+        unless it is None)."""
+        limits = self._fence_limits()
+        if limits.action in ignore:
+            return None
+        return geofence.violation(self.fence, limits, north_m, east_m,
+                                  altitude_m - self._home_altitude_m(), self.home_ned_m)
+
+    def _mission_inside_fence(self) -> bool:
+        """PX4's mission feasibility check against the fence: every positioned item inside."""
+        est = self.estimate
+        for step in self.mission_plan:
+            if step.north_m is None and step.altitude_m is None:
+                continue
+            north = step.north_m if step.north_m is not None else est.position_ned_m[0]
+            east = step.east_m if step.east_m is not None else est.position_ned_m[1]
+            height = 0.0
+            if step.altitude_m is not None and step.command != CMD_LAND:
+                height = step.altitude_m if step.altitude_relative else \
+                    step.altitude_m - self._home_altitude_m()
+            if self._fence_violation(north, east, height + self._home_altitude_m()) is not None:
+                self.report(SEV_CRITICAL, f"Geofence violation for waypoint {step.seq + 1}")
+                return False
+        return True
+
+    def _check_geofence(self, est: VehicleEstimate) -> None:
+        """Every CHECK_INTERVAL_US: the position (with GF_PREDICT, the point the vehicle would
+        stop at) against the fence. A new breach takes GF_ACTION once; the vehicle must come
+        back inside before another breach acts again."""
+        limits = self._fence_limits()
+        if not self.armed or limits.action == geofence.ACTION_NONE:
+            self.fence_breached = None
+            return
+        north, east, _ = est.position_ned_m
+        v_n, v_e, v_d = est.velocity_ned_m_s
+        altitude = est.altitude_m
+        if limits.predict:
+            speed = math.hypot(v_n, v_e)
+            if speed > 0.0:
+                reach = geofence.braking_distance_m(speed, NAV_ACC_M_S2, FENCE_BRAKE_JERK_M_S3)
+                north += v_n / speed * reach
+                east += v_e / speed * reach
+            if v_d < 0.0:                  # climbing (descending cannot breach a ceiling)
+                altitude += geofence.braking_distance_m(-v_d, NAV_ACC_M_S2, FENCE_BRAKE_JERK_M_S3)
+        reason = geofence.violation(self.fence, limits, north, east,
+                                    altitude - self._home_altitude_m(), self.home_ned_m)
+        was = self.fence_breached
+        self.fence_breached = reason
+        if reason is None or was is not None:
+            return
+        action = limits.action
+        if action == geofence.ACTION_WARN:
+            self.report(SEV_CRITICAL, f"Geofence violation: {reason}")
+            return
+        if action == geofence.ACTION_TERMINATE:
+            self.report(SEV_CRITICAL, f"Geofence violation: {reason}: flight termination")
+            self._disarmed("Flight termination: motors stopped")
+            return
+        self._trigger("geofence", ACTION_BY_GF[action], self.now_us, detail=reason)
+        if action == geofence.ACTION_HOLD:
+            self._stop_here(est)
+
+    def _stop_here(self, est: VehicleEstimate) -> None:
+        """Hold where the vehicle can stop: the navigator's carrot starts where the vehicle
+        is and brakes to a halt at NAV_ACC_M_S2 along its velocity (a hold point captured
+        at the position would be overshot by the braking distance)."""
+        self._capture_hold()
+        north, east, altitude = est.position_ned_m[0], est.position_ned_m[1], est.altitude_m
+        v_n, v_e, v_d = est.velocity_ned_m_s
+        speed = math.hypot(v_n, v_e)
+        if speed > 0.0:
+            stop = speed * speed / (2.0 * NAV_ACC_M_S2)
+            north += v_n / speed * stop
+            east += v_e / speed * stop
+        if v_d < 0.0:
+            altitude += v_d * v_d / (2.0 * NAV_ACC_M_S2)
+        self._set_goal((north, east, altitude))

@@ -27,7 +27,8 @@ from autopilot.core.estimator import estimate_from_hil
 from autopilot.vehicle.autotune import SmescAutotune
 from autopilot.vehicle.battery import SimulatedBattery
 from autopilot.vehicle.commander import Commander
-from autopilot.vehicle.mission import MISSION, MissionStore, plan_from_items
+from autopilot.vehicle.geofence import fence_from_items
+from autopilot.vehicle.mission import FENCE, MISSION, MissionStore, plan_from_items
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.geodesy import Home
 from simlink.px4 import SEV_CRITICAL, SEV_NOTICE, SEV_WARNING
@@ -115,6 +116,7 @@ class FlightStack:
         """A commander as after boot, with the stored mission loaded into its navigator."""
         commander = Commander(self.params, self.scenario, self.report)
         commander.set_mission(self.mission_plan(), self.missions.current_seq)
+        commander.set_fence(fence_from_items(self.missions.items[FENCE], self.home))
         return commander
 
     def mission_plan(self):
@@ -126,6 +128,7 @@ class FlightStack:
         self.missions = missions
         if mission_changed:
             self.commander.set_mission(self.mission_plan(), missions.current_seq)
+        self.commander.set_fence(fence_from_items(missions.items[FENCE], self.home))
 
     def _apply_params(self, t_us: int) -> None:
         """The loop's safe point: take every accepted param change at once."""

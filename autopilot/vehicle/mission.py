@@ -6,8 +6,9 @@ lives in :mod:`autopilot.mavlink.gcs_link`; this module decides what an item mea
 accepted, with the MAV_MISSION_RESULT PX4 answers. Items are kept exactly as uploaded (the
 download gives them back unchanged, with ``current`` set on the current item, as PX4).
 
-What is flown (mission type only; fence and rally items are stored and returned, **not
-enforced**): NAV_WAYPOINT (hold time, acceptance radius, yaw), NAV_LOITER_TIME, NAV_TAKEOFF
+What is flown: the mission type; the fence is enforced by the commander
+(:mod:`autopilot.vehicle.geofence`); rally items are stored and returned. Mission items:
+NAV_WAYPOINT (hold time, acceptance radius, yaw), NAV_LOITER_TIME, NAV_TAKEOFF
 (climbs where the vehicle is, as a multicopter does), NAV_LAND (at the item's position,
 or here for 0/0), NAV_RETURN_TO_LAUNCH (Return mode takes over), DO_CHANGE_SPEED.
 """
@@ -17,7 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -42,6 +43,8 @@ FENCE_COMMANDS = frozenset((mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT,
                             mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
                             mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
                             mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION))
+FENCE_POLYGONS = (mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                  mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
 RALLY_COMMANDS = frozenset((mavlink.MAV_CMD_NAV_RALLY_POINT,))
 COMMANDS = {MISSION: MISSION_COMMANDS, FENCE: FENCE_COMMANDS, RALLY: RALLY_COMMANDS}
 # positions: AMSL or relative to home (terrain frames need a terrain model: refused)
@@ -151,6 +154,29 @@ def check_plan(items: tuple[MissionItem, ...], origin: Home, home_altitude_amsl_
                                f"item {step.seq}: {above_home:.1f} m above home")
 
 
+def check_fence(items: Sequence[MissionItem]) -> None:
+    """Raise :class:`ItemRejected` unless the fence items form whole shapes: every polygon has
+    at least 3 vertices, and exactly as many consecutive items as its vertex count (param1).
+    (Each item was already checked alone: finite fields, a positive circle radius.)"""
+    index = 0
+    while index < len(items):
+        item = items[index]
+        if item.command not in FENCE_POLYGONS:
+            index += 1
+            continue
+        count = item.param1
+        if count != int(count) or count < 3:
+            raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM1,
+                               f"fence item {item.seq}: polygon of {count:g} vertices (at least 3)")
+        count = int(count)
+        group = items[index:index + count]
+        if len(group) < count or any(v.command != item.command or v.param1 != item.param1
+                                     for v in group):
+            raise ItemRejected(mavlink.MAV_MISSION_INVALID_PARAM1,
+                               f"fence item {item.seq}: polygon of {count} vertices is incomplete")
+        index += count
+
+
 class NavStep(NamedTuple):
     """A mission item as the navigator flies it: positions in the local frame (None: where the
     vehicle is), the altitude either above home (``altitude_relative``) or local (up)."""
@@ -227,6 +253,11 @@ class MissionStore:
                 except ItemRejected as exc:
                     raise ValueError(str(exc)) from None
                 items.append(item)
+            if mission_type == FENCE:
+                try:
+                    check_fence(items)
+                except ItemRejected as exc:
+                    raise ValueError(str(exc)) from None
             store.items[mission_type] = tuple(items)
         current = doc.get("current_seq", 0)
         store.current_seq = current if isinstance(current, int) and \

@@ -93,6 +93,10 @@ EXPECTED = {
     "SMESC_N_UPD": ParamType.INT32,
     "SMESC_SPAN": ParamType.FLOAT,
     "SMESC_DIV_RAT": ParamType.FLOAT,
+    "GF_ACTION": ParamType.INT32,
+    "GF_MAX_HOR_DIST": ParamType.FLOAT,
+    "GF_MAX_VER_DIST": ParamType.FLOAT,
+    "GF_PREDICT": ParamType.INT32,
 }
 
 
@@ -142,7 +146,7 @@ def test_shipped_schema_loads(schema):
     assert schema["SYS_PARAM_VER"].read_only
     assert not any(d.read_only or d.reboot_required for d in schema if d.module != "system")
     assert {d.module for d in schema} == {"att_control", "alt_control", "pos_control", "system",
-                                          "commander", "smesc", "battery"}
+                                          "commander", "smesc", "battery", "geofence"}
 
 
 def test_index_order_is_alphabetical_and_stable(schema):
