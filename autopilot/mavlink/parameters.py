@@ -37,12 +37,17 @@ class ParameterService:
         return self.mav.param_value_encode(name.encode(), value, int(defn.type),
                                            len(self.store.schema), defn.index)
 
-    def _announce_param_changes(self) -> None:
+    def _announce_param_changes(self) -> frozenset[str]:
+        """A PARAM_VALUE to every GCS for each param changed since the last announcement;
+        returns their names."""
         version = self.store.version
-        if version != self._announced_version:
-            for name in self.store.changed_since(self._announced_version):
-                self._broadcast(self._param_value_msg(name))
-            self._announced_version = version
+        if version == self._announced_version:
+            return frozenset()
+        changed = frozenset(self.store.changed_since(self._announced_version))
+        for name in changed:
+            self._broadcast(self._param_value_msg(name))
+        self._announced_version = version
+        return changed
 
     def _serve_param_downloads(self) -> None:
         if not self._downloads:
@@ -94,6 +99,8 @@ class ParameterService:
                 save_atomic(self.store, self.param_file, self.system_id, self.component_id)
             except OSError as exc:
                 self.stack.report(SEV_ERROR, f"Param save failed: {exc}"[:50])
-        # the echo of the value in effect, to every GCS (as PX4 does)
-        self._announce_param_changes()
-        endpoint.send(self._param_value_msg(name), addr)
+        # the echo of the value in effect: once, to every GCS with the change (as PX4 does),
+        # or to the sender alone when the value did not change
+        announced = self._announce_param_changes()
+        if name not in announced or addr not in endpoint.destinations():
+            endpoint.send(self._param_value_msg(name), addr)

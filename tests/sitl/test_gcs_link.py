@@ -101,10 +101,29 @@ def test_param_set_errors_change_nothing(vehicle, name, value, ptype, error):
     assert vehicle.recv("HEARTBEAT", 3) is not None
 
 
-def test_param_set_echoes_and_persists_across_restart(vehicle):
-    vehicle.param_set("ATT_ROLL_KP", 0.31)
-    echo = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_ROLL_KP")
-    assert echo is not None and echo.param_value == pytest.approx(0.31, abs=1e-7)
+def echoes_of_set(vehicle, name: str, value: float) -> list:
+    """The PARAM_VALUEs of ``name`` a PARAM_SET brings back: everything before the answer to a
+    PARAM_REQUEST_READ of another param sent right after it (one sender, one socket: the
+    vehicle answers in order)."""
+    vehicle.drain()
+    vehicle.param_set(name, value)
+    vehicle.gcs.mav.param_request_read_send(1, 1, b"SYS_PARAM_VER", -1)
+    echoes = []
+    while True:
+        msg = vehicle.recv("PARAM_VALUE", 3)
+        assert msg is not None, "no answer to the read"
+        if msg.param_id == "SYS_PARAM_VER":
+            return echoes
+        if msg.param_id == name:
+            echoes.append(msg)
+
+
+def test_param_set_echoes_once_and_persists_across_restart(vehicle):
+    (echo,) = echoes_of_set(vehicle, "ATT_ROLL_KP", 0.31)
+    assert echo.param_value == pytest.approx(0.31, abs=1e-7)
+    # the same value again: still exactly one echo (nothing changed, so it goes to the sender)
+    (again,) = echoes_of_set(vehicle, "ATT_ROLL_KP", 0.31)
+    assert again.param_value == echo.param_value
     store = ParamStore(ParamSchema.load())
     import_qgc(store, vehicle.param_file)
     assert store.get("ATT_ROLL_KP") == pytest.approx(0.31, abs=1e-7)
