@@ -10,6 +10,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.mavlink import modes
 from params.schema import ParamError
 from params.store import load_file, save_atomic
 from simlink.geodesy import geodetic_e7_to_ned
@@ -50,12 +51,18 @@ CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                # fence and rally lists are stored and served (not enforced: see mission.py)
+                # fence (enforced: autopilot/vehicle/geofence.py) and rally lists
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
 
 
-FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255   # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+# AUTOPILOT_VERSION says which PX4 the vehicle mirrors, as clients (QGroundControl, MAVSDK)
+# gate features on it: v1.16.0-dev, the PX4 whose behaviour was captured and matched
+# (shared/px4-captures; type byte 0 = FIRMWARE_VERSION_TYPE_DEV, as that PX4 sends). This
+# project's own version is the middleware version, its name the custom version bytes.
+FLIGHT_SW_VERSION = (1 << 24) | (16 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV
+MIDDLEWARE_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+FLIGHT_CUSTOM_VERSION = list(b"smesc-ap")
 
 
 @dataclass(frozen=True)
@@ -185,7 +192,10 @@ class CommandService:
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(p[0], p[1])
         elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            result = self._request_message(endpoint, addr, p[0])
+            result = self._request_message(endpoint, addr, p[0], p[1])
+        elif cmd == mavlink.MAV_CMD_DO_SET_STANDARD_MODE:
+            mode = modes.MODE_BY_STANDARD.get(int(p[0])) if math.isfinite(p[0]) else None
+            result = UNSUPPORTED if mode is None else self.stack.commander.set_mode(mode)
         elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             endpoint.send(self._autopilot_version(), addr)
             result = ACCEPTED
@@ -328,6 +338,7 @@ class CommandService:
         return ACCEPTED, 0
 
     def _autopilot_version(self):
-        return self.mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0,
-                                                 [0] * 8, [0] * 8, [0] * 8, 0, 0,
+        return self.mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION,
+                                                 MIDDLEWARE_SW_VERSION, 0, 0,
+                                                 FLIGHT_CUSTOM_VERSION, [0] * 8, [0] * 8, 0, 0,
                                                  self.system_id)

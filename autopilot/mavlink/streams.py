@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.mavlink import modes
 from simlink.frames import euler_to_quaternion
 from simlink.geodesy import ned_to_geodetic_e7
 from simlink.px4 import (
@@ -36,6 +37,7 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,
     mavlink.MAVLINK_MSG_ID_ALTITUDE: 2.0,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    modes.MSG_ID_CURRENT_MODE: 0.5,
 }
 
 
@@ -115,6 +117,8 @@ class TelemetryStreams:
                                                  [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
         if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
             return self.missions.mission_current()
+        if msg_id == modes.MSG_ID_CURRENT_MODE:
+            return modes.current_mode(stack.commander.mode, stack.commander.user_mode)
         if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED,
                                                       self._landed_state())
@@ -204,12 +208,23 @@ class TelemetryStreams:
         self._streams_quiet = None       # on_sim_step looks at every stream again
         return ACCEPTED
 
-    def _request_message(self, endpoint, addr, msg_id: float) -> int:
+    def _request_message(self, endpoint, addr, msg_id: float, param2: float = 0.0) -> int:
         if not math.isfinite(msg_id):
             return DENIED
         msg_id = int(msg_id)
+        if msg_id == modes.MSG_ID_AVAILABLE_MODES:
+            # param2: the 1-based mode index, 0 for all (as PX4)
+            index = round(param2) if math.isfinite(param2) else -1
+            answers = modes.available_modes(index)
+            if not answers:
+                return DENIED
+            for answer in answers:
+                endpoint.send(answer, addr)
+            return ACCEPTED
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             msg = self._autopilot_version()
+        elif msg_id == modes.MSG_ID_AVAILABLE_MODES_MONITOR:
+            msg = modes.available_modes_monitor()
         elif msg_id in DEFAULT_RATES_HZ:
             msg = self._stream_message(msg_id)
         else:

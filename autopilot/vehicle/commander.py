@@ -120,6 +120,7 @@ class Commander:
         self.report = report
         self.armed = False
         self.mode = "mission" if scenario is not None and scenario.setpoints else "hold"
+        self.user_mode = self.mode            # the mode the user chose (a failsafe may differ)
         self.sim_link_alive = False
         self.now_us = 0
         self.estimate: VehicleEstimate | None = None
@@ -305,6 +306,7 @@ class Commander:
         fresh set-points. A geofence breach is cleared by a mode change, as PX4's (so the user
         can fly back in; it triggers again only on a new breach). (A GCS link loss clears with
         the link's next HEARTBEAT.)"""
+        self.user_mode = mode
         if self.failsafe in ("offboard lost", "geofence"):
             self.report(SEV_INFO, f"Failsafe cleared ({self.failsafe}): {mode} selected")
             self.failsafe = None

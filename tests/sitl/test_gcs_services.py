@@ -4,6 +4,7 @@ COMMAND_INT, home, RTL, ... answered as PX4 answers them, through real processes
 from __future__ import annotations
 
 import math
+import time
 
 from pymavlink import mavutil
 
@@ -64,6 +65,10 @@ def test_command_int_goes_where_command_long_goes(procs, tmp_path):
     assert ack.command == MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
     assert ack.result == MAV.MAV_RESULT_ACCEPTED
     assert version.capabilities & MAV.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    # the PX4 it mirrors (QGC and MAVSDK gate features on it): at least 1.14
+    major, minor = version.flight_sw_version >> 24, (version.flight_sw_version >> 16) & 0xFF
+    assert (major, minor) >= (1, 14)
+    assert bytes(version.flight_custom_version) == b"smesc-ap"
     # and exactly what is implemented: the mission protocol (with fence and rally lists), no
     # FTP, no float MISSION_ITEM downloads, no terrain
     for present in (MAV.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
@@ -224,3 +229,68 @@ def test_new_streams_vfr_hud_battery_altitude_system_time_mission_current(procs,
     low = vehicle.recv("BATTERY_STATUS", 30, lambda m: m.battery_remaining <= 80)
     assert low is not None and low.voltages[0] < 4050
     assert vehicle.recv("SYS_STATUS", 5, lambda m: m.battery_remaining <= 80) is not None
+
+
+def test_standard_modes_protocol(procs, tmp_path):
+    """AVAILABLE_MODES (all, and one by index), CURRENT_MODE streamed, AVAILABLE_MODES_MONITOR
+    on request, and MAV_CMD_DO_SET_STANDARD_MODE, read with the development dialect (as QGC)."""
+    vehicle = Vehicle(procs, tmp_path / "v")
+    dev = mavutil.mavlink_connection(f"udpout:127.0.0.1:{vehicle.gcs_port}", source_system=254,
+                                     source_component=190, dialect="development")
+    try:
+        from pymavlink.dialects.v20 import development as DEV
+        dev.mav.heartbeat_send(MAV.MAV_TYPE_GCS, MAV.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+        def recv(kind, condition=lambda m: True, timeout_s=5.0):
+            return _first(dev, kind, condition, timeout_s)
+
+        def request(msg_id, param2=0.0):
+            dev.mav.command_long_send(1, 1, MAV.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, param2,
+                                      0, 0, 0, 0, 0)
+
+        request(DEV.MAVLINK_MSG_ID_AVAILABLE_MODES)
+        got = {}
+        while len(got) < 7:
+            msg = recv("AVAILABLE_MODES")
+            assert msg is not None, f"only {sorted(got)}"
+            got[msg.mode_index] = msg
+        assert {m.number_modes for m in got.values()} == {7}
+        by_custom = {m.custom_mode: m for m in got.values()}
+        position = by_custom[3 << 16]
+        assert position.standard_mode == DEV.MAV_STANDARD_MODE_POSITION_HOLD
+        assert by_custom[(4 << 16) | (5 << 24)].standard_mode == DEV.MAV_STANDARD_MODE_SAFE_RECOVERY
+        hold = by_custom[(4 << 16) | (3 << 24)]
+        assert hold.standard_mode == DEV.MAV_STANDARD_MODE_NON_STANDARD and hold.mode_name == "Hold"
+        assert recv("COMMAND_ACK").result == MAV.MAV_RESULT_ACCEPTED     # (after the answers)
+        request(DEV.MAVLINK_MSG_ID_AVAILABLE_MODES, hold.mode_index)
+        one = recv("AVAILABLE_MODES")
+        assert recv("COMMAND_ACK").result == MAV.MAV_RESULT_ACCEPTED
+        assert one.mode_index == hold.mode_index and one.custom_mode == hold.custom_mode
+        request(DEV.MAVLINK_MSG_ID_AVAILABLE_MODES, 99)
+        assert recv("COMMAND_ACK").result == MAV.MAV_RESULT_DENIED
+        request(DEV.MAVLINK_MSG_ID_AVAILABLE_MODES_MONITOR)
+        assert recv("AVAILABLE_MODES_MONITOR").seq == 0
+        current = recv("CURRENT_MODE", timeout_s=10)
+        assert current.custom_mode == hold.custom_mode
+        # a standard mode selects its mode: LAND needs an armed vehicle, POSITION_HOLD does not
+        dev.mav.command_long_send(1, 1, MAV.MAV_CMD_DO_SET_STANDARD_MODE, 0,
+                                  DEV.MAV_STANDARD_MODE_POSITION_HOLD, 0, 0, 0, 0, 0, 0)
+        ack = recv("COMMAND_ACK", lambda m: m.command == MAV.MAV_CMD_DO_SET_STANDARD_MODE)
+        assert ack.result == MAV.MAV_RESULT_ACCEPTED
+        assert recv("CURRENT_MODE", lambda m: m.custom_mode == 3 << 16, 10) is not None
+        dev.mav.command_long_send(1, 1, MAV.MAV_CMD_DO_SET_STANDARD_MODE, 0, 77, 0, 0, 0, 0, 0, 0)
+        ack = recv("COMMAND_ACK", lambda m: m.command == MAV.MAV_CMD_DO_SET_STANDARD_MODE)
+        assert ack.result == MAV.MAV_RESULT_UNSUPPORTED
+    finally:
+        dev.close()
+
+
+def _first(connection, kind, condition, timeout_s):
+    """The first ``kind`` message meeting ``condition`` (None after ``timeout_s`` of silence
+    on it): a wait for a message, not for time to pass."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = connection.recv_match(type=kind, blocking=True, timeout=0.2)
+        if msg is not None and condition(msg):
+            return msg
+    return None
