@@ -1,5 +1,24 @@
 """Offboard set-points (SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED and _GLOBAL_INT), as
 PX4 reads their frames and type masks; a combination it does not fly is refused once, clearly.
+
+PX4's rules (mavlink_receiver.cpp, ``handle_message_set_attitude_target`` and
+``handle_message_set_position_target_local_ned``), which a script that works here must meet on
+PX4 too:
+
+* **the last set-point message defines what is controlled.** Each message replaces the
+  offboard target whole (PX4 publishes a new ``offboard_control_mode`` with every one): an
+  attitude target after a position target flies attitude and thrust only, a position target
+  after an attitude target flies position/velocity only. Nothing of the earlier message is
+  kept;
+* **an ignored thrust is zero thrust.** PX4 fills a zeroed ``vehicle_attitude_setpoint`` and
+  copies the thrust only when ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE is clear: an attitude
+  target with the bit set commands zero collective thrust (the vehicle falls), it does not hold
+  an altitude;
+* a message that sets nothing PX4 flies (attitude and body rates both ignored, or every
+  position, velocity and acceleration field ignored) publishes no control mode: it is not a
+  set-point and does not keep OFFBOARD alive. Body rates without an attitude (PX4's rate
+  mode) are not flown by this autopilot, which has no rate loop: refused, never flown as
+  something else.
 """
 
 from __future__ import annotations
@@ -19,6 +38,9 @@ from simlink.px4 import (
 # SET_POSITION_TARGET_* type_mask: ax, ay, az ignored (PX4 refuses force whenever an
 # acceleration is used; we fly no acceleration at all)
 TYPEMASK_ACCELERATION = 64 | 128 | 256
+# SET_ATTITUDE_TARGET type_mask (ATTITUDE_TARGET_TYPEMASK)
+BODY_ROLL_RATE_IGNORE, BODY_PITCH_RATE_IGNORE = 1, 2
+THRUST_IGNORE, ATTITUDE_IGNORE = 64, 128
 
 
 REFUSAL_REPEAT_S = 2.0        # a refused set-point stream is reported once, again after this gap
@@ -37,28 +59,30 @@ class OffboardService:
             self.stack.report(SEV_WARNING, text)
 
     def _attitude_target(self, msg) -> None:
+        """SET_ATTITUDE_TARGET as PX4 reads it: the quaternion and the thrust (zero when the
+        thrust-ignore bit is set); it replaces any earlier offboard target."""
+        name = "SET_ATTITUDE_TARGET"
+        mask = msg.type_mask
+        ignore_attitude = bool(mask & ATTITUDE_IGNORE)
+        body_rates = not mask & (BODY_ROLL_RATE_IGNORE | BODY_PITCH_RATE_IGNORE)
+        if ignore_attitude:
+            self._refuse_setpoint(f"{name}: body rates not supported" if body_rates
+                                  else f"{name}: attitude and rates ignored")
+            return
         q = tuple(msg.q)
         if not all(math.isfinite(v) for v in q) or not 0.5 < math.sqrt(sum(v * v for v in q)) < 1.5:
-            self._refuse_setpoint("SET_ATTITUDE_TARGET: invalid quaternion ignored")
-            return
-        ignore_thrust = bool(msg.type_mask & 64)
-        ignore_attitude = bool(msg.type_mask & 128)
-        if ignore_attitude:
+            self._refuse_setpoint(f"{name}: invalid quaternion ignored")
             return
         roll, pitch, yaw = quaternion_to_euler(*q)
-        thrust_n = None
-        if not ignore_thrust:
+        thrust = 0.0                       # PX4: an ignored thrust is zero thrust
+        if not mask & THRUST_IGNORE:
             if not math.isfinite(msg.thrust) or not 0.0 <= msg.thrust <= 1.0:
-                self._refuse_setpoint("SET_ATTITUDE_TARGET: thrust outside [0, 1] ignored")
+                self._refuse_setpoint(f"{name}: thrust outside [0, 1] ignored")
                 return
-            thrust_n = msg.thrust * 4.0 * self.stack.controller.mixer.rotor_thrust_max_n
-        previous = self.stack.commander.offboard
-        altitude = climb = None
-        if previous is not None:
-            altitude, climb = previous.altitude_m, previous.up_m_s
+            thrust = msg.thrust
         self.stack.commander.on_offboard_target(OffboardTarget(
-            int(self.stack.last_time_us or 0), roll, pitch, wrap_pi(yaw), thrust_n, altitude,
-            up_m_s=climb))
+            int(self.stack.last_time_us or 0), roll, pitch, wrap_pi(yaw),
+            thrust * 4.0 * self.stack.controller.mixer.rotor_thrust_max_n))
 
     def _position_target(self, msg) -> None:
         """SET_POSITION_TARGET_LOCAL_NED as PX4 reads it: per axis a position, a velocity or
@@ -147,13 +171,14 @@ class OffboardService:
         if not all(math.isfinite(v) for v in values if v is not None):
             self._refuse_setpoint(f"{name}: non-finite value ignored")
             return
-        previous = self.stack.commander.offboard
-        horizontal = (north, east, vn, ve) != (None,) * 4
-        keep_attitude = previous is not None and previous.roll_rad is not None and not horizontal
+        if values[:6] == (None,) * 6:
+            # no position, velocity or acceleration: PX4 publishes no offboard control mode
+            # for it (a yaw alone included), so it is not a set-point
+            self._refuse_setpoint(f"{name}: nothing to fly")
+            return
+        # the last set-point message defines what is controlled: no attitude or thrust of
+        # an earlier attitude target is kept (PX4 never combines the two)
         self.stack.commander.on_offboard_target(OffboardTarget(
-            int(self.stack.last_time_us or 0),
-            previous.roll_rad if keep_attitude else None,
-            previous.pitch_rad if keep_attitude else None,
-            None if yaw is None else wrap_pi(yaw),
-            previous.thrust_n if keep_attitude else None,
+            int(self.stack.last_time_us or 0), None, None,
+            None if yaw is None else wrap_pi(yaw), None,
             altitude, north, east, vn, ve, vu, yaw_rate))

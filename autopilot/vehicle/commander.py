@@ -61,6 +61,8 @@ TAKEOFF_REACHED_M = 0.15
 OFFBOARD_LEASH_XY_M = 0.25
 OFFBOARD_LEASH_Z_M = 0.5
 OFFBOARD_LEASH_YAW_RAD = 0.5
+# PX4 needs a set-point stream of at least 2 Hz before OFFBOARD is selected ("proof of life")
+OFFBOARD_PROOF_OF_LIFE_S = 0.5
 # the navigator's carrot (reposition, return): it approaches its goal at the cruise speed and
 # brakes at NAV_ACC_M_S2 before it; it may lead the vehicle by NAV_LEASH_M per axis (as the
 # offboard carrot, and for the same reason: what it leads by comes back as overshoot)
@@ -173,7 +175,7 @@ class Commander:
         if not self.sim_link_alive or self.estimate is None:
             self.report(SEV_CRITICAL, "Arming denied: no live simulator link")
             return TEMPORARILY_REJECTED
-        if self.mode == "offboard" and not self._offboard_fresh():
+        if self.mode == "offboard" and not self._offboard_streaming():
             self.report(SEV_CRITICAL, "Arming denied: offboard mode without set-points")
             return TEMPORARILY_REJECTED
         if self.battery_level in ("critical", "emergency"):
@@ -268,7 +270,7 @@ class Commander:
         if mode == "mission" and not self.scripted and not self.mission_plan:
             self.report(SEV_CRITICAL, "Mission mode rejected: no mission uploaded")
             return TEMPORARILY_REJECTED
-        if mode == "offboard" and not self._offboard_fresh():
+        if mode == "offboard" and not self._offboard_streaming():
             self.report(SEV_CRITICAL, "Offboard mode rejected: no recent offboard set-point")
             return TEMPORARILY_REJECTED
         if mode == "takeoff":
@@ -653,9 +655,18 @@ class Commander:
                                     altitude_m=max(est.altitude_m, 0.0), north_m=north, east_m=east)
 
     def _offboard_fresh(self) -> bool:
+        """The offboard set-points have not stopped (COM_OF_LOSS_T: the loss failsafe)."""
         target = self.offboard
         return (target is not None
                 and self.now_us - target.t_us <= self._param("COM_OF_LOSS_T") * 1e6)
+
+    def _offboard_streaming(self) -> bool:
+        """OFFBOARD may be selected (or armed in): set-points are streaming, the newest no
+        older than PX4's proof of life allows (a stream of at least 2 Hz, and never beyond
+        COM_OF_LOSS_T)."""
+        target = self.offboard
+        limit_s = min(OFFBOARD_PROOF_OF_LIFE_S, self._param("COM_OF_LOSS_T"))
+        return target is not None and self.now_us - target.t_us <= limit_s * 1e6
 
     def _mode_setpoint(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
         mode = self.mode
@@ -794,9 +805,12 @@ class Commander:
         ff_up = vu or 0.0
         ff_yaw = vyaw or 0.0
         if target.roll_rad is not None:
-            return FlightSetpoint("attitude", target.roll_rad, target.pitch_rad or 0.0, yaw,
-                                  altitude, thrust_n=target.thrust_n, up_m_s=ff_up,
-                                  yaw_rate_rad_s=ff_yaw)
+            # attitude and thrust (PX4: an ignored thrust is zero): no altitude is held. The
+            # carrot follows the vehicle, so a position target that comes next starts where
+            # the vehicle is (and the altitude loop does not wind up meanwhile)
+            self._carrot = (est_n, est_e, est.altitude_m, target.yaw_rad)
+            return FlightSetpoint("attitude", target.roll_rad, target.pitch_rad or 0.0,
+                                  target.yaw_rad, est.altitude_m, thrust_n=target.thrust_n)
         return FlightSetpoint("position", 0.0, 0.0, yaw, altitude, north, east, None,
                               vn or 0.0, ve or 0.0, ff_up, ff_yaw)
 

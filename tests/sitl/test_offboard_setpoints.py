@@ -233,3 +233,32 @@ def test_offset_body_and_global_frames_as_px4_reads_them(procs, tmp_path):
     assert texts == ["SET_POSITION_TARGET_GLOBAL_INT: no terrain alt"]
     after = vehicle.recv("LOCAL_POSITION_NED", 3)
     assert abs(-after.z - 4.0) < 0.3
+
+
+def test_an_ignored_thrust_is_zero_thrust_whatever_came_before(procs, tmp_path):
+    """Issue 19: PX4 never combines set-points; the last one defines what is controlled, and
+    an attitude target with the thrust-ignore bit commands zero thrust. The GCS script that
+    streamed a z-only position target before each such attitude target (what quad-tune and
+    quad-gcs attitude once sent) must free-fall here as it does on PX4 (1.13 m lost in 0.4 s
+    there, px4-captures), or the bundled tests cannot catch it."""
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    airborne(vehicle)
+    start = fly(vehicle, 1.0, lambda: None)[-1]
+    z_only = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW | IGNORE_YAW_RATE | 1 | 2
+
+    def hold() -> None:
+        send_target(vehicle, z_only, position=(0.0, 0.0, start.z))
+
+    def hold_then_attitude_without_thrust() -> None:
+        hold()
+        vehicle.gcs.mav.set_attitude_target_send(0, 1, 1, 0b0100_0111, (1.0, 0.0, 0.0, 0.0),
+                                                 0, 0, 0, 0.5)
+    enter_offboard(vehicle, hold)
+    fall = fly(vehicle, 0.4, hold_then_attitude_without_thrust)
+    recovered = fly(vehicle, 4.0, hold)
+    # 0.4 s without thrust: ~1.4 m lost before the position target alone catches it (1.13 m
+    # on PX4's SIH); holding the altitude, it would lose nothing
+    lost_m = max(m.z for m in fall + recovered) - start.z
+    assert lost_m > 0.5, lost_m
+    # the position target alone holds again (its altitude loop overshoots the rebound, ~0.7 m)
+    assert abs(recovered[-1].z - start.z) < 0.8

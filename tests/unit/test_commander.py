@@ -102,6 +102,33 @@ def test_velocity_set_points_are_limited_as_px4_limits_them(flying):
     assert commander.offboard.up_m_s == commander.params.get("MPC_Z_VEL_MAX_UP")
 
 
+def test_offboard_needs_a_setpoint_stream_of_at_least_2_hz(flying):
+    """PX4's proof of life: OFFBOARD is selected only while set-points stream at >= 2 Hz; one
+    set-point 0.7 s old (inside COM_OF_LOSS_T = 1 s, which the old rule took) is no stream."""
+    commander, events = flying
+    assert commander.params.get("COM_OF_LOSS_T") == 1.0
+    commander.on_offboard_target(OffboardTarget(commander.now_us, altitude_m=3.0))
+    run(commander, 0.7)
+    assert commander.set_mode("offboard") != ACCEPTED
+    assert commander.mode == "hold" and "no recent offboard set-point" in events[-1]
+    run(commander, 0.3, offboard_target=lambda t: OffboardTarget(t, altitude_m=3.0))
+    assert commander.set_mode("offboard") == ACCEPTED
+
+
+def test_an_attitude_target_flies_its_own_thrust_and_holds_no_altitude(flying):
+    """The last set-point defines what is controlled: an attitude target after an altitude
+    target flies the attitude and its thrust (zero when the GCS ignored the thrust, as PX4),
+    never the earlier altitude; the next position target starts from where the vehicle is."""
+    commander, _ = flying
+    t_us = enter_offboard(commander, OffboardTarget(DT_US, altitude_m=5.0))
+    commander.on_offboard_target(OffboardTarget(t_us, 0.1, 0.0, 0.0, 0.0))
+    sp = commander.update(t_us + DT_US, estimate(t_us + DT_US, altitude=2.0))
+    assert (sp.mode, sp.roll_rad, sp.thrust_n) == ("attitude", 0.1, 0.0)
+    commander.on_offboard_target(OffboardTarget(t_us + DT_US, north_m_s=0.0, east_m_s=0.0))
+    sp = commander.update(t_us + 2 * DT_US, estimate(t_us + 2 * DT_US, altitude=2.0))
+    assert (sp.mode, sp.thrust_n, sp.altitude_m) == ("position", None, 2.0)
+
+
 def test_smesc_excitation_keeps_the_velocity_feed_forward():
     """SMESC's excitation moves the references and keeps the velocity feed-forward."""
     from autopilot.vehicle.autotune import SmescAutotune

@@ -215,3 +215,63 @@ def test_stream_skip_interval_sends_exactly_what_the_full_loop_sends(monkeypatch
     names = {name for _, name, _ in fast_sent}
     assert {mavlink.mavlink_map[m].msgname for m in DEFAULT_RATES_HZ} <= names | {"SYS_STATUS"}
     assert "PARAM_VALUE" in names
+
+
+# -- offboard set-points as PX4's mavlink receiver reads them (issue 19) ----------------------
+
+Z_ONLY = 0b1111_1111_1011                 # SET_POSITION_TARGET_LOCAL_NED: z used, nothing else
+ATTITUDE_THRUST_IGNORED = 0b0100_0111     # SET_ATTITUDE_TARGET: body rates and thrust ignored
+ATTITUDE_AND_THRUST = 0b0000_0111         # body rates ignored, thrust used
+
+
+def _setpoints(ground, endpoint, gcs, *messages):
+    """Send offboard set-points (in this order, one datagram each); the STATUSTEXTs queued."""
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    frames = []
+    for kind, *args in messages:
+        if kind == "position":
+            mask, z = args
+            frames.append(mav.set_position_target_local_ned_encode(
+                0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, mask, 0, 0, z, 0, 0, 0, 0, 0, 0, 0, 0).pack(mav))
+        else:
+            mask, roll, thrust = args
+            q = (math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0)
+            frames.append(mav.set_attitude_target_encode(0, 1, 1, mask, q, 0, 0, 0, thrust).pack(mav))
+    exchange(ground, endpoint, gcs, *frames)
+    texts = [event.text for event in ground.stack.events]
+    ground.stack.events.clear()
+    return texts
+
+
+def test_the_last_setpoint_message_defines_what_is_controlled(links):
+    """An ignored thrust is zero thrust, and an attitude target never keeps an earlier
+    altitude target (the GCS script that relied on it free-falls a PX4 vehicle); a position
+    target after an attitude target keeps no attitude or thrust."""
+    ground, endpoint, gcs = links
+    commander = ground.stack.commander
+    rotor_max_n = ground.stack.controller.mixer.rotor_thrust_max_n
+    _setpoints(ground, endpoint, gcs, ("position", Z_ONLY, -5.0),
+               ("attitude", ATTITUDE_THRUST_IGNORED, 0.1, 0.7))
+    target = commander.offboard
+    assert target.roll_rad == pytest.approx(0.1, abs=1e-6)
+    assert target.thrust_n == 0.0 and target.altitude_m is None
+    _setpoints(ground, endpoint, gcs, ("attitude", ATTITUDE_AND_THRUST, 0.0, 0.5))
+    assert commander.offboard.thrust_n == pytest.approx(0.5 * 4.0 * rotor_max_n)
+    _setpoints(ground, endpoint, gcs, ("position", Z_ONLY, -5.0))
+    target = commander.offboard
+    assert (target.roll_rad, target.pitch_rad, target.thrust_n) == (None, None, None)
+    assert target.altitude_m == 5.0
+
+
+def test_messages_that_set_nothing_px4_flies_are_not_setpoints(links):
+    """PX4 publishes no offboard control mode for them, so they neither count as the stream
+    OFFBOARD needs nor replace the target; body rates alone (PX4's rate mode) are refused,
+    this autopilot having no rate loop."""
+    ground, endpoint, gcs = links
+    texts = _setpoints(ground, endpoint, gcs, ("attitude", 0b1000_0111, 0.0, 0.5),
+                       ("attitude", 0b1100_0000, 0.0, 0.5), ("position", 0b1111_1111_1111, 0.0),
+                       ("position", 0b1101_1111_1111, 0.0))
+    assert ground.stack.commander.offboard is None
+    assert texts == ["SET_ATTITUDE_TARGET: attitude and rates ignored",
+                     "SET_ATTITUDE_TARGET: body rates not supported",
+                     "SET_POSITION_TARGET_LOCAL_NED: nothing to fly"]
