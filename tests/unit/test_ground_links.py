@@ -131,6 +131,8 @@ def test_drop_summary_is_rate_limited(links):
 def test_default_streams_never_share_a_step_and_keep_their_rates(links, monkeypatch):
     """Each stream starts in its own 1 ms slot, so the lockstep never waits for a burst of
     telemetry in one step; the rates are unchanged (10 s of 1 kHz steps)."""
+    from pymavlink.dialects.v20 import development
+
     from autopilot.mavlink.streams import DEFAULT_RATES_HZ
 
     ground, _, _ = links
@@ -152,7 +154,7 @@ def test_default_streams_never_share_a_step_and_keep_their_rates(links, monkeypa
     for _, name in sent:
         counts[name] = counts.get(name, 0) + 1
     for msg_id, hz in DEFAULT_RATES_HZ.items():
-        name = mavlink.mavlink_map[msg_id].msgname
+        name = development.mavlink_map[msg_id].msgname     # (CURRENT_MODE is not in common)
         assert abs(counts.get(name, 0) - 10.0 * hz) <= 1, (name, counts.get(name))
 
 
@@ -173,6 +175,8 @@ def test_stream_skip_interval_sends_exactly_what_the_full_loop_sends(monkeypatch
     """on_sim_step skips the stream loop while no stream can be due; a twin that runs the
     loop at every step sends the same messages at the same steps, with rate changes
     (MAV_CMD_SET_MESSAGE_INTERVAL), a stopped stream and time going backwards."""
+    from pymavlink.dialects.v20 import development
+
     from autopilot.mavlink.streams import DEFAULT_RATES_HZ
 
     def make():
@@ -213,7 +217,7 @@ def test_stream_skip_interval_sends_exactly_what_the_full_loop_sends(monkeypatch
         full_ep.close()
     assert fast_sent == full_sent
     names = {name for _, name, _ in fast_sent}
-    assert {mavlink.mavlink_map[m].msgname for m in DEFAULT_RATES_HZ} <= names | {"SYS_STATUS"}
+    assert {development.mavlink_map[m].msgname for m in DEFAULT_RATES_HZ} <= names | {"SYS_STATUS"}
     assert "PARAM_VALUE" in names
 
 
