@@ -19,6 +19,33 @@ parameters:
         unit: s
         decimal: 1
         increment: 0.5
+      COM_RC_LOSS_T:
+        description:
+          short: Manual control loss time threshold
+          long: >-
+            After this long without a MANUAL_CONTROL (once sticks have been received while
+            armed), the manual-control-loss failsafe takes NAV_RCL_ACT. A vehicle armed
+            without sticks never takes it (as PX4: manual control is then optional).
+        type: float
+        default: 0.5
+        min: 0.0
+        max: 35.0
+        unit: s
+        decimal: 1
+        increment: 0.1
+      COM_RCL_EXCEPT:
+        description:
+          short: Manual control loss exceptions
+          long: >-
+            Bitmask of the modes in which a manual control loss is ignored, as PX4's:
+            1 Mission, 2 Hold (and Takeoff), 4 Offboard.
+        type: int32
+        default: 0
+        min: 0
+        max: 7
+        unit: ""
+        decimal: 0
+        increment: 1
       COM_OF_LOSS_T:
         description:
           short: Offboard set-point loss time threshold
@@ -103,6 +130,25 @@ parameters:
         increment: 0.1
   - group: Mission
     definitions:
+      NAV_RCL_ACT:
+        description:
+          short: Set manual control loss failsafe mode
+          long: >-
+            What the vehicle does when the sticks stop (see COM_RC_LOSS_T). Values as PX4's
+            NAV_RCL_ACT: 0 Disabled, 1 Hold (then land after COM_FS_HOLD_T), 2 Return (RTL),
+            3 Land. PX4's 5 Terminate and 6 Disarm are not offered.
+        type: int32
+        default: 2
+        min: 0
+        max: 3
+        unit: ""
+        decimal: 0
+        increment: 1
+        values:
+          0: Disabled
+          1: Hold
+          2: Return
+          3: Land
       NAV_DLL_ACT:
         description:
           short: Set data link loss failsafe mode

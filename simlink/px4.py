@@ -5,7 +5,9 @@ MAV_SEVERITY values the commander answers with.
 
 from __future__ import annotations
 
+PX4_MAIN_MODE_ALTCTL = 2
 PX4_MAIN_MODE_POSCTL = 3
+PX4_MAIN_MODE_STABILIZED = 7
 PX4_MAIN_MODE_AUTO = 4
 PX4_MAIN_MODE_OFFBOARD = 6
 PX4_SUB_MODE_AUTO_TAKEOFF = 2
@@ -22,6 +24,8 @@ MODES = {
     "rtl": (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_RTL),
     "offboard": (PX4_MAIN_MODE_OFFBOARD, 0),
     "position": (PX4_MAIN_MODE_POSCTL, 0),
+    "altctl": (PX4_MAIN_MODE_ALTCTL, 0),
+    "stabilized": (PX4_MAIN_MODE_STABILIZED, 0),
 }
 MODE_BY_PX4 = {value: name for name, value in MODES.items()}
 

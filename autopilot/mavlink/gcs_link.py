@@ -34,6 +34,7 @@ from autopilot.mavlink.parameters import ParamDownload, ParameterService
 from autopilot.mavlink.signing import SigningService
 from autopilot.mavlink.streams import DEFAULT_RATES_HZ, Streams, TelemetryStreams
 from autopilot.mavlink.timesync import TimesyncService
+from autopilot.vehicle.manual_control import sticks_from_message
 from params.store import ParamStore
 from simlink.px4 import ACCEPTED, SEV_ERROR, SEV_WARNING
 
@@ -190,6 +191,11 @@ class GroundLinks(TelemetryStreams, ParameterService, CommandService, OffboardSe
         if kind == "HEARTBEAT":
             if msg.type == mavlink.MAV_TYPE_GCS or msg.get_srcComponent() != self.component_id:
                 self.stack.commander.on_gcs_heartbeat()
+            return
+        if kind == "MANUAL_CONTROL":
+            if msg.target in (0, self.system_id):          # (its own target field, as PX4)
+                self.stack.commander.on_manual_control(sticks_from_message(
+                    int(self.stack.last_time_us or 0), msg.x, msg.y, msg.z, msg.r))
             return
         if not self._for_us(msg):
             return

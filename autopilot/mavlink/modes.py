@@ -22,6 +22,7 @@ MSG_ID_AVAILABLE_MODES_MONITOR = dev.MAVLINK_MSG_ID_AVAILABLE_MODES_MONITOR
 #: (Hold and Offboard have none: they are named instead)
 STANDARD_MODES = {
     "position": dev.MAV_STANDARD_MODE_POSITION_HOLD,
+    "altctl": dev.MAV_STANDARD_MODE_ALTITUDE_HOLD,
     "mission": dev.MAV_STANDARD_MODE_MISSION,
     "land": dev.MAV_STANDARD_MODE_LAND,
     "takeoff": dev.MAV_STANDARD_MODE_TAKEOFF,
@@ -30,9 +31,11 @@ STANDARD_MODES = {
 MODE_BY_STANDARD = {standard: mode for mode, standard in STANDARD_MODES.items()}
 #: PX4's nav_state_names (lib/modes/ui.hpp), sent as the name of a non-standard mode
 MODE_NAMES = {"hold": "Hold", "takeoff": "Takeoff", "land": "Land", "mission": "Mission",
-              "rtl": "Return", "offboard": "Offboard", "position": "Position"}
+              "rtl": "Return", "offboard": "Offboard", "position": "Position",
+              "altctl": "Altitude", "stabilized": "Stabilized"}
 #: in PX4's nav_state order (its mode_index order)
-MODE_ORDER = ("position", "mission", "hold", "rtl", "offboard", "takeoff", "land")
+MODE_ORDER = ("altctl", "position", "mission", "hold", "rtl", "stabilized", "offboard",
+              "takeoff", "land")
 assert set(MODE_ORDER) == set(MODES)
 #: the mode set never changes while the vehicle runs: the monitor's sequence stays
 MODES_SEQ = 0

@@ -15,8 +15,15 @@ mission    AUTO.MISSION (4, 4) the scenario's schedule (a scripted flight), else
                                mission (:mod:`autopilot.vehicle.mission`)
 rtl        AUTO.RTL (4, 5)     climb to RTL_RETURN_ALT, fly home, descend to RTL_DESCEND_ALT, land
 offboard   OFFBOARD (6, 0)     SET_ATTITUDE_TARGET / SET_POSITION_TARGET_LOCAL_NED
-position   POSCTL (3, 0)       alias of hold (what QGC's "Position" selects)
+position   POSCTL (3, 0)       the sticks' velocity (MANUAL_CONTROL); hold without sticks
+altctl     ALTCTL (2, 0)       the sticks' tilt, climb rate and yaw rate (needs sticks)
+stabilized STABILIZED (7, 0)   the sticks' tilt, thrust and yaw rate (needs sticks)
 =========  ==================  ===========================================================
+
+Sticks (:mod:`autopilot.vehicle.manual_control`): a loss of MANUAL_CONTROL for COM_RC_LOSS_T,
+once sticks were seen while armed, takes NAV_RCL_ACT (PX4's manual-control-loss failsafe;
+COM_RCL_EXCEPT excepts mission, hold and offboard). The geofence
+(:mod:`autopilot.vehicle.geofence`) is checked in every mode.
 
 Offboard position and velocity set-points (as PX4's, per axis): a position is tracked as
 given; a velocity moves a position "carrot" at that velocity in simulated time and is fed
@@ -34,7 +41,9 @@ from dataclasses import dataclass, replace
 
 from autopilot.core.control import FlightSetpoint, VehicleEstimate, wrap_pi
 from autopilot.vehicle import geofence
+from autopilot.vehicle import manual_control as sticks_mod
 from autopilot.vehicle.geofence import Fence
+from autopilot.vehicle.manual_control import STICK_MODES, Sticks
 from autopilot.vehicle.mission import NavStep
 from simlink.px4 import (  # noqa: F401  (re-exported for the links)
     ACCEPTED,
@@ -77,6 +86,9 @@ MAX_NAV_DISTANCE_M = 10_000.0
 FENCE_BRAKE_JERK_M_S3 = 4.0
 # failsafe actions, by PX4's param values: NAV_DLL_ACT (0 disabled) and COM_OBL_ACT
 DLL_ACTIONS = {1: "hold", 2: "rtl", 3: "land"}
+RCL_ACTIONS = DLL_ACTIONS                 # NAV_RCL_ACT, the same values
+# COM_RCL_EXCEPT bits: the modes (the user's choice) in which a manual control loss is ignored
+RCL_EXCEPT_BITS = {"mission": 1, "hold": 2, "takeoff": 2, "offboard": 4}
 OBL_ACTIONS = {0: "land", 1: "hold", 2: "rtl"}
 ACTION_BY_GF = {geofence.ACTION_HOLD: "hold", geofence.ACTION_RTL: "rtl", geofence.ACTION_LAND: "land"}
 # MAV_CMD of the mission items the navigator flies
@@ -153,6 +165,10 @@ class Commander:
         self._mission_hold_until_us = 0
         self.battery_level = "ok"             # ok, low, critical, emergency (PX4's warnings)
         self._rtl_loiter_us = 0
+        self.sticks: Sticks | None = None     # the last MANUAL_CONTROL
+        # no failsafe on a loss of sticks: armed without them (as PX4), or this loss handled
+        self._sticks_optional = True
+        self.thrust_limits_n = (0.0, 0.0)     # hover and full collective (the flight stack's)
         self.fence = Fence()                  # the uploaded fence (GF_* params bound it too)
         self.fence_breached: str | None = None    # why the last check found the vehicle outside
         self._fence_check_us: int | None = None
@@ -199,11 +215,15 @@ class Commander:
             return TEMPORARILY_REJECTED
         if self.mode == "mission" and not self.scripted and not self._mission_inside_fence():
             return TEMPORARILY_REJECTED
+        if self.mode in ("altctl", "stabilized") and self._sticks_lost():
+            self.report(SEV_CRITICAL, "Arming denied: manual control lost")
+            return TEMPORARILY_REJECTED
         self.armed = True
+        self._sticks_optional = self._sticks_lost()
         self._landed_since_us = None
         if self.mode in ("hold", "position"):
             self._capture_hold()
-        if self.mode == "offboard":
+        if self.mode == "offboard" or self.mode in STICK_MODES:
             self._reset_carrot()
         self.report(SEV_INFO, f"Armed ({self.mode})")
         if self.mode == "mission" and not self.scripted:
@@ -292,6 +312,9 @@ class Commander:
             return TEMPORARILY_REJECTED
         if mode == "offboard" and not self._offboard_streaming():
             self.report(SEV_CRITICAL, "Offboard mode rejected: no recent offboard set-point")
+            return TEMPORARILY_REJECTED
+        if mode in ("altctl", "stabilized") and self._sticks_lost():
+            self.report(SEV_CRITICAL, f"{mode.capitalize()} mode rejected: no manual control")
             return TEMPORARILY_REJECTED
         if mode == "takeoff":
             return self.takeoff(float("nan"), 0.0)
@@ -462,7 +485,10 @@ class Commander:
 
     def _landing(self) -> bool:
         return (self.mode == "land" or (self.mode == "rtl" and self.rtl_phase == "land")
-                or (self.mode == "mission" and self.mission_phase == "land"))
+                or (self.mode == "mission" and self.mission_phase == "land")
+                or (self.mode in STICK_MODES and self.sticks is not None
+                    and sticks_mod.wants_descent(self._live_sticks(), self.mode,
+                                                 self._param_values)))
 
     # -- the mission (AUTO.MISSION without a scenario) -------------------------------------
     @property
@@ -616,7 +642,7 @@ class Commander:
             self._capture_hold()
         if mode == "land":
             self._start_descent()
-        if mode == "offboard":
+        if mode == "offboard" or mode in STICK_MODES:
             self._reset_carrot()
         self.rtl_phase = None
         self.mission_phase = None
@@ -729,6 +755,8 @@ class Commander:
             return self._return_setpoint(t_us, est)
         if mode == "offboard":
             return self._offboard_setpoint(est)
+        if mode in STICK_MODES and (mode != "position" or self.sticks is not None):
+            return self._stick_setpoint(est)
         if self._goal is not None:
             return self._approach_goal(t_us, est)
         return self._hold_setpoint()
@@ -808,6 +836,25 @@ class Commander:
         target = self.offboard
         if target is None:
             return self._hold_setpoint()
+        north, east, altitude, yaw = self._move_carrot(target, est)
+        est_n, est_e, _ = est.position_ned_m
+        vn, ve, vu, vyaw = target.north_m_s, target.east_m_s, target.up_m_s, target.yaw_rate_rad_s
+        ff_up = vu or 0.0
+        ff_yaw = vyaw or 0.0
+        if target.roll_rad is not None:
+            # attitude and thrust (PX4: an ignored thrust is zero): no altitude is held. The
+            # carrot follows the vehicle, so a position target that comes next starts where
+            # the vehicle is (and the altitude loop does not wind up meanwhile)
+            self._carrot = (est_n, est_e, est.altitude_m, target.yaw_rad)
+            return FlightSetpoint("attitude", target.roll_rad, target.pitch_rad or 0.0,
+                                  target.yaw_rad, est.altitude_m, thrust_n=target.thrust_n)
+        return FlightSetpoint("position", 0.0, 0.0, yaw, altitude, north, east, None,
+                              vn or 0.0, ve or 0.0, ff_up, ff_yaw)
+
+    def _move_carrot(self, target: OffboardTarget, est: VehicleEstimate
+                     ) -> tuple[float, float, float, float]:
+        """The carrot (north, east, altitude, yaw) one step on: per axis, a position is the
+        set-point, else a velocity moves it on a leash of the vehicle, else it stays."""
         if self._carrot is None:
             self._reset_carrot()
         t_us = self.now_us
@@ -836,17 +883,60 @@ class Commander:
             lead = _leash(wrap_pi(yaw + vyaw * dt_s - est_yaw), 0.0, OFFBOARD_LEASH_YAW_RAD)
             yaw = wrap_pi(est_yaw + lead)
         self._carrot = (north, east, altitude, yaw)
-        ff_up = vu or 0.0
-        ff_yaw = vyaw or 0.0
-        if target.roll_rad is not None:
-            # attitude and thrust (PX4: an ignored thrust is zero): no altitude is held. The
-            # carrot follows the vehicle, so a position target that comes next starts where
-            # the vehicle is (and the altitude loop does not wind up meanwhile)
-            self._carrot = (est_n, est_e, est.altitude_m, target.yaw_rad)
-            return FlightSetpoint("attitude", target.roll_rad, target.pitch_rad or 0.0,
-                                  target.yaw_rad, est.altitude_m, thrust_n=target.thrust_n)
-        return FlightSetpoint("position", 0.0, 0.0, yaw, altitude, north, east, None,
-                              vn or 0.0, ve or 0.0, ff_up, ff_yaw)
+        return self._carrot
+
+    # -- stick flight (POSCTL, ALTCTL, STABILIZED) --------------------------------------------
+    def on_manual_control(self, sticks: Sticks) -> None:
+        """A MANUAL_CONTROL (already clamped by :func:`manual_control.sticks_from_message`)."""
+        self.sticks = sticks
+        self._sticks_optional = False
+        if self.failsafe == "manual control lost":
+            self.report(SEV_INFO, "Manual control regained")
+            self.failsafe = None
+
+    def _sticks_lost(self) -> bool:
+        sticks = self.sticks
+        return sticks is None or self.now_us - sticks.t_us > self._param("COM_RC_LOSS_T") * 1e6
+
+    def _live_sticks(self) -> Sticks:
+        """The sticks in effect: centred once they are lost (the failsafe acts on the loss)."""
+        if self._sticks_lost():
+            return Sticks(self.now_us, 0.0, 0.0, 0.0, 0.0)
+        return self.sticks
+
+    def _stick_setpoint(self, est: VehicleEstimate) -> FlightSetpoint:
+        self._param("COM_RC_LOSS_T")                  # (the copy of the values is current)
+        values = self._param_values
+        sticks = self._live_sticks()
+        climb = sticks_mod.climb_rate_m_s(sticks, values)
+        yaw_rate = sticks_mod.yaw_rate_rad_s(sticks, values)
+        mode = self.mode
+        if mode == "position":
+            vn, ve = sticks_mod.velocity_ne_m_s(sticks, est.euler_rad[2], values)
+            speed = math.hypot(vn, ve)
+            limit = values["MPC_XY_VEL_MAX"]
+            if speed > limit:
+                vn, ve = vn * limit / speed, ve * limit / speed
+            target = OffboardTarget(self.now_us, north_m_s=vn, east_m_s=ve, up_m_s=climb,
+                                    yaw_rate_rad_s=yaw_rate)
+            north, east, altitude, yaw = self._move_carrot(target, est)
+            return FlightSetpoint("position", 0.0, 0.0, yaw, altitude, north, east, None,
+                                  vn, ve, climb, yaw_rate)
+        roll, pitch = sticks_mod.tilt_rad(sticks, values)
+        if mode == "altctl":
+            target = OffboardTarget(self.now_us, up_m_s=climb, yaw_rate_rad_s=yaw_rate)
+            _, _, altitude, yaw = self._move_carrot(target, est)
+            return FlightSetpoint("attitude", roll, pitch, yaw, altitude, up_m_s=climb,
+                                  yaw_rate_rad_s=yaw_rate)
+        # stabilized: the throttle is the thrust; the altitude carrot follows the vehicle
+        hover_n, full_n = self.thrust_limits_n
+        fraction = sticks_mod.thrust_fraction(sticks, hover_n / full_n if full_n else 0.5, values)
+        target = OffboardTarget(self.now_us, yaw_rate_rad_s=yaw_rate)
+        _, _, _, yaw = self._move_carrot(target, est)
+        est_n, est_e, _ = est.position_ned_m
+        self._carrot = (est_n, est_e, est.altitude_m, yaw)
+        return FlightSetpoint("attitude", roll, pitch, yaw, est.altitude_m,
+                              thrust_n=fraction * full_n, yaw_rate_rad_s=yaw_rate)
 
     def _land_detector(self, t_us: int) -> None:
         if not self.landed():
@@ -880,6 +970,14 @@ class Commander:
                 self._trigger("gcs link lost", dll_action, t_us)
             elif self.mode == "offboard" and not self._offboard_fresh():
                 self._trigger("offboard lost", OBL_ACTIONS[int(self._param("COM_OBL_ACT"))], t_us)
+            elif self.sticks is not None and not self._sticks_optional \
+                    and self._sticks_lost():
+                rcl_action = RCL_ACTIONS.get(int(self._param("NAV_RCL_ACT")))
+                excepted = int(self._param("COM_RCL_EXCEPT")) & RCL_EXCEPT_BITS.get(
+                    self.user_mode, 0)
+                self._sticks_optional = True           # (one failsafe per loss)
+                if rcl_action is not None and not excepted:
+                    self._trigger("manual control lost", rcl_action, t_us)
         elif self.mode == "hold" and self.failsafe != "geofence" \
                 and t_us - self._failsafe_since_us > self._param("COM_FS_HOLD_T") * 1e6:
             self.report(SEV_CRITICAL, f"Failsafe: {self.failsafe} for too long, landing")

@@ -117,6 +117,8 @@ class FlightStack:
         commander = Commander(self.params, self.scenario, self.report)
         commander.set_mission(self.mission_plan(), self.missions.current_seq)
         commander.set_fence(fence_from_items(self.missions.items[FENCE], self.home))
+        commander.thrust_limits_n = (self._hover_thrust_n,
+                                     4.0 * self.controller.mixer.rotor_thrust_max_n)
         return commander
 
     def mission_plan(self):

@@ -250,11 +250,11 @@ def test_standard_modes_protocol(procs, tmp_path):
 
         request(DEV.MAVLINK_MSG_ID_AVAILABLE_MODES)
         got = {}
-        while len(got) < 7:
+        while len(got) < 9:
             msg = recv("AVAILABLE_MODES")
             assert msg is not None, f"only {sorted(got)}"
             got[msg.mode_index] = msg
-        assert {m.number_modes for m in got.values()} == {7}
+        assert {m.number_modes for m in got.values()} == {9}
         by_custom = {m.custom_mode: m for m in got.values()}
         position = by_custom[3 << 16]
         assert position.standard_mode == DEV.MAV_STANDARD_MODE_POSITION_HOLD

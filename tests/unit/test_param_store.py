@@ -97,6 +97,18 @@ EXPECTED = {
     "GF_MAX_HOR_DIST": ParamType.FLOAT,
     "GF_MAX_VER_DIST": ParamType.FLOAT,
     "GF_PREDICT": ParamType.INT32,
+    "MPC_VEL_MANUAL": ParamType.FLOAT,
+    "MPC_MAN_TILT_MAX": ParamType.FLOAT,
+    "MPC_MAN_Y_MAX": ParamType.FLOAT,
+    "MPC_HOLD_DZ": ParamType.FLOAT,
+    "MPC_XY_MAN_EXPO": ParamType.FLOAT,
+    "MPC_Z_MAN_EXPO": ParamType.FLOAT,
+    "MPC_YAW_EXPO": ParamType.FLOAT,
+    "MPC_MANTHR_MIN": ParamType.FLOAT,
+    "MPC_THR_MAX": ParamType.FLOAT,
+    "COM_RC_LOSS_T": ParamType.FLOAT,
+    "COM_RCL_EXCEPT": ParamType.INT32,
+    "NAV_RCL_ACT": ParamType.INT32,
 }
 
 
@@ -146,7 +158,8 @@ def test_shipped_schema_loads(schema):
     assert schema["SYS_PARAM_VER"].read_only
     assert not any(d.read_only or d.reboot_required for d in schema if d.module != "system")
     assert {d.module for d in schema} == {"att_control", "alt_control", "pos_control", "system",
-                                          "commander", "smesc", "battery", "geofence"}
+                                          "commander", "smesc", "battery", "geofence",
+                                          "manual_control"}
 
 
 def test_index_order_is_alphabetical_and_stable(schema):
