@@ -183,12 +183,38 @@ parameters:
         unit: m
         decimal: 1
         increment: 0.5
+      MPC_LAND_ALT1:
+        description:
+          short: Altitude for 1. step of slow landing (descend)
+          long: >-
+            Above this height over home a landing descends at MPC_Z_VEL_MAX_DN (PX4's
+            MPC_Z_V_AUTO_DN); below it the speed falls linearly to MPC_LAND_SPEED at
+            MPC_LAND_ALT2.
+        type: float
+        default: 10.0
+        min: 0.0
+        max: 122.0
+        unit: m
+        decimal: 1
+        increment: 0.5
+      MPC_LAND_ALT2:
+        description:
+          short: Altitude for 2. step of slow landing (landing)
+          long: >-
+            Below this height over home a landing descends at MPC_LAND_SPEED.
+        type: float
+        default: 5.0
+        min: 0.0
+        max: 122.0
+        unit: m
+        decimal: 1
+        increment: 0.5
       MPC_LAND_SPEED:
         description:
           short: Landing descend rate
           long: >-
-            Vertical speed of the LAND mode's descent (the altitude set-point moves
-            down at this rate).
+            Vertical speed of a landing's last stage, below MPC_LAND_ALT2 (the altitude
+            set-point moves down at this rate; faster higher up, see MPC_LAND_ALT1).
         type: float
         default: 0.7
         min: 0.2
@@ -202,15 +228,57 @@ parameters:
         description:
           short: Return mode return altitude
           long: >-
-            Minimum height above home of the return flight, as PX4's: on entering
-            Return the vehicle first climbs to this altitude unless it is already
-            higher, then flies home at it (at MPC_XY_CRUISE), then descends to
-            RTL_DESCEND_ALT. (PX4's return cone, RTL_CONE_ANG, is not modelled:
-            the climb happens at any distance from home.)
+            Height above home of the return flight, as PX4's: on entering Return the
+            vehicle first climbs to this altitude unless it is already higher, then
+            flies home at it (at MPC_XY_CRUISE), then descends to RTL_DESCEND_ALT.
+            Within RTL_MIN_DIST of home the return cone (RTL_CONE_ANG) lowers it.
         type: float
         default: 60.0
         min: 0.0
         max: 500.0
+        unit: m
+        decimal: 1
+        increment: 0.5
+      RTL_MIN_DIST:
+        description:
+          short: Horizontal radius from return point within which special rules for return mode apply
+          long: >-
+            Within this distance of home, Return climbs only to the return cone's height
+            (RTL_CONE_ANG) instead of RTL_RETURN_ALT; within NAV_ACC_RAD, to twice the
+            distance. As PX4's RTL: the vehicle never descends before it flies home.
+        type: float
+        default: 10.0
+        min: 0.5
+        max: 10000.0
+        unit: m
+        decimal: 1
+        increment: 0.5
+      RTL_CONE_ANG:
+        description:
+          short: Half-angle of the return mode altitude cone
+          long: >-
+            The cone around home, as PX4's: within RTL_MIN_DIST the return height is the
+            distance divided by tan(angle), at most RTL_RETURN_ALT and at least twice
+            NAV_ACC_RAD. 0 disables the cone (always RTL_RETURN_ALT); 90 climbs only to
+            what the acceptance-radius rule asks.
+        type: int32
+        default: 45
+        min: 0
+        max: 90
+        unit: deg
+        decimal: 0
+        increment: 1
+      NAV_ACC_RAD:
+        description:
+          short: Acceptance radius
+          long: >-
+            PX4's default acceptance radius; Return's cone rule uses it: within it of
+            home the return height is twice the distance, and outside it at least twice
+            this radius (so the vehicle never moves horizontally near the ground).
+        type: float
+        default: 10.0
+        min: 0.05
+        max: 200.0
         unit: m
         decimal: 1
         increment: 0.5

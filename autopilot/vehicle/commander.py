@@ -657,6 +657,17 @@ class Commander:
         self._land_start = (self.now_us, est.altitude_m if est else 0.0)
         self._landed_since_us = None
 
+    def _landing_speed_m_s(self, height_m: float) -> float:
+        """PX4's staged landing: MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1, MPC_LAND_SPEED below
+        MPC_LAND_ALT2, linear between (heights above home)."""
+        slow, fast = self._param("MPC_LAND_SPEED"), self._param("MPC_Z_VEL_MAX_DN")
+        alt1, alt2 = self._param("MPC_LAND_ALT1"), self._param("MPC_LAND_ALT2")
+        if fast <= slow or height_m <= alt2:
+            return slow
+        if height_m >= alt1 or alt1 <= alt2:
+            return fast
+        return slow + (fast - slow) * (height_m - alt2) / (alt1 - alt2)
+
     def _home_altitude_m(self) -> float:
         return -self.home_ned_m[2]
 
@@ -670,11 +681,30 @@ class Commander:
             self._start_descent()
             return
         north, east, _ = est.position_ned_m
-        altitude = max(est.altitude_m, self._home_altitude_m() + self._param("RTL_RETURN_ALT"))
+        altitude = self._home_altitude_m() + self._return_height_m(
+            math.hypot(north - self.home_ned_m[0], east - self.home_ned_m[1]))
+        altitude = max(est.altitude_m, altitude)          # (never down before flying home)
         self.rtl_phase = "climb"
         self._set_goal((north, east, altitude))
         self.report(SEV_INFO, f"Return: climbing to {altitude - self._home_altitude_m():.1f} m "
                               "above home")
+
+    def _return_height_m(self, distance_m: float) -> float:
+        """The return height above home, as PX4's RTL (calculate_return_alt_from_cone_half_
+        angle): twice the distance within NAV_ACC_RAD; within RTL_MIN_DIST the cone's height
+        (distance / tan RTL_CONE_ANG) but at least twice NAV_ACC_RAD; RTL_RETURN_ALT at most
+        and beyond."""
+        full = self._param("RTL_RETURN_ALT")
+        cone = int(self._param("RTL_CONE_ANG"))
+        if cone <= 0:
+            return full
+        acceptance = self._param("NAV_ACC_RAD")
+        if distance_m <= acceptance:
+            return min(2.0 * distance_m, full)
+        height = full
+        if distance_m <= self._param("RTL_MIN_DIST"):
+            height = min(distance_m / math.tan(math.radians(min(max(cone, 1), 89))), full)
+        return min(max(height, 2.0 * acceptance), full)
 
     def _return_setpoint(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
         phase = self.rtl_phase
@@ -763,11 +793,12 @@ class Commander:
 
     def _descent_setpoint(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
         """Land where the vehicle is: the altitude set-point moves down at MPC_LAND_SPEED."""
-        start_us, start_alt = self._land_start or (t_us, est.altitude_m)
-        descent = self._param("MPC_LAND_SPEED") * (t_us - start_us) * 1e-6
+        last_us, altitude = self._land_start or (t_us, est.altitude_m)
+        speed = self._landing_speed_m_s(altitude - self._home_altitude_m())
+        altitude = max(altitude - speed * max(t_us - last_us, 0) * 1e-6, -0.5)
+        self._land_start = (t_us, altitude)
         hold = self._hold_setpoint()
-        return replace(hold, altitude_m=max(start_alt - descent, -0.5), north_m_s=0.0,
-                       east_m_s=0.0, up_m_s=0.0)
+        return replace(hold, altitude_m=altitude, north_m_s=0.0, east_m_s=0.0, up_m_s=0.0)
 
     def _set_goal(self, goal: tuple[float, float, float]) -> None:
         self._goal = goal

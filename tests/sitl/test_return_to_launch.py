@@ -69,7 +69,8 @@ def test_auto_rtl_climbs_returns_descends_and_lands_at_home(procs, tmp_path):
 
 def test_gcs_link_loss_returns_with_nav_dll_act_2(procs, tmp_path):
     vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
-    set_params(vehicle, COM_DL_LOSS_T=2.0, NAV_DLL_ACT=2, RTL_RETURN_ALT=4.0)
+    # (no return cone: from home it would not climb at all, as PX4)
+    set_params(vehicle, COM_DL_LOSS_T=2.0, NAV_DLL_ACT=2, RTL_RETURN_ALT=4.0, RTL_CONE_ANG=0)
     vehicle.take_off()
     text = vehicle.recv("STATUSTEXT", 10, lambda m: "gcs link lost" in m.text, heartbeat=False)
     assert text is not None and "returning" in text.text

@@ -355,3 +355,41 @@ def test_cached_params_follow_every_param_change(flying):
         t_us += DT_US
     assert commander.failsafe == "gcs link lost"
     assert 1_000_000 < t_us - DT_US - commander.gcs_heartbeat_us <= 1_000_000 + 2 * DT_US
+
+
+# -- Return's cone and the staged landing, as PX4's (issue 18) ------------------------------
+@pytest.mark.parametrize("distance, expected", [
+    (0.0, 0.0), (3.0, 6.0), (10.0, 20.0),     # within NAV_ACC_RAD (10 m): twice the distance
+    (17.0, 60.0), (100.0, 60.0)])             # beyond RTL_MIN_DIST (10 m): RTL_RETURN_ALT
+def test_return_height_follows_pxs_cone_rules(distance, expected):
+    commander = Commander(ParamStore(ParamSchema.load()), None, lambda *a: None)
+    assert commander._return_height_m(distance) == pytest.approx(expected)
+
+
+def test_return_cone_inside_rtl_min_dist():
+    store = ParamStore(ParamSchema.load())
+    store.set("NAV_ACC_RAD", 2.0)
+    store.set("RTL_MIN_DIST", 20.0)
+    commander = Commander(store, None, lambda *a: None)
+    assert commander._return_height_m(15.0) == pytest.approx(15.0)          # 45°: the distance
+    assert commander._return_height_m(3.0) == pytest.approx(4.0)            # ≥ 2·NAV_ACC_RAD
+    assert commander._return_height_m(25.0) == pytest.approx(60.0)
+    store.set("RTL_CONE_ANG", 0)
+    assert commander._return_height_m(3.0) == pytest.approx(60.0)           # no cone
+
+
+def test_landing_descends_fast_high_up_and_slowly_near_the_ground(flying):
+    commander, _ = flying
+    assert commander._landing_speed_m_s(30.0) == commander._param("MPC_Z_VEL_MAX_DN")
+    assert commander._landing_speed_m_s(7.5) == pytest.approx(
+        (commander._param("MPC_Z_VEL_MAX_DN") + 0.7) / 2)
+    assert commander._landing_speed_m_s(3.0) == pytest.approx(0.7)
+    # the set-point from 20 m: 10 m at the fast rate, then slower
+    t_us = commander.now_us
+    commander.update(t_us, estimate(t_us, altitude=20.0))
+    assert commander.land() == ACCEPTED
+    for k in range(1, 4001):
+        now = t_us + k * DT_US
+        sp = commander.update(now, estimate(now, altitude=20.0))
+    fast = commander._param("MPC_Z_VEL_MAX_DN")
+    assert sp.altitude_m == pytest.approx(20.0 - fast * 4.0, abs=1e-6)

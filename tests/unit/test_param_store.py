@@ -109,6 +109,11 @@ EXPECTED = {
     "COM_RC_LOSS_T": ParamType.FLOAT,
     "COM_RCL_EXCEPT": ParamType.INT32,
     "NAV_RCL_ACT": ParamType.INT32,
+    "RTL_MIN_DIST": ParamType.FLOAT,
+    "RTL_CONE_ANG": ParamType.INT32,
+    "NAV_ACC_RAD": ParamType.FLOAT,
+    "MPC_LAND_ALT1": ParamType.FLOAT,
+    "MPC_LAND_ALT2": ParamType.FLOAT,
 }
 
 
