@@ -10,6 +10,7 @@ PX4_MAIN_MODE_POSCTL = 3
 PX4_MAIN_MODE_STABILIZED = 7
 PX4_MAIN_MODE_AUTO = 4
 PX4_MAIN_MODE_OFFBOARD = 6
+PX4_SUB_MODE_POSCTL_ORBIT = 1
 PX4_SUB_MODE_AUTO_TAKEOFF = 2
 PX4_SUB_MODE_AUTO_LOITER = 3
 PX4_SUB_MODE_AUTO_MISSION = 4
@@ -26,6 +27,7 @@ MODES = {
     "position": (PX4_MAIN_MODE_POSCTL, 0),
     "altctl": (PX4_MAIN_MODE_ALTCTL, 0),
     "stabilized": (PX4_MAIN_MODE_STABILIZED, 0),
+    "orbit": (PX4_MAIN_MODE_POSCTL, PX4_SUB_MODE_POSCTL_ORBIT),
 }
 MODE_BY_PX4 = {value: name for name, value in MODES.items()}
 
@@ -43,6 +45,6 @@ def px4_custom_mode(mode: str) -> int:
 def mode_from_px4(custom_mode: int) -> str | None:
     main = (custom_mode >> 16) & 0xFF
     sub = (custom_mode >> 24) & 0xFF
-    if main != PX4_MAIN_MODE_AUTO:
+    if main not in (PX4_MAIN_MODE_AUTO, PX4_MAIN_MODE_POSCTL):
         sub = 0
     return MODE_BY_PX4.get((main, sub))

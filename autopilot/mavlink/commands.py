@@ -29,7 +29,8 @@ from simlink.px4 import (
 INT32_MAX = 2**31 - 1         # COMMAND_INT x, y: not given
 # commands whose COMMAND_INT x, y, z are a position (the rest take x, y as plain params)
 POSITION_COMMANDS = frozenset((mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND,
-                               mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_SET_HOME))
+                               mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_DO_SET_HOME,
+                               mavlink.MAV_CMD_DO_ORBIT))
 
 
 GLOBAL_FRAMES = frozenset((mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT,
@@ -168,6 +169,8 @@ class CommandService:
                 result = ACCEPTED
         elif cmd == mavlink.MAV_CMD_DO_REPOSITION:
             result = self._reposition(p, location)
+        elif cmd == mavlink.MAV_CMD_DO_ORBIT:
+            result = self._orbit(p, location)
         elif cmd == mavlink.MAV_CMD_DO_SET_HOME:
             result = self._set_home(p, location)
         elif cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
@@ -240,6 +243,23 @@ class CommandService:
         yaw = p[3] if math.isfinite(p[3]) else None
         change_mode = bool(int(flags) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE)
         return self.stack.commander.reposition(north, east, altitude, yaw, change_mode, speed)
+
+    def _orbit(self, p: tuple, location) -> int:
+        """MAV_CMD_DO_ORBIT: param1 radius (m, positive clockwise), param2 tangential speed,
+        param3 ORBIT_YAW_BEHAVIOUR, param4 turns (0: forever), the centre (NaN / INT32_MAX:
+        defaults, as the command defines)."""
+        try:
+            north, east, altitude = self._to_local(location)
+        except ValueError as exc:
+            self.stack.report(SEV_WARNING, f"Orbit rejected: {exc}")
+            return DENIED
+        def given(value):
+            return value if math.isfinite(value) else None
+        radius, speed, yaw, turns = (given(v) for v in p[:4])
+        if any(math.isinf(v) for v in p[:4]):
+            return DENIED
+        return self.stack.commander.start_orbit(north, east, altitude, radius, speed,
+                                                None if yaw is None else int(yaw), turns)
 
     def _set_home(self, p: tuple, location) -> int:
         """MAV_CMD_DO_SET_HOME: param1 = 1 the current position, else the given one."""

@@ -23,19 +23,21 @@ MSG_ID_AVAILABLE_MODES_MONITOR = dev.MAVLINK_MSG_ID_AVAILABLE_MODES_MONITOR
 STANDARD_MODES = {
     "position": dev.MAV_STANDARD_MODE_POSITION_HOLD,
     "altctl": dev.MAV_STANDARD_MODE_ALTITUDE_HOLD,
+    "orbit": dev.MAV_STANDARD_MODE_ORBIT,
     "mission": dev.MAV_STANDARD_MODE_MISSION,
     "land": dev.MAV_STANDARD_MODE_LAND,
     "takeoff": dev.MAV_STANDARD_MODE_TAKEOFF,
     "rtl": dev.MAV_STANDARD_MODE_SAFE_RECOVERY,
 }
-MODE_BY_STANDARD = {standard: mode for mode, standard in STANDARD_MODES.items()}
+# (orbit is entered by MAV_CMD_DO_ORBIT, which gives it its circle)
+MODE_BY_STANDARD = {standard: mode for mode, standard in STANDARD_MODES.items() if mode != "orbit"}
 #: PX4's nav_state_names (lib/modes/ui.hpp), sent as the name of a non-standard mode
 MODE_NAMES = {"hold": "Hold", "takeoff": "Takeoff", "land": "Land", "mission": "Mission",
               "rtl": "Return", "offboard": "Offboard", "position": "Position",
-              "altctl": "Altitude", "stabilized": "Stabilized"}
+              "altctl": "Altitude", "stabilized": "Stabilized", "orbit": "Orbit"}
 #: in PX4's nav_state order (its mode_index order)
 MODE_ORDER = ("altctl", "position", "mission", "hold", "rtl", "stabilized", "offboard",
-              "takeoff", "land")
+              "takeoff", "land", "orbit")
 assert set(MODE_ORDER) == set(MODES)
 #: the mode set never changes while the vehicle runs: the monitor's sequence stays
 MODES_SEQ = 0

@@ -38,7 +38,10 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_ALTITUDE: 2.0,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     modes.MSG_ID_CURRENT_MODE: 0.5,
+    mavlink.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: 2.0,     # (while orbiting)
 }
+#: streams sent only in some states (the others are sent at their rate whatever the state)
+CONDITIONAL_STREAMS = frozenset((mavlink.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS,))
 
 
 STREAM_SLOT_US = 1000
@@ -117,6 +120,14 @@ class TelemetryStreams:
                                                  [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
         if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
             return self.missions.mission_current()
+        if msg_id == mavlink.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS:
+            orbit = stack.commander.orbit
+            if stack.commander.mode != "orbit" or orbit is None:
+                return None
+            lat, lon, _ = ned_to_geodetic_e7(orbit.north_m, orbit.east_m, 0.0, stack.home)
+            return self.mav.orbit_execution_status_encode(
+                int(stack.last_time_us or 0), orbit.radius_m * orbit.direction,
+                mavlink.MAV_FRAME_GLOBAL, lat, lon, stack.home.altitude_amsl_m + orbit.altitude_m)
         if msg_id == modes.MSG_ID_CURRENT_MODE:
             return modes.current_mode(stack.commander.mode, stack.commander.user_mode)
         if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:

@@ -67,7 +67,17 @@ from autopilot.vehicle.navigator import (  # noqa: F401  (re-exported)
     NAV_ACC_M_S2,
     NAV_LEASH_M,
     NAV_REACHED_M,
+    ORBIT_ACC_MAX_M_S2,
+    ORBIT_RADIUS_MAX_M,
+    ORBIT_RADIUS_MIN_M,
+    ORBIT_SPEED_DEFAULT_M_S,
+    YAW_INITIAL,
+    YAW_RC,
+    YAW_TANGENT,
+    YAW_TO_CENTRE,
+    YAW_UNCONTROLLED,
     Navigator,
+    Orbit,
 )
 from autopilot.vehicle.setpoint_sources import (  # noqa: F401  (re-exported)
     OFFBOARD_LEASH_XY_M,
@@ -145,6 +155,7 @@ class Commander(Navigator, SetpointSources, Failsafes, LandDetector):
         # no failsafe on a loss of sticks: armed without them (as PX4), or this loss handled
         self._sticks_optional = True
         self.thrust_limits_n = (0.0, 0.0)     # hover and full collective (the flight stack's)
+        self.orbit: Orbit | None = None       # the DO_ORBIT being flown
         self.fence = Fence()                  # the uploaded fence (GF_* params bound it too)
         self.fence_breached: str | None = None    # why the last check found the vehicle outside
         self._fence_check_us: int | None = None
@@ -285,6 +296,9 @@ class Commander(Navigator, SetpointSources, Failsafes, LandDetector):
         if mode == "offboard" and not self._offboard_streaming():
             self.report(SEV_CRITICAL, "Offboard mode rejected: no recent offboard set-point")
             return TEMPORARILY_REJECTED
+        if mode == "orbit":
+            self.report(SEV_WARNING, "Orbit mode rejected: start it with MAV_CMD_DO_ORBIT")
+            return DENIED
         if mode in ("altctl", "stabilized") and self._sticks_lost():
             self.report(SEV_CRITICAL, f"{mode.capitalize()} mode rejected: no manual control")
             return TEMPORARILY_REJECTED
@@ -349,6 +363,66 @@ class Commander(Navigator, SetpointSources, Failsafes, LandDetector):
             self._hold = replace(self._hold_setpoint(), yaw_rad=wrap_pi(yaw_rad))
         self._set_goal((north, east, altitude))
         self.report(SEV_INFO, f"Reposition to {north:.1f}, {east:.1f} m N/E, {altitude:.1f} m")
+        return ACCEPTED
+
+    def start_orbit(self, north_m: float | None, east_m: float | None, altitude_m: float | None,
+                    radius_m: float | None, speed_m_s: float | None, yaw_mode: int | None,
+                    turns: float | None) -> int:
+        """MAV_CMD_DO_ORBIT, as PX4's Orbit: around the centre (None: where the vehicle is) at
+        ``|radius_m|`` (positive clockwise; None keeps the last orbit's, else
+        ORBIT_RADIUS_MIN_M), at ``speed_m_s`` tangentially (None: 1 m/s; at most
+        MPC_XY_VEL_MAX and what ORBIT_ACC_MAX_M_S2 allows on the radius), ``turns`` times
+        (0 or None: until another mode is chosen). The vehicle flies to the circle first."""
+        if not self.armed or self.landed():
+            self.report(SEV_WARNING, "Orbit rejected: not flying")
+            return TEMPORARILY_REJECTED
+        est = self.estimate
+        last = self.orbit
+        if radius_m is None:
+            radius_m = last.radius_m * last.direction if last else ORBIT_RADIUS_MIN_M
+        if not ORBIT_RADIUS_MIN_M <= abs(radius_m) <= ORBIT_RADIUS_MAX_M:
+            self.report(SEV_WARNING, f"Orbit rejected: radius {abs(radius_m):g} m not in "
+                                     f"[{ORBIT_RADIUS_MIN_M:g}, {ORBIT_RADIUS_MAX_M:g}]")
+            return DENIED
+        if yaw_mode is None:
+            yaw_mode = YAW_TO_CENTRE
+        if yaw_mode not in (YAW_TO_CENTRE, YAW_INITIAL, YAW_UNCONTROLLED, YAW_TANGENT, YAW_RC):
+            self.report(SEV_WARNING, f"Orbit rejected: yaw behaviour {yaw_mode}")
+            return DENIED
+        if turns is not None and turns < 0:
+            return DENIED
+        north = est.position_ned_m[0] if north_m is None else north_m
+        east = est.position_ned_m[1] if east_m is None else east_m
+        altitude = est.altitude_m if altitude_m is None else altitude_m
+        if math.hypot(north - est.position_ned_m[0], east - est.position_ned_m[1]) \
+                > MAX_NAV_DISTANCE_M or not 0.5 <= altitude - self._home_altitude_m() <= 500.0:
+            self.report(SEV_WARNING, "Orbit rejected: centre out of range")
+            return DENIED
+        radius = abs(radius_m)
+        speed = ORBIT_SPEED_DEFAULT_M_S if speed_m_s is None else abs(speed_m_s)
+        speed = min(speed, self._param("MPC_XY_VEL_MAX"), math.sqrt(ORBIT_ACC_MAX_M_S2 * radius))
+        # the whole circle inside the fence (PX4 checks its centre; a circle that leaves the
+        # fence would only be stopped at the breach)
+        for k in range(8):
+            a = k * math.pi / 4
+            if self._fence_violation(north + radius * math.cos(a), east + radius * math.sin(a),
+                                     altitude) is not None:
+                self.report(SEV_CRITICAL, "Orbit is outside geofence")
+                return DENIED
+        self._user_choice("orbit")
+        if self.mode != "orbit":
+            self._enter("orbit")
+        d_n, d_e = est.position_ned_m[0] - north, est.position_ned_m[1] - east
+        angle = math.atan2(d_e, d_n) if math.hypot(d_n, d_e) > 1e-3 else est.euler_rad[2]
+        self.orbit = Orbit(north, east, altitude, radius, 1 if radius_m > 0 else -1, speed,
+                           yaw_mode, float(turns or 0.0), est.euler_rad[2], angle, 0.0,
+                           self.now_us)
+        self._capture_hold()
+        self._set_goal((north + radius * math.cos(angle), east + radius * math.sin(angle),
+                        altitude))
+        turning = "clockwise" if radius_m > 0 else "counter-clockwise"
+        self.report(SEV_INFO, f"Orbit: {radius:g} m {turning} at {speed:.1f} m/s around "
+                              f"{north:.1f}, {east:.1f} m N/E")
         return ACCEPTED
 
     def set_home(self, north_m: float, east_m: float, down_m: float) -> int:
@@ -470,6 +544,8 @@ class Commander(Navigator, SetpointSources, Failsafes, LandDetector):
             return self._return_setpoint(t_us, est)
         if mode == "offboard":
             return self._offboard_setpoint(est)
+        if mode == "orbit":
+            return self._orbit_setpoint(t_us, est)
         if mode in STICK_MODES and (mode != "position" or self.sticks is not None):
             return self._stick_setpoint(est)
         if self._goal is not None:

@@ -6,7 +6,7 @@ its goal, hold, and the staged landing descent."""
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 from autopilot.core.control import FlightSetpoint, VehicleEstimate, wrap_pi
 from autopilot.vehicle.mission import NavStep
@@ -28,6 +28,33 @@ CMD_CHANGE_SPEED = 178
 # MISSION_STATE (MISSION_CURRENT.mission_state)
 MISSION_STATE_NO_MISSION, MISSION_STATE_NOT_STARTED, MISSION_STATE_ACTIVE = 1, 2, 3
 MISSION_STATE_COMPLETE = 5
+
+
+# ORBIT_YAW_BEHAVIOUR
+YAW_TO_CENTRE, YAW_INITIAL, YAW_UNCONTROLLED, YAW_TANGENT, YAW_RC = range(5)
+ORBIT_RADIUS_MIN_M = 1.0          # PX4's FlightTaskOrbit bounds (MC_ORBIT_RAD_MAX: 1000 m)
+ORBIT_RADIUS_MAX_M = 1000.0
+ORBIT_SPEED_DEFAULT_M_S = 1.0     # PX4's default tangential speed
+ORBIT_ACC_MAX_M_S2 = 3.0          # centripetal acceleration bound on the speed (MPC_ACC_HOR)
+GRAVITY_M_S2 = 9.81
+
+
+@dataclass
+class Orbit:
+    """A DO_ORBIT being flown: the circle (local frame), clockwise = +1 seen from above."""
+
+    north_m: float
+    east_m: float
+    altitude_m: float
+    radius_m: float
+    direction: int
+    speed_m_s: float
+    yaw_mode: int
+    turns: float                   # 0: forever
+    initial_yaw_rad: float
+    angle_rad: float = 0.0         # bearing of the orbit point from the centre
+    travelled_rad: float = 0.0
+    last_us: int = 0
 
 
 def leash(value: float, centre: float, leash: float) -> float:
@@ -336,3 +363,58 @@ class Navigator:
         if self._hold is None:
             self._capture_hold()
         return self._hold
+
+    # -- orbit (MAV_CMD_DO_ORBIT, PX4's FlightTaskOrbit) -------------------------------------
+    def _orbit_setpoint(self, t_us: int, est: VehicleEstimate) -> FlightSetpoint:
+        """Fly to the circle's nearest point first (the carrot), then around it: the point on
+        the circle moves at the orbit's speed, its tangent velocity fed forward, on the
+        carrot's leash of the vehicle; the yaw as the orbit's yaw behaviour says."""
+        orbit = self.orbit
+        if self._goal is not None:
+            sp = self._approach_goal(t_us, est)
+            if self._goal is not None:
+                return replace(sp, yaw_rad=self._orbit_yaw(orbit, est, sp.north_m, sp.east_m))
+            orbit.last_us = t_us
+        dt_s = max(t_us - orbit.last_us, 0) * 1e-6
+        orbit.last_us = t_us
+        rate = orbit.direction * orbit.speed_m_s / orbit.radius_m
+        est_n, est_e, _ = est.position_ned_m
+        # the orbit point leads the vehicle's own bearing by at most NAV_LEASH_M along the
+        # circle (it cannot run away when the vehicle lags, so the velocity fed forward stays
+        # the tangent where the vehicle is)
+        bearing = math.atan2(est_e - orbit.east_m, est_n - orbit.north_m)
+        lead = wrap_pi(orbit.angle_rad + rate * dt_s - bearing) * orbit.direction
+        lead = min(max(lead, -NAV_LEASH_M / orbit.radius_m), NAV_LEASH_M / orbit.radius_m)
+        angle = wrap_pi(bearing + orbit.direction * lead)
+        orbit.travelled_rad += max(wrap_pi(angle - orbit.angle_rad) * orbit.direction, 0.0)
+        orbit.angle_rad = angle
+        if orbit.turns > 0 and orbit.travelled_rad >= 2.0 * math.pi * orbit.turns:
+            self.report(SEV_INFO, f"Orbit complete ({orbit.turns:g} turns): holding")
+            self._enter("hold")
+            return self._hold_setpoint()
+        cos_a, sin_a = math.cos(orbit.angle_rad), math.sin(orbit.angle_rad)
+        # the centripetal acceleration v²/r comes from the position loop's tilt, POS_KP per
+        # metre of error: the point is placed that much inside the circle, so the vehicle
+        # flies on it (the set-point carries no acceleration to feed forward)
+        gain = self._param("POS_KP")
+        inward = min(orbit.speed_m_s ** 2 / (orbit.radius_m * GRAVITY_M_S2 * gain),
+                     0.5 * orbit.radius_m) if gain > 0.0 else 0.0
+        north = orbit.north_m + (orbit.radius_m - inward) * cos_a
+        east = orbit.east_m + (orbit.radius_m - inward) * sin_a
+        v_n = -orbit.direction * orbit.speed_m_s * sin_a
+        v_e = orbit.direction * orbit.speed_m_s * cos_a
+        altitude = leash(orbit.altitude_m, est.altitude_m, NAV_LEASH_M)
+        yaw = self._orbit_yaw(orbit, est, north, east)
+        sp = FlightSetpoint("position", 0.0, 0.0, yaw, altitude, north, east, None, v_n, v_e,
+                            0.0, rate if orbit.yaw_mode in (YAW_TO_CENTRE, YAW_TANGENT) else 0.0)
+        self._hold = replace(sp, north_m_s=0.0, east_m_s=0.0, yaw_rate_rad_s=0.0)
+        return sp
+
+    @staticmethod
+    def _orbit_yaw(orbit: Orbit, est: VehicleEstimate, north: float, east: float) -> float:
+        if orbit.yaw_mode == YAW_TO_CENTRE:
+            return math.atan2(orbit.east_m - east, orbit.north_m - north)
+        if orbit.yaw_mode == YAW_TANGENT:
+            return wrap_pi(math.atan2(east - orbit.east_m, north - orbit.north_m)
+                           + orbit.direction * math.pi / 2)
+        return orbit.initial_yaw_rad

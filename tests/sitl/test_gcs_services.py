@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import time
 
+import pytest
 from pymavlink import mavutil
 
 from autopilot.sitl.vehicle import Vehicle
@@ -250,11 +251,11 @@ def test_standard_modes_protocol(procs, tmp_path):
 
         request(DEV.MAVLINK_MSG_ID_AVAILABLE_MODES)
         got = {}
-        while len(got) < 9:
+        while len(got) < 10:
             msg = recv("AVAILABLE_MODES")
             assert msg is not None, f"only {sorted(got)}"
             got[msg.mode_index] = msg
-        assert {m.number_modes for m in got.values()} == {9}
+        assert {m.number_modes for m in got.values()} == {10}
         by_custom = {m.custom_mode: m for m in got.values()}
         position = by_custom[3 << 16]
         assert position.standard_mode == DEV.MAV_STANDARD_MODE_POSITION_HOLD
@@ -294,3 +295,42 @@ def _first(connection, kind, condition, timeout_s):
         if msg is not None and condition(msg):
             return msg
     return None
+
+
+def test_do_orbit_flies_the_circle(procs, tmp_path):
+    """MAV_CMD_DO_ORBIT (QGC's "Orbit at location"): to the circle, then around it clockwise at
+    the radius, ORBIT_EXECUTION_STATUS streamed, PX4's orbit mode in the HEARTBEAT; hold ends it."""
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle.take_off()
+    lat, lon = global_of(6.0, 0.0)
+    # bad input first: a radius below 1 m, an infinite speed
+    ack = command_int(vehicle, MAV.MAV_CMD_DO_ORBIT, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                      params=(0.2, 2.0, 0, 0), x=lat, y=lon, z=2.5)
+    assert ack.result == MAV.MAV_RESULT_DENIED
+    ack = command_int(vehicle, MAV.MAV_CMD_DO_ORBIT, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                      params=(5.0, math.inf, 0, 0), x=lat, y=lon, z=2.5)
+    assert ack.result == MAV.MAV_RESULT_DENIED
+    ack = command_int(vehicle, MAV.MAV_CMD_DO_ORBIT, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                      params=(5.0, 2.0, 0, 0), x=lat, y=lon, z=3.0)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.recv("HEARTBEAT", 3, lambda m: m.custom_mode == (3 << 16) | (1 << 24))
+    status = vehicle.recv("ORBIT_EXECUTION_STATUS", 5)
+    assert status.radius == pytest.approx(5.0) and (status.x, status.y) == (lat, lon)
+    # on the circle (the vehicle starts at its centre: it flies out first), then around it
+    assert vehicle.recv("LOCAL_POSITION_NED", 30, lambda m: abs(math.hypot(m.x - 6, m.y) - 5) < 0.5
+                        and math.hypot(m.vx, m.vy) > 1.5)
+    bearings, radii = [], []
+    start = None
+    while True:
+        m = vehicle.recv("LOCAL_POSITION_NED", 5)
+        start = start or m.time_boot_ms
+        radii.append(math.hypot(m.x - 6.0, m.y))
+        bearings.append(math.atan2(m.y, m.x - 6.0))
+        if m.time_boot_ms - start > 8000:
+            break
+    assert max(abs(r - 5.0) for r in radii) < 0.6
+    turned = sum(math.remainder(b - a, 2 * math.pi) for a, b in zip(bearings, bearings[1:]))
+    assert turned == pytest.approx(2.0 * 8.0 / 5.0, rel=0.3)     # clockwise, at 2 m/s
+    ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
+    assert ack.result == MAV.MAV_RESULT_ACCEPTED
+    assert vehicle.recv("HEARTBEAT", 3, lambda m: m.custom_mode == (4 << 16) | (3 << 24))

@@ -9,8 +9,10 @@ import pytest
 from autopilot.core.control import VehicleEstimate
 from autopilot.vehicle.commander import (
     ACCEPTED,
+    DENIED,
     OFFBOARD_LEASH_XY_M,
     OFFBOARD_LEASH_Z_M,
+    TEMPORARILY_REJECTED,
     Commander,
     OffboardTarget,
 )
@@ -393,3 +395,44 @@ def test_landing_descends_fast_high_up_and_slowly_near_the_ground(flying):
         sp = commander.update(now, estimate(now, altitude=20.0))
     fast = commander._param("MPC_Z_VEL_MAX_DN")
     assert sp.altitude_m == pytest.approx(20.0 - fast * 4.0, abs=1e-6)
+
+
+# -- DO_ORBIT ---------------------------------------------------------------------------------
+def test_orbit_turns_counter_clockwise_then_holds(flying):
+    commander, events = flying
+    assert commander.start_orbit(0.0, 0.0, 3.0, 0.5, 2.0, 0, 1) == DENIED       # < 1 m
+    assert commander.start_orbit(0.0, 0.0, 3.0, -4.0, 2.0, 9, 1) == DENIED      # yaw mode
+    # a vehicle that is wherever it is told: around a centre 4 m south, once, counter-clockwise
+    commander.update(commander.now_us + DT_US, estimate(commander.now_us + DT_US, north=0.0))
+    assert commander.start_orbit(-4.0, 0.0, 3.0, -4.0, 2.0, 0, 1) == ACCEPTED
+    assert commander.mode == "orbit" and commander.orbit.direction == -1
+    north, east = 0.0, 0.0
+    bearings = []
+    start_us = commander.now_us
+    for _ in range(20_000):
+        now = commander.now_us + DT_US
+        sp = commander.update(now, estimate(now, north=north, east=east, yaw=0.0))
+        if commander.mode != "orbit":
+            break
+        north, east = sp.north_m, sp.east_m
+        bearings.append(math.atan2(east, north + 4.0))
+    assert commander.mode == "hold" and "Orbit complete (1 turns): holding" in events
+    turned = sum(math.remainder(b - a, 2 * math.pi) for a, b in zip(bearings, bearings[1:]))
+    assert turned == pytest.approx(-2 * math.pi, abs=0.05)
+    # one turn of 2π·4 m at 2 m/s: 12.6 s
+    assert (commander.now_us - start_us) * 1e-6 == pytest.approx(2 * math.pi * 4 / 2.0, rel=0.05)
+
+
+def test_orbit_is_refused_outside_the_fence_and_on_the_ground():
+    from autopilot.vehicle.geofence import Circle, Fence
+    events = []
+    commander = Commander(ParamStore(ParamSchema.load()), None, lambda sev, text: events.append(text))
+    commander.update(0, estimate(0, altitude=0.0))
+    assert commander.start_orbit(None, None, None, 5.0, None, None, None) == TEMPORARILY_REJECTED
+    commander.update(DT_US, estimate(DT_US))
+    assert commander.arm() == ACCEPTED
+    commander.set_fence(Fence(inclusions=(Circle(0.0, 0.0, 8.0),)))
+    assert commander.start_orbit(5.0, 0.0, 3.0, 5.0, None, None, None) == DENIED
+    assert events[-1] == "Orbit is outside geofence"
+    assert commander.start_orbit(0.0, 0.0, 3.0, 5.0, None, None, None) == ACCEPTED
+    assert commander.set_mode("orbit") == DENIED          # only DO_ORBIT gives it its circle

@@ -133,7 +133,7 @@ def test_default_streams_never_share_a_step_and_keep_their_rates(links, monkeypa
     telemetry in one step; the rates are unchanged (10 s of 1 kHz steps)."""
     from pymavlink.dialects.v20 import development
 
-    from autopilot.mavlink.streams import DEFAULT_RATES_HZ
+    from autopilot.mavlink.streams import CONDITIONAL_STREAMS, DEFAULT_RATES_HZ
 
     ground, _, _ = links
     sent: list[tuple[int, str]] = []
@@ -154,6 +154,8 @@ def test_default_streams_never_share_a_step_and_keep_their_rates(links, monkeypa
     for _, name in sent:
         counts[name] = counts.get(name, 0) + 1
     for msg_id, hz in DEFAULT_RATES_HZ.items():
+        if msg_id in CONDITIONAL_STREAMS:
+            continue
         name = development.mavlink_map[msg_id].msgname     # (CURRENT_MODE is not in common)
         assert abs(counts.get(name, 0) - 10.0 * hz) <= 1, (name, counts.get(name))
 
@@ -177,7 +179,7 @@ def test_stream_skip_interval_sends_exactly_what_the_full_loop_sends(monkeypatch
     (MAV_CMD_SET_MESSAGE_INTERVAL), a stopped stream and time going backwards."""
     from pymavlink.dialects.v20 import development
 
-    from autopilot.mavlink.streams import DEFAULT_RATES_HZ
+    from autopilot.mavlink.streams import CONDITIONAL_STREAMS, DEFAULT_RATES_HZ
 
     def make():
         store = ParamStore(ParamSchema.load())
@@ -217,7 +219,8 @@ def test_stream_skip_interval_sends_exactly_what_the_full_loop_sends(monkeypatch
         full_ep.close()
     assert fast_sent == full_sent
     names = {name for _, name, _ in fast_sent}
-    assert {development.mavlink_map[m].msgname for m in DEFAULT_RATES_HZ} <= names | {"SYS_STATUS"}
+    assert {development.mavlink_map[m].msgname for m in DEFAULT_RATES_HZ
+            if m not in CONDITIONAL_STREAMS} <= names | {"SYS_STATUS"}
     assert "PARAM_VALUE" in names
 
 
