@@ -78,3 +78,33 @@ class QuadrotorParams:
 
 
 NOMINAL = QuadrotorParams()
+
+
+# PX4's iris (airframe 10016 none_iris) as Gazebo classic models it (PX4-SITL_gazebo-classic,
+# models/iris/iris.sdf.jinja): base link 1.5 kg with inertia (0.029125, 0.029125, 0.055225);
+# four gazebo_motor_model rotors with motorConstant 5.84e-6 N s² (thrust = k ω²), momentConstant
+# 0.06 m (drag torque = 0.06 · thrust), maxRotVelocity 1100 rad/s, timeConstantUp 0.0125 s
+# (timeConstantDown 0.025 s: one lag here, the faster), rotor link izz 2.74e-4 kg m². Its rotors
+# sit at (±0.13, ±0.22) and (±0.13, ±0.20) m (0.24-0.26 m from the centre); here a square X of
+# 0.25 m arms (simlink.quad_x maps PX4's quad-x motors onto the "+" layout above). Thrust is
+# linear in the command (PX4's THR_MDL_FAC = 0 assumption; hover at 1 / thrust-to-weight ≈ 0.52),
+# where Gazebo maps the command linearly to rotor speed (100 + 1000 u rad/s). Not modelled: the
+# rotor drag (rotorDragCoefficient 1.75e-4) and rolling moment of Gazebo's motor model.
+IRIS_MAX_ROTOR_SPEED_RAD_S = 1100.0
+IRIS_MASS_KG = 1.5
+IRIS_THRUST_COEFF_N_S2 = 5.84e-6
+IRIS = QuadrotorParams(
+    mass_kg=IRIS_MASS_KG,
+    gravity_m_s2=9.80665,            # PX4's CONSTANTS_ONE_G: the accelerometer reads it at rest
+    arm_length_m=0.25,
+    inertia_xx_kg_m2=0.029125,
+    inertia_yy_kg_m2=0.029125,
+    inertia_zz_kg_m2=0.055225,
+    rotor_inertia_kg_m2=2.74e-4,
+    thrust_coeff_n_s2=IRIS_THRUST_COEFF_N_S2,
+    drag_coeff_nm_s2=0.06 * IRIS_THRUST_COEFF_N_S2,
+    thrust_to_weight=(ROTOR_COUNT * IRIS_THRUST_COEFF_N_S2 * IRIS_MAX_ROTOR_SPEED_RAD_S ** 2
+                      / (IRIS_MASS_KG * 9.80665)),
+    motor_time_constant_s=0.0125,
+)
+AIRFRAMES = {"paper": NOMINAL, "iris": IRIS}
