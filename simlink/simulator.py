@@ -165,6 +165,24 @@ class Simulator:
         model (§4), before any MAVLink field type. Draws one noise row."""
         return SensorSample._make(self._sample())
 
+    def true_imu(self) -> tuple[float, float, float, float, float, float]:
+        """The true specific force (m/s², FRD) and body rates (rad/s, FRD) at the current time,
+        what :meth:`sample` measures before its noise (the same model: thrust, plus the thrust
+        disturbance, along −z; the ground's reaction when resting on it). For the sensor models
+        of :mod:`simlink.sensors`; draws no noise."""
+        s = self.state
+        phi, theta = s[6], s[7]
+        sphi, cphi = math.sin(phi), math.cos(phi)
+        sth, cth = math.sin(theta), math.cos(theta)
+        if self.in_contact:
+            g = self.const.g
+            fx, fy, fz = sth * g, -sphi * cth * g, -cphi * cth * g
+        else:
+            thrust = self.const.b * (s[12] ** 2 + s[13] ** 2 + s[14] ** 2 + s[15] ** 2) + self._last_wrench[0]
+            fx, fy, fz = 0.0, 0.0, -thrust / self.const.m
+        p, q, r = frames.euler_rates_to_body_rates(phi, theta, s[9], s[10], s[11])
+        return fx, fy, fz, p, q, r
+
     def _sample(self, _sin=math.sin, _cos=math.cos) -> tuple:
         """:meth:`sample` as a plain tuple (the per-step path: no NamedTuple to build)."""
         s = self.state
