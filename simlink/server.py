@@ -31,10 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from simlink.airframe import AIRFRAMES
 from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
 from simlink.poller import Poller
 from simlink.ports import SIM_PORT_BASE
+from simlink.px4_server import PEER_TIMEOUT_S, main_px4
 from simlink.scenario import ScenarioError, load_scenario
 from simlink.simulator import RECORD_COLUMNS, Simulator
 from simlink.wire import (
@@ -243,9 +245,14 @@ def instance_port(base: int, instance: int) -> int:
 
 def build_arg_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="quad-sim", description="Lockstep quadrotor simulator speaking MAVLink HIL over UDP.")
-    parser.add_argument("--scenario", default="paper-step",
-                        help="shipped scenario name or YAML file (default: paper-step)")
+        prog="quad-sim", description="Lockstep quadrotor simulator speaking MAVLink HIL over UDP "
+                                     "(our autopilot) or TCP (--px4: PX4's simulator_mavlink).")
+    parser.add_argument("--px4", action="store_true",
+                        help="serve PX4 SITL's simulator_mavlink on TCP 4560 + instance instead of our "
+                             "UDP link (docs/px4_sim.md)")
+    parser.add_argument("--scenario", default=None,
+                        help="shipped scenario name or YAML file (default: paper-step; with --px4: "
+                             "ground-idle)")
     parser.add_argument("--seed", type=int, default=None, help="override the scenario's seed")
     parser.add_argument("--duration", type=float, default=None,
                         help="simulated seconds to run (default: the scenario's duration)")
@@ -256,9 +263,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (loopback)")
     parser.add_argument("--port", type=int, default=None,
                         help=f"UDP port to bind (default {SIM_PORT_BASE} + instance)")
-    parser.add_argument("--speed-factor", type=float, default=0.0,
+    parser.add_argument("--speed-factor", type=float, default=None,
                         help="pace simulated time at this multiple of real time (0: as fast as "
-                             "the lockstep allows; PX4_SIM_SPEED_FACTOR)")
+                             "the lockstep allows; default 0, with --px4 PX4_SIM_SPEED_FACTOR or 1)")
     parser.add_argument("--home", default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
     parser.add_argument("--resend-timeout", type=float, default=RESEND_TIMEOUT_S,
                         help=f"wall seconds without an answer before a frame is re-sent "
@@ -268,6 +275,12 @@ def build_arg_parser() -> argparse.ArgumentParser:
                              "a blocking wait (default 0: always block); trades a core for lockstep speed — "
                              "quad-sitl sets 1 ms for unpaced scripted flights")
     parser.add_argument("--out", default=None, help="folder for trajectory.npz and sim_result.json")
+    px4 = parser.add_argument_group("--px4 only")
+    px4.add_argument("--airframe", choices=sorted(AIRFRAMES), default="iris",
+                     help="the vehicle PX4 flies (default iris: PX4's none_iris, 10016)")
+    px4.add_argument("--peer-timeout", type=float, default=PEER_TIMEOUT_S,
+                     help=f"wall seconds without a byte from PX4 before its connection is dropped "
+                          f"(default {PEER_TIMEOUT_S:g})")
     return parser
 
 
@@ -279,12 +292,18 @@ def main(argv: list[str] | None = None) -> int:
     if not 0.0 < args.resend_timeout <= RESEND_TIMEOUT_MAX_S:
         print(f"quad-sim: --resend-timeout must be in (0, {RESEND_TIMEOUT_MAX_S:g}]", file=sys.stderr)
         return 2
+    if args.scenario is None:
+        args.scenario = "ground-idle" if args.px4 else "paper-step"
     try:
         scenario = load_scenario(args.scenario, seed=args.seed)
         home = Home.parse(args.home) if args.home else Home()
     except (ScenarioError, ValueError) as exc:
         print(f"quad-sim: {exc}", file=sys.stderr)
         return 2
+    if args.px4:
+        return main_px4(args, scenario, home, AIRFRAMES[args.airframe])
+    if args.speed_factor is None:
+        args.speed_factor = 0.0
     duration = args.duration if args.duration is not None else scenario.duration_s
     record_steps = int(round(duration / scenario.dt_s))
     sim = Simulator(scenario, home=home, record_steps=record_steps)
