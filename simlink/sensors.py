@@ -46,11 +46,13 @@ reaches EKF2_ABL_LIM (0.4 m/s²) at 2σ. [3] PX4's `geo_magnetic_tables.hpp`, in
 
 White noise given as a density N is drawn per sample with σ = N / √dt, so the average of the
 samples over an interval T has σ = N / √T whatever the sample rate (the IMU is sampled at the
-physics rate and averaged to the HIL_SENSOR rate). A bias is its turn-on value plus a
+physics rate and averaged to the HIL_SENSOR rate). A bias is its constant turn-on value plus a
 first-order Gauss–Markov walk b ← φ b + σ_d n with φ = exp(−dt/τ) and
 σ_d = σ_w √(τ/2 · (1 − exp(−2 dt/τ))) (the exact discretization Gazebo's IMU plugin uses; for
 dt ≪ τ it is a random walk of σ_w √dt per step). PX4 rejects constant or noise-free sensors at
 arming, so :meth:`SensorParams.check_noisy` refuses a parameter set without white noise.
+(Unlike Gazebo's plugin, the turn-on bias is kept apart from the walk, so it stays constant
+instead of decaying over τ.)
 """
 
 from __future__ import annotations
@@ -262,8 +264,10 @@ class ImuModel:
         self.params = params
         self.sample_dt_s = sample_dt_s
         turn_on = rng.standard_normal(6)
-        self.gyro_bias_frd_rad_s = [float(v) * params.gyro_bias_turn_on_sigma_rad_s for v in turn_on[:3]]
-        self.accel_bias_frd_m_s2 = [float(v) * params.accel_bias_turn_on_sigma_m_s2 for v in turn_on[3:]]
+        self.gyro_turn_on_frd_rad_s = tuple(float(v) * params.gyro_bias_turn_on_sigma_rad_s for v in turn_on[:3])
+        self.accel_turn_on_frd_m_s2 = tuple(float(v) * params.accel_bias_turn_on_sigma_m_s2 for v in turn_on[3:])
+        self.gyro_walk_frd_rad_s = [0.0, 0.0, 0.0]
+        self.accel_walk_frd_m_s2 = [0.0, 0.0, 0.0]
         self._normals = NormalStream(rng, 12)
         root_dt = math.sqrt(sample_dt_s)
         self._gyro_sigma = params.gyro_noise_density_rad_s_rt_hz / root_dt
@@ -278,16 +282,27 @@ class ImuModel:
     def add(self, accel_frd_m_s2, gyro_frd_rad_s) -> None:
         """One sample of the true specific force (m/s²) and body rates (rad/s), FRD."""
         n = self._normals.row()
-        gb, ab = self.gyro_bias_frd_rad_s, self.accel_bias_frd_m_s2
+        gb, ab = self.gyro_walk_frd_rad_s, self.accel_walk_frd_m_s2
+        g0, a0 = self.gyro_turn_on_frd_rad_s, self.accel_turn_on_frd_m_s2
         gphi, gwalk, aphi, awalk = self._gyro_phi, self._gyro_walk, self._accel_phi, self._accel_walk
         gs, acs = self._gyro_sigma, self._accel_sigma
         s = self._sum
         for i in range(3):
             gb[i] = gphi * gb[i] + gwalk * n[i]
             ab[i] = aphi * ab[i] + awalk * n[3 + i]
-            s[i] += accel_frd_m_s2[i] + ab[i] + acs * n[6 + i]
-            s[3 + i] += gyro_frd_rad_s[i] + gb[i] + gs * n[9 + i]
+            s[i] += accel_frd_m_s2[i] + a0[i] + ab[i] + acs * n[6 + i]
+            s[3 + i] += gyro_frd_rad_s[i] + g0[i] + gb[i] + gs * n[9 + i]
         self._count += 1
+
+    @property
+    def gyro_bias_frd_rad_s(self) -> tuple[float, float, float]:
+        """The gyro's bias now: turn-on value plus walk."""
+        return tuple(a + b for a, b in zip(self.gyro_turn_on_frd_rad_s, self.gyro_walk_frd_rad_s))
+
+    @property
+    def accel_bias_frd_m_s2(self) -> tuple[float, float, float]:
+        """The accelerometer's bias now: turn-on value plus walk."""
+        return tuple(a + b for a, b in zip(self.accel_turn_on_frd_m_s2, self.accel_walk_frd_m_s2))
 
     def read(self) -> ImuSample:
         """The mean of the samples since the last reading (at least one is needed)."""
@@ -308,7 +323,8 @@ class MagModel:
     def __init__(self, params: MagParams, rng: np.random.Generator, sample_dt_s: float):
         self.params = params
         self.field_ned_gauss = params.field_ned_gauss
-        self.bias_frd_gauss = [float(v) * params.bias_turn_on_sigma_gauss for v in rng.standard_normal(3)]
+        self.turn_on_frd_gauss = tuple(float(v) * params.bias_turn_on_sigma_gauss for v in rng.standard_normal(3))
+        self.walk_frd_gauss = [0.0, 0.0, 0.0]
         self._normals = NormalStream(rng, 6)
         self._sigma = params.noise_density_gauss_rt_hz / math.sqrt(sample_dt_s)
         self._phi, self._walk = gauss_markov(params.bias_random_walk_gauss_s_rt_hz,
@@ -318,12 +334,17 @@ class MagModel:
         """The field (gauss, FRD) for the true attitude ``q_wxyz`` (body to NED)."""
         n = self._normals.row()
         true = rotate_ned_to_frd(q_wxyz, self.field_ned_gauss)
-        b, phi, walk, sigma = self.bias_frd_gauss, self._phi, self._walk, self._sigma
+        b, b0, phi, walk, sigma = self.walk_frd_gauss, self.turn_on_frd_gauss, self._phi, self._walk, self._sigma
         out = []
         for i in range(3):
             b[i] = phi * b[i] + walk * n[i]
-            out.append(true[i] + b[i] + sigma * n[3 + i])
+            out.append(true[i] + b0[i] + b[i] + sigma * n[3 + i])
         return out[0], out[1], out[2]
+
+    @property
+    def bias_frd_gauss(self) -> tuple[float, float, float]:
+        """The bias now: turn-on value plus walk."""
+        return tuple(a + b for a, b in zip(self.turn_on_frd_gauss, self.walk_frd_gauss))
 
 
 class BaroModel:
