@@ -7,7 +7,8 @@ until the rest arrives, and hands every complete candidate to :class:`simlink.wi
 (bad CRC, unknown id, bad flags) costs one byte: the scan resumes after its start marker, so a
 real frame behind a garbage 0xFD/0xFE is never lost. Bytes that cannot start a frame are
 discarded at once; a partial frame is held at most until its declared length has arrived
-(≤ 280 bytes), so a peer cannot make the buffer grow.
+(≤ 280 bytes), so a peer cannot make the buffer grow, and not at all when a whole valid frame
+ends the data read after it (a garbage start byte must not hold back the frame behind it).
 """
 
 from __future__ import annotations
@@ -80,10 +81,23 @@ class StreamFramer:
             if n - pos < 3:
                 break                                # the length byte and flags not here yet
             length = header + data[pos + 1] + 2
-            if stx == MAVLINK2_STX and data[pos + 2] & MAVLINK_IFLAG_SIGNED:
-                length += SIGNATURE_LEN
+            if stx == MAVLINK2_STX:
+                flags = data[pos + 2]
+                if flags & ~MAVLINK_IFLAG_SIGNED:    # no such MAVLink 2 frame: skip at once
+                    counters.bad_candidates += 1
+                    counters.bytes_discarded += 1
+                    pos += 1
+                    continue
+                if flags:
+                    length += SIGNATURE_LEN
             if n - pos < length:
-                break                                # wait for the rest of this candidate
+                resync = self._frame_after(data, pos)
+                if resync is None:
+                    break                            # wait for the rest of this candidate
+                counters.bad_candidates += 1
+                counters.bytes_discarded += resync - pos
+                pos = resync
+                continue
             candidate = data[pos:pos + length]
             frames = parse(candidate)
             if len(frames) == 1 and len(frames[0].raw) == length:
@@ -98,3 +112,31 @@ class StreamFramer:
                 pos += 1
         self._buf = data[pos:]
         return out
+
+    def _frame_after(self, data: bytes, pos: int) -> int | None:
+        """Where, after ``pos``, a chain of valid frames starts that ends exactly at the end of
+        ``data``, if one does. A peer writes whole frames (PX4 one per send): an incomplete
+        candidate followed by such frames is garbage, and waiting for its declared length
+        would stall the lockstep until the peer's next frame, which comes only after our answer."""
+        q = pos + 1
+        while True:
+            q = min((i for i in (data.find(MAVLINK2_STX, q), data.find(MAVLINK1_STX, q)) if i >= 0), default=-1)
+            if q < 0:
+                return None
+            if self._chain_ends_at_end(data, q):
+                return q
+            q += 1
+
+    def _chain_ends_at_end(self, data: bytes, q: int) -> bool:
+        n = len(data)
+        while q < n:
+            if n - q < 3:
+                return False
+            signed = data[q] == MAVLINK2_STX and data[q + 2] & MAVLINK_IFLAG_SIGNED
+            length = ((HEADER_LEN_V2 if data[q] == MAVLINK2_STX else HEADER_LEN_V1) + data[q + 1] + 2
+                      + (SIGNATURE_LEN if signed else 0))
+            frames = self.parser.parse(data[q:q + length]) if q + length <= n else []
+            if len(frames) != 1 or len(frames[0].raw) != length:
+                return False
+            q += length
+        return True
