@@ -223,16 +223,19 @@ class Px4SimServer:
         self._poller = None
 
     # -- receiving ------------------------------------------------------------------------
-    def _wait(self, timeout_s: float) -> None:
+    def _wait(self, timeout_s: float, silence_allowed: bool = False) -> None:
         """Wait up to ``timeout_s`` for the client's bytes (handled as they come) or a second
-        client (refused); raises :class:`Disconnected`."""
+        client (refused); raises :class:`Disconnected`, also after ``peer_timeout_s`` of the
+        client's silence unless ``silence_allowed``."""
         events = self._poller.poll(max(0.0, timeout_s) * 1000.0)
-        for fd, _ in events:
-            if fd == self.listener.fileno():
+        listener = self.listener.fileno()
+        # the client's bytes first: if it has just closed, a new client is not a second one
+        for fd, _ in sorted(events, key=lambda event: event[0] == listener):
+            if fd == listener:
                 self._refuse_second_client()
             else:
                 self._receive()
-        if time.monotonic() - self._last_heard > self.peer_timeout_s:
+        if not silence_allowed and time.monotonic() - self._last_heard > self.peer_timeout_s:
             self.counters.silent_drops += 1
             raise Disconnected(f"PX4 at {self._peer} sent nothing for {self.peer_timeout_s:g} s "
                                f"(wall clock): dropping the connection")
@@ -280,13 +283,12 @@ class Px4SimServer:
         except Exception:
             self._ignore("undecodable COMMAND_LONG")
             return
-        if cmd.command == MAV_CMD_SET_MESSAGE_INTERVAL and int(cmd.param1) == MSG_ID_HIL_STATE_QUATERNION:
-            interval = cmd.param2
-            if interval < 0 or not math.isfinite(interval):
+        if cmd.command == MAV_CMD_SET_MESSAGE_INTERVAL and cmd.param1 == MSG_ID_HIL_STATE_QUATERNION:
+            interval = cmd.param2               # µs; 0: the default (every step); -1: off
+            if not interval >= 0 or not math.isfinite(interval):
                 self._ground_truth_interval_us = 0
             else:
-                self._ground_truth_interval_us = max(int(interval), self.vehicle.hil_period_us) \
-                    if interval > 0 else self.vehicle.hil_period_us
+                self._ground_truth_interval_us = max(int(interval), self.vehicle.hil_period_us)
             self._next_ground_truth_us = 0
             self.log(f"ground truth (HIL_STATE_QUATERNION) every {self._ground_truth_interval_us} µs, "
                      f"as {self._peer} asked" if self._ground_truth_interval_us else
@@ -310,6 +312,13 @@ class Px4SimServer:
             self._discarded_logged = c.bytes_discarded
 
     def _refuse_second_client(self) -> None:
+        try:
+            if self._conn.recv(1, socket.MSG_PEEK) == b"":
+                raise Disconnected(f"PX4 at {self._peer} closed the connection")
+        except (BlockingIOError, InterruptedError):
+            pass                                 # alive, nothing to read
+        except OSError as exc:
+            raise Disconnected(f"PX4 at {self._peer}: {exc}") from None
         try:
             conn, addr = self.listener.accept()
         except (BlockingIOError, InterruptedError):
@@ -378,7 +387,7 @@ class Px4SimServer:
             if time.monotonic() > deadline:
                 raise Disconnected(f"no HEARTBEAT from {self._peer} in {self.peer_timeout_s:g} s: "
                                    f"not PX4's simulator_mavlink?")
-            self._wait(min(0.2, deadline - time.monotonic()))
+            self._wait(min(0.2, deadline - time.monotonic()), silence_allowed=True)
         self._next_heartbeat_us = 0
         self._step_until_stopped()
 

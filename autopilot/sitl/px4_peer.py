@@ -60,6 +60,7 @@ class Px4Peer:
         self.encoder = Mavlink2Encoder(system_id, PX4_COMPONENT_ID)
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=PX4_COMPONENT_ID)
         self._frames: list[ParsedFrame] = []
+        self.received = bytearray()          # every byte the simulator sent, in order
         self.closed_by_server = False
 
     @staticmethod
@@ -115,6 +116,7 @@ class Px4Peer:
         if not data:
             self.closed_by_server = True
             return []
+        self.received += data
         return self.framer.feed(data)
 
     def next_step(self, timeout_s: float = 10.0) -> Step:
@@ -131,16 +133,21 @@ class Px4Peer:
                                    (" (it closed the connection)" if self.closed_by_server else ""))
             self._frames += self.read_frames(min(remaining, 0.5))
 
-    def fly(self, steps: int, controller: Callable[[Step], tuple] | None = None,
+    def fly(self, steps: int | None, controller: Callable[[Step], tuple] | None = None,
             unanswered: int = 0) -> list[Step]:
-        """Answer ``steps`` sensor messages (after leaving the first ``unanswered`` without an
-        answer, as PX4 does while it boots); ``controller(step) -> (motors, armed)``, default
-        disarmed. Returns every step received."""
+        """Answer ``steps`` sensor messages (None: until the simulator closes the connection),
+        after leaving the first ``unanswered`` without an answer, as PX4 does while it boots;
+        ``controller(step) -> (motors, armed)``, default disarmed. Returns every step received."""
         out = []
         for _ in range(unanswered):
             out.append(self.next_step())
-        for _ in range(steps):
-            step = self.next_step()
+        while steps is None or len(out) < unanswered + steps:
+            try:
+                step = self.next_step()
+            except TimeoutError:
+                if steps is None and self.closed_by_server:
+                    break
+                raise
             motors, armed = controller(step) if controller else ((0.0,) * 4, False)
             self.answer(step.sensor.time_usec, motors, armed)
             out.append(step)
