@@ -129,6 +129,16 @@ def test_the_pure_core_does_no_io(module):
     assert _impurities(_sources()[module]) == []
 
 
+# the simulator's models, shared by its links, are pure too: the links are the only shell
+PURE_SIMLINK = ("simlink.sensors", "simlink.quad_x", "simlink.px4_vehicle", "simlink.mavlink_stream",
+                "simlink.dynamics", "simlink.simulator")
+
+
+@pytest.mark.parametrize("module", PURE_SIMLINK)
+def test_the_simulator_models_do_no_io(module):
+    assert _impurities(_sources()[module]) == []
+
+
 def test_the_purity_check_can_fail():
     assert _impurities(ast.parse("import time\nprint(time.monotonic())\n")) == ["calls print()", "imports time"]
 
