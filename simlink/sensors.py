@@ -281,17 +281,22 @@ class ImuModel:
 
     def add(self, accel_frd_m_s2, gyro_frd_rad_s) -> None:
         """One sample of the true specific force (m/s²) and body rates (rad/s), FRD."""
-        n = self._normals.row()
+        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self._normals.row()
         gb, ab = self.gyro_walk_frd_rad_s, self.accel_walk_frd_m_s2
         g0, a0 = self.gyro_turn_on_frd_rad_s, self.accel_turn_on_frd_m_s2
         gphi, gwalk, aphi, awalk = self._gyro_phi, self._gyro_walk, self._accel_phi, self._accel_walk
         gs, acs = self._gyro_sigma, self._accel_sigma
+        gb[0], gb[1], gb[2] = gphi * gb[0] + gwalk * n0, gphi * gb[1] + gwalk * n1, gphi * gb[2] + gwalk * n2
+        ab[0], ab[1], ab[2] = aphi * ab[0] + awalk * n3, aphi * ab[1] + awalk * n4, aphi * ab[2] + awalk * n5
         s = self._sum
-        for i in range(3):
-            gb[i] = gphi * gb[i] + gwalk * n[i]
-            ab[i] = aphi * ab[i] + awalk * n[3 + i]
-            s[i] += accel_frd_m_s2[i] + a0[i] + ab[i] + acs * n[6 + i]
-            s[3 + i] += gyro_frd_rad_s[i] + g0[i] + gb[i] + gs * n[9 + i]
+        ax, ay, az = accel_frd_m_s2
+        gx, gy, gz = gyro_frd_rad_s
+        s[0] += ax + a0[0] + ab[0] + acs * n6
+        s[1] += ay + a0[1] + ab[1] + acs * n7
+        s[2] += az + a0[2] + ab[2] + acs * n8
+        s[3] += gx + g0[0] + gb[0] + gs * n9
+        s[4] += gy + g0[1] + gb[1] + gs * n10
+        s[5] += gz + g0[2] + gb[2] + gs * n11
         self._count += 1
 
     @property
