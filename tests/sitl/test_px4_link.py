@@ -307,3 +307,13 @@ def test_cli_rejects_bad_speed_factors(capsys, monkeypatch):
     monkeypatch.setitem(os.environ, "PX4_SIM_SPEED_FACTOR", "fast")
     assert sim_server.main(["--px4", "--port", "0"]) == 2
     assert "PX4_SIM_SPEED_FACTOR" in capsys.readouterr().err
+
+
+def test_the_bench_tool_runs():
+    """tools/bench_px4sim.py (not a test: this only checks that it works and reports)."""
+    tool = Path(__file__).resolve().parents[2] / "tools" / "bench_px4sim.py"
+    done = subprocess.run([sys.executable, str(tool), "--steps", "50", "--runs", "1", "--json"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads(done.stdout)
+    assert summary["median_real_time_factor"] > 0 and summary["runs"][0]["lockstep_steps"] == 50
