@@ -460,6 +460,7 @@ class Px4SimServer:
     # -- results --------------------------------------------------------------------------
     def result(self) -> dict:
         v = self.vehicle
+        record = v.record
         return {
             "link": "px4",
             "scenario": v.scenario.name,
@@ -472,8 +473,23 @@ class Px4SimServer:
             "lockstep_wall_time_s": self.lockstep_wall_s,
             "real_time_factor": self.lockstep_sim_s / self.lockstep_wall_s if self.lockstep_wall_s > 0 else None,
             "flight_sha256": v.flight_sha256(),
+            "truth": truth_summary(record, v.sim.dt_s),
             "px4_link": vars(self.counters) | {"stream": vars(self.framer.counters)},
         }
+
+
+def truth_summary(record: np.ndarray, dt_s: float) -> dict:
+    """A few numbers of the truth record (the X body, simlink.quad_x) to read a PX4 flight by."""
+    if len(record) == 0:
+        return {}
+    col = {name: i for i, name in enumerate(RECORD_COLUMNS)}
+    altitude = -record[:, col["down_m"]]
+    horizontal = np.hypot(record[:, col["north_m"]], record[:, col["east_m"]])
+    tilt = np.degrees(np.arccos(np.clip(np.cos(record[:, col["roll_rad"]]) * np.cos(record[:, col["pitch_rad"]]),
+                                        -1.0, 1.0)))
+    return {"max_altitude_m": float(altitude.max()), "max_horizontal_distance_m": float(horizontal.max()),
+            "max_tilt_deg": float(tilt.max()), "armed_s": float(record[:, col["armed"]].sum() * dt_s),
+            "final_position_ned_m": [float(v) for v in record[-1, col["north_m"]:col["down_m"] + 1]]}
 
 
 def main_px4(args, scenario, home, airframe) -> int:

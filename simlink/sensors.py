@@ -31,7 +31,7 @@ checks that this table and the defaults agree):
 | baro | drift random walk | 0.1 | Pa/√s | ours (Gazebo's `baroDriftPaPerSec` is 0): ≈ 6 cm of altitude in 60 s |
 | baro | differential pressure noise σ | 0.1 | Pa | the stand-in simulator PX4 accepted in `px4_simlink.tlog` |
 | gps | rate | 10 | Hz | `px4_simlink.tlog` (PX4 `sensor_gps_sim`: 8 Hz) |
-| gps | latency | 0.12 | s | Gazebo `gazebo_gps_plugin` (`gps_delay`); PX4's EKF2_GPS_DELAY is 0.11 |
+| gps | latency | 0.12 | s | Gazebo `gazebo_gps_plugin` (`gps_delay`) [4] |
 | gps | horizontal position noise σ | 0.2 | m | PX4 `sensor_gps_sim` |
 | gps | vertical position noise σ | 0.5 | m | PX4 `sensor_gps_sim` |
 | gps | velocity noise σ (N, E, D) | 0.06, 0.077, 0.158 | m/s | PX4 `sensor_gps_sim` |
@@ -42,7 +42,9 @@ checks that this table and the defaults agree):
 its IMU defaults became IIM-42653 figures without bias walk in 2025; the bias figures are its
 former ADIS16448 defaults. [2] Gazebo's former 0.196 m/s² is an uncalibrated sensor's and
 reaches EKF2_ABL_LIM (0.4 m/s²) at 2σ. [3] PX4's `geo_magnetic_tables.hpp`, interpolated at
-47.397742°N 8.545594°E (simlink.geodesy.Home); another home needs its own field.
+47.397742°N 8.545594°E (simlink.geodesy.Home); another home needs its own field. [4] PX4's
+`px4-rc.simulator` sets EKF2_GPS_DELAY to 10 ms when it starts `simulator_mavlink`: set it to
+120 ms to match (docs/px4_sim.md).
 
 White noise given as a density N is drawn per sample with σ = N / √dt, so the average of the
 samples over an interval T has σ = N / √T whatever the sample rate (the IMU is sampled at the

@@ -256,6 +256,8 @@ def test_same_seed_same_bytes_and_trajectory(tmp_path):
         with np.load(tmp_path / "a" / "trajectory.npz") as data:
             record = data["record"]
         assert record[-1, COL["down_m"]] < -0.1 and record[-1, COL["armed"]] == 1.0
+        assert result_a["truth"]["max_altitude_m"] == pytest.approx(-record[:, COL["down_m"]].min())
+        assert result_a["truth"]["armed_s"] == pytest.approx(1.0 - 0.004, abs=0.005)
     finally:
         registry.cleanup()
 
