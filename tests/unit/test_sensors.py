@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -62,6 +63,12 @@ def test_the_module_table_is_the_dataclass_defaults():
     table = [(cells[0], cells[1], tuple(float(v) for v in cells[2].split(",")))
              for cells in ([c.strip() for c in row.strip("|").split("|")] for row in rows)]
     assert table == sensors.table_values()
+
+
+def test_the_docs_show_the_same_table():
+    docs = (Path(__file__).resolve().parents[2] / "docs" / "px4_sim.md").read_text().splitlines()
+    rows = [line for line in sensors.__doc__.splitlines() if line.startswith("| ")]
+    assert len(rows) == 26 and all(row in docs for row in rows)
 
 
 def test_noise_free_sensors_are_refused():
