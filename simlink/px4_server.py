@@ -36,6 +36,7 @@ import os
 import select
 import signal
 import socket
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -533,8 +534,14 @@ def main_px4(args, scenario, home, airframe) -> int:
     until = f"{args.duration:g} s" if args.duration is not None else "until stopped"
     server.log(f"PX4 simulator link on TCP {server.address[0]}:{server.address[1]}, scenario {scenario.name}, "
                f"seed {scenario.seed}, {pace}, {until}; start PX4 SITL with airframe 10016 (none_iris)")
+    code = 0
     try:
         server.run()
+    except (ArithmeticError, ValueError, struct.error) as exc:
+        # a state no message can carry (a fly-away past every field's range): say so, keep the record
+        server.log(f"stopped at t = {vehicle.sim_time_s:.3f} s: the simulation left what the messages "
+                   f"can carry ({type(exc).__name__}: {exc})")
+        code = 1
     finally:
         server.close()
         if args.out:
@@ -545,4 +552,4 @@ def main_px4(args, scenario, home, airframe) -> int:
     c = server.counters
     server.log(f"done: t = {vehicle.sim_time_s:.3f} s, {c.lockstep_steps} lockstep steps, {c.connections} "
                f"connections, {c.refused_clients} refused, {c.stale_answers} stale answers")
-    return 0
+    return code

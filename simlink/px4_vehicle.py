@@ -28,6 +28,7 @@ from simlink.sensors import (
     ImuModel,
     MagModel,
     SensorParams,
+    clamp_int32,
 )
 from simlink.simulator import GRAVITY_STD_M_S2, HIL_SENSOR_ALL_FIELDS, Simulator, trajectory_sha256
 from simlink.wire import HilSensor, HilStateQuaternion
@@ -125,7 +126,7 @@ class Px4Vehicle:
         fx, fy, fz, p, q, r = self.sim.true_imu()
         p, q, r = quad_x.body_from_dynamics(p, q, r)
         fx, fy, fz = quad_x.body_from_dynamics(fx, fy, fz)
-        lat, lon, alt = ned_to_geodetic_e7(s[0], s[1], s[2], self.home)
+        lat, lon, alt = (clamp_int32(v) for v in ned_to_geodetic_e7(s[0], s[1], s[2], self.home))
         return HilStateQuaternion(
             self.time_usec, self.attitude(), p, q, r, lat, lon, alt,
             _int16(s[3] * 100.0), _int16(s[4] * 100.0), _int16(s[5] * 100.0), 0, 0,

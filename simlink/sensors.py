@@ -74,6 +74,7 @@ ISA_SEA_LEVEL_TEMPERATURE_C = 15.0
 ISA_LAPSE_RATE_K_M = 0.0065
 ISA_K_PER_M = 2.25577e-5            # L / T0
 ISA_EXPONENT = 5.25588              # g M / (R L)
+ISA_TROPOPAUSE_TEMPERATURE_C = -56.5
 
 NORMAL_BLOCK_ROWS = 64              # rows drawn at a time (the stream does not depend on it)
 
@@ -248,12 +249,13 @@ def rotate_ned_to_frd(q_wxyz, v_ned) -> tuple[float, float, float]:
 
 
 def isa_pressure_pa(altitude_amsl_m: float) -> float:
-    return ISA_SEA_LEVEL_PRESSURE_PA * (1.0 - ISA_K_PER_M * altitude_amsl_m) ** ISA_EXPONENT
+    """ISA pressure; above the formula's reach (≈ 44 km, a fly-away) a vacuum, never complex."""
+    return ISA_SEA_LEVEL_PRESSURE_PA * max(1.0 - ISA_K_PER_M * altitude_amsl_m, 0.0) ** ISA_EXPONENT
 
 
 def isa_altitude_m(pressure_pa: float) -> float:
     """Inverse of :func:`isa_pressure_pa` (the pressure altitude)."""
-    return (1.0 - (pressure_pa / ISA_SEA_LEVEL_PRESSURE_PA) ** (1.0 / ISA_EXPONENT)) / ISA_K_PER_M
+    return (1.0 - (max(pressure_pa, 0.0) / ISA_SEA_LEVEL_PRESSURE_PA) ** (1.0 / ISA_EXPONENT)) / ISA_K_PER_M
 
 
 # --------------------------------------------------------------------------- models
@@ -366,15 +368,22 @@ class BaroModel:
     def read(self, altitude_amsl_m: float) -> BaroSample:
         n = self._normals.row()
         self.drift_pa += self._drift_step * n[0]
-        pressure_pa = isa_pressure_pa(altitude_amsl_m) + self.drift_pa + self.params.pressure_noise_pa * n[1]
+        pressure_pa = max(isa_pressure_pa(altitude_amsl_m) + self.drift_pa + self.params.pressure_noise_pa * n[1],
+                          0.0)
         return BaroSample(pressure_pa * 0.01, self.params.diff_pressure_noise_pa * n[2] * 0.01,
                           isa_altitude_m(pressure_pa),
-                          ISA_SEA_LEVEL_TEMPERATURE_C - ISA_LAPSE_RATE_K_M * altitude_amsl_m)
+                          max(ISA_SEA_LEVEL_TEMPERATURE_C - ISA_LAPSE_RATE_K_M * altitude_amsl_m,
+                              ISA_TROPOPAUSE_TEMPERATURE_C))
 
 
 def _int16(value: float) -> int:
     r = round(value)
     return -32768 if r < -32768 else (32767 if r > 32767 else r)
+
+
+def clamp_int32(value: int) -> int:
+    """An int32 field's value, clamped (a fly-away's position must not crash the encoder)."""
+    return -2**31 if value < -2**31 else (2**31 - 1 if value > 2**31 - 1 else value)
 
 
 class GpsModel:
@@ -425,7 +434,8 @@ class GpsModel:
         lat, lon, alt = ned_to_geodetic_e7(north, east, down, self.home)
         speed = math.hypot(vn, ve)
         cog = 65535 if speed < 0.1 else round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0) % 36000
-        return GpsFix(time_us, p.fix_type, lat, lon, alt, round(p.eph_m * 100.0), round(p.epv_m * 100.0),
+        return GpsFix(time_us, p.fix_type, clamp_int32(lat), clamp_int32(lon), clamp_int32(alt),
+                      round(p.eph_m * 100.0), round(p.epv_m * 100.0),
                       min(round(speed * 100.0), 65534), _int16(vn * 100.0), _int16(ve * 100.0),
                       _int16(vd * 100.0), cog, p.satellites)
 

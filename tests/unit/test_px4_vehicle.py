@@ -165,3 +165,23 @@ def test_record_in_body_frame_keeps_body_rates():
     assert out[0, COL["roll_rate_rad_s"]] == pytest.approx(math.sqrt(0.5))
     assert out[0, COL["pitch_rate_rad_s"]] == pytest.approx(-math.sqrt(0.5))
     assert SensorParams().gps.delay_s == 0.12
+
+
+def test_a_fly_away_stays_encodable():
+    """60 km up, 3000 km away, 400 m/s: past ISA's reach and int32 degE7/mm ranges; every
+    message is still encodable (clamped), the barometer reads a vacuum, nothing raises."""
+    from simlink.px4_server import Px4LinkEncoder
+
+    vehicle = Px4Vehicle(HOVER)
+    vehicle.sim.state[0:6] = [3.0e6, -3.0e6, -6.0e6, 400.0, 0.0, -400.0]
+    vehicle.advance([1.0] * 4, True)
+    encoder = Px4LinkEncoder(1)
+    sensor = vehicle.hil_sensor()
+    assert 0.0 <= sensor.abs_pressure < 0.1 and math.isfinite(sensor.pressure_alt)
+    assert sensor.temperature == -56.5
+    encoder.hil_sensor(sensor)
+    encoder.hil_state_quaternion(vehicle.ground_truth())
+    while (fix := vehicle.gps_fix()) is None:
+        vehicle.advance([1.0] * 4, True)
+    assert fix.alt == 2**31 - 1
+    encoder.hil_gps(fix)
