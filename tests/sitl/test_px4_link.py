@@ -46,10 +46,14 @@ class Sim:
     def peer(self, **kwargs) -> Px4Peer:
         return Px4Peer("127.0.0.1", self.port, **kwargs)
 
-    def wait_log(self, text: str, timeout_s: float = 20.0) -> str:
+    def mark(self) -> int:
+        """Where the log ends now: :meth:`wait_log` ``since`` it looks only at what follows."""
+        return len(self.log.read_text())
+
+    def wait_log(self, text: str, timeout_s: float = 20.0, since: int = 0) -> str:
         deadline = time.monotonic() + timeout_s
         while True:
-            content = self.log.read_text()
+            content = self.log.read_text()[since:]
             if text in content:
                 return content
             if time.monotonic() > deadline or self.proc.poll() is not None:
@@ -124,11 +128,12 @@ def test_lockstep_one_sensor_per_answer_4000_us_apart_with_gps_truth_and_heartbe
 
 def test_px4_boot_warm_up_then_lockstep(shared_sim):
     """PX4 leaves its first sensor messages unanswered while it starts (15 in the capture)."""
+    mark = shared_sim.mark()
     peer = connected(shared_sim)
     steps = peer.fly(40, unanswered=15)
     times = [s.sensor.time_usec for s in steps]
     assert times == list(range(times[0], times[0] + 4000 * len(times), 4000))
-    shared_sim.wait_log("steps with the motors off while it started")
+    assert "lockstep with PX4" in shared_sim.wait_log("steps with the motors off while it started", since=mark)
     peer.close()
 
 
@@ -149,8 +154,9 @@ def test_armed_thrust_climbs_and_the_sensors_follow(shared_sim):
 def test_a_reconnecting_px4_continues_the_flight(shared_sim):
     first = connected(shared_sim)
     before = first.fly(50)
+    mark = shared_sim.mark()
     first.close()
-    shared_sim.wait_log("closed the connection; waiting for PX4 to connect again")
+    shared_sim.wait_log("waiting for PX4 to connect again", since=mark)   # closed, or reset
     second = connected(shared_sim)
     after = second.fly(50)
     gap = after[0].sensor.time_usec - before[-1].sensor.time_usec
@@ -159,14 +165,18 @@ def test_a_reconnecting_px4_continues_the_flight(shared_sim):
 
 
 def test_vanishing_and_silent_clients_are_dropped_and_the_server_keeps_serving(shared_sim):
+    mark = shared_sim.mark()
     with socket.create_connection(("127.0.0.1", shared_sim.port)):
         pass                                    # connects and vanishes at once
+    shared_sim.wait_log("closed the connection", since=mark)
+    mark = shared_sim.mark()
     silent = socket.create_connection(("127.0.0.1", shared_sim.port))   # connects, says nothing
-    shared_sim.wait_log("no HEARTBEAT from")
+    shared_sim.wait_log("no HEARTBEAT from", since=mark)
     silent.close()
     stuck = connected(shared_sim)               # flies, then stops answering
     stuck.fly(20)
-    shared_sim.wait_log(f"sent nothing for {PEER_TIMEOUT_S:g} s (wall clock): dropping the connection")
+    mark = shared_sim.mark()
+    shared_sim.wait_log(f"sent nothing for {PEER_TIMEOUT_S:g} s (wall clock): dropping the connection", since=mark)
     with pytest.raises(TimeoutError, match="closed the connection"):
         for _ in range(100):
             stuck.next_step(timeout_s=5.0)
@@ -177,6 +187,7 @@ def test_vanishing_and_silent_clients_are_dropped_and_the_server_keeps_serving(s
 
 
 def test_malformed_frames_and_other_messages_are_skipped(shared_sim):
+    mark = shared_sim.mark()
     peer = shared_sim.peer()
     mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     heartbeat = mav.heartbeat_encode(0, 12, 0, 0, 0, 3).pack(mav)
@@ -209,7 +220,7 @@ def test_malformed_frames_and_other_messages_are_skipped(shared_sim):
     peer.send(good)
     assert peer.next_step().sensor.time_usec == step.sensor.time_usec + 4000
     assert len(steps) == 25
-    log = shared_sim.wait_log("ignoring PARAM_REQUEST_LIST")
+    log = shared_sim.wait_log("ignoring PARAM_REQUEST_LIST", since=mark)
     assert "ignoring MAVLink 1 frame" in log and "no valid MAVLink frame" in log
     peer.close()
 
@@ -217,6 +228,7 @@ def test_malformed_frames_and_other_messages_are_skipped(shared_sim):
 def test_a_second_client_is_refused_with_a_message(shared_sim):
     first = connected(shared_sim)
     first.fly(10)
+    mark = shared_sim.mark()
     second = shared_sim.peer()
     frames = []
     while not second.closed_by_server:
@@ -225,7 +237,7 @@ def test_a_second_client_is_refused_with_a_message(shared_sim):
     assert text.startswith("quad-sim busy: serving")
     second.close()
     assert len(first.fly(10)) == 10             # the first one flies on
-    shared_sim.wait_log("refused a second client")
+    shared_sim.wait_log("refused a second client", since=mark)
     first.close()
 
 
