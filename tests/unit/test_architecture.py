@@ -4,6 +4,7 @@ without I/O, and a ground station that does not load the vehicle or the simulato
 from __future__ import annotations
 
 import ast
+import functools
 import subprocess
 import sys
 from pathlib import Path
@@ -55,9 +56,16 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def _sources() -> dict[str, ast.Module]:
+@functools.cache
+def _parsed_sources() -> dict[str, ast.Module]:
     files = [p for pkg in FIRST_PARTY for p in (ROOT / pkg).rglob("*.py")]
     return {_module_name(p): ast.parse(p.read_text(), str(p)) for p in files}
+
+
+def _sources() -> dict[str, ast.Module]:
+    """Every first-party module's syntax tree (parsed once per session; a fresh dict each call,
+    which a test may extend)."""
+    return dict(_parsed_sources())
 
 
 def _imports(tree: ast.Module, modules: set[str] = frozenset()) -> set[str]:
