@@ -4,6 +4,7 @@ without I/O, and a ground station that does not load the vehicle or the simulato
 from __future__ import annotations
 
 import ast
+import functools
 import subprocess
 import sys
 from pathlib import Path
@@ -55,9 +56,16 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def _sources() -> dict[str, ast.Module]:
+@functools.cache
+def _parsed_sources() -> dict[str, ast.Module]:
     files = [p for pkg in FIRST_PARTY for p in (ROOT / pkg).rglob("*.py")]
     return {_module_name(p): ast.parse(p.read_text(), str(p)) for p in files}
+
+
+def _sources() -> dict[str, ast.Module]:
+    """Every first-party module's syntax tree (parsed once per session; a fresh dict each call,
+    which a test may extend)."""
+    return dict(_parsed_sources())
 
 
 def _imports(tree: ast.Module, modules: set[str] = frozenset()) -> set[str]:
@@ -126,6 +134,16 @@ def _impurities(tree: ast.Module) -> list[str]:
 
 @pytest.mark.parametrize("module", sorted(m for m in _sources() if m.startswith("autopilot.core")))
 def test_the_pure_core_does_no_io(module):
+    assert _impurities(_sources()[module]) == []
+
+
+# the simulator's models, shared by its links, are pure too: the links are the only shell
+PURE_SIMLINK = ("simlink.sensors", "simlink.quad_x", "simlink.px4_vehicle", "simlink.mavlink_stream",
+                "simlink.dynamics", "simlink.simulator")
+
+
+@pytest.mark.parametrize("module", PURE_SIMLINK)
+def test_the_simulator_models_do_no_io(module):
     assert _impurities(_sources()[module]) == []
 
 
