@@ -159,14 +159,21 @@ class SigningService:
                                f"{totals['bad_signature']} bad, {totals['replayed']} replayed")
 
     def _setup_signing(self, endpoint, msg) -> None:
-        """Key rotation: accepted only over a link already authenticated by the current key.
+        """A key set up, rotated or removed by SETUP_SIGNING.
 
-        Without a configured key anybody on the network could install one, so the message
-        is refused then (ArduPilot accepts it only over USB, for the same reason). An all-zero
-        key with a zero timestamp disables signing, as the message definition says.
+        With a key configured, only over a link authenticated by it (a signed SETUP_SIGNING).
+        Without one, the first key is taken only while the vehicle is disarmed: the bench
+        setup ArduPilot allows over USB (this vehicle has no USB; its links are loopback
+        UDP), never in flight. An all-zero key with a zero timestamp disables signing, as the
+        message definition says.
         """
-        if not endpoint.signed or not msg.get_signed():
-            self.stack.report(SEV_WARNING, "SETUP_SIGNING refused: link not authenticated")
+        if endpoint.signed:
+            if not msg.get_signed():
+                self.stack.report(SEV_WARNING, "SETUP_SIGNING refused: link not authenticated")
+                return
+        elif self.stack.armed:
+            self.stack.report(SEV_WARNING, "SETUP_SIGNING refused: armed (set the first key "
+                                           "on the ground)")
             return
         key = bytes(msg.secret_key)
         new_key = None if not any(key) and msg.initial_timestamp == 0 else key
@@ -174,6 +181,10 @@ class SigningService:
             configure(each.mav, new_key, each.link_id)
             if new_key is not None:
                 each.mav.signing.timestamp = max(each.mav.signing.timestamp, msg.initial_timestamp)
+        saved = ""
         if self.signing_key_file is not None and new_key is not None:
             write_atomic(self.signing_key_file, new_key, mode=0o600)   # owner-only
-        self.stack.report(SEV_NOTICE, "Signing key updated" if new_key else "Signing disabled")
+        elif new_key is not None:
+            saved = " (this run only: no --signing-key file to keep it)"
+        self.stack.report(SEV_NOTICE, ("Signing key updated" + saved) if new_key
+                          else "Signing disabled")

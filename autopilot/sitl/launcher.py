@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot.mavlink.signing import SigningKeyError, load_key
 from autopilot.tuning.batch_eval import AXES
 from autopilot.tuning.cli import ProgressBar, pso_report, tune_params_file
 from autopilot.tuning.pso import PsoConfig
@@ -76,6 +77,7 @@ class SitlConfig:
     gcs_port: int | None = None
     api_port: int | None = None
     speed_factor: float | None = None
+    signing_key: str | Path | None = None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> SitlConfig:
@@ -121,6 +123,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=None, help="noise seed (default: the scenario's)")
     parser.add_argument("--params", default=None, help="QGroundControl .params file for the autopilot")
     parser.add_argument("--out", default="sitl-out", help="output folder (default: ./sitl-out)")
+    parser.add_argument("--signing-key", default=None,
+                        help="MAVLink 2 signing key file for the vehicle's GCS and API links "
+                             "(32 raw bytes or 64 hex characters), as quad-autopilot's")
     parser.add_argument("--keep-running", action="store_true",
                         help="keep both processes up after the scenario, until Ctrl-C")
     parser.add_argument("-i", "--instance", type=int, default=0,
@@ -186,6 +191,8 @@ def _ready_words(child: Child) -> list[str]:
 def run_sitl(config: SitlConfig) -> dict:
     """Run the requested tuner's flights; returns the metrics document of the last flight."""
     args = config.resolved()
+    if args.signing_key is not None:
+        load_key(args.signing_key)          # a bad key file fails here, with its reason
     scenario_path = resolve_scenario_path(args.scenario)
     scenario = load_scenario(scenario_path, seed=args.seed)
     duration = args.duration if args.duration is not None else scenario.duration_s
@@ -280,7 +287,8 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
         for assignment in param_sets:
             ap_argv += ["--param", assignment]
         ap_argv += busy_poll
-        for flag, value in (("--gcs-port", args.gcs_port), ("--api-port", args.api_port)):
+        for flag, value in (("--gcs-port", args.gcs_port), ("--api-port", args.api_port),
+                            ("--signing-key", args.signing_key)):
             if value is not None:
                 ap_argv += [flag, str(value)]
         autopilot = Child("quad-autopilot", ap_argv, out, pipe_stdout=True)
@@ -360,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         doc = run_sitl(SitlConfig.from_args(args))
-    except (ScenarioError, SitlError, ParamError, OSError) as exc:
+    except (ScenarioError, SitlError, ParamError, SigningKeyError, OSError) as exc:
         print(f"quad-sitl: error: {exc}", file=sys.stderr)
         return 1
     title = (f"{doc['scenario']} — tuner {doc['tuner']}, seed {doc['seed']}, "

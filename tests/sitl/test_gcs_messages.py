@@ -94,3 +94,48 @@ def test_setup_signing_rotates_the_key_only_over_an_authenticated_link(procs, tm
     vehicle.gcs.setup_signing(new_key, sign_outgoing=True, link_id=8)
     ack = vehicle.command(MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
     assert ack is not None and ack.result == MAV.MAV_RESULT_ACCEPTED
+
+
+def test_a_first_key_by_setup_signing_only_on_the_ground(procs, tmp_path):
+    """No key configured: SETUP_SIGNING installs the first one while disarmed (the bench setup
+    ArduPilot allows over USB), and is refused in flight."""
+    key = os.urandom(32)
+    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
+    vehicle.gcs.mav.setup_signing_send(1, 1, list(key), 1)
+    assert vehicle.recv("STATUSTEXT", 5, lambda m: "SETUP_SIGNING refused: armed" in m.text)
+    assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == MAV.MAV_RESULT_ACCEPTED
+    vehicle.gcs.mav.setup_signing_send(1, 1, list(key), 1)
+    # (the confirmation is signed with the new key; this GCS, with none, still reads it)
+    confirmed = vehicle.recv("STATUSTEXT", 5, lambda m: m.text.startswith("Signing key updated"))
+    assert confirmed is not None
+    # from now on an unsigned command is dropped, a signed one obeyed
+    assert vehicle.command(MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1, timeout_s=1.5) is None
+    vehicle.gcs.setup_signing(key, sign_outgoing=True, link_id=3)
+    ack = vehicle.command(MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
+    assert ack is not None and ack.result == MAV.MAV_RESULT_ACCEPTED
+
+
+def test_quad_sitl_signs_its_vehicle(procs, tmp_path):
+    """quad-sitl --signing-key: the flight runs with the vehicle's links signed; a bad key file
+    is refused before anything starts."""
+    bad = tmp_path / "bad.key"
+    bad.write_text("not a key")
+    rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--duration", "0.5", "--signing-key",
+                                    str(bad)], tmp_path / "bad")
+    assert rc == 1 and "signing key" in stderr
+    good = tmp_path / "good.key"
+    good.write_text(os.urandom(32).hex())
+    rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--duration", "0.5", "--signing-key",
+                                    str(good)], tmp_path / "good")
+    assert rc == 0, stderr
+    # every frame the vehicle sent its ground stations is signed (the tlog's records: an
+    # 8-byte time, then the frame as sent; MAVLink 2 incompat flag 1 = signed, 13 more bytes)
+    data = (tmp_path / "good" / "flight.tlog").read_bytes()
+    flags, offset = [], 0
+    while offset < len(data):
+        frame = data[offset + 8:]
+        assert frame[0] == 0xFD
+        flags.append(frame[2])
+        offset += 8 + 12 + frame[1] + (13 if frame[2] & 1 else 0)
+    assert flags and all(f & mavutil.mavlink.MAVLINK_IFLAG_SIGNED for f in flags)
