@@ -322,7 +322,13 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     if interrupted and not keep_running:
-        raise SitlError("interrupted")
+        raise Interrupted(f"interrupted: the processes stopped and wrote what they flew "
+                          f"(trajectory.npz, flight.tlog, autopilot_log.npz) in {out}/; no "
+                          "report for an unfinished flight")
+
+
+class Interrupted(SitlError):
+    """Ctrl-C (SIGINT) or SIGTERM during a flight."""
 
 
 def write_report(out: Path, scenario, duration: float, tuner: str) -> dict:
@@ -368,6 +374,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         doc = run_sitl(SitlConfig.from_args(args))
+    except Interrupted as exc:
+        print(f"quad-sitl: {exc}", file=sys.stderr)
+        return 130                              # (128 + SIGINT, as a shell reports it)
     except (ScenarioError, SitlError, ParamError, SigningKeyError, OSError) as exc:
         print(f"quad-sitl: error: {exc}", file=sys.stderr)
         return 1

@@ -81,3 +81,29 @@ def test_keep_running_waits_on_the_ground_for_a_gcs(procs, tmp_path):
         if alive:
             kill_pid(pid)
         assert not alive, f"child {pid} survived quad-sitl"
+
+
+def test_ctrl_c_stops_a_long_flight_with_its_outputs(procs, tmp_path):
+    """Ctrl-C during a flight: both processes stop, what was flown is on disk, and quad-sitl
+    says so and exits 130 (128 + SIGINT), without a report of an unfinished flight."""
+    log = tmp_path / "sitl.log"
+    out = tmp_path / "out"
+    sitl = procs.start([sys.executable, "-m", "autopilot.sitl", "--tuner", "fixed", "--duration",
+                        "3000", "--speed-factor", "0", "--sim-port", "0", "--gcs-port", "0",
+                        "--api-port", "0", "--out", str(out)], log)
+    match = wait_for(r"sim pid (\d+) .* autopilot pid (\d+)", log)
+    sim_pid, ap_pid = (int(g) for g in match.groups())
+    procs.pids.update({sim_pid, ap_pid})
+    os.kill(sitl.pid, signal.SIGINT)
+    assert sitl.wait(timeout=60) == 130
+    text = log.read_text()
+    assert "interrupted: the processes stopped" in text and "Traceback" not in text
+    for pid in (sim_pid, ap_pid):
+        try:
+            os.kill(pid, 0)
+            alive = True
+        except ProcessLookupError:
+            alive = False
+        assert not alive, f"pid {pid} still running"
+    assert (out / "trajectory.npz").is_file() and (out / "flight.tlog").is_file()
+    assert not (out / "metrics.json").exists()
