@@ -272,3 +272,21 @@ def test_a_mission_with_a_waypoint_outside_is_not_started():
     assert events[-1] == "Geofence violation for waypoint 1"
     commander.set_fence(Fence(inclusions=(Circle(0, 0, 30),)))
     assert commander.set_mode("mission") == ACCEPTED
+
+
+def test_the_fence_holds_a_vehicle_flown_on_the_sticks():
+    from autopilot.vehicle.manual_control import Sticks
+    commander, events = commander_with(Fence(inclusions=(Circle(0, 0, 8),)), GF_PREDICT=1)
+    commander.update(0, estimate(0))
+    commander.on_manual_control(Sticks(0, 0.0, 0.0, 0.0, 0.0))
+    assert commander.arm() == ACCEPTED and commander.set_mode("position") == ACCEPTED
+    t0 = commander.now_us
+    for k in range(1, 2000):                    # full pitch stick: the vehicle flies north
+        now = t0 + k * DT_US
+        commander.on_manual_control(Sticks(now, 1.0, 0.0, 0.0, 0.0))
+        commander.update(now, estimate(now, north=3.0 * k * DT_US * 1e-6,
+                                       velocity=(3.0, 0.0, 0.0)))
+        if commander.mode != "position":
+            break
+    assert commander.mode == "hold" and commander.failsafe == "geofence"
+    assert any("Failsafe: geofence" in e for e in events)
