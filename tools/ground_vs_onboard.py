@@ -42,7 +42,8 @@ from autopilot.experiments.campaign import (
 from autopilot.tuning.tuning_map import native_map
 from params.qgc_file import parse_qgc_entries
 
-PORTS = re.compile(r"sim pid (\d+) .* autopilot pid (\d+) \(GCS link udp ([\d.]+):(\d+)")
+# quad-sitl's READY line (simlink.ready_line)
+PORTS = re.compile(r"READY sim \d+ gcs (\d+) api \d+ sim_pid (\d+) autopilot_pid (\d+)")
 TARGET_RATIO = 1.3
 
 
@@ -61,7 +62,7 @@ class SitlVehicle:
         argv = [sys.executable, "-m", "autopilot.sitl", "--keep-running", "--scenario", scenario,
                 "--tuner", "fixed", "--seed", str(seed), "--speed-factor", str(speed_factor),
                 "--sim-port", "0", "--gcs-port", "0", "--api-port", "0", "--out", str(out / "sitl")]
-        self.proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=self._stderr,
+        self.proc = subprocess.Popen(argv, stdout=self._stderr, stderr=self._stderr,
                                      start_new_session=True)
         self.pids = [self.proc.pid]
         if register is not None:
@@ -74,11 +75,11 @@ class SitlVehicle:
                 raise RuntimeError(f"quad-sitl did not start:\n{self.stderr_path.read_text()}")
             time.sleep(0.1)
             match = PORTS.search(self.stderr_path.read_text())
-        self.pids += [int(match[1]), int(match[2])]
+        self.pids += [int(match[2]), int(match[3])]
         if register is not None:
-            register(int(match[1]))
             register(int(match[2]))
-        self.gcs_port = int(match[4])
+            register(int(match[3]))
+        self.gcs_port = int(match[1])
         self.url = f"udpout:127.0.0.1:{self.gcs_port}"
 
     def stop(self) -> None:

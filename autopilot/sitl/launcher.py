@@ -299,6 +299,9 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
               f"sim pid {sim.pid} on 127.0.0.1:{port}, autopilot pid {autopilot.pid} "
               f"(GCS link udp 127.0.0.1:{gcs_port}, API link udp 127.0.0.1:{api_port})",
               file=sys.stderr, flush=True)
+        # the machine-readable form, for supervisors (simlink.ready_line.parse_ready_lines)
+        print(f"READY sim {port} gcs {gcs_port} api {api_port} sim_pid {sim.pid} "
+              f"autopilot_pid {autopilot.pid}", flush=True)
         wall_limit = time.monotonic() + STARTUP_TIMEOUT_S + (
             duration / speed * 2.0 if speed > 0 else 10.0 * duration)
         while True:

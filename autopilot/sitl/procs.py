@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 import os
-import re
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-from simlink.ready_line import read_ready
-
-PID_PATTERN = re.compile(r"(?:sim|autopilot) pid (\d+)")
+from simlink.ready_line import parse_ready_lines, read_ready
 
 
 def kill_pid(pid: int) -> None:
@@ -50,7 +47,8 @@ class ProcessRegistry:
         except subprocess.TimeoutExpired:
             kill_pid(proc.pid)
             stdout, stderr = proc.communicate()
-        self.pids.update(int(pid) for pid in PID_PATTERN.findall(stderr))
+        for fields in parse_ready_lines(stdout):
+            self.pids.update((fields["sim_pid"], fields["autopilot_pid"]))
         return proc.returncode, stdout, stderr
 
     def cleanup(self) -> None:

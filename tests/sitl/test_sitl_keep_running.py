@@ -13,8 +13,10 @@ import time
 from pymavlink import mavutil
 
 from autopilot.sitl.procs import kill_pid
+from simlink.ready_line import ready_fields
 
 MAV = mavutil.mavlink
+READY = r"READY sim \d+ gcs \d+ api \d+ sim_pid \d+ autopilot_pid \d+"
 
 
 def wait_for(pattern: str, path, timeout_s: float = 30.0) -> re.Match:
@@ -51,8 +53,9 @@ def test_keep_running_waits_on_the_ground_for_a_gcs(procs, tmp_path):
     sitl = procs.start([sys.executable, "-m", "autopilot.sitl", "--keep-running", "--sim-port", "0",
                         "--gcs-port", "0", "--api-port", "0", "--speed-factor", "3",
                         "--out", str(tmp_path / "out")], log)
-    match = wait_for(r"sim pid (\d+) .* autopilot pid (\d+) \(GCS link udp 127\.0\.0\.1:(\d+)", log)
-    sim_pid, ap_pid, gcs_port = (int(g) for g in match.groups())
+    match = wait_for(READY, log)
+    fields = ready_fields(match.group(0).split()[1:])
+    sim_pid, ap_pid, gcs_port = fields["sim_pid"], fields["autopilot_pid"], fields["gcs"]
     procs.pids.update({sim_pid, ap_pid})
     conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{gcs_port}", source_system=255,
                                       source_component=190)
@@ -91,8 +94,8 @@ def test_ctrl_c_stops_a_long_flight_with_its_outputs(procs, tmp_path):
     sitl = procs.start([sys.executable, "-m", "autopilot.sitl", "--tuner", "fixed", "--duration",
                         "3000", "--speed-factor", "0", "--sim-port", "0", "--gcs-port", "0",
                         "--api-port", "0", "--out", str(out)], log)
-    match = wait_for(r"sim pid (\d+) .* autopilot pid (\d+)", log)
-    sim_pid, ap_pid = (int(g) for g in match.groups())
+    fields = ready_fields(wait_for(READY, log).group(0).split()[1:])
+    sim_pid, ap_pid = fields["sim_pid"], fields["autopilot_pid"]
     procs.pids.update({sim_pid, ap_pid})
     os.kill(sitl.pid, signal.SIGINT)
     assert sitl.wait(timeout=60) == 130
