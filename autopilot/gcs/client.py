@@ -10,13 +10,17 @@
   INT32 (and the other integer types) encoded bytewise as PX4 does, re-sent on no answer,
   and successful only on a PARAM_VALUE echo of the requested value; PARAM_ERROR raises
   :class:`ParamRejected` with the MAV_PARAM_ERROR code and the value the vehicle reports
-  back; QGroundControl ``.params`` save/load;
+  back; QGroundControl ``.params`` save/load (:mod:`autopilot.gcs.param_protocol`);
 * commands: COMMAND_LONG re-sent with ``confirmation`` incremented (as MAVSDK does) until a
   COMMAND_ACK arrives; takeoff altitude converted to AMSL with HOME_POSITION;
-* offboard attitude: SET_ATTITUDE_TARGET streamed at 20 Hz (thrust ignored; the altitude,
-  when given, from a z-only SET_POSITION_TARGET_LOCAL_NED), OFFBOARD selected after a few
-  set-points, as PX4 requires;
-* :meth:`GcsClient.watch`: live telemetry snapshots (attitude, position, mode, gains).
+* offboard attitude: SET_ATTITUDE_TARGET streamed at 20 Hz, each with a thrust from a
+  ground-side altitude hold (PX4 flies an ignored thrust as zero thrust), OFFBOARD selected
+  after a few set-points, as PX4 requires (:mod:`autopilot.gcs.offboard`);
+* :meth:`GcsClient.watch`: live telemetry snapshots (attitude, position, mode, gains);
+* a public subscription API for tools built on the client (the ground tuner):
+  :meth:`GcsClient.subscribe` hands every message from the vehicle to a callback, also those
+  that arrive while the client waits for an answer; :meth:`GcsClient.add_poll_hook` runs a
+  callback at a period during every wait; :meth:`GcsClient.poll`, :meth:`GcsClient.send`.
 
 Every wait is bounded: each request is tried ``1 + retries`` times, ``timeout_s`` each, and
 then :class:`GcsTimeout` is raised. Everything a caller gets wrong (a value that cannot be
@@ -27,42 +31,49 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import select
+import socket
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.gcs.param_protocol import PARAM_STALL_S, ParamProtocol  # noqa: F401
+from autopilot.gcs.types import (  # noqa: F401  (the client's public names, re-exported)
+    _GAIN_RE,
+    CommandRejected,
+    GcsError,
+    GcsTimeout,
+    LoadReport,
+    Param,
+    ParamRejected,
+    Telemetry,
+    VehicleState,
+    command_name,
+    param_error_name,
+    result_name,
+    values_equal,
+)
 from params.mavlink_codec import (
-    ParamSetExact,
-    format_param_value,
-    pack_param_value,
     raw_param_value,
     unpack_param_value,
 )
-from params.qgc_file import format_qgc_entries, parse_qgc_entries
-from params.schema import ParamError
-from simlink.atomic_io import write_atomic
 from simlink.px4 import MODES, mode_from_px4
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 18570                 # the vehicle's GCS link (simlink.ports.GCS_BIND_PORT)
 DEFAULT_TIMEOUT_S = 1.0              # per attempt
 DEFAULT_RETRIES = 3                  # re-sends after the first attempt
+# where a ground station listens (QGroundControl's udpin; PX4 SITL's GCS link sends there)
+LISTEN_URL = "udpin:0.0.0.0:14550"
 GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, mavlink.MAV_COMP_ID_MISSIONPLANNER   # 255 / 190
 SETPOINT_RATE_HZ = 20.0
-OFFBOARD_WARMUP_SETPOINTS = 5        # PX4 wants a set-point stream before OFFBOARD is selected
-PARAM_STALL_S = 0.3                  # a list download with no new index for this long: re-request
+POLL_PERIOD_S = 0.02                 # a wait looks at its socket (and its poll hooks) this often
 
-# SET_ATTITUDE_TARGET: body rates ignored (1 | 2 | 4), thrust ignored (64)
-ATTITUDE_TYPE_MASK = 0b0100_0111
-# SET_POSITION_TARGET_LOCAL_NED: everything ignored but z (bit 2 clear)
-POSITION_Z_ONLY_MASK = 0b1111_1111_1011
 PX4_MAIN_MODE_OFFBOARD = MODES["offboard"][0]
 
 MODE_ALIASES = {
@@ -70,171 +81,24 @@ MODE_ALIASES = {
     "auto.mission": "mission", "posctl": "position",
 }
 
-_PARAM_ERROR_NAMES = {1: "DOES_NOT_EXIST", 2: "VALUE_OUT_OF_RANGE", 3: "PERMISSION_DENIED",
-                      4: "COMPONENT_NOT_FOUND", 5: "READ_ONLY", 6: "TYPE_UNSUPPORTED",
-                      7: "TYPE_MISMATCH", 8: "READ_FAIL"}
-_GAIN_RE = re.compile(r"^(?P<loop>[A-Z0-9_]+)_K(?P<term>[PID])$")
-
-
-# ---------------------------------------------------------------------------
-# errors
-# ---------------------------------------------------------------------------
-
-class GcsError(Exception):
-    """Base of the client's errors."""
-
-
-class GcsTimeout(GcsError):
-    """No (complete) answer after every retry."""
-
-
-def result_name(result: int) -> str:
-    entry = mavlink.enums["MAV_RESULT"].get(result)
-    return entry.name.removeprefix("MAV_RESULT_") if entry is not None else str(result)
-
-
-def command_name(command: int) -> str:
-    entry = mavlink.enums["MAV_CMD"].get(command)
-    return entry.name if entry is not None else f"command {command}"
-
-
-def param_error_name(code: int | None) -> str:
-    if code is None:
-        return "NOT_APPLIED"
-    return _PARAM_ERROR_NAMES.get(code, f"error {code}")
-
-
-class CommandRejected(GcsError):
-    """COMMAND_ACK with a result other than ACCEPTED; ``text`` is the vehicle's STATUSTEXT."""
-
-    def __init__(self, result: int, command: int | None = None, text: str | None = None):
-        self.result = result
-        self.command = command
-        self.text = text
-        what = command_name(command) if command is not None else "command"
-        message = f"{what} rejected: {result_name(result)}"
-        if text:
-            message += f" ({text})"
-        super().__init__(message)
-
-
-class ParamRejected(GcsError):
-    """The vehicle refused a param request: ``code`` is its MAV_PARAM_ERROR (None: it kept
-    another value without saying why), ``value_in_effect`` the value it reports back."""
-
-    def __init__(self, code: int | None, value_in_effect, name: str | None = None,
-                 requested=None, param_type: int | None = None):
-        self.code = code
-        self.value_in_effect = value_in_effect
-        self.name = name
-        self.requested = requested
-        self.param_type = param_type
-        if code == mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST and requested is None:
-            message = f"no parameter {name} on the vehicle (DOES_NOT_EXIST)"
-        else:
-            shown = "?" if requested is None else format_param_value(requested, param_type)
-            message = f"{name} = {shown} rejected: {param_error_name(code)}"
-            if value_in_effect is not None:
-                message += f" (value in effect: {format_param_value(value_in_effect, param_type)})"
-        super().__init__(message)
-
-
-# ---------------------------------------------------------------------------
-# param values on the wire: params.mavlink_codec (the vehicle's codec)
-# ---------------------------------------------------------------------------
-
-def values_equal(a, b) -> bool:
-    return a == b     # NaN never equals: a NaN is never "accepted"
-
-
-# ---------------------------------------------------------------------------
-# data
-# ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class Param:
-    name: str
-    value: int | float
-    param_type: int
-    index: int = -1
-    count: int = 0
+class Subscription:
+    """A callback :meth:`GcsClient.subscribe` calls with every message from the vehicle whose
+    type is one of ``kinds`` (every type when None)."""
 
-    @property
-    def text(self) -> str:
-        return format_param_value(self.value, self.param_type)
+    callback: Callable
+    kinds: frozenset[str] | None = None
 
 
 @dataclass
-class LoadReport:
-    """What :meth:`GcsClient.param_load` did: every param of the file is in one list."""
+class PollHook:
+    """A callback :meth:`GcsClient.add_poll_hook` calls at least every ``period_s`` during
+    every wait of the client."""
 
-    changed: list[tuple[str, str, str]] = field(default_factory=list)    # name, old, new
-    unchanged: list[str] = field(default_factory=list)
-    failed: list[tuple[str, str]] = field(default_factory=list)          # name, reason
-
-    @property
-    def ok(self) -> bool:
-        return not self.failed
-
-
-@dataclass(frozen=True)
-class Telemetry:
-    """One snapshot of what the vehicle streams (None: not received yet)."""
-
-    time_boot_s: float | None
-    mode: str
-    armed: bool
-    roll_deg: float | None
-    pitch_deg: float | None
-    yaw_deg: float | None
-    north_m: float | None
-    east_m: float | None
-    down_m: float | None
-    gains: dict[str, int | float]
-    system_status: int | None = None
-    smesc: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def altitude_m(self) -> float | None:
-        return None if self.down_m is None else -self.down_m
-
-    def line(self) -> str:
-        def num(v, width=7, digits=2):
-            return f"{'-':>{width}}" if v is None else f"{v:+{width}.{digits}f}"
-
-        t = "-" if self.time_boot_s is None else f"{self.time_boot_s:.2f}s"
-        parts = [f"t={t}", f"mode={self.mode}", "ARMED" if self.armed else "disarmed",
-                 f"roll={num(self.roll_deg)}", f"pitch={num(self.pitch_deg)}",
-                 f"yaw={num(self.yaw_deg)}", "deg",
-                 f"N={num(self.north_m)}", f"E={num(self.east_m)}",
-                 f"alt={num(self.altitude_m)}", "m"]
-        groups: dict[str, dict[str, str]] = {}
-        for name, value in self.gains.items():
-            m = _GAIN_RE.match(name)
-            if m:
-                loop = m["loop"].rsplit("_", 1)[-1].lower()
-                groups.setdefault(loop, {})[m["term"]] = format_param_value(value)
-        if groups:
-            parts.append("gains(P/I/D)")
-            parts.extend(f"{loop}={g.get('P', '-')}/{g.get('I', '-')}/{g.get('D', '-')}"
-                         for loop, g in groups.items())
-        if self.smesc:
-            # SMESC per-axis cost J, target g and sliding variable S (last update)
-            parts.append("smesc")
-            parts.extend(f"{name[3:]}={value:.4g}" for name, value in sorted(self.smesc.items()))
-        return " ".join(parts)
-
-
-@dataclass
-class VehicleState:
-    custom_mode: int | None = None
-    base_mode: int = 0
-    system_status: int | None = None
-    attitude: object = None
-    local_position: object = None
-    home: object = None
-    heard_at: float | None = None
-    smesc: dict = field(default_factory=dict)    # latest SMESC NAMED_VALUE_FLOATs (SM_R_J, ...)
+    callback: Callable[[], None]
+    period_s: float
+    due: float = 0.0
 
 
 def default_url(instance: int = 0) -> str:
@@ -274,7 +138,7 @@ def _use_mavlink2() -> None:
         mavutil.set_dialect("common")
 
 
-class GcsClient:
+class GcsClient(ParamProtocol):
     """One ground-station connection to one vehicle. Use as a context manager."""
 
     def __init__(self, url: str | None = None, *, instance: int = 0,
@@ -282,10 +146,12 @@ class GcsClient:
                  retries: int = DEFAULT_RETRIES, target_system: int | None = None,
                  source_system: int = GCS_SYSTEM_ID, source_component: int = GCS_COMPONENT_ID,
                  heartbeat_period_s: float = 1.0,
+                 receive_buffer_bytes: int | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep):
         """``clock`` (seconds, monotonic) and ``sleep`` time every deadline, retry and
-        set-point stream; tests may pass a simulated pair."""
+        set-point stream; tests may pass a simulated pair. ``receive_buffer_bytes`` enlarges
+        a UDP socket's receive buffer (fast telemetry read by a busy process)."""
         if timeout_s <= 0 or not math.isfinite(timeout_s):
             raise ValueError(f"timeout must be a positive number of seconds, got {timeout_s!r}")
         if retries < 0:
@@ -299,6 +165,7 @@ class GcsClient:
         self.source_system = source_system
         self.source_component = source_component
         self.heartbeat_period_s = heartbeat_period_s
+        self.receive_buffer_bytes = receive_buffer_bytes
         self.target_system = target_system
         self.target_component: int | None = None
         self.conn = None
@@ -312,6 +179,8 @@ class GcsClient:
         self._clock = clock
         self._sleep = sleep
         self._t0 = clock()
+        self._subscriptions: list[Subscription] = []
+        self._poll_hooks: list[PollHook] = []
 
     # -- connection ---------------------------------------------------------------------
     def __enter__(self) -> GcsClient:
@@ -335,6 +204,9 @@ class GcsClient:
                                                    dialect="common", autoreconnect=False)
         except Exception as exc:     # mavutil raises anything from ValueError to OSError
             raise ValueError(f"cannot open {self.url}: {exc}") from None
+        sock = getattr(self.conn, "port", None)
+        if self.receive_buffer_bytes and isinstance(sock, socket.socket):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.receive_buffer_bytes)
         if self.signing_key is not None:
             from autopilot.mavlink import signing
             signing.configure(self.conn.mav, self.signing_key, link_id=0)
@@ -400,8 +272,14 @@ class GcsClient:
                 self.target_component = hb.get_srcComponent()
                 self._dispatch(hb)
                 return
-        raise self._timeout(f"no vehicle HEARTBEAT on {self.url} after "
-                            f"{self.attempts * self.timeout_s:g} s")
+        message = f"no vehicle HEARTBEAT on {self.url} after {self.attempts * self.timeout_s:g} s"
+        if self.url.startswith("udpout:"):
+            message += (". PX4 answers only the first ground station that talked to its GCS "
+                        "link (QGroundControl, a MAVSDK app, another tool): listen where it "
+                        f"sends instead, --connect {LISTEN_URL} (PX4 SITL instance N sends "
+                        "to 14550 unless its mavlink start line says -o PORT), or close the "
+                        "other ground station and restart PX4")
+        raise self._timeout(message)
 
     def _timeout(self, message: str) -> GcsTimeout:
         """GcsTimeout, with the likely cause when signing is why nothing got through."""
@@ -414,11 +292,64 @@ class GcsClient:
             message += " (the vehicle signs its messages: it probably needs --signing-key)"
         return GcsTimeout(message)
 
+    # -- the public receive/send API ------------------------------------------------------
+    def subscribe(self, callback: Callable, kinds: Iterable[str] | None = None) -> Subscription:
+        """Call ``callback(msg)`` with every message from the vehicle (of the types ``kinds``,
+        or all), as it is dispatched: during :meth:`poll` and during every wait of the
+        client's own requests (a PARAM_SET's echo, a COMMAND_ACK), so no telemetry is missed
+        while a request waits. An exception the callback raises ends that wait."""
+        subscription = Subscription(callback, None if kinds is None else frozenset(kinds))
+        self._subscriptions.append(subscription)
+        return subscription
+
+    def unsubscribe(self, subscription: Subscription) -> None:
+        if subscription in self._subscriptions:
+            self._subscriptions.remove(subscription)
+
+    def add_poll_hook(self, callback: Callable[[], None], period_s: float = 0.05) -> PollHook:
+        """Call ``callback()`` at least every ``period_s`` (wall clock) during every wait and
+        :meth:`poll`, whether messages arrive or not (a set-point stream, a link watchdog).
+        An exception it raises ends the wait and propagates to the caller."""
+        if not period_s > 0:
+            raise ValueError(f"period must be > 0 s, got {period_s!r}")
+        hook = PollHook(callback, float(period_s))
+        self._poll_hooks.append(hook)
+        return hook
+
+    def remove_poll_hook(self, hook: PollHook) -> None:
+        if hook in self._poll_hooks:
+            self._poll_hooks.remove(hook)
+
+    def poll(self, timeout_s: float) -> None:
+        """Receive and dispatch what arrives within ``timeout_s``."""
+        deadline = self._clock() + timeout_s
+        while self._next_message(deadline) is not None:
+            if self._clock() >= deadline:
+                break
+
+    def send(self, msg) -> None:
+        """Send one encoded message (``client.conn.mav.*_encode(...)``) on the link."""
+        self._send(msg)
+
+    def time_boot_ms(self) -> int:
+        """This client's own boot clock, for the ``time_boot_ms`` of what it sends."""
+        return int((self._clock() - self._t0) * 1000) & 0xFFFFFFFF
+
+    def _run_poll_hooks(self) -> None:
+        if not self._poll_hooks:
+            return
+        now = self._clock()
+        for hook in list(self._poll_hooks):
+            if now >= hook.due:
+                hook.due = now + hook.period_s
+                hook.callback()
+
     # -- receiving ------------------------------------------------------------------------
     def _next_message(self, deadline: float):
         """The next message (dispatched) before ``deadline``, or None."""
         conn = self.conn
         while True:
+            self._run_poll_hooks()
             with self._lock:
                 try:
                     msg = conn.recv_msg()
@@ -438,7 +369,7 @@ class GcsClient:
                 self._sleep(min(remaining, 0.01))
             else:
                 try:
-                    select.select([fd], [], [], min(remaining, 0.02))
+                    select.select([fd], [], [], min(remaining, POLL_PERIOD_S))
                 except (OSError, ValueError):
                     self._sleep(min(remaining, 0.01))
 
@@ -475,6 +406,7 @@ class GcsClient:
             state.custom_mode = msg.custom_mode
             state.base_mode = msg.base_mode
             state.system_status = msg.system_status
+            state.autopilot = msg.autopilot
         elif kind == "ATTITUDE":
             state.attitude = msg
         elif kind == "LOCAL_POSITION_NED":
@@ -487,6 +419,9 @@ class GcsClient:
             self.params[msg.param_id] = self._param_from(msg)
         elif kind == "NAMED_VALUE_FLOAT" and msg.name.startswith("SM_"):
             state.smesc[msg.name] = msg.value
+        for subscription in list(self._subscriptions):
+            if subscription.kinds is None or kind in subscription.kinds:
+                subscription.callback(msg)
 
     @staticmethod
     def _param_from(msg) -> Param:
@@ -507,149 +442,6 @@ class GcsClient:
     @property
     def armed(self) -> bool:
         return bool(self.state.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-
-    # -- params ---------------------------------------------------------------------------
-    def param_list(self) -> list[Param]:
-        """Every param, by index (PARAM_REQUEST_LIST, then missing indices by index)."""
-        ts, tc = self.target_system, self.target_component
-        got: dict[int, Param] = {}
-        count: int | None = None
-        self._send(self.conn.mav.param_request_list_encode(ts, tc))
-        attempt = 0
-        progressed = False
-        while True:
-            window = self.timeout_s if count is None else min(self.timeout_s, PARAM_STALL_S)
-            msg = self._wait(lambda m: self._is(m, "PARAM_VALUE"), window)
-            if msg is not None:
-                if count is None or msg.param_count != count:
-                    count = msg.param_count
-                    got = {i: p for i, p in got.items() if i < count}
-                if 0 <= msg.param_index < count and msg.param_index not in got:
-                    got[msg.param_index] = self._param_from(msg)
-                    progressed = True
-                if len(got) >= count:
-                    return [got[i] for i in range(count)]
-                continue
-            if progressed:
-                attempt, progressed = 0, False
-            if attempt >= self.retries:
-                have = "nothing" if count is None else f"{len(got)} of {count}"
-                raise self._timeout(f"param list incomplete after {self.attempts} attempts: "
-                                 f"received {have}")
-            attempt += 1
-            if count is None:
-                self._send(self.conn.mav.param_request_list_encode(ts, tc))
-            else:
-                for index in (i for i in range(count) if i not in got):
-                    self._send(self.conn.mav.param_request_read_encode(ts, tc, b"", index))
-
-    @staticmethod
-    def _check_name(name: str) -> bytes:
-        try:
-            raw = name.encode("ascii")
-        except UnicodeEncodeError:
-            raise ValueError(f"param name {name!r} is not ASCII") from None
-        if not 0 < len(raw) <= 16:
-            raise ValueError(f"param name {name!r} must be 1 to 16 characters")
-        return raw
-
-    def _param_answer(self, name: str):
-        return lambda m: (self._from_vehicle(m) and m.get_type() in ("PARAM_VALUE", "PARAM_ERROR")
-                          and m.param_id == name)
-
-    def param_get(self, name: str) -> Param:
-        raw = self._check_name(name)
-        ts, tc = self.target_system, self.target_component
-        for _ in range(self.attempts):
-            self._send(self.conn.mav.param_request_read_encode(ts, tc, raw, -1))
-            msg = self._wait(self._param_answer(name), self.timeout_s)
-            if msg is None:
-                continue
-            if msg.get_type() == "PARAM_ERROR":
-                raise ParamRejected(msg.error, None, name)
-            return self._param_from(msg)
-        raise self._timeout(f"no answer for param {name} after {self.attempts} attempts")
-
-    def param_set(self, name: str, value) -> Param:
-        """Set ``name`` (its type read from the vehicle first); returns the echoed param."""
-        return self._set(self.param_get(name), value)
-
-    def _set(self, current: Param, value) -> Param:
-        name = current.name
-        try:
-            raw_value = pack_param_value(value, current.param_type, name)
-        except ParamError as exc:          # the codec's type/range errors: the caller's input
-            raise ValueError(str(exc)) from None
-        requested = unpack_param_value(raw_value, current.param_type)
-        ts, tc = self.target_system, self.target_component
-        other = None
-        for _ in range(self.attempts):
-            self._send(ParamSetExact(raw_value, ts, tc, name.encode("ascii"), current.param_type))
-            deadline = self._clock() + self.timeout_s
-            while True:
-                msg = self._wait(self._param_answer(name), max(0.0, deadline - self._clock()))
-                if msg is None:
-                    break
-                if msg.get_type() == "PARAM_ERROR":
-                    # the vehicle follows its PARAM_ERROR with the value in effect
-                    echo = self._wait(lambda m: self._is(m, "PARAM_VALUE") and m.param_id == name,
-                                      min(self.timeout_s, 0.5))
-                    in_effect = self._param_from(echo).value if echo is not None else None
-                    raise ParamRejected(msg.error, in_effect, name, requested, current.param_type)
-                echoed = self._param_from(msg)
-                if values_equal(echoed.value, requested):
-                    return echoed
-                other = echoed.value       # an older value still in flight: keep waiting
-        if other is not None:
-            raise ParamRejected(None, other, name, requested, current.param_type)
-        raise self._timeout(f"no PARAM_VALUE echo for {name} after {self.attempts} attempts")
-
-    def param_save(self, path) -> list[Param]:
-        """Every param, written atomically as a QGroundControl ``.params`` file."""
-        params = self.param_list()
-        text = format_qgc_entries(((p.name, p.value, p.param_type) for p in params),
-                                  self.target_system, self.target_component)
-        write_atomic(path, text)
-        return params
-
-    def param_load(self, path, on_change: Callable[[str, str, str], None] | None = None) -> LoadReport:
-        """Set every param of a ``.params`` file that differs from the vehicle's value.
-
-        A badly formed file raises :class:`~params.qgc_file.ParamFileError` (a
-        ValueError) before anything is sent. Each param the vehicle refuses (or does not
-        have, or that times out) is listed in ``LoadReport.failed``; the rest still load.
-        """
-        entries = parse_qgc_entries(path)
-        on_vehicle = {p.name: p for p in self.param_list()}
-        report = LoadReport()
-        for entry in entries:
-            current = on_vehicle.get(entry.name)
-            if current is None:
-                report.failed.append((entry.name, "no such parameter on the vehicle (DOES_NOT_EXIST)"))
-                continue
-            if current.param_type != entry.param_type:
-                report.failed.append((entry.name, f"file has type {entry.param_type}, the vehicle "
-                                                  f"{current.param_type} (TYPE_MISMATCH)"))
-                continue
-            try:
-                wanted = unpack_param_value(pack_param_value(entry.value, current.param_type,
-                                                             entry.name), current.param_type)
-            except ParamError as exc:
-                report.failed.append((entry.name, str(exc)))
-                continue
-            if values_equal(current.value, wanted):
-                report.unchanged.append(entry.name)
-                continue
-            try:
-                echoed = self._set(current, entry.value)
-            except (ParamRejected, GcsTimeout) as exc:
-                report.failed.append((entry.name, str(exc)))
-                continue
-            change = (entry.name, current.text, echoed.text)
-            report.changed.append(change)
-            if on_change is not None:
-                on_change(*change)
-        return report
 
     # -- commands -------------------------------------------------------------------------
     def command(self, command: int, *params: float, tick: Callable[[], None] | None = None) -> int:
@@ -728,67 +520,15 @@ class GcsClient:
         return mode
 
     # -- offboard -------------------------------------------------------------------------
-    def _time_boot_ms(self) -> int:
-        return int((self._clock() - self._t0) * 1000) & 0xFFFFFFFF
-
     def attitude(self, roll_deg: float, pitch_deg: float, yaw_deg: float,
                  alt_m: float | None = None, duration_s: float = 5.0,
                  rate_hz: float = SETPOINT_RATE_HZ, then_mode: str | None = "hold",
                  on_tick: Callable[[], None] | None = None) -> None:
-        """Fly an attitude in OFFBOARD for ``duration_s`` (wall clock), then ``then_mode``.
-
-        SET_ATTITUDE_TARGET at ``rate_hz`` with thrust ignored: the vehicle's altitude loop
-        holds ``alt_m`` (sent as a z-only SET_POSITION_TARGET_LOCAL_NED) or, without it,
-        the altitude it had. OFFBOARD is selected after a few set-points, as PX4 requires.
-        """
-        values = (roll_deg, pitch_deg, yaw_deg) + (() if alt_m is None else (alt_m,))
-        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
-            raise ValueError("attitude angles and altitude must be finite numbers")
-        if not (abs(roll_deg) < 90 and abs(pitch_deg) < 90):
-            raise ValueError("roll and pitch must be within (-90, 90) degrees")
-        if not duration_s >= 0 or not math.isfinite(duration_s):
-            raise ValueError(f"duration must be >= 0 s, got {duration_s!r}")
-        if then_mode is not None:
-            resolve_mode(then_mode)
-        q = euler_to_quaternion(math.radians(roll_deg), math.radians(pitch_deg),
-                                math.radians(yaw_deg))
-        ts, tc = self.target_system, self.target_component
-        period = 1.0 / rate_hz
-        sent = 0
-        next_due = self._clock()
-
-        def send_setpoint() -> None:
-            nonlocal sent
-            t_ms = self._time_boot_ms()
-            # the altitude first: a z-only position target replaces the attitude target's
-            # yaw on the vehicle, so the attitude target must come last
-            if alt_m is not None:
-                self._send(self.conn.mav.set_position_target_local_ned_encode(
-                    t_ms, ts, tc, mavlink.MAV_FRAME_LOCAL_NED, POSITION_Z_ONLY_MASK,
-                    0.0, 0.0, -float(alt_m), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-            self._send(self.conn.mav.set_attitude_target_encode(
-                t_ms, ts, tc, ATTITUDE_TYPE_MASK, q, 0.0, 0.0, 0.0, 0.0))
-            sent += 1
-
-        def tick() -> None:
-            nonlocal next_due
-            now = self._clock()
-            if now >= next_due:
-                send_setpoint()
-                next_due = max(next_due + period, now + 0.5 * period)
-            if on_tick is not None:
-                on_tick()
-
-        while sent < OFFBOARD_WARMUP_SETPOINTS:
-            self._wait(lambda m: False, max(0.0, next_due - self._clock()), tick)
-        if (self.state.custom_mode is None
-                or (self.state.custom_mode >> 16) & 0xFF != PX4_MAIN_MODE_OFFBOARD):
-            self.set_mode("offboard", tick=tick)
-        end = self._clock() + duration_s
-        while self._clock() < end:
-            self._wait(lambda m: False, end - self._clock(), tick)
-        if then_mode is not None:
-            self.set_mode(then_mode, tick=tick)
+        """Fly an attitude in OFFBOARD for ``duration_s`` (wall clock), then ``then_mode``,
+        with a thrust from a ground-side altitude hold (:func:`autopilot.gcs.offboard.fly_attitude`)."""
+        from autopilot.gcs.offboard import fly_attitude
+        fly_attitude(self, roll_deg, pitch_deg, yaw_deg, alt_m, duration_s, rate_hz, then_mode,
+                     on_tick)
 
     # -- telemetry ------------------------------------------------------------------------
     def snapshot(self) -> Telemetry:

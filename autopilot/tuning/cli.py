@@ -2,8 +2,9 @@
 
     quad-tune pso [--scenario paper-step] [--swarm 30] [--iters 50] [--seed 1]
                   [--out FILE] [--bounds-from params|FILE] [--params FILE] ...
-    quad-tune smesc --connect URL [--axes roll,pitch,yaw,altitude] [--duration S]
-                    [--map native|FILE] [--on-exit best|original] [--signing-key FILE] --out DIR
+    quad-tune smesc [--connect URL] [--axes roll,pitch,yaw,altitude] [--duration S]
+                    [--map native|px4_rate|FILE] [--on-exit best|original] [--signing-key FILE]
+                    --out DIR
 
 ``smesc`` tunes a flying vehicle from the ground over standard MAVLink
 (:mod:`autopilot.tuning.ground_tuner`); the rest of this docstring is about ``pso``.
@@ -36,7 +37,7 @@ import numpy as np
 import yaml
 
 from autopilot.core.control import AXES
-from autopilot.tuning import ground_tuner
+from autopilot.tuning import ground_cli
 from autopilot.tuning.executors import open_executor
 from autopilot.tuning.pso import PsoConfig, TuneResult, apply_gains, gain_bounds, tune_gains
 from params.names import GAIN_PARAMS
@@ -103,8 +104,8 @@ def build_arg_parser() -> argparse.ArgumentParser:
     smesc = sub.add_parser("smesc", help="SMESC on a flying MAVLink vehicle's gains, from the ground",
                            description="Tune a running vehicle's PID gains by SMESC over "
                                        "standard MAVLink (offboard steps, telemetry, PARAM_SET); "
-                                       "see autopilot/tuning/ground_tuner.py.")
-    ground_tuner.add_arguments(smesc)
+                                       "see docs/ground_tuner.md.")
+    ground_cli.add_arguments(smesc)
     return parser
 
 
@@ -222,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_arg_parser()
     args = parser.parse_args(argv)
     if args.method == "smesc":
-        return ground_tuner.run_cli(args, sys.stdout, sys.stderr)
+        return ground_cli.run_cli(args, sys.stdout, sys.stderr)
     if args.method == "pso":
         if args.swarm < 2 or args.iters < 1:
             parser.error("--swarm must be >= 2 and --iters >= 1")

@@ -12,12 +12,20 @@ outside the map's bounds. Two sources:
 
       name: px4-rate                    # optional, shown in the output
       description: free text            # optional
+      autopilot: px4                    # optional: px4 | native (default: detected)
+      excitation: rate                  # optional: attitude (default) | rate
+      default_axes: [roll, pitch, yaw]  # optional: what --axes defaults to (default: all)
       axes:                             # any of roll, pitch, yaw, altitude
         roll:
           params: [MC_ROLLRATE_P, MC_ROLLRATE_I, MC_ROLLRATE_D]    # P, I, D
           bounds: [[0.05, 0.5], [0.02, 0.5], [0.0005, 0.01]]       # [low, high] each
 
-  Every bound is a pair of finite numbers with 0 < low < high (log scale). A map cannot
+  ``excitation`` says what the attitude axes' gains shape: ``attitude`` steps for attitude
+  PIDs (the native map), ``rate`` steps (body rates, the cost on the body rates) for a
+  rate loop's gains (PX4's MC_*RATE_*): docs/ground_tuner.md, "Excitation".
+
+  Every bound is a pair of finite numbers with 0 < low < high (log scale); a gain that is
+  zero on the vehicle is held at zero (PX4's MC_YAWRATE_D, MPC_Z_VEL_D_ACC). A map cannot
   know a foreign vehicle's own limits: a bound beyond them shows up in flight as a
   rejected PARAM_SET, which ends the session with the gains restored.
   ``params/maps/px4_rate.yaml`` is an example for PX4's rate controller.
@@ -39,6 +47,8 @@ from params.schema import ParamSchema
 
 TERMS = ("P", "I", "D")
 NATIVE = "native"
+AUTOPILOTS = ("px4", "native")
+EXCITATIONS = ("attitude", "rate")
 
 
 class MapError(ValueError):
@@ -55,8 +65,15 @@ class AxisMap:
     upper: tuple[float, float, float]
 
     def check_gains(self, gains) -> None:
-        """MapError if a gain (as read from the vehicle) lies outside this map's bounds."""
+        """MapError if a gain (as read from the vehicle) lies outside this map's bounds. A
+        gain of exactly zero is allowed: the tuner holds it at zero (PX4 ships
+        MC_YAWRATE_D = 0 and MPC_Z_VEL_D_ACC = 0), but not all three of an axis."""
+        if all(value == 0.0 for value in gains):
+            raise MapError(f"{', '.join(self.params)} are all zero on the vehicle: nothing to "
+                           f"tune on {self.axis}")
         for name, value, lo, hi in zip(self.params, gains, self.lower, self.upper):
+            if value == 0.0:
+                continue
             if not (math.isfinite(value) and lo <= value <= hi):
                 raise MapError(f"{name} = {value:g} on the vehicle is outside the map's bounds "
                                f"[{lo:g}, {hi:g}]: widen the bounds or set the gain inside them")
@@ -67,6 +84,9 @@ class TuningMap:
     name: str
     axes: tuple[AxisMap, ...]
     description: str = ""
+    autopilot: str | None = None          # None: detected from the vehicle
+    excitation: str = "attitude"
+    default_axes: tuple[str, ...] | None = None
 
     def axis(self, name: str) -> AxisMap:
         for entry in self.axes:
@@ -81,7 +101,8 @@ class TuningMap:
 
     def select(self, axes) -> TuningMap:
         """The map restricted to ``axes`` (each must be mapped)."""
-        return TuningMap(self.name, tuple(self.axis(a) for a in axes), self.description)
+        return TuningMap(self.name, tuple(self.axis(a) for a in axes), self.description,
+                         self.autopilot, self.excitation, self.default_axes)
 
 
 def native_map(schema: ParamSchema | None = None) -> TuningMap:
@@ -96,7 +117,8 @@ def native_map(schema: ParamSchema | None = None) -> TuningMap:
             lower.append(max(float(defn.min), float(defn.increment) * 0.1))
             upper.append(float(defn.max))
         entries.append(AxisMap(axis, tuple(names), tuple(lower), tuple(upper)))
-    return TuningMap(NATIVE, tuple(entries), "this autopilot's attitude and altitude PIDs")
+    return TuningMap(NATIVE, tuple(entries), "this autopilot's attitude and altitude PIDs",
+                     autopilot="native")
 
 
 def _number(value, where: str) -> float:
@@ -112,9 +134,10 @@ def parse_map(raw, source: str = "map") -> TuningMap:
     """A :class:`TuningMap` from the parsed YAML document (see the module docstring)."""
     if not isinstance(raw, dict):
         raise MapError(f"{source}: expected a mapping with an 'axes' key")
-    unknown = set(raw) - {"name", "description", "axes"}
+    keys = ("name", "description", "autopilot", "excitation", "default_axes", "axes")
+    unknown = set(raw) - set(keys)
     if unknown:
-        raise MapError(f"{source}: unknown keys {sorted(unknown)} (name, description, axes)")
+        raise MapError(f"{source}: unknown keys {sorted(unknown)} ({', '.join(keys)})")
     axes_raw = raw.get("axes")
     if not isinstance(axes_raw, dict) or not axes_raw:
         raise MapError(f"{source}: 'axes' must map at least one of {', '.join(AXES)}")
@@ -156,8 +179,21 @@ def parse_map(raw, source: str = "map") -> TuningMap:
     description = raw.get("description", "")
     if not isinstance(name, str) or not isinstance(description, str):
         raise MapError(f"{source}: name and description must be text")
+    autopilot = raw.get("autopilot")
+    if autopilot is not None and autopilot not in AUTOPILOTS:
+        raise MapError(f"{source}: autopilot {autopilot!r}: choose from {', '.join(AUTOPILOTS)}")
+    excitation = raw.get("excitation", "attitude")
+    if excitation not in EXCITATIONS:
+        raise MapError(f"{source}: excitation {excitation!r}: choose from {', '.join(EXCITATIONS)}")
+    default_axes = raw.get("default_axes")
+    if default_axes is not None:
+        if (not isinstance(default_axes, list) or not default_axes
+                or any(a not in axes_raw for a in default_axes)):
+            raise MapError(f"{source}: default_axes must list axes the map maps")
+        default_axes = tuple(a for a in AXES if a in default_axes)
     order = {a: i for i, a in enumerate(AXES)}
-    return TuningMap(name, tuple(sorted(entries, key=lambda e: order[e.axis])), description)
+    return TuningMap(name, tuple(sorted(entries, key=lambda e: order[e.axis])), description,
+                     autopilot, excitation, default_axes)
 
 
 def check_against_schema(tuning_map: TuningMap, schema: ParamSchema) -> None:

@@ -7,28 +7,48 @@ import math
 
 from pymavlink import mavutil
 
+from autopilot.gcs.thrust_hold import ThrustHold
 from autopilot.sitl.vehicle import Vehicle
 from simlink.frames import euler_to_quaternion, quaternion_to_euler
 
 MAV = mavutil.mavlink
-IGNORE_RATES_AND_THRUST = 0b0100_0111          # body rates ignored (1|2|4), thrust ignored (64)
-Z_ONLY = 0b0000_1111_1111_1011                  # position target: only z used
+ATTITUDE_AND_THRUST = 0b0000_0111               # body rates ignored (1|2|4), thrust used
+HOVER_THRUST = 0.5                              # thrust-to-weight 2 (docs/model.md)
+HOLD_ALTITUDE_M = 2.5
 
 
-def send_targets(vehicle: Vehicle, roll_rad: float) -> None:
-    vehicle.gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED, Z_ONLY,
-                                                       0, 0, -2.5, 0, 0, 0, 0, 0, 0, 0, 0)
-    vehicle.gcs.mav.set_attitude_target_send(0, 1, 1, IGNORE_RATES_AND_THRUST,
-                                             euler_to_quaternion(roll_rad, 0.0, 0.0), 0, 0, 0, 0.5)
+class Pilot:
+    """Offboard attitude targets, each with its thrust from a ground-side altitude hold (PX4's
+    rule: an ignored thrust is zero thrust, so no GCS may rely on an altitude target)."""
+
+    def __init__(self, vehicle: Vehicle):
+        self.vehicle = vehicle
+        self.hold = ThrustHold(HOVER_THRUST)
+        self.tilt = (0.0, 0.0)
+
+    def recv(self, timeout_s: float):
+        """The next ATTITUDE (the altitude hold fed with what comes meanwhile), or None."""
+        msg = self.vehicle.recv(["ATTITUDE", "LOCAL_POSITION_NED"], timeout_s)
+        if msg is not None and msg.get_type() == "LOCAL_POSITION_NED":
+            self.hold.update(msg.time_boot_ms * 1e-3, -msg.z, -msg.vz, HOLD_ALTITUDE_M)
+            return None
+        if msg is not None:
+            self.tilt = (msg.roll, msg.pitch)
+        return msg
+
+    def send(self, roll_rad: float) -> None:
+        self.vehicle.gcs.mav.set_attitude_target_send(
+            0, 1, 1, ATTITUDE_AND_THRUST, euler_to_quaternion(roll_rad, 0.0, 0.0), 0, 0, 0,
+            self.hold.thrust(*self.tilt))
 
 
-def fly_roll_step(vehicle: Vehicle, step_rad: float, hold_s: float) -> list[tuple[float, float]]:
+def fly_roll_step(pilot: Pilot, step_rad: float, hold_s: float) -> list[tuple[float, float]]:
     """Command roll 0 → step for ``hold_s`` of simulated time; (t_s, roll) from ATTITUDE."""
     samples = []
     start_ms = None
     while True:
-        send_targets(vehicle, step_rad)
-        msg = vehicle.recv("ATTITUDE", 1.0)
+        pilot.send(step_rad)
+        msg = pilot.recv(1.0)
         if msg is None:
             continue
         start_ms = msg.time_boot_ms if start_ms is None else start_ms
@@ -36,16 +56,16 @@ def fly_roll_step(vehicle: Vehicle, step_rad: float, hold_s: float) -> list[tupl
         samples.append((t, msg.roll))
         if t >= hold_s:
             break
-    level_out(vehicle)
+    level_out(pilot)
     return samples
 
 
-def level_out(vehicle: Vehicle) -> None:
+def level_out(pilot: Pilot) -> None:
     """Command level flight until 1.5 s of simulated time passed and the roll is < 0.5 deg."""
     t_end = None
     while True:
-        send_targets(vehicle, 0.0)
-        msg = vehicle.recv("ATTITUDE", 1.0)
+        pilot.send(0.0)
+        msg = pilot.recv(1.0)
         if msg is None:
             continue
         t_end = msg.time_boot_ms if t_end is None else t_end
@@ -66,25 +86,26 @@ def test_param_set_mid_flight_changes_the_response(procs, tmp_path):
     assert ack.result == MAV.MAV_RESULT_ACCEPTED                   # 200 Hz of simulated time
     assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
     assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
-    assert vehicle.wait_altitude(2.5, 0.2, 20) is not None
+    assert vehicle.wait_altitude(HOLD_ALTITUDE_M, 0.2, 20) is not None
+    pilot = Pilot(vehicle)
     for _ in range(5):
-        send_targets(vehicle, 0.0)
+        pilot.send(0.0)
     assert vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                            6).result == MAV.MAV_RESULT_ACCEPTED
     step = math.radians(10.0)
-    before = time_to_fraction(fly_roll_step(vehicle, step, 1.0), step, 0.63)
-    # ATTITUDE_TARGET echoes what is being tracked (offboard attitude, thrust from altitude hold)
+    before = time_to_fraction(fly_roll_step(pilot, step, 1.0), step, 0.63)
+    # ATTITUDE_TARGET echoes what is being tracked (offboard attitude, the thrust sent)
     for _ in range(3):
-        send_targets(vehicle, step)
+        pilot.send(step)
     target = vehicle.recv("ATTITUDE_TARGET", 3, lambda m: abs(
         quaternion_to_euler(*m.q)[0] - step) < 1e-3)
     assert target is not None and 0.2 < target.thrust < 0.8
-    level_out(vehicle)
+    level_out(pilot)
 
     vehicle.param_set("ATT_ROLL_KP", 0.06)       # from the default 1.0: a much softer loop
     echo = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ATT_ROLL_KP")
     assert echo is not None and abs(echo.param_value - 0.06) < 1e-6
-    after = time_to_fraction(fly_roll_step(vehicle, step, 1.0), step, 0.63)
+    after = time_to_fraction(fly_roll_step(pilot, step, 1.0), step, 0.63)
 
     # Kp/Ix drops from 133 to 8 s^-2, so the loop's natural frequency falls 4x: the 63 % time
     # of the same step (timed from the first sample after the command, set-point latency

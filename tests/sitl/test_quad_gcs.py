@@ -259,6 +259,10 @@ def test_arm_takeoff_attitude_land(procs, tmp_path):
         assert offboard is not None, "never in OFFBOARD"
         rolled = vehicle.recv("ATTITUDE", 5, lambda m: abs(math.degrees(m.roll) - 4.0) < 0.5)
         assert rolled is not None, "did not reach the commanded roll"
+        # each attitude target carries the thrust of the client's altitude hold (PX4 flies an
+        # ignored thrust as zero): the vehicle stays at 2 m, it does not fall
+        fell = vehicle.recv("LOCAL_POSITION_NED", 0.8, lambda m: abs(-m.z - 2.0) > 0.4)
+        assert fell is None, f"altitude {-fell.z:.2f} m during the offboard attitude"
         _out, err = attitude.communicate(timeout=15)
     finally:
         if attitude.poll() is None:

@@ -1,4 +1,5 @@
-"""Tests for autopilot.ground_tuner (the pure session) and autopilot.tuning_map.
+"""Tests for autopilot.tuning.ground_session (the pure session), the ground tuner's CLI checks
+and autopilot.tuning.tuning_map.
 
 A fake vehicle stands in for the link: each axis is a first-order loop y' = (target − y)/τ
 (or, with ``damping``, a second-order one) integrated at 1 ms; it streams ATTITUDE and
@@ -16,7 +17,7 @@ import pytest
 
 from autopilot.core.control import wrap_pi
 from autopilot.tuning import ground_tuner
-from autopilot.tuning.ground_tuner import GroundSession, SessionConfig, Target
+from autopilot.tuning.ground_session import GroundSession, SessionConfig, Target
 from autopilot.tuning.tuning_map import MapError, load_map, native_map, parse_map
 from autopilot.vehicle.autotune import (
     COST_HORIZON_S,
@@ -111,7 +112,7 @@ class FakeVehicle:
         return predicted_step_cost(total, len(rows) * 1e-3, sum(tail) * 1e-3, len(tail) * 1e-3)
 
 
-def make_session(axes=("roll", "pitch", "yaw", "altitude"), duration_s=20.0, **overrides):
+def make_session(axes=("roll", "pitch", "yaw"), duration_s=20.0, **overrides):
     config = SessionConfig.from_schema(axes, duration_s, SCHEMA)
     if overrides:
         from dataclasses import replace
@@ -139,19 +140,21 @@ def test_window_cost_matches_the_onboard_1khz_integral():
         assert cost == pytest.approx(exact, rel=0.05), (i, cost, exact)
 
 
-def test_steps_follow_the_onboard_schedule_in_vehicle_time():
-    session = make_session(duration_s=8.0)
+@pytest.mark.parametrize("axes", [("roll", "pitch", "yaw"), ("altitude",)])
+def test_steps_follow_the_onboard_schedule_in_vehicle_time(axes):
+    """The attitude axes in one phase, altitude in its own (position set-points)."""
+    session = make_session(axes=axes, duration_s=8.0)
     vehicle = FakeVehicle(session, {"roll": 0.08, "pitch": 0.08, "yaw": 0.2, "altitude": 0.6})
     vehicle.run(START_MS + 8_000)
-    for axis in ("roll", "pitch", "yaw", "altitude"):
+    for axis in axes:
         first = START_MS + STEP_OFFSETS[axis] * 1000
         # handed out at the first ATTITUDE sample at or after the due time, applied after
         # the uplink delay (3 ms): within 8 ms of the schedule
         assert first <= vehicle.steps[axis][0] <= first + 8, axis
     periods = {"roll": 1000, "pitch": 1000, "yaw": 1500, "altitude": 3000}
-    for axis, period in periods.items():
+    for axis in axes:
         gaps = [b - a for a, b in zip(vehicle.steps[axis], vehicle.steps[axis][1:])]
-        assert gaps and all(abs(g - period) <= 8 for g in gaps), (axis, gaps)
+        assert gaps and all(abs(g - periods[axis]) <= 8 for g in gaps), (axis, gaps)
 
 
 def test_an_axis_steps_again_only_once_its_gains_are_verified():
@@ -231,10 +234,11 @@ def test_a_step_the_vehicle_does_not_echo_stays_pending():
     assert session.records["roll"].cost_history == [] and session.fault is None
 
 
-def test_stop_returns_the_targets_to_the_base_set_point():
-    session = make_session(axes=("roll", "altitude"))
+@pytest.mark.parametrize("axes", [("roll",), ("altitude",)])
+def test_stop_returns_the_targets_to_the_base_set_point(axes):
+    session = make_session(axes=axes)
     vehicle = FakeVehicle(session, {"roll": 0.08, "altitude": 0.6})
-    vehicle.run(START_MS + 1_500)
+    vehicle.run(START_MS + 2_000)
     assert session.target() != BASE
     session.stop()
     assert session.target() == BASE
@@ -327,10 +331,13 @@ def test_cli_refuses_bad_input_before_connecting(argv, words, tmp_path, capsys):
 # -- what the shell leaves on the vehicle ---------------------------------------------------
 
 class _Link:
-    """Stands in for the TuningLink where only the choice of exit gains is exercised."""
+    """Stands in for the client where only the choice of exit gains is exercised."""
 
-    on_message = None
-    watchdog = None
+    def subscribe(self, callback, kinds=None):
+        return callback
+
+    def add_poll_hook(self, callback, period_s=0.05):
+        return callback
 
 
 @pytest.mark.parametrize("on_exit, fault, expected", [
