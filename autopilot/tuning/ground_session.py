@@ -100,8 +100,6 @@ class SessionConfig:
             raise ValueError(f"excitation must be one of {EXCITATIONS}, got {self.excitation!r}")
         if self.echo_stamp not in ECHO_STAMPS:
             raise ValueError(f"echo_stamp must be one of {ECHO_STAMPS}, got {self.echo_stamp!r}")
-        if "altitude" in self.axes and len(self.axes) > 1:
-            raise ValueError("altitude is tuned in a phase of its own (position set-points)")
 
     @classmethod
     def from_schema(cls, axes, duration_s: float, schema: ParamSchema | None = None,
@@ -128,7 +126,7 @@ class SessionConfig:
 
     @property
     def rate_steps(self) -> bool:
-        """The attitude axes are excited by body-rate steps (not in the altitude phase)."""
+        """The attitude axes are excited by body-rate steps (never in the altitude phase)."""
         return self.excitation == "rate" and "altitude" not in self.axes
 
 
@@ -246,6 +244,9 @@ class GroundSession:
 
     def __init__(self, config: SessionConfig, tuning_map: TuningMap,
                  initial_gains: dict[str, tuple[float, ...]], start_ms: int, base: Target):
+        if "altitude" in config.axes and len(config.axes) > 1:
+            raise ValueError("altitude is tuned in a phase of its own (position set-points): "
+                             "a session per phase (see phases())")
         self.config = config
         self.start_ms = int(start_ms)
         self.end_ms = self.start_ms + round(config.duration_s * 1000)

@@ -223,11 +223,11 @@ class GroundTuner:
                 except ParamRejected as exc:
                     raise TunerError(f"the map names {name} (axis {entry.axis}), but the "
                                      f"vehicle has no such parameter ({exc})") from None
-                except GcsTimeout:
+                except GcsTimeout as exc:
                     # PX4 does not answer a read of a param it does not have
                     raise TunerError(f"the map names {name} (axis {entry.axis}), but the "
-                                     "vehicle did not answer a read of it (no such "
-                                     "parameter?)") from None
+                                     f"vehicle did not answer a read of it (no such "
+                                     f"parameter?): {exc}") from None
                 if param.param_type not in (mavlink.MAV_PARAM_TYPE_REAL32,
                                             mavlink.MAV_PARAM_TYPE_REAL64):
                     raise TunerError(f"{name} is not a float param on the vehicle "

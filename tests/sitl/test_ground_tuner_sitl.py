@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from autopilot.gcs.client import GcsClient
 from autopilot.sitl.fault_proxy import FaultPlan, UdpFaultProxy
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.sitl.vehicle import Vehicle
@@ -28,7 +29,6 @@ from autopilot.tuning.ground_tuner import (
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_REFUSED,
-    TuningLink,
 )
 from autopilot.tuning.report import axis_metrics
 from params.schema import ParamSchema
@@ -68,7 +68,7 @@ def wait_until(condition, timeout_s: float, poll) -> bool:
     return condition()
 
 
-def first_update_seen(monitor: TuningLink, name: str = "ATT_ROLL_KI") -> bool:
+def first_update_seen(monitor: GcsClient, name: str = "ATT_ROLL_KI") -> bool:
     """The tuner's first update moves Ki (at S = 0 the second switching function is
     sin(π/3) > 0): the vehicle's PARAM_VALUE announcement of it."""
     param = monitor.params.get(name)
@@ -86,7 +86,7 @@ def test_ground_session_beats_the_defaults_on_every_axis(procs, tmp_path):
                      register=procs.pids.add) as vehicle:
         rc, stdout, stderr = tune_from_ground(vehicle.url, tmp_path / "tune", 60.0, timeout_s=240)
         assert rc == EXIT_OK, stdout + stderr
-        with TuningLink(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
+        with GcsClient(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
             tuned = gains_from_params(tmp_path / "tune" / "tuned.params")
             names = {a: ([f"ATT_{a.upper()}_K{t}" for t in "PID"] if a != "altitude"
                          else ["ALT_KP", "ALT_KI", "ALT_KD"]) for a in tuned}
@@ -122,7 +122,7 @@ def test_telemetry_cut_mid_session_restores_the_original_gains_and_holds(procs, 
     with SitlVehicle(tmp_path / "vehicle", seed=102, speed_factor=SPEED,
                      register=procs.pids.add) as vehicle, \
             UdpFaultProxy(("127.0.0.1", vehicle.gcs_port), FaultPlan(), FaultPlan()) as proxy, \
-            TuningLink(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
+            GcsClient(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
         # the proxy's "to_autopilot" direction is vehicle -> tuner here: the telemetry
         tuner = procs.start(tuner_argv(f"udpout:127.0.0.1:{proxy.port}", tmp_path / "tune",
                                        "--axes", "roll,pitch", "--duration", "300"),
@@ -149,7 +149,7 @@ def test_telemetry_cut_mid_session_restores_the_original_gains_and_holds(procs, 
 def test_unknown_param_and_rejected_param_set_leave_verified_original_gains(procs, tmp_path):
     with SitlVehicle(tmp_path / "vehicle", seed=103, speed_factor=SPEED,
                      register=procs.pids.add) as vehicle, \
-            TuningLink(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
+            GcsClient(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
         unknown = tmp_path / "unknown.yaml"
         unknown.write_text("axes:\n  roll:\n    params: [ATT_ROLL_KP, ATT_ROLL_KX, ATT_ROLL_KD]\n"
                            "    bounds: [[0.05, 5.0], [0.01, 0.5], [0.01, 0.6]]\n")
