@@ -55,7 +55,8 @@ class ThrustHold:
         self.integral_m_s2 = 0.0
         self.accel_m_s2 = 0.0           # the last acceleration demand (up)
         self._last_t_s: float | None = None
-        self._limited = 0               # +1 / -1 while the thrust is clamped high / low
+        self._accel_limited = 0         # +1 / -1 while the demand is clamped high / low
+        self._thrust_limited = 0        # +1 / -1 while the thrust is clamped high / low
 
     def update(self, t_s: float, altitude_m: float, up_m_s: float, altitude_sp_m: float,
                up_sp_m_s: float = 0.0) -> float:
@@ -66,14 +67,17 @@ class ThrustHold:
             return self.accel_m_s2                        # a bad sample changes nothing
         if self._last_t_s is not None:
             dt = min(max(t_s - self._last_t_s, 0.0), DT_MAX_S)
-            # anti-windup: no integration further into a clamped thrust
-            if not (self._limited > 0 and error > 0) and not (self._limited < 0 and error < 0):
+            # anti-windup: no integration further into a clamped demand or thrust
+            limited = self._accel_limited or self._thrust_limited
+            if not (limited > 0 and error > 0) and not (limited < 0 and error < 0):
                 self.integral_m_s2 += g.ki_s3 * error * dt
                 self.integral_m_s2 = min(max(self.integral_m_s2, -g.integral_max_m_s2),
                                          g.integral_max_m_s2)
         self._last_t_s = t_s
         accel = g.kp_s2 * error + g.kd_s * (up_sp_m_s - up_m_s) + self.integral_m_s2
         self.accel_m_s2 = min(max(accel, -g.accel_max_m_s2), g.accel_max_m_s2)
+        self._accel_limited = (1 if accel > g.accel_max_m_s2
+                               else (-1 if accel < -g.accel_max_m_s2 else 0))
         return self.accel_m_s2
 
     def thrust(self, roll_rad: float, pitch_rad: float) -> float:
@@ -84,5 +88,5 @@ class ThrustHold:
             tilt_cos = MIN_TILT_COSINE
         wanted = self.hover_thrust * (1.0 + self.accel_m_s2 / GRAVITY_M_S2) / tilt_cos
         thrust = min(max(wanted, g.thrust_min), g.thrust_max)
-        self._limited = 1 if wanted > g.thrust_max else (-1 if wanted < g.thrust_min else 0)
+        self._thrust_limited = 1 if wanted > g.thrust_max else (-1 if wanted < g.thrust_min else 0)
         return thrust

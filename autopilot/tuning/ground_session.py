@@ -400,8 +400,10 @@ class GroundSession:
 
     def on_attitude_target(self, t_ms: int, roll_rad: float, pitch_rad: float, yaw_rad: float,
                            thrust: float) -> None:
-        """The vehicle's echo of the set-point it tracks: where each attitude step happened."""
-        if self.stopped or not self._clock(t_ms):
+        """The vehicle's echo of the set-point it tracks: where each attitude step happened.
+        Its time does not advance the session's clock: PX4 stamps it with the set-point's own
+        time, which in rate mode is the last attitude set-point's, seconds old."""
+        if self.stopped:
             return
         previous, self._last_echo_ms = self._last_echo_ms, t_ms
         for axis, value in (("roll", roll_rad), ("pitch", pitch_rad), ("yaw", yaw_rad)):

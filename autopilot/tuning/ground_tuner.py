@@ -155,7 +155,8 @@ class GroundTuner:
             return
         self.watchdog.heard()
         t_ms = msg.time_boot_ms
-        self._telemetry_ms = max(self._telemetry_ms, t_ms)
+        if kind != "ATTITUDE_TARGET":          # (PX4 stamps it with its set-point's time)
+            self._telemetry_ms = max(self._telemetry_ms, t_ms)
         count = self._counts.setdefault(kind, [0, t_ms, t_ms])
         count[0] += 1
         count[2] = t_ms

@@ -119,17 +119,24 @@ def test_attitude_target_sent_only_on_change_is_no_reason_to_refuse(procs, peer,
     assert doc["smesc"]["roll"]["updates"] >= 3
 
 
-def test_the_session_never_free_falls_the_vehicle(procs, peer, tmp_path):
+@pytest.mark.parametrize("excitation", ["attitude", "rate"])
+def test_the_session_never_free_falls_the_vehicle(procs, peer, tmp_path, excitation):
     """Issue 19, failure 4: an ignored thrust is zero thrust and PX4 never combines a position
-    target with an attitude target: every attitude set-point must carry its thrust (from the
-    tuner's altitude hold), and no position target is mixed in. Altitude within 1 m."""
+    target with an attitude target: every attitude (or body-rate) set-point must carry its
+    thrust (from the tuner's altitude hold), and no position target is mixed in. Altitude
+    within 1 m."""
     peer.mark()
     start = peer.altitude_m
-    code, log = run_tuner(procs, tuner_argv(listen_url(peer), tmp_path / "t", "--axes",
-                                            "roll,pitch", "--duration", "10"),
-                          tmp_path / "tuner.log")
+    map_file = tmp_path / "px4_rate.yaml"
+    map_file.write_text((Path(__file__).parents[2] / "params" / "maps" / "px4_rate.yaml")
+                        .read_text().replace("excitation: attitude", f"excitation: {excitation}"))
+    argv = tuner_argv(listen_url(peer), tmp_path / "t", "--axes", "roll,pitch", "--duration", "10")
+    argv[argv.index("px4_rate")] = str(map_file)
+    code, log = run_tuner(procs, argv, tmp_path / "tuner.log")
     assert code == EXIT_OK, log
     record = peer.record
+    kind = "rates" if excitation == "rate" else "attitude"
+    assert record.setpoints.get(kind, 0) > 100, record.setpoints
     assert record.thrust_ignored == 0 and "position" not in record.setpoints, record.setpoints
     assert start - 1.0 < record.altitude_min_m and record.altitude_max_m < start + 1.0, \
         (start, record.altitude_min_m, record.altitude_max_m)

@@ -9,6 +9,7 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -201,3 +202,91 @@ def test_ground_station_and_vehicle_read_a_params_file_alike():
         import_qgc(ParamStore(ParamSchema.load()), io.StringIO(text))
     assert [p.lineno for p in gcs.value.problems] == [p.lineno for p in vehicle.value.problems] == [2, 3, 4, 5]
     assert [p.reason for p in gcs.value.problems] == [p.reason for p in vehicle.value.problems]
+
+
+class _StreamingVehicle:
+    """A vehicle on a loopback socket that streams ATTITUDE every 5 ms and answers a
+    PARAM_REQUEST_READ only after 0.2 s (a slow param server): enough to watch what a
+    subscriber sees while the client waits."""
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.005)
+        self.port = self.sock.getsockname()[1]
+        self.mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.stop = False
+        self.thread = threading.Thread(target=self.run, daemon=True)
+
+    def run(self) -> None:
+        peer, reply_at, t_ms = None, None, 0
+        parser = mavlink.MAVLink(None)
+        while not self.stop:
+            try:
+                data, peer = self.sock.recvfrom(65535)
+                for msg in parser.parse_buffer(data) or []:
+                    if msg.get_type() == "PARAM_REQUEST_READ" and reply_at is None:
+                        reply_at = time.monotonic() + 0.2
+            except (TimeoutError, OSError):
+                pass
+            if peer is None:
+                continue
+            t_ms += 5
+            frames = [self.mav.heartbeat_encode(2, 12, 157, 0, 4),
+                      self.mav.attitude_encode(t_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]
+            if reply_at is not None and time.monotonic() >= reply_at:
+                frames.append(self.mav.param_value_encode(b"MC_ROLLRATE_P", 0.15, 9, 1, 0))
+                reply_at = math.inf
+            for frame in frames:
+                self.sock.sendto(frame.pack(self.mav), peer)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop = True
+        self.thread.join(2.0)
+        self.sock.close()
+
+
+def test_subscribers_see_the_telemetry_that_arrives_while_a_request_waits():
+    """The public subscription API (what the ground tuner builds on instead of overriding the
+    client's private receive path): every ATTITUDE reaches the subscriber during the 0.2 s a
+    PARAM_REQUEST_READ waits, and the poll hook runs at its period throughout."""
+    seen, hooks = [], []
+    with _StreamingVehicle() as vehicle, \
+            GcsClient(f"udpout:127.0.0.1:{vehicle.port}", timeout_s=1.0) as client:
+        subscription = client.subscribe(lambda m: seen.append(m.time_boot_ms), ("ATTITUDE",))
+        hook = client.add_poll_hook(lambda: hooks.append(time.monotonic()), 0.02)
+        assert client.param_get("MC_ROLLRATE_P").value == pytest.approx(0.15)
+        during = len(seen)
+        client.unsubscribe(subscription)
+        client.remove_poll_hook(hook)
+        client.poll(0.05)
+    assert during >= 20 and seen == sorted(seen)            # ~40 in 0.2 s, none lost to the wait
+    assert len(seen) == during                              # none after unsubscribe
+    assert len(hooks) >= 5 and max(b - a for a, b in zip(hooks, hooks[1:])) < 0.1
+
+
+def test_a_poll_hook_that_raises_ends_the_wait():
+    with _StreamingVehicle() as vehicle, \
+            GcsClient(f"udpout:127.0.0.1:{vehicle.port}", timeout_s=1.0) as client:
+        def watchdog():
+            raise KeyboardInterrupt
+        client.add_poll_hook(watchdog, 0.01)
+        with pytest.raises(KeyboardInterrupt):
+            client.param_get("MC_ROLLRATE_P")
+
+
+def test_udpout_discovery_timeout_says_to_listen_instead():
+    """PX4 answers only its first UDP partner: the error names the fix (issue 19)."""
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))
+    client = GcsClient(f"udpout:127.0.0.1:{silent.getsockname()[1]}", timeout_s=0.1, retries=0)
+    try:
+        with pytest.raises(GcsTimeout, match="udpin:0.0.0.0:14550"):
+            client.connect()
+    finally:
+        client.close()
+        silent.close()

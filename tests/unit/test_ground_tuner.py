@@ -12,12 +12,13 @@ integrated at 1 ms from the true step instant, is what the session's cost must m
 from __future__ import annotations
 
 import math
+import statistics
 
 import pytest
 
 from autopilot.core.control import wrap_pi
 from autopilot.tuning import ground_tuner
-from autopilot.tuning.ground_session import GroundSession, SessionConfig, Target
+from autopilot.tuning.ground_session import GroundSession, SessionConfig, Target, phases
 from autopilot.tuning.tuning_map import MapError, load_map, native_map, parse_map
 from autopilot.vehicle.autotune import (
     COST_HORIZON_S,
@@ -356,3 +357,151 @@ def test_exit_gains_default_to_original_on_a_fault_and_best_on_a_normal_end(on_e
     choice, gains = tuner._exit_gains(fault)
     assert choice == expected
     assert gains == ({"roll": DEFAULT_GAINS["roll"]} if expected == "original" else best)
+
+
+# -- issue 19: PX4's zero gains, body-rate steps, receipt-stamped echoes, phases ------------
+
+def test_a_zero_gain_is_held_at_zero_and_the_others_tuned():
+    """PX4 ships MC_YAWRATE_D = 0: a log-scale law cannot move a zero gain, and a zero D is
+    the vendor's choice; the axis is tuned on P and I, every write keeps D at 0."""
+    config = SessionConfig.from_schema(("roll",), 10.0, SCHEMA)
+    gains = dict(DEFAULT_GAINS, roll=DEFAULT_GAINS["roll"][:2] + (0.0,))
+    session = GroundSession(config, NATIVE.select(("roll",)), gains, START_MS, BASE)
+    vehicle = FakeVehicle(session, {"roll": 0.08})
+    vehicle.run(START_MS + 10_000)
+    assert session.records["roll"].held == ("ATT_ROLL_KD",)
+    assert vehicle.writes and all(g[2] == 0.0 for _, _, g in vehicle.writes)
+    assert any(g[:2] != gains["roll"][:2] for _, _, g in vehicle.writes)
+    assert session.best_gains()["roll"][2] == 0.0
+    assert session.summary()["roll"]["held"] == ["ATT_ROLL_KD"]
+    with pytest.raises(MapError, match="all zero"):
+        GroundSession(config, NATIVE.select(("roll",)), dict(DEFAULT_GAINS, roll=(0.0, 0.0, 0.0)),
+                      START_MS, BASE)
+
+
+class FakeRateVehicle:
+    """A rate loop, rate' = (rate_sp − rate)/τ, under rate-step sessions: ATTITUDE every 4 ms
+    with the integrated angles and the body rates, the set-point applied ``delay_ms`` after
+    the session hands it out (which is what ``step_latency_ms`` stands for)."""
+
+    def __init__(self, session: GroundSession, tau_s: float = 0.04, delay_ms: int = 2):
+        self.session = session
+        self.tau_s = tau_s
+        self.delay_ms = delay_ms
+        self.t_ms = START_MS
+        self.rate = [0.0, 0.0, 0.0]
+        self.angle = [BASE.roll_rad, BASE.pitch_rad, BASE.yaw_rad]
+        self.applied = [0.0, 0.0, 0.0]
+        self.pending: list[tuple[int, tuple]] = []
+        self.angles: list[tuple[float, ...]] = []
+        self.exact: list[tuple[int, float]] = []         # (t, e²) of roll at 1 ms
+
+    def run(self, until_ms: int) -> None:
+        session = self.session
+        while self.t_ms < until_ms and session.fault is None:
+            self.t_ms += 1
+            while self.pending and self.pending[0][0] <= self.t_ms:
+                self.applied = list(self.pending.pop(0)[1])
+            for i in range(3):
+                self.rate[i] += (self.applied[i] - self.rate[i]) * 1e-3 / self.tau_s
+                self.angle[i] += self.rate[i] * 1e-3
+            amplitude = session.config.amplitude["roll"]
+            self.exact.append((self.t_ms, ((self.applied[0] - self.rate[0]) / amplitude) ** 2))
+            if self.t_ms % 4 == 0:
+                session.on_attitude(self.t_ms, *self.angle, tuple(self.rate))
+                rates = session.rates()
+                self.pending.append((self.t_ms + self.delay_ms,
+                                     (rates.roll_rad_s, rates.pitch_rad_s, rates.yaw_rad_s)))
+                for axis in session.take_writes():
+                    session.gains_written(axis)
+                self.angles.append(tuple(self.angle))
+
+
+def rate_session(axes=("roll",), duration_s=12.0) -> GroundSession:
+    config = SessionConfig.from_schema(axes, duration_s, SCHEMA, excitation="rate",
+                                       step_latency_ms=2.0)
+    return GroundSession(config, NATIVE.select(axes), DEFAULT_GAINS, START_MS, BASE)
+
+
+def test_rate_steps_swing_the_angle_around_the_start_and_hold_the_rest_level():
+    """±20 °/s for 0.5 s (the first window half as long): the roll angle swings ±5° around
+    the start, it does not drift away; pitch and yaw, not tuned, are held where they were."""
+    session = rate_session()
+    vehicle = FakeRateVehicle(session)
+    vehicle.angle[1] = BASE.pitch_rad + 0.05               # pitch starts off by 3°
+    vehicle.run(START_MS + 12_000)
+    assert session.fault is None and session.records["roll"].cost_history
+    swing = math.radians(5.0)
+    late = vehicle.angles[len(vehicle.angles) // 2:]
+    assert max(abs(a[0] - BASE.roll_rad) for a in vehicle.angles) < swing + math.radians(1.5)
+    assert abs(statistics.fmean(a[0] for a in late) - BASE.roll_rad) < math.radians(1.0)
+    assert all(abs(a[1] - BASE.pitch_rad) < 0.005 and abs(a[2] - BASE.yaw_rad) < 0.005
+               for a in late)
+
+
+def test_a_rate_window_costs_what_the_1khz_truth_says():
+    """Placed at sent + step_latency_ms (the delay the vehicle really had), the 250 Hz
+    trapezoid cost of each window is within 10 % of the exact one (τ = 40 ms)."""
+    session = rate_session(duration_s=4.0)
+    vehicle = FakeRateVehicle(session)
+    vehicle.run(START_MS + 4_000)
+    windows = [w for w in session.windows if w.get("cost") is not None]
+    assert len(windows) >= 3
+    length = session.window_ms("roll")
+    for window in windows:
+        step = round(window["step_s"] * 1000)
+        rows = [sq for t, sq in vehicle.exact if step < t <= step + length]
+        tail = rows[int(0.75 * len(rows)):]
+        exact = predicted_step_cost(sum(rows) * 1e-3, len(rows) * 1e-3, sum(tail) * 1e-3,
+                                    len(tail) * 1e-3)
+        assert window["cost"] == pytest.approx(exact, rel=0.1), (window, exact)
+
+
+def test_receipt_stamped_echoes_place_the_step_at_their_own_time():
+    """PX4's ATTITUDE_TARGET comes only when its set-point changes and carries the time it
+    took the set-point: the step is there, not halfway back to the previous echo 20 ms
+    earlier; and its (possibly old) stamp does not move the session's clock."""
+    config = SessionConfig.from_schema(("roll",), 10.0, SCHEMA, echo_stamp="receipt")
+    session = GroundSession(config, NATIVE.select(("roll",)), DEFAULT_GAINS, START_MS, BASE)
+    session.on_attitude_target(START_MS - 20, 0.0, 0.0, BASE.yaw_rad, 0.5)
+    session.on_attitude(START_MS + 4, 0.0, 0.0, BASE.yaw_rad)          # the first step is sent
+    assert session.echo_waits() == [("roll", 1)]
+    step = session.target().roll_rad
+    session.on_attitude_target(START_MS + 7, step, 0.0, BASE.yaw_rad, 0.5)
+    assert session.windows == [] and session._axes["roll"].step_ms == START_MS + 7
+    session.on_attitude_target(START_MS - 5_000, 0.0, 0.0, BASE.yaw_rad, 0.5)   # a stale stamp
+    assert session.fault is None and session.now_ms == START_MS + 4
+
+
+def test_phases_put_altitude_on_its_own():
+    assert phases(("roll", "altitude", "yaw")) == [("roll", "yaw"), ("altitude",)]
+    assert phases(("altitude",)) == [("altitude",)]
+    with pytest.raises(ValueError, match="phase of its own"):
+        make_session(axes=("roll", "altitude"))
+
+
+def test_the_px4_map_says_what_it_tunes_and_how():
+    px4 = load_map("px4_rate")
+    assert (px4.autopilot, px4.excitation, px4.default_axes) == ("px4", "attitude", ("roll", "pitch", "yaw"))
+    assert NATIVE.autopilot == "native" and NATIVE.excitation == "attitude"
+    axes = {"roll": {"params": ["A", "B", "C"], "bounds": [[1, 2]] * 3}}
+    with pytest.raises(MapError, match="excitation"):
+        parse_map({"excitation": "wiggle", "axes": axes})
+    with pytest.raises(MapError, match="autopilot"):
+        parse_map({"autopilot": "ardupilot", "axes": axes})
+    with pytest.raises(MapError, match="default_axes"):
+        parse_map({"default_axes": ["yaw"], "axes": axes})
+
+
+def test_the_tuner_listens_as_qgroundcontrol_does_by_default():
+    """Issue 19: PX4 binds its GCS link to its first partner, so the default is to listen
+    where it sends (udpin), as QGroundControl does; the map gives the default axes."""
+    import argparse
+
+    from autopilot.tuning import ground_cli
+    parser = argparse.ArgumentParser()
+    ground_cli.add_arguments(parser)
+    args = parser.parse_args(["--out", "x", "--map", "px4_rate"])
+    assert args.connect == "udpin:0.0.0.0:14550"
+    assert ground_cli._axes(args, load_map("px4_rate")) == ("roll", "pitch", "yaw")
+    assert ground_cli._axes(args, NATIVE) == ("roll", "pitch", "yaw", "altitude")
