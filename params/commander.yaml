@@ -25,8 +25,10 @@ parameters:
           long: >-
             In offboard mode, after this long without a SET_ATTITUDE_TARGET or
             SET_POSITION_TARGET_LOCAL_NED the offboard-loss failsafe triggers and
-            COM_OBL_ACT is taken. Offboard mode can only be entered while set-points
-            are arriving within this period.
+            COM_OBL_ACT is taken. Offboard mode can only be entered (or armed in) while
+            set-points stream, the newest within this period and within 0.5 s (PX4's
+            proof of life, a stream of at least 2 Hz). Only a message that sets something
+            PX4 flies counts as a set-point.
         type: float
         default: 1.0
         min: 0.1
