@@ -44,10 +44,10 @@ from autopilot.core.control import AXES, wrap_pi
 from autopilot.core.smesc import SmescAxis, SmescConfig
 from autopilot.tuning.tuning_map import TuningMap
 from autopilot.vehicle.autotune import (
+    EXCURSION_MAX,
     STEP_OFFSETS,
     TAIL_FRACTION,
     WINDOW_PARAMS,
-    excursion,
     predicted_step_cost,
     span_bounds,
 )
@@ -75,6 +75,11 @@ RATE_STEP_DEG_S = {"roll": 40.0, "pitch": 40.0, "yaw": 20.0}
 RATE_CORRECTION_GAIN = 0.5     # of the angle a rate window left off its turning point
 RATE_CORRECTION_MAX = 0.25     # of the step size
 LEVEL_GAIN_S = 2.0             # rad/s per rad: an untuned axis held level in rate mode
+# The excursion guard reverts to the best gains when a window overshoots by more than
+# EXCURSION_MAX steps (as onboard) -- or, on an axis whose best gains already do (PX4's default
+# yaw overshoots a 10° step by ~25 % on SIH: every window would be discarded and the axis never
+# tuned), by more than the best gains' own excursion plus this margin
+EXCURSION_MARGIN = 0.15
 SATURATION_FRACTION_MAX = 0.5  # as onboard (autotune.SATURATION_FRACTION_MAX)
 THRUST_LIMIT = 0.01            # ATTITUDE_TARGET.thrust within this of 0 or 1: saturated
 
@@ -190,8 +195,15 @@ class _Axis:
         self.ready = True                   # the gains to fly are verified on the vehicle
         self.requested_ms = 0               # when the gains being written were handed out
         self.skip = 1                       # windows still to discard (warm-up)
+        self.reference_excursion: float | None = None   # what the best gains overshoot by
         self.history: deque[tuple[int, float]] = deque(maxlen=256)   # (t_ms, measurement)
         self.reset()
+
+    @property
+    def excursion_limit(self) -> float:
+        """How far a window may overshoot (in steps) before the guard reverts it."""
+        reference = self.reference_excursion or 0.0
+        return EXCURSION_MAX if reference <= EXCURSION_MAX else reference + EXCURSION_MARGIN
 
     def slot_ms(self, slot: int) -> int:
         if self.half_first and slot > 0:
@@ -220,6 +232,8 @@ class _Axis:
         self.tail_s = 0.0
         self.direction = 0.0
         self.tripped = False
+        self.excursion = 0.0                # the window's largest overshoot or run-away, in steps
+        self.step_size = 1.0                # |e| at the step (the first window's is a half step)
         self.samples = 0
         self.saturated = 0
         self.max_gap_ms = 0.0
@@ -526,7 +540,16 @@ class GroundSession:
         state.samples += 1
         if state.direction == 0.0:
             state.direction = 1.0 if e >= 0.0 else -1.0
-        elif not state.tripped and excursion(e, state.direction):
+            state.step_size = max(abs(e), 0.1)
+            return
+        # as autotune.excursion: overshot beyond the set-point, or run away from it, in units
+        # of the step taken (A for every window but the first half step)
+        size = state.step_size
+        state.excursion = max(state.excursion, -e * state.direction / size, abs(e) / size - 1.0)
+        # (a warm-up window flies the best gains already: nothing to revert to, it measures
+        # how far they overshoot when the axis has no reference yet)
+        warming = state.skip and state.reference_excursion is None
+        if not state.tripped and not warming and state.excursion > state.excursion_limit:
             self._excursion(state, e)
 
     def _excursion(self, state: _Axis, error: float) -> None:
@@ -545,13 +568,16 @@ class GroundSession:
         self.windows.append({"axis": state.name, "sent_s": state.sent_ms * 1e-3,
                              "step_s": state.step_ms * 1e-3, "samples": state.samples,
                              "duration_s": state.duration_s, "max_gap_ms": state.max_gap_ms,
-                             "tripped": state.tripped, "warm_up": bool(state.skip)})
+                             "tripped": state.tripped, "warm_up": bool(state.skip),
+                             "excursion": state.excursion})
         if state.tripped:
             state.skip = 1
             record.discarded += 1
             return
         if state.skip:
             state.skip -= 1
+            if state.reference_excursion is None:
+                state.reference_excursion = state.excursion
             return
         if (state.samples == 0
                 or (state.name == "altitude"
@@ -563,8 +589,11 @@ class GroundSession:
         cost = predicted_step_cost(state.sum_sq, state.duration_s, state.tail_sum_sq,
                                    state.tail_s)
         self.windows[-1]["cost"] = cost if math.isfinite(cost) else None
+        best_before = state.smesc.best_cost
         gains = state.smesc.update(cost)
         step = state.smesc.last
+        if state.smesc.best_cost < best_before:
+            state.reference_excursion = state.excursion     # the new best gains' own
         record.cost_history.append(cost)
         record.time_s.append(self.now_ms * 1e-3)
         record.g_history.append(math.exp(step.g) if math.isfinite(step.g) else math.nan)

@@ -202,13 +202,30 @@ def test_gains_stay_inside_the_map_and_span_bounds():
 
 
 def test_a_runaway_response_reverts_at_once():
-    session = make_session(axes=("roll",), duration_s=5.0)
-    # ζ = 0.05: the step overshoots by ~85 %, far beyond EXCURSION_MAX (25 %)
-    vehicle = FakeVehicle(session, {"roll": 0.05}, damping=0.05)
-    vehicle.run(START_MS + 2_000)
+    """Gains that make the loop ring (ζ = 0.05: ~85 % overshoot, far beyond EXCURSION_MAX)
+    after well-damped windows: reverted to the best gains at once, the window discarded."""
+    session = make_session(axes=("roll",), duration_s=6.0)
+    vehicle = FakeVehicle(session, {"roll": 0.05}, damping=0.7)
+    vehicle.run(START_MS + 2_500)                       # the warm-up and one scored window
+    scored = len(session.records["roll"].cost_history)
+    assert scored >= 1 and session.records["roll"].reverts == 0
+    vehicle.damping = 0.05
+    vehicle.run(START_MS + 4_000)
     assert session.records["roll"].reverts >= 1
-    assert vehicle.writes and vehicle.writes[0][2] == DEFAULT_GAINS["roll"]   # best = initial
-    assert session.records["roll"].cost_history == []
+    assert any(e["event"] == "excursion" for e in session.events)
+    assert vehicle.writes[-1][2] == session.best_gains()["roll"]    # back to the best
+
+
+def test_an_axis_that_overshoots_from_the_start_is_still_tuned():
+    """PX4's default yaw overshoots a 10° step by ~25 % on SIH: the guard measures what the
+    starting gains overshoot by (the warm-up window) and trips only well beyond that, so the
+    axis is tuned instead of every window being discarded."""
+    session = make_session(axes=("roll",), duration_s=8.0)
+    vehicle = FakeVehicle(session, {"roll": 0.05}, damping=0.3)     # ~37 % overshoot
+    vehicle.run(START_MS + 8_000)
+    record = session.records["roll"]
+    assert len(record.cost_history) >= 4 and record.reverts == 0
+    assert 0.25 < session._axes["roll"].reference_excursion < 0.5
 
 
 def test_envelope_breach_and_a_vehicle_reboot_are_faults():
