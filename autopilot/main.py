@@ -9,6 +9,7 @@ which never reaches the controllers.
 from __future__ import annotations
 
 import argparse
+import platform
 import signal
 import sys
 import time
@@ -16,6 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from autopilot.logger.flight_log import FlightLogger
+from autopilot.logger.log_directory import LogDirectory
+from autopilot.mavlink.commands import FLIGHT_SW_VERSION, MIDDLEWARE_SW_VERSION
 from autopilot.mavlink.endpoint import MavlinkEndpoint
 from autopilot.mavlink.gcs_link import GroundLinks
 from autopilot.mavlink.signing import SigningKeyError, load_key
@@ -51,7 +55,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--sim-port", type=int, default=None,
                         help=f"simulator UDP port (default {SIM_PORT_BASE} + instance)")
     parser.add_argument("--home", default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
-    parser.add_argument("--out", default=None, help="folder for the flight log (autopilot_log.npz)")
+    parser.add_argument("--out", default=None,
+                        help="folder for the flight logs: flight.ulg (ULog), flight.tlog, "
+                             "autopilot_log.npz; earlier runs' ULogs move to OUT/log/")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         help="set a param at start-up, after --param-file and --params "
                              "(repeatable), like `param set` in PX4's start-up scripts")
@@ -137,6 +143,19 @@ class Autopilot:
         self._drain_events()
 
 
+def log_info(system_id: int) -> list[tuple[str, object, str | None]]:
+    """The ULog's info messages: the PX4 whose behaviour the vehicle mirrors (as
+    AUTOPILOT_VERSION says it), this project's version as ver_sw, and the platform."""
+    ours = MIDDLEWARE_SW_VERSION
+    return [("sys_name", "PX4", None), ("ver_hw", "PX4_SITL", None),
+            ("ver_sw", f"smesc-ap-{ours >> 24}.{ours >> 16 & 0xFF}.{ours >> 8 & 0xFF}", None),
+            ("ver_sw_release", FLIGHT_SW_VERSION, "uint32_t"),
+            ("sys_os_name", platform.system(), None), ("sys_toolchain", "CPython", None),
+            ("sys_toolchain_ver", platform.python_version(), None),
+            ("sys_uuid", f"smesc-sitl-sys{system_id}", None),
+            ("ver_data_format", 2, "uint32_t"), ("time_ref_utc", 0, "int32_t")]
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_arg_parser().parse_args(argv)
     if not 0 <= args.instance <= 200:
@@ -199,8 +218,23 @@ def main(argv: list[str] | None = None) -> int:
     links.signing_key_file = args.signing_key
     # SYSTEM_TIME's Unix time: the wall clock read once, plus the simulated time since boot
     links.unix_time_at_boot_us = int(time.time() * 1e6)
+    flight_log = None
+    after_step = links.on_sim_step
+    if args.out:
+        log_directory = LogDirectory(args.out)
+        try:
+            log_directory.archive_current()      # the previous run's flight.ulg -> OUT/log/
+        except OSError as exc:
+            stack.report(SEV_ERROR, f"Earlier log not archived: {exc}"[:100])
+        flight_log = FlightLogger(stack, store, log_directory, log_info(system_id), system_id)
+        links.log_directory = log_directory
+        links.statustext_log = flight_log.log_text
+
+        def after_step(t_us: int, _streams=links.on_sim_step, _log=flight_log.on_step) -> None:
+            _streams(t_us)
+            _log(t_us)
     sim_link = SimLinkClient(stack, (args.sim_host, sim_port), system_id,
-                             after_step=links.on_sim_step)
+                             after_step=after_step)
     stack.sim_link_active = sim_link.active
     links.sim_link = sim_link
     app = Autopilot(stack, sim_link, links, busy_poll_s=args.busy_poll_ms * 1e-3)
@@ -230,6 +264,8 @@ def main(argv: list[str] | None = None) -> int:
             endpoint.close()
         if tlog is not None:
             tlog.close()
+        if flight_log is not None:
+            flight_log.close()
         if args.out:
             out = Path(args.out)
             out.mkdir(parents=True, exist_ok=True)
@@ -245,7 +281,10 @@ def main(argv: list[str] | None = None) -> int:
                 "answer_wall_us": 1e6 * sim_link.answer_s / max(sim_link.counters.replies, 1),
                 "signing": links.signing_rejections(),
                 "links": {e.name: vars(e.counters) for e in links.endpoints},
-                "parser": sim_link.parser.counters()})
+                "parser": sim_link.parser.counters(),
+                "ulog": None if flight_log is None else {
+                    "logs_started": flight_log.logs_started, "bytes": flight_log.flush(),
+                    "dropped_ticks": flight_log.dropped_ticks}})
     print(f"quad-autopilot: stopped after {stack.steps} steps "
           f"({stack.duplicates} repeated frames answered, {stack.restarts} restarts)",
           file=sys.stderr, flush=True)

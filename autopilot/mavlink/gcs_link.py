@@ -14,6 +14,7 @@ each message to the service that implements it. One module per service:
 :mod:`~autopilot.mavlink.signing`     message signing and SETUP_SIGNING
 :mod:`~autopilot.mavlink.timesync`    TIMESYNC and PING
 :mod:`~autopilot.mavlink.ftp`         MAVLink FTP (answered with a NAK)
+:mod:`~autopilot.mavlink.log_handler` the log protocol (the flight logs' list and download)
 ===============================  =============================================================
 
 The services are mixed into :class:`GroundLinks` (the mission service is a member), so they
@@ -28,6 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.mavlink.commands import CommandService
 from autopilot.mavlink.endpoint import MavlinkEndpoint
 from autopilot.mavlink.ftp import FtpService
+from autopilot.mavlink.log_handler import LogService
 from autopilot.mavlink.mission import MissionService
 from autopilot.mavlink.offboard import OffboardService
 from autopilot.mavlink.parameters import ParamDownload, ParameterService
@@ -41,7 +43,7 @@ DROP_REPORT_PERIOD_S = 5.0    # at most one "dropped datagrams" STATUSTEXT per t
 
 
 class GroundLinks(TelemetryStreams, ParameterService, CommandService, OffboardService,
-                  SigningService, TimesyncService, FtpService):
+                  SigningService, TimesyncService, FtpService, LogService):
     """The vehicle's MAVLink services on the GCS and API endpoints."""
 
     def __init__(self, stack, store: ParamStore, endpoints: list[MavlinkEndpoint],
@@ -77,6 +79,10 @@ class GroundLinks(TelemetryStreams, ParameterService, CommandService, OffboardSe
         # missions (a member service)
         self.missions = MissionService(self, mission_file)
         self._mission_current_sent = None
+        # logs (the log protocol); every STATUSTEXT also goes to statustext_log (the flight
+        # log's logged texts, as PX4's mavlink_log messages reach both)
+        self._init_log_service()
+        self.statustext_log = None
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -89,6 +95,8 @@ class GroundLinks(TelemetryStreams, ParameterService, CommandService, OffboardSe
 
     def statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT; a text over 50 bytes goes out in chunks (MAVLink 2 ``id``/``chunk_seq``)."""
+        if self.statustext_log is not None:
+            self.statustext_log(severity, text)
         data = text.encode("utf-8", "replace")
         if len(data) <= 50:
             self._broadcast(self.mav.statustext_encode(severity, data))
@@ -134,6 +142,7 @@ class GroundLinks(TelemetryStreams, ParameterService, CommandService, OffboardSe
             self._last_wall_heartbeat = now_wall
             self._broadcast(self.heartbeat())
         self._serve_param_downloads()
+        self._serve_log_transfers()
         self.missions.on_idle(now_wall)
         self._report_signing(now_wall)
         self._report_drops(now_wall)
@@ -233,5 +242,13 @@ class GroundLinks(TelemetryStreams, ParameterService, CommandService, OffboardSe
             self._ping(endpoint, msg, addr)
         elif kind == "FILE_TRANSFER_PROTOCOL":
             self._ftp_nak(endpoint, msg, addr)
+        elif kind == "LOG_REQUEST_LIST":
+            self._log_request_list(endpoint, msg, addr)
+        elif kind == "LOG_REQUEST_DATA":
+            self._log_request_data(endpoint, msg, addr)
+        elif kind == "LOG_REQUEST_END":
+            self._log_request_end(endpoint, msg, addr)
+        elif kind == "LOG_ERASE":
+            self._log_erase(endpoint, msg, addr)
         elif kind == "SETUP_SIGNING":
             self._setup_signing(endpoint, msg)

@@ -8,6 +8,7 @@ tuning, batch experiments and fast tests; the SITL remains the product.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from autopilot.vehicle.flight_stack import FlightStack
@@ -27,8 +28,10 @@ if TYPE_CHECKING:
 
 def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorParams = NOMINAL,
                    home: Home = Home(), system_id: int = 1,
-                   stack: FlightStack | None = None) -> tuple[Simulator, FlightStack]:
-    """Run ``scenario`` to its end; returns the simulator (truth record) and the stack."""
+                   stack: FlightStack | None = None,
+                   after_step: Callable[[int], None] | None = None) -> tuple[Simulator, FlightStack]:
+    """Run ``scenario`` to its end; returns the simulator (truth record) and the stack.
+    ``after_step(time_usec)`` runs after each step, as the process's streams and logger do."""
     sim = Simulator(scenario, airframe, home)
     if stack is None:
         stack = FlightStack(params, scenario, airframe, home, log_steps=scenario.step_count)
@@ -41,6 +44,8 @@ def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorPa
         pair = ap_parser.parse_sim_frame(sim_encoder.encode_sim_datagram(*sim.measure()))
         assert pair is not None, "the sim frame did not decode"
         reply = stack.handle_sim_frame(*pair)
+        if after_step is not None:
+            after_step(reply.time_usec)
         controls = sim_parser.parse_actuator_controls(ap_encoder.encode_hil_actuator_controls(reply))
         assert controls is not None, "the actuator controls did not decode"
         sim.step(controls.controls[:4], bool(controls.mode & MAV_MODE_FLAG_SAFETY_ARMED))

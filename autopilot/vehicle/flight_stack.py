@@ -90,6 +90,7 @@ class FlightStack:
                                                 HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
         self.last_estimate = None
         self.last_control = None
+        self.last_setpoint = None      # the set-point flown at the last step (SMESC's included)
         self.steps = 0
         self.duplicates = 0
         self.restarts = 0
@@ -107,6 +108,11 @@ class FlightStack:
     @property
     def armed(self) -> bool:
         return self.commander.armed
+
+    @property
+    def last_reply(self) -> HilActuatorControls:
+        """The HIL_ACTUATOR_CONTROLS of the last step (what the motors were told)."""
+        return self._last_output
 
     def report(self, severity: int, text: str) -> None:
         """Queue a STATUSTEXT-worthy event (MAV_SEVERITY, text) for the link layer."""
@@ -263,6 +269,7 @@ class FlightStack:
             return
         self._pending = None
         t_us, dt_s, est, setpoint, out, motors = pending
+        self.last_setpoint = setpoint
         battery = self.battery
         before = battery.remaining
         battery.update(dt_s, 0.0 if out is None else out.thrust_n / self._hover_thrust_n,

@@ -21,6 +21,7 @@ SIMLINK_ALL = {"simlink"}       # the simulator itself: only the offline layers 
 CORE = {"autopilot.core"}
 VEHICLE = {"autopilot.vehicle"}
 MAVLINK = {"autopilot.mavlink"}
+LOGGER = {"autopilot.logger"}
 PARAMS = {"params"}
 
 # package (or module) -> the first-party prefixes it may import, besides itself
@@ -31,13 +32,15 @@ ALLOWED: dict[str, set[str]] = {
     "simlink.internal": SIMLINK_ALL,
     "autopilot.core": {"params.names"} | SIMLINK_CONTRACT,
     "autopilot.vehicle": CORE | PARAMS | SIMLINK_CONTRACT,
-    "autopilot.mavlink": VEHICLE | CORE | PARAMS | SIMLINK_CONTRACT,
-    "autopilot.main": MAVLINK | VEHICLE | CORE | PARAMS | SIMLINK_CONTRACT,
+    # the flight log: samples the vehicle's modules, writes ULog (PX4's logger module)
+    "autopilot.logger": VEHICLE | CORE | PARAMS | SIMLINK_CONTRACT,
+    "autopilot.mavlink": LOGGER | VEHICLE | CORE | PARAMS | SIMLINK_CONTRACT,
+    "autopilot.main": MAVLINK | LOGGER | VEHICLE | CORE | PARAMS | SIMLINK_CONTRACT,
     "autopilot.gcs": {"autopilot.mavlink.signing"} | PARAMS | SIMLINK_CONTRACT,
     # the ground-side tuner (quad-tune smesc --connect) talks to its vehicle as a ground station
     "autopilot.tuning": {"autopilot.gcs", "autopilot.mavlink.signing"} | VEHICLE | CORE | PARAMS
                         | SIMLINK_ALL,
-    "autopilot.sitl": {"autopilot.main", "autopilot.tuning", "autopilot.gcs"} | MAVLINK | VEHICLE
+    "autopilot.sitl": {"autopilot.main", "autopilot.tuning", "autopilot.gcs"} | MAVLINK | LOGGER | VEHICLE
                       | CORE | PARAMS | SIMLINK_ALL,
     "autopilot.experiments": {"autopilot"} | PARAMS | SIMLINK_ALL,
 }

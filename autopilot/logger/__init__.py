@@ -1,0 +1,1 @@
+"""The flight log, as PX4's logger module writes it: a ULog per flight (docs/protocol.md)."""
