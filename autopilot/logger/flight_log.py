@@ -45,6 +45,7 @@ from autopilot.logger.ulog import (
 )
 from autopilot.vehicle.autotune import AXIS_BITS
 from autopilot.vehicle.battery import CELLS
+from params.names import GAIN_PARAMS
 from params.schema import ParamType
 from simlink.frames import euler_rates_to_body_rates, euler_to_quaternion
 from simlink.geodesy import ned_to_geodetic_e7
@@ -317,7 +318,8 @@ class FlightLogger:
         if updates == self._smesc_updates and tick % STATUS_EVERY:
             return None
         self._smesc_updates = updates
-        gains = [stack.controller.gains.for_axis(axis) for axis in AXES]
+        store = self.store
+        gains = [[float(store.get(name)) for name in GAIN_PARAMS[axis]] for axis in AXES]
         cost, target, sliding, counts = [], [], [], []
         for axis in AXES:
             record = session.records.get(axis) if session is not None else None
@@ -333,5 +335,5 @@ class FlightLogger:
                 counts.append(0)
         mask = sum(AXIS_BITS[axis] for axis in session.axes) if session is not None else 0
         return self._pack["smesc_status"](
-            t_us, *(g.kp for g in gains), *(g.ki for g in gains), *(g.kd for g in gains),
+            t_us, *(g[0] for g in gains), *(g[1] for g in gains), *(g[2] for g in gains),
             *cost, *target, *sliding, *counts, int(stack.autotune is not None), mask)

@@ -57,7 +57,8 @@ VEHICLE_STATUS = Topic("vehicle_status", (
     ("uint8_t", "arming_state"), ("uint8_t", "nav_state"), ("uint8_t", "nav_state_user_intention"),
     ("bool", "failsafe"), ("uint8_t", "vehicle_type"), ("bool", "is_vtol"),
     ("uint8_t", "system_type"), ("uint8_t", "system_id"), ("uint8_t", "component_id")))
-#: ours: per axis the PID gains in effect, SMESC's last window cost J (eq. 15), its target
+#: ours: per axis the PID gain params (what SMESC wrote; the loops take them at the next
+#: step), SMESC's last window cost J (eq. 15), its target
 #: e^g (eq. 18) and sliding variable S = ln J − g (eq. 17), NaN before the axis's first
 #: update; updates per axis, whether a session adapts, the bit mask of its axes (SMESC_AXES)
 SMESC_STATUS = Topic("smesc_status", (
