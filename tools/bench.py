@@ -70,7 +70,11 @@ def lockstep(duration_s: float, runs: int) -> dict:
 def critical_path(steps: int) -> dict:
     """One process, no sockets: the Python work of a lockstep step split as the two processes
     do it (SMESC on, smesc-tune): what must happen between receiving and sending on each side
-    (the lockstep's critical path) and what each side does while it waits for the other."""
+    (the lockstep's critical path) and what each side does while it waits for the other; the
+    autopilot's share includes the flight log (ULog at its rates, to a file), also shown alone."""
+    from autopilot.logger.flight_log import FlightLogger
+    from autopilot.logger.log_directory import LogDirectory
+    from autopilot.main import log_info
     from autopilot.vehicle.flight_stack import FlightStack
     from simlink.simulator import Simulator
     from simlink.wire import FrameParser, Mavlink2Encoder
@@ -79,10 +83,12 @@ def critical_path(steps: int) -> dict:
     store = ParamStore(ParamSchema.load())
     store.set("SMESC_EN", 1)
     sim, stack = Simulator(scenario), FlightStack(store, scenario, log_steps=steps)
+    logger = FlightLogger(stack, store, LogDirectory(tempfile.mkdtemp(prefix="bench-ulog-")),
+                          log_info(1), 1)
     sim_enc, ap_enc = Mavlink2Encoder(1, 0), Mavlink2Encoder(1, 1)
     sim_parser, ap_parser = FrameParser(), FrameParser()
     perf = time.perf_counter
-    sim_crit = sim_bg = ap_crit = ap_bg = 0.0
+    sim_crit = sim_bg = ap_crit = ap_bg = log_bg = 0.0
     datagram = sim_enc.encode_sim_datagram(*sim.measure())
     for _ in range(steps):
         t0 = perf()
@@ -90,6 +96,8 @@ def critical_path(steps: int) -> dict:
         answer = ap_enc.encode_hil_actuator_controls(stack.control_step(state, sensor))
         t1 = perf()
         stack.finish_step()
+        t_log = perf()
+        logger.on_step(state.time_usec)
         t2 = perf()
         reply = sim_parser.parse_actuator_controls(answer)
         sim.step(reply.controls[:4], bool(reply.mode & 128))
@@ -99,11 +107,14 @@ def critical_path(steps: int) -> dict:
         t4 = perf()
         ap_crit += t1 - t0
         ap_bg += t2 - t1
+        log_bg += t2 - t_log
         sim_crit += t3 - t2
         sim_bg += t4 - t3
+    logger.close()
     scale = 1e6 / steps
     return {"sim_us": sim_crit * scale, "sim_background_us": sim_bg * scale,
-            "autopilot_us": ap_crit * scale, "autopilot_background_us": ap_bg * scale}
+            "autopilot_us": ap_crit * scale, "autopilot_background_us": ap_bg * scale,
+            "flight_log_us": log_bg * scale}
 
 
 def udp_ceiling(steps: int, busy_poll: bool) -> float:
@@ -283,7 +294,8 @@ def main(argv: list[str] | None = None) -> int:
         "us per step", "(lever)", None,
         f"critical path: simulator {cp['sim_us']:.1f} us + autopilot {cp['autopilot_us']:.1f} us "
         f"(parse, compute, encode); overlapped with the peer: simulator "
-        f"{cp['sim_background_us']:.1f} us, autopilot {cp['autopilot_background_us']:.1f} us")
+        f"{cp['sim_background_us']:.1f} us, autopilot {cp['autopilot_background_us']:.1f} us "
+        f"(of which the flight log {cp['flight_log_us']:.2f} us)")
     cd = codec(q)
     row("sim-link codec per step (enc+dec)", round(cd["fast_us"], 2), "us", "(lever)",
         None, f"pymavlink: {cd['pymavlink_us']:.1f} us ({cd['pymavlink_us'] / cd['fast_us']:.1f}x)")

@@ -94,7 +94,7 @@ class FlightLogger:
         self._ticks = 0
         self._restarts = stack.restarts
         self._early_texts: list[tuple[int, int, str]] = []
-        self._status = None              # the vehicle_status fields last logged
+        self._status = None              # (armed, mode, user mode, failsafe) last logged
         self._armed_time_us = 0
         self._nav_state_us = 0
         self._smesc_updates = -1
@@ -291,25 +291,27 @@ class FlightLogger:
 
     def _vehicle_status(self, t_us: int, tick: int) -> bytes | None:
         commander = self.stack.commander
+        state = (commander.armed, commander.mode, commander.user_mode, commander.failsafe is not None)
+        last = self._status
+        if state == last and tick % STATUS_EVERY:
+            return None                  # (the common case: compared before any encoding)
+        armed, mode, user_mode, failsafe = state
+        if last is None or mode != last[1]:
+            self._nav_state_us = t_us
+        if armed and (last is None or not last[0]):
+            self._armed_time_us = t_us
+        self._status = state
         custom_mode = commander.custom_mode
         try:
-            user_mode = px4_custom_mode(commander.user_mode)
+            user_custom_mode = px4_custom_mode(user_mode)
         except KeyError:
-            user_mode = custom_mode
-        armed = commander.armed
-        fields = (topics.ARMING_STATE_ARMED if armed else topics.ARMING_STATE_DISARMED,
-                  topics.nav_state(custom_mode), topics.nav_state(user_mode), commander.failsafe is not None)
-        last = self._status
-        if fields == last and tick % STATUS_EVERY:
-            return None
-        if last is None or fields[1] != last[1]:
-            self._nav_state_us = t_us
-        if armed and (last is None or last[0] != topics.ARMING_STATE_ARMED):
-            self._armed_time_us = t_us
-        self._status = fields
+            user_custom_mode = custom_mode
         return self._pack["vehicle_status"](
-            t_us, self._armed_time_us, self._nav_state_us, *fields, topics.VEHICLE_TYPE_ROTARY_WING,
-            False, topics.MAV_TYPE_QUADROTOR, self.system_id, self.component_id)
+            t_us, self._armed_time_us, self._nav_state_us,
+            topics.ARMING_STATE_ARMED if armed else topics.ARMING_STATE_DISARMED,
+            topics.nav_state(custom_mode), topics.nav_state(user_custom_mode), failsafe,
+            topics.VEHICLE_TYPE_ROTARY_WING, False, topics.MAV_TYPE_QUADROTOR, self.system_id,
+            self.component_id)
 
     def _smesc_status(self, t_us: int, tick: int) -> bytes | None:
         stack = self.stack
