@@ -146,6 +146,12 @@ class FuzzGenerator:
         add("SETUP_SIGNING", m.setup_signing_encode(me, 1, bytes(32), 0))
         for payload in (bytes(251), b"\xff" * 251, bytes(range(251))):
             add("FILE_TRANSFER_PROTOCOL", m.file_transfer_protocol_encode(255, me, 1, payload))
+        # the log protocol: unknown ids, offsets and counts at their limits, a download cut off
+        add("LOG_REQUEST_LIST", m.log_request_list_encode(me, 1, 65535, 0))
+        add("LOG_REQUEST_DATA", m.log_request_data_encode(me, 1, 65535, 2**32 - 1, 2**32 - 1))
+        add("LOG_REQUEST_DATA", m.log_request_data_encode(me, 1, 0, 2**32 - 90, 2**32 - 1))
+        add("LOG_REQUEST_DATA", m.log_request_data_encode(me, 1, 0, 0, 2**32 - 1))
+        add("LOG_REQUEST_END", m.log_request_end_encode(me, 1))
         add("MISSION_COUNT", m.mission_count_encode(me, 1, 65535, 255))
         add("MISSION_ITEM_INT", m.mission_item_int_encode(me, 1, 65535, 200, 16, 9, 9, NAN, NAN,
                                                           NAN, NAN, 2**31 - 1, -2**31, NAN, 255))
