@@ -135,16 +135,18 @@ class FlightLogger:
         if self.file is not None:
             try:
                 self.file.write(sync_message())
-            except OSError:
-                pass
-            self.file.close()
+                self.file.close()
+            except OSError as exc:
+                self._fail(exc)
 
     def _fail(self, exc: OSError) -> None:
+        """The log cannot be written (a full disk): logging stops, the flight goes on."""
         self.enabled = False
         self.stack.report(SEV_ERROR, f"Logging stopped: {exc}"[:100])
-        if self.file is not None:
+        file, self.file = self.file, None
+        if file is not None:
             try:
-                self.file.close()
+                file.close()
             except OSError:
                 pass
 

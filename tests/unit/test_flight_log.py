@@ -213,6 +213,7 @@ def test_a_full_disk_stops_the_log_not_the_vehicle(tmp_path):
         stack.handle_sim_frame(_frame(t_us), None)
         logger.on_step(t_us)
     logger.log_text(SEV_WARNING, "after the failure")
-    assert not logger.enabled
+    logger.close()
+    assert not logger.enabled and logger.file is None
     assert [e.text for e in stack.events if e.text.startswith("Logging stopped")]
     assert stack.steps == 100
