@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from autopilot.core.control import AXES
 from autopilot.logger import topics
@@ -50,6 +51,10 @@ from params.schema import ParamType
 from simlink.frames import euler_rates_to_body_rates, euler_to_quaternion
 from simlink.geodesy import ned_to_geodetic_e7
 from simlink.px4 import SEV_ERROR, px4_custom_mode
+
+if TYPE_CHECKING:
+    from autopilot.vehicle.flight_stack import FlightStack
+    from params.store import ParamStore
 
 TICK_US = 20_000                 # the base sample period: 50 Hz of simulated time
 POSITION_EVERY = 2               # ticks: 25 Hz
@@ -76,7 +81,7 @@ class FlightLogger:
     """Writes this run's ULog: ``info`` is ``(key, value, C type or None for a string)``
     triples for the ``I`` messages (sys_name, ver_sw, sys_uuid ... : the process's identity)."""
 
-    def __init__(self, stack, store, directory: LogDirectory,
+    def __init__(self, stack: FlightStack, store: ParamStore, directory: LogDirectory,
                  info: Sequence[tuple[str, object, str | None]], system_id: int,
                  component_id: int = 1):
         self.stack = stack

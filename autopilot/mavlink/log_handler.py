@@ -3,15 +3,17 @@
 
 * LOG_REQUEST_LIST (start, end) → one LOG_ENTRY per log in the range (clamped to the logs
   there are), ids from 0, oldest first, this run's log last: ``id``, ``num_logs``,
-  ``last_log_num`` (the range's last id, as PX4 v1.14), ``time_utc`` (the file's
-  modification time, as PX4), ``size``. No logs: one LOG_ENTRY with ``num_logs`` 0 (PX4
-  v1.14; MAVSDK and QGroundControl read it as "no logs").
+  ``last_log_num`` (the range's last id), ``time_utc`` (the file's modification time, as
+  PX4), ``size``. No logs: one LOG_ENTRY with ``num_logs`` 0 (MAVSDK reads it as "no log
+  files"). Both as PX4's handler before its rewrite (PX4-Autopilot#23421), which sends
+  ``last_log_num`` = ``num_logs`` and nothing without a log directory.
 * LOG_REQUEST_DATA (id, ofs, count) → LOG_DATA of 90 bytes each (the last may be shorter)
   from ``ofs`` for ``count`` bytes, up to the log's end, sent in bursts of
   :data:`LOG_DATA_BURST` per loop pass. This run's log is served up to what is on disk at
   the request, which ends on a message boundary: a download during the flight parses.
   An offset at or past the end → one LOG_DATA with ``count`` 0 (the end of the log, as
-  PX4 v1.14). A request replaces the link's transfer under way, as in PX4 (one per link).
+  PX4's handler before the rewrite; the rewritten one is silent). A request replaces the
+  link's transfer under way, as in PX4 (one per link).
 * LOG_REQUEST_END stops the link's transfer; LOG_ERASE deletes the earlier flights' logs
   (PX4 deletes every log; this run's, still being written, stays here) and stops transfers.
 
