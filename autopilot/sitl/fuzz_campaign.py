@@ -227,7 +227,12 @@ def run_campaign(procs, workdir: Path, datagrams: int, seed: int = 1, rate_hz: f
                  wait_summary: bool = False, progress=None) -> FuzzReport:
     """Fly, fuzz, check; every problem found is listed in ``report.problems``."""
     report = FuzzReport()
-    vehicle = Vehicle(procs, workdir, speed_factor=speed_factor)
+    # the corpus carries a MANUAL_CONTROL (axes out of range, clamped: valid sticks); their
+    # loss afterwards would rightly start PX4's manual-control-loss failsafe. The campaign
+    # checks robustness in hold, so hold is excepted (COM_RCL_EXCEPT), as a PX4 user flying
+    # from a GCS sets it
+    vehicle = Vehicle(procs, workdir, speed_factor=speed_factor,
+                      extra_ap_args=["--param", "COM_RCL_EXCEPT=2"])
     fly_to_hold(vehicle)
     before = param_list(vehicle)
     seen = Observed()
