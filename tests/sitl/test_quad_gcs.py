@@ -228,8 +228,11 @@ def test_timeout_with_nobody_listening_exits_3_quickly():
     proc = gcs(port, "--retries", "1", "param", "list", timeout_s=0.3)
     elapsed = time.monotonic() - t0
     assert proc.returncode == 3
-    assert one_line_error(proc) == (f"quad-gcs: timeout: no vehicle HEARTBEAT on "
-                                    f"udpout:127.0.0.1:{port} after 0.6 s")
+    error = one_line_error(proc)
+    assert error.startswith(f"quad-gcs: timeout: no vehicle HEARTBEAT on "
+                            f"udpout:127.0.0.1:{port} after 0.6 s. ")
+    # and what to do about PX4, which answers only its first ground station
+    assert "--connect udpin:" in error
     assert elapsed < 5.0
 
 
@@ -246,11 +249,14 @@ def test_arm_takeoff_attitude_land(procs, tmp_path):
     proc = gcs(vehicle.gcs_port, "takeoff", "2")
     assert proc.returncode == 0, proc.stderr
     assert "above home" in proc.stdout
-    assert vehicle.wait_altitude(2.0, 0.2, 20) is not None
-    # offboard attitude: 4° roll at 2 m for 1.5 s, then back to hold
+    # (2 m is below MIS_TAKEOFF_ALT: it climbs to 2.5 m; wait until it holds there, so the
+    # offboard flight below starts from a steady hover whatever the machine's load)
+    assert vehicle.recv("LOCAL_POSITION_NED", 30, lambda m: abs(-m.z - 2.5) < 0.1
+                        and abs(m.vz) < 0.1) is not None
+    # offboard attitude: 4° roll at 2.5 m for 1.5 s, then back to hold
     attitude = subprocess.Popen([*QUAD_GCS, "--connect", f"udpout:127.0.0.1:{vehicle.gcs_port}",
                                  "attitude", "--roll", "4", "--pitch", "0", "--yaw", "0",
-                                 "--alt", "2", "--duration", "1.5"],
+                                 "--alt", "2.5", "--duration", "1.5"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 start_new_session=True)
     procs.pids.add(attitude.pid)
@@ -260,8 +266,8 @@ def test_arm_takeoff_attitude_land(procs, tmp_path):
         rolled = vehicle.recv("ATTITUDE", 5, lambda m: abs(math.degrees(m.roll) - 4.0) < 0.5)
         assert rolled is not None, "did not reach the commanded roll"
         # each attitude target carries the thrust of the client's altitude hold (PX4 flies an
-        # ignored thrust as zero): the vehicle stays at 2 m, it does not fall
-        fell = vehicle.recv("LOCAL_POSITION_NED", 0.8, lambda m: abs(-m.z - 2.0) > 0.4)
+        # ignored thrust as zero): the vehicle stays at 2.5 m, it does not fall
+        fell = vehicle.recv("LOCAL_POSITION_NED", 0.8, lambda m: abs(-m.z - 2.5) > 0.4)
         assert fell is None, f"altitude {-fell.z:.2f} m during the offboard attitude"
         _out, err = attitude.communicate(timeout=15)
     finally:
