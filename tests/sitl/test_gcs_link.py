@@ -174,10 +174,18 @@ def test_message_interval_request_message_and_capabilities(vehicle):
     # stop ATTITUDE, then it no longer arrives; restore it at 50 Hz
     ack = vehicle.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, -1)
     assert ack.result == MAV.MAV_RESULT_ACCEPTED
-    time.sleep(0.3)
-    while vehicle.gcs.recv_match(type="ATTITUDE", blocking=False) is not None:
-        pass
-    assert vehicle.recv("ATTITUDE", 1.0) is None
+    # none for 1 s of simulated time (LOCAL_POSITION_NED's clock), once the ones already sent
+    # before the change are read
+    first = vehicle.recv("LOCAL_POSITION_NED", 3)
+    late = []
+    while True:
+        msg = vehicle.recv(["ATTITUDE", "LOCAL_POSITION_NED"], 3)
+        assert msg is not None
+        if msg.get_type() == "ATTITUDE":
+            late.append(msg)
+        elif msg.time_boot_ms - first.time_boot_ms >= 1000:
+            break
+    assert not [m for m in late if m.time_boot_ms > first.time_boot_ms], "ATTITUDE still streamed"
     ack = vehicle.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 20000)
     assert ack.result == MAV.MAV_RESULT_ACCEPTED
     assert vehicle.recv("ATTITUDE", 3) is not None

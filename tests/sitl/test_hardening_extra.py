@@ -24,9 +24,10 @@ def test_arming_refused_in_offboard_without_setpoints(procs, tmp_path):
                                                            0, 0, -2, 0, 0, 0, 0, 0, 0, 0, 0)
     ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
     assert ack.result == MAV.MAV_RESULT_ACCEPTED
-    time.sleep(1.0)               # > COM_OF_LOSS_T (1 s) of simulated time at 4x: set-points stale
-    # the telemetry of that second (at 4x) fills the test socket's receive buffer; read it
-    # first, or the COMMAND_ACK can be dropped by the kernel behind it
+    # more than COM_OF_LOSS_T (1 s) of simulated time, by the vehicle's clock: set-points stale
+    start = vehicle.recv("ATTITUDE", 5)
+    assert vehicle.recv("ATTITUDE", 10,
+                        lambda m: m.time_boot_ms - start.time_boot_ms > 1200) is not None
     vehicle.drain()
     ack = vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED

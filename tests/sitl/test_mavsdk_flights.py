@@ -192,8 +192,12 @@ def test_mavsdk_failsafe_landing_then_manual_disarm_then_a_clean_flight(procs, t
         await action.takeoff()
         await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.3, 20,
                     "the second take-off")
-        # hold for longer than COM_OF_LOSS_T + COM_FS_HOLD_T, in simulated time
-        await asyncio.sleep(6.0 / SPEED_FACTOR)
+        # hold for longer than COM_OF_LOSS_T + COM_FS_HOLD_T, in simulated time (ATTITUDE's
+        # time_boot_ms: the vehicle's simulated clock)
+        start = await first(telemetry.subscribe_attitude_euler(), lambda a: True, 5, "attitude")
+        await first(telemetry.subscribe_attitude_euler(),
+                    lambda a: a.timestamp_us - start.timestamp_us >= 6_000_000, 60,
+                    "6 s of simulated time")
         assert await telemetry.flight_mode() == FlightMode.HOLD
         assert (await telemetry.position()).relative_altitude_m > 2.0
         recorder.cancel()

@@ -7,6 +7,7 @@ autopilot, went unanswered, lost a peer's message or acted on a non-finite param
 from __future__ import annotations
 
 import math
+import select
 import socket
 import time
 
@@ -41,7 +42,8 @@ def exchange(ground, endpoint, gcs, *datagrams, expect=None):
     """Send datagrams from ``gcs``, let the links poll, return what came back (parsed)."""
     for data in datagrams:
         gcs.sendto(data, endpoint.address)
-    time.sleep(0.02)
+    if datagrams:        # (loopback: they are queued at once; wait until the socket says so)
+        select.select([endpoint.sock], [], [], 1.0)
     ground.poll(endpoint, time.monotonic())
     parser = mavlink.MAVLink(None)
     out = []
