@@ -6,7 +6,10 @@ lockstep rate. Pure: no I/O; the TCP shell is :mod:`simlink.px4_server`.
 One lockstep step (``HIL_PERIOD_US`` = 4 ms, PX4's 250 Hz as in ``px4_simlink.tlog``):
 :meth:`Px4Vehicle.advance` holds PX4's motor outputs over ``substeps`` physics steps of the
 scenario's dt (1 ms: 4 substeps), sampling the IMU after each one; then :meth:`hil_sensor`
-returns the averaged IMU, the magnetometer and the barometer stamped with the new time,
+returns the averaged IMU stamped with the new time, and the magnetometer and the barometer
+when they are due (``MagParams.rate_hz``, ``BaroParams.rate_hz``: 50 Hz, on multiples of their
+period; ``fields_updated`` says which, as Gazebo's plugin does; the other fields repeat the
+last reading; no differential pressure: a multicopter has no airspeed sensor),
 :meth:`gps_fix` a HIL_GPS fix when one is due (10 Hz) and :meth:`ground_truth` the true state
 as HIL_STATE_QUATERNION. Wire time is simulated time plus ``TIME_OFFSET_US`` (1 s), so the first
 HIL_SENSOR is stamped 1 004 000 µs, as in the capture: PX4's clock takes that time, and 0 is
@@ -30,13 +33,18 @@ from simlink.sensors import (
     SensorParams,
     clamp_int32,
 )
-from simlink.simulator import GRAVITY_STD_M_S2, HIL_SENSOR_ALL_FIELDS, Simulator, trajectory_sha256
+from simlink.simulator import GRAVITY_STD_M_S2, Simulator, trajectory_sha256
 from simlink.wire import HilSensor, HilStateQuaternion
 
 HIL_PERIOD_US = 4000
 TIME_OFFSET_US = 1_000_000
 SENSOR_STREAM_KEY = 0x5E5      # the sensors' seed stream, apart from the paper noise's
 MG_PER_M_S2 = 1000.0 / GRAVITY_STD_M_S2
+# HIL_SENSOR fields_updated bits (PX4 simulator_mavlink's SensorSource)
+FIELDS_IMU = 0b111111                 # accel, gyro
+FIELDS_MAG = 0b111000000
+FIELDS_BARO = 0b1101000000000         # abs pressure, pressure altitude, temperature
+FIELDS_DIFF_PRESSURE = 0b10000000000  # never set: no airspeed sensor
 
 
 def _int16(value: float) -> int:
@@ -61,12 +69,24 @@ class Px4Vehicle:
         self.substeps = hil_period_us // self.sim.dt_us
         streams = [np.random.Generator(np.random.PCG64(s))
                    for s in np.random.SeedSequence([scenario.seed, SENSOR_STREAM_KEY]).spawn(4)]
-        period_s = hil_period_us * 1e-6
+        self.mag_period_us = self._sensor_period_us("magnetometer", sensors.mag.rate_hz)
+        self.baro_period_us = self._sensor_period_us("barometer", sensors.baro.rate_hz)
         self.imu = ImuModel(sensors.imu, streams[0], self.sim.dt_s)
-        self.mag = MagModel(sensors.mag, streams[1], period_s)
-        self.baro = BaroModel(sensors.baro, streams[2], period_s)
+        self.mag = MagModel(sensors.mag, streams[1], self.mag_period_us * 1e-6)
+        self.baro = BaroModel(sensors.baro, streams[2], self.baro_period_us * 1e-6)
         self.gps = GpsModel(sensors.gps, streams[3], home)
+        self._mag_due_us: int | None = None            # None: read at the first HIL_SENSOR
+        self._baro_due_us: int | None = None
+        self._mag_reading = (0.0, 0.0, 0.0)
+        self._baro_reading = None
         self.steps = 0                                 # lockstep steps taken
+
+    def _sensor_period_us(self, name: str, rate_hz: float) -> int:
+        period_us = round(1e6 / rate_hz) if rate_hz > 0.0 else 0
+        if period_us <= 0 or period_us % self.hil_period_us:
+            raise ValueError(f"the {name} rate {rate_hz:g} Hz is not the lockstep rate "
+                             f"{1e6 / self.hil_period_us:g} Hz divided by a whole number")
+        return period_us
 
     # -- time ---------------------------------------------------------------------------
     @property
@@ -106,14 +126,26 @@ class Px4Vehicle:
         return quad_x.body_quaternion(s[6], s[7], s[8])
 
     def hil_sensor(self) -> HilSensor:
-        """IMU (averaged since the last call), magnetometer and barometer at the current time."""
+        """The IMU (averaged since the last call) at the current time, the magnetometer and the
+        barometer if due (else their last readings, not flagged in ``fields_updated``)."""
+        t = self.time_usec
         imu = self.imu.read()
         (ax, ay, az), (gx, gy, gz) = imu.accel_frd_m_s2, imu.gyro_frd_rad_s
-        mx, my, mz = self.mag.read(self.attitude())
-        baro = self.baro.read(self.home.altitude_amsl_m - self.sim.state[2])
-        return HilSensor(self.time_usec, ax, ay, az, gx, gy, gz, mx, my, mz, baro.abs_pressure_hpa,
-                         baro.diff_pressure_hpa, baro.pressure_altitude_m, baro.temperature_c,
-                         HIL_SENSOR_ALL_FIELDS, 0)
+        fields = FIELDS_IMU
+        due = self._mag_due_us
+        if due is None or t >= due:
+            self._mag_reading = self.mag.read(self.attitude())
+            self._mag_due_us = (t // self.mag_period_us + 1) * self.mag_period_us
+            fields |= FIELDS_MAG
+        due = self._baro_due_us
+        if due is None or t >= due:
+            self._baro_reading = self.baro.read(self.home.altitude_amsl_m - self.sim.state[2])
+            self._baro_due_us = (t // self.baro_period_us + 1) * self.baro_period_us
+            fields |= FIELDS_BARO
+        mx, my, mz = self._mag_reading
+        baro = self._baro_reading
+        return HilSensor(t, ax, ay, az, gx, gy, gz, mx, my, mz, baro.abs_pressure_hpa,
+                         baro.diff_pressure_hpa, baro.pressure_altitude_m, baro.temperature_c, fields, 0)
 
     def gps_fix(self) -> GpsFix | None:
         """A HIL_GPS fix if one is due now (``GpsParams.rate_hz``), else None."""

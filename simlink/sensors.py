@@ -23,13 +23,15 @@ checks that this table and the defaults agree):
 | mag | declination | 3.4 | deg | PX4's WMM table at PX4 SITL's home [3] |
 | mag | inclination | 63.2 | deg | PX4's WMM table at that home |
 | mag | field strength | 0.482 | gauss | PX4's WMM table at that home |
+| mag | rate | 50 | Hz | PX4 `sensor_mag_sim` (Gazebo iris: 100) |
 | mag | noise density | 4.0e-4 | gauss/√Hz | Gazebo `gazebo_magnetometer_plugin` (iris.sdf) |
 | mag | turn-on bias σ | 5.0e-3 | gauss | ours: hard-iron residual after calibration (Gazebo has none) |
 | mag | bias random walk | 6.4e-6 | gauss/s/√Hz | Gazebo `gazebo_magnetometer_plugin` (iris.sdf) |
 | mag | bias correlation time | 600 | s | Gazebo `gazebo_magnetometer_plugin` (iris.sdf) |
+| baro | rate | 50 | Hz | Gazebo `gazebo_barometer_plugin` (iris.sdf; PX4 `sensor_baro_sim`: 20) |
 | baro | pressure noise σ | 1.0 | Pa | Gazebo `gazebo_barometer_plugin` and PX4 `sensor_baro_sim` (1 Pa rms) |
 | baro | drift random walk | 0.1 | Pa/√s | ours (Gazebo's `baroDriftPaPerSec` is 0): ≈ 6 cm of altitude in 60 s |
-| baro | differential pressure noise σ | 0.1 | Pa | the stand-in simulator PX4 accepted in `px4_simlink.tlog` |
+| baro | differential pressure noise σ | 0.1 | Pa | `px4_simlink.tlog`; unflagged: no airspeed sensor |
 | gps | rate | 10 | Hz | `px4_simlink.tlog` (PX4 `sensor_gps_sim`: 8 Hz) |
 | gps | latency | 0.12 | s | Gazebo `gazebo_gps_plugin` (`gps_delay`) [4] |
 | gps | horizontal position noise σ | 0.2 | m | PX4 `sensor_gps_sim` |
@@ -101,6 +103,7 @@ class MagParams:
     declination_deg: float = 3.4
     inclination_deg: float = 63.2
     field_strength_gauss: float = 0.482
+    rate_hz: float = 50.0
     noise_density_gauss_rt_hz: float = 4.0e-4
     bias_turn_on_sigma_gauss: float = 5.0e-3
     bias_random_walk_gauss_s_rt_hz: float = 6.4e-6
@@ -119,6 +122,7 @@ class MagParams:
 class BaroParams:
     """Barometer: white pressure noise per sample and a slow random-walk drift."""
 
+    rate_hz: float = 50.0
     pressure_noise_pa: float = 1.0
     drift_random_walk_pa_rt_s: float = 0.1
     diff_pressure_noise_pa: float = 0.1
@@ -454,10 +458,12 @@ TABLE_ROWS = (
     ("mag", "declination", lambda s: s.mag.declination_deg),
     ("mag", "inclination", lambda s: s.mag.inclination_deg),
     ("mag", "field strength", lambda s: s.mag.field_strength_gauss),
+    ("mag", "rate", lambda s: s.mag.rate_hz),
     ("mag", "noise density", lambda s: s.mag.noise_density_gauss_rt_hz),
     ("mag", "turn-on bias σ", lambda s: s.mag.bias_turn_on_sigma_gauss),
     ("mag", "bias random walk", lambda s: s.mag.bias_random_walk_gauss_s_rt_hz),
     ("mag", "bias correlation time", lambda s: s.mag.bias_correlation_time_s),
+    ("baro", "rate", lambda s: s.baro.rate_hz),
     ("baro", "pressure noise σ", lambda s: s.baro.pressure_noise_pa),
     ("baro", "drift random walk", lambda s: s.baro.drift_random_walk_pa_rt_s),
     ("baro", "differential pressure noise σ", lambda s: s.baro.diff_pressure_noise_pa),

@@ -114,7 +114,10 @@ def test_lockstep_one_sensor_per_answer_4000_us_apart_with_gps_truth_and_heartbe
     assert np.std([s.zacc for s in sensors]) > 0.05
     assert np.mean([s.pressure_alt for s in sensors]) == pytest.approx(488.0, abs=0.3)
     assert np.mean([s.xmag for s in sensors]) == pytest.approx(0.217, abs=0.03)
-    assert {s.fields_updated for s in sensors} == {0x1FFF}
+    # IMU every step, mag and baro at 50 Hz (the first message all of them), no airspeed
+    assert sensors[0].fields_updated == 0x1FFF & ~0x400
+    assert {s.fields_updated for s in sensors} == {0x3F, 0x1FFF & ~0x400}
+    assert sum(s.fields_updated == 0x1BFF for s in sensors) in (100, 101)
 
     # no step without the answer for the current time: a stale answer changes nothing
     last = peer.next_step()

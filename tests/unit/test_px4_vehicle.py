@@ -12,7 +12,7 @@ import pytest
 
 from simlink import frames, quad_x
 from simlink.airframe import IRIS
-from simlink.px4_vehicle import Px4Vehicle
+from simlink.px4_vehicle import FIELDS_BARO, FIELDS_DIFF_PRESSURE, FIELDS_IMU, FIELDS_MAG, Px4Vehicle
 from simlink.scenario import Disturbance, PlantChange, load_scenario
 from simlink.sensors import SensorParams, isa_pressure_pa, noise_free
 from simlink.simulator import RECORD_COLUMNS
@@ -92,8 +92,29 @@ def test_at_rest_the_sensors_read_gravity_home_pressure_and_the_earth_field():
     assert np.mean([s.abs_pressure for s in sensors]) == pytest.approx(isa_pressure_pa(488.0) / 100.0, abs=0.01)
     mag = np.array([(s.xmag, s.ymag, s.zmag) for s in sensors]).mean(axis=0)
     assert np.linalg.norm(mag) == pytest.approx(0.482, abs=0.02)
-    assert {s.fields_updated for s in sensors} == {0x1FFF}
     assert [s.time_usec for s in sensors[:3]] == [1_004_000, 1_008_000, 1_012_000]
+
+
+def test_imu_every_step_mag_and_baro_at_50_hz_no_airspeed():
+    """PX4 publishes what fields_updated flags: the IMU every step, mag and baro at 50 Hz (as
+    PX4's own sim sensors and Gazebo's iris: not 250 Hz, which costs PX4 work per step for
+    nothing), the first message everything; never differential pressure (no airspeed sensor)."""
+    vehicle = Px4Vehicle(GROUND)
+    sensors = []
+    for _ in range(250):
+        vehicle.advance((0.0,) * 16, False)
+        sensors.append(vehicle.hil_sensor())
+    full = FIELDS_IMU | FIELDS_MAG | FIELDS_BARO
+    assert (FIELDS_IMU, FIELDS_MAG, FIELDS_BARO) == (0x3F, 0x1C0, 0x1A00)
+    assert {s.fields_updated for s in sensors} == {FIELDS_IMU, full}
+    flagged = [s.time_usec for s in sensors if s.fields_updated == full]
+    assert flagged == [1_004_000] + list(range(1_020_000, 2_000_001, 20_000))
+    assert not any(s.fields_updated & FIELDS_DIFF_PRESSURE for s in sensors)
+    # an unflagged message repeats the last reading
+    assert (sensors[1].xmag, sensors[1].abs_pressure) == (sensors[0].xmag, sensors[0].abs_pressure)
+    assert sensors[4].xmag != sensors[3].xmag                      # 1 020 000: a new reading
+    with pytest.raises(ValueError, match="whole number"):
+        Px4Vehicle(GROUND, sensors=SensorParams(mag=replace(SensorParams().mag, rate_hz=100.0)))
 
 
 def test_gps_at_10_hz_near_home():

@@ -68,7 +68,7 @@ def test_the_module_table_is_the_dataclass_defaults():
 def test_the_docs_show_the_same_table():
     docs = (Path(__file__).resolve().parents[2] / "docs" / "px4_sim.md").read_text().splitlines()
     rows = [line for line in sensors.__doc__.splitlines() if line.startswith("| ")]
-    assert len(rows) == 26 and all(row in docs for row in rows)
+    assert len(rows) == 28 and all(row in docs for row in rows)
 
 
 def test_noise_free_sensors_are_refused():
