@@ -39,7 +39,7 @@ import socket
 import struct
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +48,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from simlink.atomic_io import write_json_atomic
 from simlink.mavlink_stream import StreamFramer
 from simlink.ports import SIM_PORT_BASE
-from simlink.px4_vehicle import Px4Vehicle
+from simlink.px4_vehicle import HIL_PERIOD_US, Px4Vehicle
 from simlink.sensors import GpsFix
 from simlink.simulator import RECORD_COLUMNS
 from simlink.wire import (
@@ -509,6 +509,11 @@ def main_px4(args, scenario, home, airframe) -> int:
     if not args.peer_timeout > 0.0:
         print("quad-sim: --peer-timeout must be > 0", file=sys.stderr)
         return 2
+    if args.dt is not None:
+        if not 1e-4 <= args.dt <= HIL_PERIOD_US * 1e-6:
+            print(f"quad-sim: --dt must be in [0.0001, {HIL_PERIOD_US * 1e-6:g}] s", file=sys.stderr)
+            return 2
+        scenario = replace(scenario, dt_s=args.dt)
     record_s = args.duration if args.duration is not None else PX4_RECORD_S
     try:
         vehicle = Px4Vehicle(scenario, airframe=airframe, home=home,

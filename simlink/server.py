@@ -278,6 +278,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     px4 = parser.add_argument_group("--px4 only")
     px4.add_argument("--airframe", choices=sorted(AIRFRAMES), default="iris",
                      help="the vehicle PX4 flies (default iris: PX4's none_iris, 10016)")
+    px4.add_argument("--dt", type=float, default=None,
+                     help="physics step in s, a divisor of PX4's 4 ms lockstep period (default: the "
+                          "scenario's dt_s, 1 ms for the shipped ones); 0.004 steps once per lockstep "
+                          "step, as Gazebo classic's PX4 worlds do, and runs faster (docs/px4_sim.md)")
     px4.add_argument("--peer-timeout", type=float, default=PEER_TIMEOUT_S,
                      help=f"wall seconds without a byte from PX4 before its connection is dropped "
                           f"(default {PEER_TIMEOUT_S:g})")

@@ -6,8 +6,11 @@ real time. Not a test: it prints what it measured on this machine.
     python tools/bench_px4sim.py --steps 5000 --runs 5 --json
     python tools/bench_px4sim.py --real-px4 -i 0 --duration 60
         # serves a real PX4 SITL on TCP 4560 + i for 60 simulated seconds; start PX4 yourself
-        # (docs/px4_sim.md), e.g. `PX4_SIM_MODEL=none_iris make px4_sitl none_iris`; compare with
-        # PX4 SIH's figure from `make px4_sitl sihsim_quadx` if you have one
+        # (docs/px4_sim.md), e.g. `PX4_SIM_MODEL=none_iris make px4_sitl none_iris`
+    python tools/bench_px4sim.py --sih udpin:127.0.0.1:14550 [--real-px4 ...]
+        # first PX4 SIH's own speed: a running PX4 SIH (`PX4_SIM_SPEED_FACTOR=F make px4_sitl
+        # sihsim_quadx`), timed by its clock (ATTITUDE.time_boot_ms) on its GCS link over the wall
+        # clock; then (stop SIH, start PX4 none_iris when asked) quad-sim's figure beside it
 
 The scripted client answers every HIL_SENSOR at once (armed, hover thrust), so its figure is the
 simulator's and the link's ceiling; with a real PX4 the lockstep also waits for PX4's work per
@@ -34,11 +37,14 @@ from simlink.ready_line import read_ready
 HOVER = 1.0 / IRIS.thrust_to_weight
 
 
-def start_server(out: Path, duration_s: float, port: str | None, instance: int, scenario: str) -> subprocess.Popen:
+def start_server(out: Path, duration_s: float, port: str | None, instance: int, scenario: str,
+                 dt_s: float | None = None) -> subprocess.Popen:
     argv = [sys.executable, "-m", "simlink.server", "--px4", "--speed-factor", "0", "-i", str(instance),
             "--scenario", scenario, "--duration", f"{duration_s:g}", "--out", str(out)]
     if port is not None:
         argv += ["--port", port]
+    if dt_s is not None:
+        argv += ["--dt", f"{dt_s:g}"]
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
 
@@ -53,9 +59,9 @@ def finish(proc: subprocess.Popen, out: Path, timeout_s: float) -> dict:
     return json.loads((out / "sim_result.json").read_text())
 
 
-def scripted_run(steps: int, scenario: str) -> dict:
+def scripted_run(steps: int, scenario: str, dt_s: float | None = None) -> dict:
     out = Path(tempfile.mkdtemp(prefix="bench-px4sim-"))
-    proc = start_server(out, steps * 0.004, "0", 0, scenario)
+    proc = start_server(out, steps * 0.004, "0", 0, scenario, dt_s)
     try:
         host, port = read_ready(proc, 30.0)
         peer = Px4Peer(host, int(port))
@@ -72,9 +78,9 @@ def scripted_run(steps: int, scenario: str) -> dict:
             "server_real_time_factor": result["real_time_factor"], "lockstep_steps": len(flown)}
 
 
-def real_px4_run(instance: int, duration_s: float, scenario: str) -> dict:
+def real_px4_run(instance: int, duration_s: float, scenario: str, dt_s: float | None = None) -> dict:
     out = Path(tempfile.mkdtemp(prefix="bench-px4sim-real-"))
-    proc = start_server(out, duration_s, None, instance, scenario)
+    proc = start_server(out, duration_s, None, instance, scenario, dt_s)
     try:
         host, port = read_ready(proc, 30.0)
         print(f"quad-sim --px4 listens on TCP {host}:{port}: start PX4 SITL (airframe 10016 none_iris, "
@@ -87,6 +93,30 @@ def real_px4_run(instance: int, duration_s: float, scenario: str) -> dict:
             "lockstep_steps": result["px4_link"]["lockstep_steps"], "out": str(out)}
 
 
+def sih_speed(url: str, seconds: float, skip_s: float = 3.0) -> dict:
+    """A running PX4's own speed: its clock (ATTITUDE.time_boot_ms on its GCS link) over the wall
+    clock, for ``seconds`` after ``skip_s`` (its boot). A ground station's HEARTBEAT at 2 Hz."""
+    from pymavlink import mavutil
+
+    link = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common")
+    points, start, beat = [], time.monotonic(), 0.0
+    try:
+        while time.monotonic() - start < skip_s + seconds:
+            if time.monotonic() - beat > 0.5:
+                link.mav.heartbeat_send(6, 8, 0, 0, 0)            # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+                beat = time.monotonic()
+            msg = link.recv_match(type="ATTITUDE", blocking=True, timeout=0.5)
+            if msg is not None and time.monotonic() - start >= skip_s:
+                points.append((time.monotonic(), msg.time_boot_ms))
+    finally:
+        link.close()
+    if len(points) < 2:
+        raise SystemExit(f"no ATTITUDE from a PX4 on {url} in {skip_s + seconds:g} s")
+    (w0, b0), (w1, b1) = points[0], points[-1]
+    return {"url": url, "px4_seconds": (b1 - b0) / 1000.0, "wall_seconds": w1 - w0,
+            "real_time_factor": (b1 - b0) / 1000.0 / (w1 - w0)}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=2500, help="lockstep steps per run (4 ms each)")
@@ -96,17 +126,32 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=60.0, help="--real-px4: simulated seconds")
     parser.add_argument("--scenario", default="ground-idle",
                         help="scenario name or YAML (its dt_s sets the physics substeps per 4 ms step)")
+    parser.add_argument("--dt", type=float, default=None,
+                        help="quad-sim --dt: physics step (default the scenario's; 0.004: one per lockstep step)")
+    parser.add_argument("--sih", metavar="URL", default=None,
+                        help="first time a running PX4 SIH by its clock on this GCS link (udpin:HOST:PORT)")
+    parser.add_argument("--sih-seconds", type=float, default=10.0, help="--sih: wall seconds to time it")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    sih = None
+    if args.sih:
+        sih = sih_speed(args.sih, args.sih_seconds)
+        print(f"PX4 SIH on {args.sih}: {sih['real_time_factor']:.1f}x real time "
+              f"({sih['px4_seconds']:.1f} s of its clock in {sih['wall_seconds']:.1f} s)", file=sys.stderr)
+        if not args.real_px4:
+            print(json.dumps({"sih": sih}, indent=2) if args.json else
+                  f"PX4 SIH's own speed: {sih['real_time_factor']:.1f}x real time")
+            return 0
+        print("stop PX4 SIH now", file=sys.stderr)
     if args.real_px4:
-        runs = [real_px4_run(args.instance, args.duration, args.scenario)]
+        runs = [real_px4_run(args.instance, args.duration, args.scenario, args.dt)]
         label = "real PX4 SITL"
     else:
-        runs = [scripted_run(args.steps, args.scenario) for _ in range(args.runs)]
+        runs = [scripted_run(args.steps, args.scenario, args.dt) for _ in range(args.runs)]
         label = "scripted PX4 client"
     factors = [r["server_real_time_factor"] for r in runs if r["server_real_time_factor"]]
-    summary = {"client": label, "scenario": args.scenario, "runs": runs,
-               "median_real_time_factor": statistics.median(factors)}
+    summary = {"client": label, "scenario": args.scenario, "dt_s": args.dt, "runs": runs,
+               "median_real_time_factor": statistics.median(factors), "sih": sih}
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -117,6 +162,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"time{client}")
         print(f"quad-sim --px4 free-running lockstep with the {label}: {summary['median_real_time_factor']:.1f}x "
               f"real time (median of {len(runs)})")
+        if sih is not None:
+            print(f"PX4 SIH's own speed, beside it: {sih['real_time_factor']:.1f}x real time")
     return 0
 
 

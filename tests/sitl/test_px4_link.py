@@ -319,6 +319,27 @@ def test_replaying_px4s_captured_frames_holds_lockstep(tmp_path):
     assert np.all(record[:, COL["down_m"]] == 0.0)               # it never took off
 
 
+def test_dt_option_one_physics_step_per_lockstep_step(tmp_path, capsys):
+    """--dt 0.004: one physics step (one record row) per 4 ms lockstep step, as Gazebo classic's
+    PX4 worlds; a step that does not divide 4 ms, or is out of range, is refused."""
+    registry = ProcessRegistry()
+    try:
+        sim = start_sim(registry, tmp_path, "--dt", "0.004", "--duration", "0.4")
+        peer = connected(sim)
+        steps = peer.fly(None, climb_and_hold)
+        peer.close()
+        assert wait_exit(sim.proc, 20) == 0
+    finally:
+        registry.cleanup()
+    result = json.loads((tmp_path / "sim_result.json").read_text())
+    assert (len(steps), result["steps"], result["dt_s"]) == (100, 100, 0.004)
+    with np.load(tmp_path / "trajectory.npz") as data:
+        assert np.diff(data["record"][:, COL["t_s"]]) == pytest.approx(0.004)
+    for bad in ("0.003", "0.02", "0"):
+        assert sim_server.main(["--px4", "--port", "0", "--dt", bad]) == 2
+    assert "--dt" in capsys.readouterr().err
+
+
 def test_cli_rejects_bad_speed_factors(capsys, monkeypatch):
     assert sim_server.main(["--px4", "--speed-factor", "-1", "--port", "0"]) == 2
     monkeypatch.setitem(os.environ, "PX4_SIM_SPEED_FACTOR", "fast")
@@ -329,11 +350,12 @@ def test_cli_rejects_bad_speed_factors(capsys, monkeypatch):
 def test_the_bench_tool_runs():
     """tools/bench_px4sim.py (not a test: this only checks that it works and reports)."""
     tool = Path(__file__).resolve().parents[2] / "tools" / "bench_px4sim.py"
-    done = subprocess.run([sys.executable, str(tool), "--steps", "50", "--runs", "1", "--json"],
+    done = subprocess.run([sys.executable, str(tool), "--steps", "50", "--runs", "1", "--dt", "0.004", "--json"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     summary = json.loads(done.stdout)
     assert summary["median_real_time_factor"] > 0 and summary["runs"][0]["lockstep_steps"] == 50
+    assert summary["dt_s"] == 0.004
 
 
 PX4_BUILD = os.environ.get("PX4_BUILD")
