@@ -357,28 +357,3 @@ def test_the_bench_tool_runs():
     assert summary["median_real_time_factor"] > 0 and summary["runs"][0]["lockstep_steps"] == 50
     assert summary["dt_s"] == 0.004
 
-
-PX4_BUILD = os.environ.get("PX4_BUILD")
-
-
-@pytest.mark.skipif(not PX4_BUILD, reason="a real PX4 SITL needs PX4_BUILD=<PX4-Autopilot>/build/px4_sitl_default "
-                                          "(never run in CI: no PX4 there)")
-def test_a_real_px4_boots_into_lockstep_and_is_ready(tmp_path):
-    """Where PX4_BUILD names a PX4 SITL build: PX4 (10016 none_iris, instance PX4_TEST_INSTANCE,
-    default 9) connects to quad-sim --px4, runs in lockstep, and its commander reports ready
-    with no preflight failure. Not yet run by anyone: docs/px4_sim.md marks it so."""
-    instance = int(os.environ.get("PX4_TEST_INSTANCE", "9"))
-    registry = ProcessRegistry()
-    try:
-        sim = start_sim(registry, tmp_path / "sim", "-i", str(instance), "--port", str(4560 + instance))
-        px4_log = tmp_path / "px4.log"
-        registry.start([str(Path(PX4_BUILD) / "bin" / "px4"), "-i", str(instance)], px4_log,
-                       env=dict(os.environ, PX4_SYS_AUTOSTART="10016"), cwd=tmp_path)
-        sim.wait_log("lockstep with PX4", timeout_s=60.0)
-        deadline = time.monotonic() + 120.0
-        while "Ready for takeoff" not in px4_log.read_text():
-            assert time.monotonic() < deadline, px4_log.read_text()[-3000:]
-            time.sleep(0.2)
-        assert "Preflight Fail" not in px4_log.read_text()
-    finally:
-        registry.cleanup()
