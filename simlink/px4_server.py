@@ -161,6 +161,7 @@ class Px4SimServer:
         self._discarded_logged = 0
         self.lockstep_wall_s = 0.0
         self.lockstep_sim_s = 0.0
+        self.lockstep_cpu_s = 0.0        # this process's CPU time in lockstep (the link's own cost)
 
     # -- life cycle -----------------------------------------------------------------------
     def finished(self) -> bool:
@@ -230,12 +231,15 @@ class Px4SimServer:
         client's silence unless ``silence_allowed``."""
         events = self._poller.poll(max(0.0, timeout_s) * 1000.0)
         listener = self.listener.fileno()
-        # the client's bytes first: if it has just closed, a new client is not a second one
-        for fd, _ in sorted(events, key=lambda event: event[0] == listener):
-            if fd == listener:
-                self._refuse_second_client()
-            else:
-                self._receive()
+        if len(events) == 1 and events[0][0] != listener:
+            self._receive()                      # the usual wake-up: PX4's answer
+        else:
+            # the client's bytes first: if it has just closed, a new client is not a second one
+            for fd, _ in sorted(events, key=lambda event: event[0] == listener):
+                if fd == listener:
+                    self._refuse_second_client()
+                else:
+                    self._receive()
         if not silence_allowed and time.monotonic() - self._last_heard > self.peer_timeout_s:
             self.counters.silent_drops += 1
             raise Disconnected(f"PX4 at {self._peer} sent nothing for {self.peer_timeout_s:g} s "
@@ -399,6 +403,7 @@ class Px4SimServer:
         lockstep = False
         warmup_factor = self.speed_factor if self.speed_factor > 0.0 else 1.0
         origin_wall, origin_sim = time.monotonic(), vehicle.sim_time_s
+        origin_cpu = time.process_time()
         try:
             while not self.stop_requested and not self.finished():
                 vehicle.advance(controls, armed)
@@ -421,6 +426,7 @@ class Px4SimServer:
                     if self._answered:
                         lockstep = True
                         origin_wall, origin_sim = time.monotonic(), vehicle.sim_time_s
+                        origin_cpu = time.process_time()
                         self.log(f"lockstep with PX4 from t = {vehicle.sim_time_s:.3f} s (after "
                                  f"{c.warmup_steps} steps with the motors off while it started)")
                         if answer is None:
@@ -434,6 +440,7 @@ class Px4SimServer:
             if lockstep:
                 self.lockstep_wall_s += time.monotonic() - origin_wall
                 self.lockstep_sim_s += vehicle.sim_time_s - origin_sim
+                self.lockstep_cpu_s += time.process_time() - origin_cpu
 
     def _answer_for(self, stamp: int, until: float | None):
         """PX4's HIL_ACTUATOR_CONTROLS for ``stamp``: waits for it (``until`` None), or, in the
@@ -473,6 +480,9 @@ class Px4SimServer:
             "lockstep_sim_time_s": self.lockstep_sim_s,
             "lockstep_wall_time_s": self.lockstep_wall_s,
             "real_time_factor": self.lockstep_sim_s / self.lockstep_wall_s if self.lockstep_wall_s > 0 else None,
+            "lockstep_cpu_time_s": self.lockstep_cpu_s,
+            "cpu_us_per_lockstep_step": (1e6 * self.lockstep_cpu_s / self.counters.lockstep_steps
+                                         if self.counters.lockstep_steps else None),
             "flight_sha256": v.flight_sha256(),
             "truth": truth_summary(record, v.sim.dt_s),
             "px4_link": vars(self.counters) | {"stream": vars(self.framer.counters)},

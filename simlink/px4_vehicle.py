@@ -79,6 +79,7 @@ class Px4Vehicle:
         self._baro_due_us: int | None = None
         self._mag_reading = (0.0, 0.0, 0.0)
         self._baro_reading = None
+        self._true_imu = None                          # (step index, true IMU in P) after advance
         self.steps = 0                                 # lockstep steps taken
 
     def _sensor_period_us(self, name: str, rate_hz: float) -> int:
@@ -102,15 +103,17 @@ class Px4Vehicle:
     def advance(self, controls, armed: bool) -> None:
         """Hold PX4's outputs ``controls[0..3]`` (motors 1-4, normalized [0, 1]) over one lockstep
         period; motors off unless ``armed``."""
-        sim, imu = self.sim, self.imu
+        sim, add, c = self.sim, self.imu.add_frd, quad_x.COS_45
+        step, true_imu = sim.step, sim.true_imu
         rotors = quad_x.rotor_commands(controls)
-        to_body = quad_x.body_from_dynamics
         for _ in range(self.substeps):
-            sim.step(rotors, armed)
-            fx, fy, fz, p, q, r = sim.true_imu()
-            imu.add(to_body(fx, fy, fz), to_body(p, q, r))
+            step(rotors, armed)
+            fx, fy, fz, p, q, r = true_imu()
+            # quad_x.body_from_dynamics of both vectors, written out (the per-substep path)
+            add(c * (fx + fy), c * (fy - fx), fz, c * (p + q), c * (q - p), r)
+        self._true_imu = (sim.step_index, fx, fy, fz, p, q, r)
         s = sim.state
-        self.gps.push(self.time_usec, s[0:3], s[3:6])
+        self.gps.push_ned(self.time_usec, s[0], s[1], s[2], s[3], s[4], s[5])
         self.steps += 1
 
     def prepare(self) -> None:
@@ -155,7 +158,11 @@ class Px4Vehicle:
     def ground_truth(self) -> HilStateQuaternion:
         """The true state as HIL_STATE_QUATERNION (no noise): what PX4 logs as ground truth."""
         s = self.sim.state
-        fx, fy, fz, p, q, r = self.sim.true_imu()
+        cached = self._true_imu
+        if cached is not None and cached[0] == self.sim.step_index:
+            _, fx, fy, fz, p, q, r = cached                # the last substep's: the current state
+        else:
+            fx, fy, fz, p, q, r = self.sim.true_imu()
         p, q, r = quad_x.body_from_dynamics(p, q, r)
         fx, fy, fz = quad_x.body_from_dynamics(fx, fy, fz)
         lat, lon, alt = (clamp_int32(v) for v in ned_to_geodetic_e7(s[0], s[1], s[2], self.home))

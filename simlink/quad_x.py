@@ -34,7 +34,7 @@ ROTOR_OF_MOTOR = (1, 3, 0, 2)
 #: 0-based: MOTOR_OF_ROTOR[r] is the PX4 motor that drives dynamics rotor r + 1
 MOTOR_OF_ROTOR = (2, 0, 3, 1)
 
-_C = math.cos(math.pi / 4.0)      # = sin(45°)
+_C = COS_45 = math.cos(math.pi / 4.0)      # = sin(45°)
 #: q_z(+45°): the rotation from B to P, as MAVLink's (w, x, y, z)
 Q_P_FROM_B = (math.cos(math.pi / 8.0), 0.0, 0.0, math.sin(math.pi / 8.0))
 

@@ -289,6 +289,10 @@ class ImuModel:
 
     def add(self, accel_frd_m_s2, gyro_frd_rad_s) -> None:
         """One sample of the true specific force (m/s²) and body rates (rad/s), FRD."""
+        self.add_frd(*accel_frd_m_s2, *gyro_frd_rad_s)
+
+    def add_frd(self, ax: float, ay: float, az: float, gx: float, gy: float, gz: float) -> None:
+        """:meth:`add` with the six components as floats (the per-physics-step path)."""
         n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self._normals.row()
         gb, ab = self.gyro_walk_frd_rad_s, self.accel_walk_frd_m_s2
         g0, a0 = self.gyro_turn_on_frd_rad_s, self.accel_turn_on_frd_m_s2
@@ -297,8 +301,6 @@ class ImuModel:
         gb[0], gb[1], gb[2] = gphi * gb[0] + gwalk * n0, gphi * gb[1] + gwalk * n1, gphi * gb[2] + gwalk * n2
         ab[0], ab[1], ab[2] = aphi * ab[0] + awalk * n3, aphi * ab[1] + awalk * n4, aphi * ab[2] + awalk * n5
         s = self._sum
-        ax, ay, az = accel_frd_m_s2
-        gx, gy, gz = gyro_frd_rad_s
         s[0] += ax + a0[0] + ab[0] + acs * n6
         s[1] += ay + a0[1] + ab[1] + acs * n7
         s[2] += az + a0[2] + ab[2] + acs * n8
@@ -406,8 +408,13 @@ class GpsModel:
 
     def push(self, time_us: int, position_ned_m, velocity_ned_m_s) -> None:
         """The true position and velocity at ``time_us`` (pushed in increasing time)."""
+        self.push_ned(time_us, *position_ned_m, *velocity_ned_m_s)
+
+    def push_ned(self, time_us: int, north: float, east: float, down: float,
+                 vn: float, ve: float, vd: float) -> None:
+        """:meth:`push` with the components as floats."""
         history = self._history
-        history.append((time_us, *position_ned_m, *velocity_ned_m_s))
+        history.append((time_us, north, east, down, vn, ve, vd))
         oldest_needed = time_us - self.delay_us
         while len(history) > 1 and history[1][0] <= oldest_needed:
             history.popleft()

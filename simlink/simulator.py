@@ -180,8 +180,10 @@ class Simulator:
         else:
             thrust = self.const.b * (s[12] ** 2 + s[13] ** 2 + s[14] ** 2 + s[15] ** 2) + self._last_wrench[0]
             fx, fy, fz = 0.0, 0.0, -thrust / self.const.m
-        p, q, r = frames.euler_rates_to_body_rates(phi, theta, s[9], s[10], s[11])
-        return fx, fy, fz, p, q, r
+        # frames.euler_rates_to_body_rates, with the trig above
+        dphi, dtheta, dpsi = s[9], s[10], s[11]
+        return (fx, fy, fz, dphi - sth * dpsi, cphi * dtheta + sphi * cth * dpsi,
+                -sphi * dtheta + cphi * cth * dpsi)
 
     def _sample(self, _sin=math.sin, _cos=math.cos) -> tuple:
         """:meth:`sample` as a plain tuple (the per-step path: no NamedTuple to build)."""

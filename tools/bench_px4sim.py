@@ -75,7 +75,8 @@ def scripted_run(steps: int, scenario: str, dt_s: float | None = None) -> dict:
         if proc.poll() is None:
             proc.kill()
     return {"client_real_time_factor": len(flown) * 0.004 / wall,
-            "server_real_time_factor": result["real_time_factor"], "lockstep_steps": len(flown)}
+            "server_real_time_factor": result["real_time_factor"], "lockstep_steps": len(flown),
+            "server_cpu_us_per_step": result["cpu_us_per_lockstep_step"]}
 
 
 def real_px4_run(instance: int, duration_s: float, scenario: str, dt_s: float | None = None) -> dict:
@@ -90,7 +91,8 @@ def real_px4_run(instance: int, duration_s: float, scenario: str, dt_s: float | 
         if proc.poll() is None:
             proc.kill()
     return {"server_real_time_factor": result["real_time_factor"],
-            "lockstep_steps": result["px4_link"]["lockstep_steps"], "out": str(out)}
+            "lockstep_steps": result["px4_link"]["lockstep_steps"],
+            "server_cpu_us_per_step": result["cpu_us_per_lockstep_step"], "out": str(out)}
 
 
 def sih_speed(url: str, seconds: float, skip_s: float = 3.0) -> dict:
@@ -158,8 +160,10 @@ def main(argv: list[str] | None = None) -> int:
         for i, run in enumerate(runs, 1):
             view = run.get("client_real_time_factor")
             client = f", client's view {view:.1f}x" if view else ""
+            cpu = run.get("server_cpu_us_per_step")
+            cpu = f", quad-sim's CPU {cpu:.0f} µs per 4 ms step" if cpu else ""
             print(f"run {i}: {run['lockstep_steps']} lockstep steps, {run['server_real_time_factor']:.1f}x real "
-                  f"time{client}")
+                  f"time{client}{cpu}")
         print(f"quad-sim --px4 free-running lockstep with the {label}: {summary['median_real_time_factor']:.1f}x "
               f"real time (median of {len(runs)})")
         if sih is not None:
