@@ -11,12 +11,16 @@ real time. Not a test: it prints what it measured on this machine.
         # first PX4 SIH's own speed: a running PX4 SIH (`PX4_SIM_SPEED_FACTOR=F make px4_sitl
         # sihsim_quadx`), timed by its clock (ATTITUDE.time_boot_ms) on its GCS link over the wall
         # clock; then (stop SIH, start PX4 none_iris when asked) quad-sim's figure beside it
+    python tools/bench_px4sim.py --real-px4 --dt 0.004
+        # quad-sim --dt 0.004: one physics step per lockstep step (Gazebo's 4 ms), faster
 
 The scripted client answers every HIL_SENSOR at once (armed, hover thrust), so its figure is the
 simulator's and the link's ceiling; with a real PX4 the lockstep also waits for PX4's work per
 step. Both figures come from the simulator's own count: simulated seconds stepped in lockstep
-over the wall time they took (``sim_result.json``, ``real_time_factor``); the scripted run
-also prints the client's view.
+over the wall time they took (``sim_result.json``, ``real_time_factor``), with quad-sim's own
+CPU time per lockstep step; the scripted run also prints the client's view. The lockstep is
+serial (PX4's step, then quad-sim's), so with a real PX4 the figure is bounded by both and by
+the machine's other load: docs/px4_sim.md, "Speed".
 """
 
 from __future__ import annotations
