@@ -69,6 +69,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_SEVERITY_ERROR = 3
 MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE = 0, 8, 4
 HEARTBEAT_PERIOD_US = 1_000_000
+LATE_BOOT_WIRE_US = 2_000_000    # PX4's commander reports health only from its clock's 2 s on
 RECV_BYTES = 65536
 ZERO_CONTROLS = (0.0,) * 16
 
@@ -210,6 +211,11 @@ class Px4SimServer:
         self._last_heard = time.monotonic()
         self.counters.connections += 1
         self.log(f"PX4 connected from {self._peer}")
+        if self.vehicle.time_usec > LATE_BOOT_WIRE_US:
+            self.log(f"a PX4 that boots now starts its clock at {self.vehicle.time_usec * 1e-6:.3f} s, the "
+                     f"flight's, not near 0: it holds its health reports back only for its clock's first 2 s, "
+                     f"so it shows its boot-time failures (e.g. 'Preflight Fail: system power unavailable') "
+                     f"at once; restart quad-sim with PX4 for a clean boot")
 
     def _drop(self) -> None:
         if self._conn is None:

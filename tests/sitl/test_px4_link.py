@@ -155,12 +155,15 @@ def test_armed_thrust_climbs_and_the_sensors_follow(shared_sim):
 
 # --------------------------------------------------------------------------- bad clients
 def test_a_reconnecting_px4_continues_the_flight(shared_sim):
+    """A new PX4 continues the flight at its time; past 2 s of PX4's clock, quad-sim says that
+    a PX4 booting this late shows its boot-time health failures at once (seen with PX4 v1.16)."""
     first = connected(shared_sim)
-    before = first.fly(50)
+    before = first.fly(300)                     # past 1.2 s: the wire time is past 2 s
     mark = shared_sim.mark()
     first.close()
     shared_sim.wait_log("waiting for PX4 to connect again", since=mark)   # closed, or reset
     second = connected(shared_sim)
+    shared_sim.wait_log("restart quad-sim with PX4 for a clean boot", since=mark)
     after = second.fly(50)
     gap = after[0].sensor.time_usec - before[-1].sensor.time_usec
     assert gap in (4000, 8000)                  # the step sent to the first PX4 may be lost with it
@@ -245,9 +248,18 @@ def test_a_second_client_is_refused_with_a_message(shared_sim):
 
 
 # --------------------------------------------------------------------------- determinism
+BOOT_STEPS = 25                # the stand-in's first 100 ms: disarmed, motors off, as PX4 boots
+
+
 def climb_and_hold(step: Step):
-    """A deterministic PX4 stand-in: full hover plus a slow thrust wave, armed."""
+    """A deterministic PX4 stand-in: disarmed for BOOT_STEPS, then full hover plus a slow thrust
+    wave, armed. Disarmed first, so that the flight does not depend on when its first answer
+    comes: the server's warm-up steps with the motors off until then, at real time (one more
+    step if the stand-in misses a 4 ms deadline on a loaded machine), and so does a disarmed
+    answer."""
     k = (step.sensor.time_usec - 1_000_000) // 4000
+    if k <= BOOT_STEPS:
+        return (0.0,) * 4, False
     return (0.55 + 0.05 * np.sin(0.05 * k),) * 4, True
 
 
@@ -264,7 +276,9 @@ def test_same_seed_same_bytes_and_trajectory(tmp_path):
             result = json.loads((tmp_path / name / "sim_result.json").read_text())
             runs.append((bytes(peer.received), result, len(steps)))
         (a, result_a, n_a), (b, result_b, _), (c, result_c, _) = runs
-        assert n_a == 250 and result_a["steps"] == 1000 and result_a["px4_link"]["lockstep_steps"] >= 249
+        link = result_a["px4_link"]
+        assert n_a == 250 and result_a["steps"] == 1000
+        assert link["warmup_steps"] + link["lockstep_steps"] == 250 and 1 <= link["warmup_steps"] <= BOOT_STEPS
         assert a == b and result_a["flight_sha256"] == result_b["flight_sha256"]
         assert a != c                                        # other sensor noise
         assert result_c["flight_sha256"] == result_a["flight_sha256"]   # same plant, same commands
@@ -272,7 +286,7 @@ def test_same_seed_same_bytes_and_trajectory(tmp_path):
             record = data["record"]
         assert record[-1, COL["down_m"]] < -0.1 and record[-1, COL["armed"]] == 1.0
         assert result_a["truth"]["max_altitude_m"] == pytest.approx(-record[:, COL["down_m"]].min())
-        assert result_a["truth"]["armed_s"] == pytest.approx(1.0 - 0.004, abs=0.005)
+        assert result_a["truth"]["armed_s"] == pytest.approx(1.0 - 0.004 * (BOOT_STEPS + 1), abs=0.005)
     finally:
         registry.cleanup()
 
@@ -308,7 +322,10 @@ def test_replaying_px4s_captured_frames_holds_lockstep(tmp_path):
         registry.cleanup()
     result = json.loads((tmp_path / "sim_result.json").read_text())
     link = result["px4_link"]
-    assert answered == 885 and link["answers"] >= 884 and link["lockstep_steps"] >= 884
+    # lockstep from PX4's first answer (one step later for each 4 ms deadline the replay misses on
+    # a loaded machine; its first answers are disarmed, so the flight is the same)
+    assert answered == 885 and link["warmup_steps"] + link["lockstep_steps"] == 900
+    assert link["warmup_steps"] >= 15 and link["answers"] + link["stale_answers"] == 885
     assert link["hil_sensor_sent"] == 15 + 885 and link["ground_truth_sent"] > 0
     with np.load(tmp_path / "trajectory.npz") as data:
         record = data["record"]
