@@ -39,7 +39,7 @@ import socket
 import struct
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +48,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from simlink.atomic_io import write_json_atomic
 from simlink.mavlink_stream import StreamFramer
 from simlink.ports import SIM_PORT_BASE
-from simlink.px4_vehicle import Px4Vehicle
+from simlink.px4_vehicle import HIL_PERIOD_US, Px4Vehicle
 from simlink.sensors import GpsFix
 from simlink.simulator import RECORD_COLUMNS
 from simlink.wire import (
@@ -69,6 +69,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_SEVERITY_ERROR = 3
 MAV_TYPE_GENERIC, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE = 0, 8, 4
 HEARTBEAT_PERIOD_US = 1_000_000
+LATE_BOOT_WIRE_US = 2_000_000    # PX4's commander reports health only from its clock's 2 s on
 RECV_BYTES = 65536
 ZERO_CONTROLS = (0.0,) * 16
 
@@ -161,6 +162,7 @@ class Px4SimServer:
         self._discarded_logged = 0
         self.lockstep_wall_s = 0.0
         self.lockstep_sim_s = 0.0
+        self.lockstep_cpu_s = 0.0        # this process's CPU time in lockstep (the link's own cost)
 
     # -- life cycle -----------------------------------------------------------------------
     def finished(self) -> bool:
@@ -209,6 +211,11 @@ class Px4SimServer:
         self._last_heard = time.monotonic()
         self.counters.connections += 1
         self.log(f"PX4 connected from {self._peer}")
+        if self.vehicle.time_usec > LATE_BOOT_WIRE_US:
+            self.log(f"a PX4 that boots now starts its clock at {self.vehicle.time_usec * 1e-6:.3f} s, the "
+                     f"flight's, not near 0: it holds its health reports back only for its clock's first 2 s, "
+                     f"so it shows its boot-time failures (e.g. 'Preflight Fail: system power unavailable') "
+                     f"at once; restart quad-sim with PX4 for a clean boot")
 
     def _drop(self) -> None:
         if self._conn is None:
@@ -230,12 +237,15 @@ class Px4SimServer:
         client's silence unless ``silence_allowed``."""
         events = self._poller.poll(max(0.0, timeout_s) * 1000.0)
         listener = self.listener.fileno()
-        # the client's bytes first: if it has just closed, a new client is not a second one
-        for fd, _ in sorted(events, key=lambda event: event[0] == listener):
-            if fd == listener:
-                self._refuse_second_client()
-            else:
-                self._receive()
+        if len(events) == 1 and events[0][0] != listener:
+            self._receive()                      # the usual wake-up: PX4's answer
+        else:
+            # the client's bytes first: if it has just closed, a new client is not a second one
+            for fd, _ in sorted(events, key=lambda event: event[0] == listener):
+                if fd == listener:
+                    self._refuse_second_client()
+                else:
+                    self._receive()
         if not silence_allowed and time.monotonic() - self._last_heard > self.peer_timeout_s:
             self.counters.silent_drops += 1
             raise Disconnected(f"PX4 at {self._peer} sent nothing for {self.peer_timeout_s:g} s "
@@ -399,6 +409,7 @@ class Px4SimServer:
         lockstep = False
         warmup_factor = self.speed_factor if self.speed_factor > 0.0 else 1.0
         origin_wall, origin_sim = time.monotonic(), vehicle.sim_time_s
+        origin_cpu = time.process_time()
         try:
             while not self.stop_requested and not self.finished():
                 vehicle.advance(controls, armed)
@@ -421,6 +432,7 @@ class Px4SimServer:
                     if self._answered:
                         lockstep = True
                         origin_wall, origin_sim = time.monotonic(), vehicle.sim_time_s
+                        origin_cpu = time.process_time()
                         self.log(f"lockstep with PX4 from t = {vehicle.sim_time_s:.3f} s (after "
                                  f"{c.warmup_steps} steps with the motors off while it started)")
                         if answer is None:
@@ -434,6 +446,7 @@ class Px4SimServer:
             if lockstep:
                 self.lockstep_wall_s += time.monotonic() - origin_wall
                 self.lockstep_sim_s += vehicle.sim_time_s - origin_sim
+                self.lockstep_cpu_s += time.process_time() - origin_cpu
 
     def _answer_for(self, stamp: int, until: float | None):
         """PX4's HIL_ACTUATOR_CONTROLS for ``stamp``: waits for it (``until`` None), or, in the
@@ -473,6 +486,9 @@ class Px4SimServer:
             "lockstep_sim_time_s": self.lockstep_sim_s,
             "lockstep_wall_time_s": self.lockstep_wall_s,
             "real_time_factor": self.lockstep_sim_s / self.lockstep_wall_s if self.lockstep_wall_s > 0 else None,
+            "lockstep_cpu_time_s": self.lockstep_cpu_s,
+            "cpu_us_per_lockstep_step": (1e6 * self.lockstep_cpu_s / self.counters.lockstep_steps
+                                         if self.counters.lockstep_steps else None),
             "flight_sha256": v.flight_sha256(),
             "truth": truth_summary(record, v.sim.dt_s),
             "px4_link": vars(self.counters) | {"stream": vars(self.framer.counters)},
@@ -509,6 +525,11 @@ def main_px4(args, scenario, home, airframe) -> int:
     if not args.peer_timeout > 0.0:
         print("quad-sim: --peer-timeout must be > 0", file=sys.stderr)
         return 2
+    if args.dt is not None:
+        if not 1e-4 <= args.dt <= HIL_PERIOD_US * 1e-6:
+            print(f"quad-sim: --dt must be in [0.0001, {HIL_PERIOD_US * 1e-6:g}] s", file=sys.stderr)
+            return 2
+        scenario = replace(scenario, dt_s=args.dt)
     record_s = args.duration if args.duration is not None else PX4_RECORD_S
     try:
         vehicle = Px4Vehicle(scenario, airframe=airframe, home=home,

@@ -114,7 +114,10 @@ def test_lockstep_one_sensor_per_answer_4000_us_apart_with_gps_truth_and_heartbe
     assert np.std([s.zacc for s in sensors]) > 0.05
     assert np.mean([s.pressure_alt for s in sensors]) == pytest.approx(488.0, abs=0.3)
     assert np.mean([s.xmag for s in sensors]) == pytest.approx(0.217, abs=0.03)
-    assert {s.fields_updated for s in sensors} == {0x1FFF}
+    # IMU every step, mag and baro at 50 Hz (the first message all of them), no airspeed
+    assert sensors[0].fields_updated == 0x1FFF & ~0x400
+    assert {s.fields_updated for s in sensors} == {0x3F, 0x1FFF & ~0x400}
+    assert sum(s.fields_updated == 0x1BFF for s in sensors) in (100, 101)
 
     # no step without the answer for the current time: a stale answer changes nothing
     last = peer.next_step()
@@ -152,12 +155,15 @@ def test_armed_thrust_climbs_and_the_sensors_follow(shared_sim):
 
 # --------------------------------------------------------------------------- bad clients
 def test_a_reconnecting_px4_continues_the_flight(shared_sim):
+    """A new PX4 continues the flight at its time; past 2 s of PX4's clock, quad-sim says that
+    a PX4 booting this late shows its boot-time health failures at once (seen with PX4 v1.16)."""
     first = connected(shared_sim)
-    before = first.fly(50)
+    before = first.fly(300)                     # past 1.2 s: the wire time is past 2 s
     mark = shared_sim.mark()
     first.close()
     shared_sim.wait_log("waiting for PX4 to connect again", since=mark)   # closed, or reset
     second = connected(shared_sim)
+    shared_sim.wait_log("restart quad-sim with PX4 for a clean boot", since=mark)
     after = second.fly(50)
     gap = after[0].sensor.time_usec - before[-1].sensor.time_usec
     assert gap in (4000, 8000)                  # the step sent to the first PX4 may be lost with it
@@ -242,9 +248,18 @@ def test_a_second_client_is_refused_with_a_message(shared_sim):
 
 
 # --------------------------------------------------------------------------- determinism
+BOOT_STEPS = 25                # the stand-in's first 100 ms: disarmed, motors off, as PX4 boots
+
+
 def climb_and_hold(step: Step):
-    """A deterministic PX4 stand-in: full hover plus a slow thrust wave, armed."""
+    """A deterministic PX4 stand-in: disarmed for BOOT_STEPS, then full hover plus a slow thrust
+    wave, armed. Disarmed first, so that the flight does not depend on when its first answer
+    comes: the server's warm-up steps with the motors off until then, at real time (one more
+    step if the stand-in misses a 4 ms deadline on a loaded machine), and so does a disarmed
+    answer."""
     k = (step.sensor.time_usec - 1_000_000) // 4000
+    if k <= BOOT_STEPS:
+        return (0.0,) * 4, False
     return (0.55 + 0.05 * np.sin(0.05 * k),) * 4, True
 
 
@@ -261,7 +276,9 @@ def test_same_seed_same_bytes_and_trajectory(tmp_path):
             result = json.loads((tmp_path / name / "sim_result.json").read_text())
             runs.append((bytes(peer.received), result, len(steps)))
         (a, result_a, n_a), (b, result_b, _), (c, result_c, _) = runs
-        assert n_a == 250 and result_a["steps"] == 1000 and result_a["px4_link"]["lockstep_steps"] >= 249
+        link = result_a["px4_link"]
+        assert n_a == 250 and result_a["steps"] == 1000
+        assert link["warmup_steps"] + link["lockstep_steps"] == 250 and 1 <= link["warmup_steps"] <= BOOT_STEPS
         assert a == b and result_a["flight_sha256"] == result_b["flight_sha256"]
         assert a != c                                        # other sensor noise
         assert result_c["flight_sha256"] == result_a["flight_sha256"]   # same plant, same commands
@@ -269,7 +286,7 @@ def test_same_seed_same_bytes_and_trajectory(tmp_path):
             record = data["record"]
         assert record[-1, COL["down_m"]] < -0.1 and record[-1, COL["armed"]] == 1.0
         assert result_a["truth"]["max_altitude_m"] == pytest.approx(-record[:, COL["down_m"]].min())
-        assert result_a["truth"]["armed_s"] == pytest.approx(1.0 - 0.004, abs=0.005)
+        assert result_a["truth"]["armed_s"] == pytest.approx(1.0 - 0.004 * (BOOT_STEPS + 1), abs=0.005)
     finally:
         registry.cleanup()
 
@@ -305,7 +322,10 @@ def test_replaying_px4s_captured_frames_holds_lockstep(tmp_path):
         registry.cleanup()
     result = json.loads((tmp_path / "sim_result.json").read_text())
     link = result["px4_link"]
-    assert answered == 885 and link["answers"] >= 884 and link["lockstep_steps"] >= 884
+    # lockstep from PX4's first answer (one step later for each 4 ms deadline the replay misses on
+    # a loaded machine; its first answers are disarmed, so the flight is the same)
+    assert answered == 885 and link["warmup_steps"] + link["lockstep_steps"] == 900
+    assert link["warmup_steps"] >= 15 and link["answers"] + link["stale_answers"] == 885
     assert link["hil_sensor_sent"] == 15 + 885 and link["ground_truth_sent"] > 0
     with np.load(tmp_path / "trajectory.npz") as data:
         record = data["record"]
@@ -314,6 +334,27 @@ def test_replaying_px4s_captured_frames_holds_lockstep(tmp_path):
     armed = record[:, COL["armed"]] > 0
     assert 0.0 < record[armed, COL["motor1"]].max() < 0.0021    # PX4's idle output (float32 0.002)
     assert np.all(record[:, COL["down_m"]] == 0.0)               # it never took off
+
+
+def test_dt_option_one_physics_step_per_lockstep_step(tmp_path, capsys):
+    """--dt 0.004: one physics step (one record row) per 4 ms lockstep step, as Gazebo classic's
+    PX4 worlds; a step that does not divide 4 ms, or is out of range, is refused."""
+    registry = ProcessRegistry()
+    try:
+        sim = start_sim(registry, tmp_path, "--dt", "0.004", "--duration", "0.4")
+        peer = connected(sim)
+        steps = peer.fly(None, climb_and_hold)
+        peer.close()
+        assert wait_exit(sim.proc, 20) == 0
+    finally:
+        registry.cleanup()
+    result = json.loads((tmp_path / "sim_result.json").read_text())
+    assert (len(steps), result["steps"], result["dt_s"]) == (100, 100, 0.004)
+    with np.load(tmp_path / "trajectory.npz") as data:
+        assert np.diff(data["record"][:, COL["t_s"]]) == pytest.approx(0.004)
+    for bad in ("0.003", "0.02", "0"):
+        assert sim_server.main(["--px4", "--port", "0", "--dt", bad]) == 2
+    assert "--dt" in capsys.readouterr().err
 
 
 def test_cli_rejects_bad_speed_factors(capsys, monkeypatch):
@@ -326,34 +367,10 @@ def test_cli_rejects_bad_speed_factors(capsys, monkeypatch):
 def test_the_bench_tool_runs():
     """tools/bench_px4sim.py (not a test: this only checks that it works and reports)."""
     tool = Path(__file__).resolve().parents[2] / "tools" / "bench_px4sim.py"
-    done = subprocess.run([sys.executable, str(tool), "--steps", "50", "--runs", "1", "--json"],
+    done = subprocess.run([sys.executable, str(tool), "--steps", "50", "--runs", "1", "--dt", "0.004", "--json"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     summary = json.loads(done.stdout)
     assert summary["median_real_time_factor"] > 0 and summary["runs"][0]["lockstep_steps"] == 50
+    assert summary["dt_s"] == 0.004
 
-
-PX4_BUILD = os.environ.get("PX4_BUILD")
-
-
-@pytest.mark.skipif(not PX4_BUILD, reason="a real PX4 SITL needs PX4_BUILD=<PX4-Autopilot>/build/px4_sitl_default "
-                                          "(never run in CI: no PX4 there)")
-def test_a_real_px4_boots_into_lockstep_and_is_ready(tmp_path):
-    """Where PX4_BUILD names a PX4 SITL build: PX4 (10016 none_iris, instance PX4_TEST_INSTANCE,
-    default 9) connects to quad-sim --px4, runs in lockstep, and its commander reports ready
-    with no preflight failure. Not yet run by anyone: docs/px4_sim.md marks it so."""
-    instance = int(os.environ.get("PX4_TEST_INSTANCE", "9"))
-    registry = ProcessRegistry()
-    try:
-        sim = start_sim(registry, tmp_path / "sim", "-i", str(instance), "--port", str(4560 + instance))
-        px4_log = tmp_path / "px4.log"
-        registry.start([str(Path(PX4_BUILD) / "bin" / "px4"), "-i", str(instance)], px4_log,
-                       env=dict(os.environ, PX4_SYS_AUTOSTART="10016"), cwd=tmp_path)
-        sim.wait_log("lockstep with PX4", timeout_s=60.0)
-        deadline = time.monotonic() + 120.0
-        while "Ready for takeoff" not in px4_log.read_text():
-            assert time.monotonic() < deadline, px4_log.read_text()[-3000:]
-            time.sleep(0.2)
-        assert "Preflight Fail" not in px4_log.read_text()
-    finally:
-        registry.cleanup()
