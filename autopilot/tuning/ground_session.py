@@ -76,9 +76,9 @@ RATE_CORRECTION_GAIN = 0.5     # of the angle a rate window left off its turning
 RATE_CORRECTION_MAX = 0.25     # of the step size
 LEVEL_GAIN_S = 2.0             # rad/s per rad: an untuned axis held level in rate mode
 # The excursion guard reverts to the best gains when a window overshoots by more than
-# EXCURSION_MAX steps (as onboard) -- or, on an axis whose best gains already do (PX4's default
-# yaw overshoots a 10° step by ~25 % on SIH: every window would be discarded and the axis never
-# tuned), by more than the best gains' own excursion plus this margin
+# EXCURSION_MAX steps (as onboard) and by more than the best gains' own excursion plus this
+# margin: PX4's default yaw overshoots a 10° step by 19-35 % on SIH (window to window), so a
+# fixed 25 % discarded nearly every yaw window and the axis was never tuned
 EXCURSION_MARGIN = 0.15
 SATURATION_FRACTION_MAX = 0.5  # as onboard (autotune.SATURATION_FRACTION_MAX)
 THRUST_LIMIT = 0.01            # ATTITUDE_TARGET.thrust within this of 0 or 1: saturated
@@ -202,8 +202,7 @@ class _Axis:
     @property
     def excursion_limit(self) -> float:
         """How far a window may overshoot (in steps) before the guard reverts it."""
-        reference = self.reference_excursion or 0.0
-        return EXCURSION_MAX if reference <= EXCURSION_MAX else reference + EXCURSION_MARGIN
+        return max(EXCURSION_MAX, (self.reference_excursion or 0.0) + EXCURSION_MARGIN)
 
     def slot_ms(self, slot: int) -> int:
         if self.half_first and slot > 0:

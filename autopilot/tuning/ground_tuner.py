@@ -138,6 +138,8 @@ class GroundTuner:
         self._attitude = (0.0, 0.0)
         self._echo_since: dict[tuple[str, int], float] = {}
         self.rates_hz: dict[str, float] = {}
+        self.altitude_range_m = [math.inf, -math.inf]    # flown while set-points streamed
+        self._start_altitude_m: float | None = None
         self._subscription = link.subscribe(
             self._on_message, ("ATTITUDE", "ATTITUDE_TARGET", "LOCAL_POSITION_NED",
                                "EXTENDED_SYS_STATE"))
@@ -167,6 +169,9 @@ class GroundTuner:
                 session.on_attitude(t_ms, msg.roll, msg.pitch, msg.yaw,
                                     (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
         elif kind == "LOCAL_POSITION_NED":
+            if self._streaming:
+                self.altitude_range_m = [min(self.altitude_range_m[0], -msg.z),
+                                         max(self.altitude_range_m[1], -msg.z)]
             if self.hold is not None and self._base is not None:
                 self.hold.update(t_ms * 1e-3, -msg.z, -msg.vz, self._base.altitude_m)
             if session is not None:
@@ -345,6 +350,7 @@ class GroundTuner:
             self._measure_rates()
             self.hold = ThrustHold(self._hover_thrust())
             self._base = self._capture_base()
+            self._start_altitude_m = self._base.altitude_m
         except BaseException:
             self._reset_streams()          # refused: leave the vehicle's telemetry as it was
             raise
@@ -493,6 +499,9 @@ class GroundTuner:
                                                  for k, v in STREAM_RATES_HZ.items()},
                                    "measured": self.rates_hz},
             "hover_thrust": self.hover,
+            "altitude_m": {"start": self._start_altitude_m,      # (LOCAL_POSITION_NED, up)
+                           **{k: v if math.isfinite(v) else None
+                              for k, v in zip(("min", "max"), self.altitude_range_m)}},
             "settings": {"K": cfg.smesc.gain_k, "beta": cfg.smesc.beta, "rho": cfg.smesc.rho,
                          "eps": cfg.smesc.boundary_eps, "span": cfg.span,
                          "excitation": cfg.excitation, "window_s": cfg.window_s,
