@@ -80,6 +80,11 @@ LEVEL_GAIN_S = 2.0             # rad/s per rad: an untuned axis held level in ra
 # margin: PX4's default yaw overshoots a 10° step by 19-35 % on SIH (window to window), so a
 # fixed 25 % discarded nearly every yaw window and the axis was never tuned
 EXCURSION_MARGIN = 0.15
+# The gains a session ends on are chosen on the median cost of SMOOTH_WINDOWS consecutive
+# scored windows (the gains move by at most K per update, so neighbours fly nearly the same
+# gains), not on one window's: on PX4 SIH one window's J varies by ~25 % at fixed gains, and the
+# single cheapest window was a lucky one (its gains flew worse than the defaults, measured)
+SMOOTH_WINDOWS = 3
 SATURATION_FRACTION_MAX = 0.5  # as onboard (autotune.SATURATION_FRACTION_MAX)
 THRUST_LIMIT = 0.01            # ATTITUDE_TARGET.thrust within this of 0 or 1: saturated
 
@@ -196,6 +201,7 @@ class _Axis:
         self.requested_ms = 0               # when the gains being written were handed out
         self.skip = 1                       # windows still to discard (warm-up)
         self.reference_excursion: float | None = None   # what the best gains overshoot by
+        self.flown: list[tuple[tuple[float, ...], float]] = []   # (gains, J) per scored window
         self.history: deque[tuple[int, float]] = deque(maxlen=256)   # (t_ms, measurement)
         self.reset()
 
@@ -350,8 +356,21 @@ class GroundSession:
         return self._axes[axis].period_ms - CLOSE_LEAD_MS - STEP_LATE_MS
 
     def best_gains(self) -> dict[str, tuple[float, ...]]:
-        """Per axis the full (P, I, D) with the lowest cost seen (held gains included)."""
-        return {axis: state.full_gains(state.smesc.best_gains) for axis, state in self._axes.items()}
+        """Per axis the full (P, I, D) to end on (held gains included): the gains flown in the
+        window whose median cost over SMOOTH_WINDOWS consecutive scored windows is lowest,
+        SMESC's own best (one window's) until there are that many."""
+        return {axis: self._best(state)[0] for axis, state in self._axes.items()}
+
+    def _best(self, state: _Axis) -> tuple[tuple[float, ...], float]:
+        """(gains, smoothed cost) of :meth:`best_gains` for one axis."""
+        flown = state.flown
+        if len(flown) < SMOOTH_WINDOWS:
+            return state.full_gains(state.smesc.best_gains), state.smesc.best_cost
+        half = SMOOTH_WINDOWS // 2
+        scored = [(statistics.median(c for _, c in flown[k - half:k + half + 1]), k)
+                  for k in range(half, len(flown) - half)]
+        cost, k = min(scored)
+        return flown[k][0], cost
 
     def live_costs(self) -> dict[str, tuple[float, float]]:
         """Per axis (last J, best J) for the progress bar (NaN before the first)."""
@@ -589,6 +608,8 @@ class GroundSession:
                                    state.tail_s)
         self.windows[-1]["cost"] = cost if math.isfinite(cost) else None
         best_before = state.smesc.best_cost
+        if math.isfinite(cost):
+            state.flown.append((state.full_gains(state.smesc.gains), cost))
         gains = state.smesc.update(cost)
         step = state.smesc.last
         if state.smesc.best_cost < best_before:
@@ -631,8 +652,11 @@ class GroundSession:
                 "g_history": clean(record.g_history),
                 "s_history": clean(record.s_history),
                 "gains_history": [list(g) for g in record.gains_history],
-                "best_gains": list(state.full_gains(smesc.best_gains)),
-                "best_cost": smesc.best_cost if math.isfinite(smesc.best_cost) else None,
+                "best_gains": list(self._best(state)[0]),
+                "best_cost": self._best(state)[1] if math.isfinite(self._best(state)[1]) else None,
+                "single_window_best": {"gains": list(state.full_gains(smesc.best_gains)),
+                                       "cost": smesc.best_cost if math.isfinite(smesc.best_cost)
+                                       else None},
                 "updates": len(record.cost_history),
                 "reverts": record.reverts,
                 "discarded_windows": record.discarded,

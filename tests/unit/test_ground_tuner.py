@@ -522,3 +522,15 @@ def test_the_tuner_listens_as_qgroundcontrol_does_by_default():
     assert args.connect == "udpin:0.0.0.0:14550"
     assert ground_cli._axes(args, load_map("px4_rate")) == ("roll", "pitch", "yaw")
     assert ground_cli._axes(args, NATIVE) == ("roll", "pitch", "yaw", "altitude")
+
+
+def test_the_session_ends_on_gains_that_were_good_for_several_windows_not_one_lucky_one():
+    """On PX4 SIH one window's J varies by ~25 % at fixed gains; the single cheapest window
+    was a lucky one (its gains flew worse than the defaults). The gains to end on are those
+    with the lowest median over 3 consecutive windows."""
+    session = make_session(axes=("roll",))
+    state = session._axes["roll"]
+    costs = (0.010, 0.005, 0.011, 0.0072, 0.0070, 0.0071)
+    state.flown = [((1.0 + k, 0.2, 0.15), c) for k, c in enumerate(costs)]
+    assert session.best_gains()["roll"] == (5.0, 0.2, 0.15)       # not 2.0 (the 0.005)
+    assert session.summary()["roll"]["best_cost"] == pytest.approx(0.0071)
