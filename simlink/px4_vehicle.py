@@ -29,13 +29,13 @@ from simlink.sensors import (
     MagModel,
     SensorParams,
     clamp_int32,
+    sensor_generators,
 )
 from simlink.simulator import GRAVITY_STD_M_S2, HIL_SENSOR_ALL_FIELDS, Simulator, trajectory_sha256
 from simlink.wire import HilSensor, HilStateQuaternion
 
 HIL_PERIOD_US = 4000
 TIME_OFFSET_US = 1_000_000
-SENSOR_STREAM_KEY = 0x5E5      # the sensors' seed stream, apart from the paper noise's
 MG_PER_M_S2 = 1000.0 / GRAVITY_STD_M_S2
 
 
@@ -59,8 +59,7 @@ class Px4Vehicle:
                              f"scenario's step {self.sim.dt_us} µs")
         self.hil_period_us = hil_period_us
         self.substeps = hil_period_us // self.sim.dt_us
-        streams = [np.random.Generator(np.random.PCG64(s))
-                   for s in np.random.SeedSequence([scenario.seed, SENSOR_STREAM_KEY]).spawn(4)]
+        streams = sensor_generators(scenario.seed)
         period_s = hil_period_us * 1e-6
         self.imu = ImuModel(sensors.imu, streams[0], self.sim.dt_s)
         self.mag = MagModel(sensors.mag, streams[1], period_s)

@@ -99,6 +99,9 @@ class Scenario:
     ground: bool = True
     airborne: bool = False          # start in the air with the rotors at hover speed
     auto_arm: bool = True           # the autopilot arms at t = 0 (a scripted flight)
+    # the simulator serves the sensor models (HIL_SENSOR from simlink.sensors, HIL_GPS) instead
+    # of the paper's noisy state (HIL_STATE_QUATERNION): docs/estimation.md
+    sensors: bool = False
     initial_position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_euler_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     setpoints: tuple[Setpoint, ...] = ()
@@ -227,7 +230,7 @@ def parse_scenario(raw: Any, source: str = "<memory>") -> Scenario:
     if not isinstance(raw, dict):
         raise ScenarioError(f"{source}: a scenario must be a YAML mapping")
     _check_keys(raw, {"name", "description", "duration_s", "dt_s", "seed", "ground", "airborne",
-                      "auto_arm", "initial", "setpoints", "disturbances", "noise", "vehicle",
+                      "auto_arm", "sensors", "initial", "setpoints", "disturbances", "noise", "vehicle",
                       "vehicle_changes"}, source)
     name = raw.get("name")
     if not isinstance(name, str) or not name:
@@ -275,7 +278,7 @@ def parse_scenario(raw: Any, source: str = "<memory>") -> Scenario:
     if not isinstance(changes, list):
         raise ScenarioError(f"{source}: 'vehicle_changes' must be a list")
     plant += [_parse_plant(c, f"{source}: vehicle_changes[{i}]") for i, c in enumerate(changes)]
-    for flag in ("ground", "airborne", "auto_arm"):
+    for flag in ("ground", "airborne", "auto_arm", "sensors"):
         if flag in raw and not isinstance(raw[flag], bool):
             raise ScenarioError(f"{source}: '{flag}' must be true or false")
     return Scenario(
@@ -287,6 +290,7 @@ def parse_scenario(raw: Any, source: str = "<memory>") -> Scenario:
         ground=raw.get("ground", True),
         airborne=raw.get("airborne", False),
         auto_arm=raw.get("auto_arm", True),
+        sensors=raw.get("sensors", False),
         initial_position_ned_m=tuple(float(v) for v in pos),
         initial_euler_rad=tuple(math.radians(float(v)) for v in euler),
         setpoints=parsed_sp,

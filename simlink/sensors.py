@@ -77,6 +77,7 @@ ISA_EXPONENT = 5.25588              # g M / (R L)
 ISA_TROPOPAUSE_TEMPERATURE_C = -56.5
 
 NORMAL_BLOCK_ROWS = 64              # rows drawn at a time (the stream does not depend on it)
+SENSOR_STREAM_KEY = 0x5E5           # the sensors' seed stream, apart from the paper noise's
 
 
 # --------------------------------------------------------------------------- parameters
@@ -173,6 +174,14 @@ def noise_free(params: SensorParams = SensorParams()) -> SensorParams:
                 values[name] = tuple(0.0 for _ in value) if isinstance(value, tuple) else 0.0
         return replace(section, **values)
     return SensorParams(zeroed(params.imu), zeroed(params.mag), zeroed(params.baro), zeroed(params.gps))
+
+
+def sensor_generators(seed: int) -> list[np.random.Generator]:
+    """The four generators (IMU, magnetometer, barometer, GPS) of a flight with ``seed``, the
+    same for every link: spawned from ``(seed, SENSOR_STREAM_KEY)``, so the sensors' draws are
+    independent of the paper noise's (seeded with ``seed`` alone) and of each other."""
+    return [np.random.Generator(np.random.PCG64(s))
+            for s in np.random.SeedSequence([seed, SENSOR_STREAM_KEY]).spawn(4)]
 
 
 # --------------------------------------------------------------------------- readings

@@ -4,7 +4,10 @@ Protocol, per physics step k (t_k = k·dt):
 
 1. The simulator binds UDP 127.0.0.1:4560 (+ instance) and waits for the autopilot's
    first MAVLink frame (a HEARTBEAT); it then answers to that source address.
-2. It sends one datagram: HIL_STATE_QUATERNION + HIL_SENSOR, both stamped t_k.
+2. It sends one datagram: HIL_STATE_QUATERNION + HIL_SENSOR, both stamped t_k (the state
+   mode: the paper's measured state); or, in the sensor mode (``--sensors``, or a scenario
+   with ``sensors: true``), HIL_SENSOR from the sensor models and, when a fix is due, HIL_GPS
+   (:mod:`simlink.hil_sensors`; ground truth stays in the truth record).
 3. It waits for HIL_ACTUATOR_CONTROLS with ``time_usec == t_k``, applies it over
    [t_k, t_k+1) and advances. Replies for other times are stale duplicates and are ignored.
 4. If no answer arrives within the re-send timeout (wall clock), it re-sends the same
@@ -22,6 +25,7 @@ Wall-clock time is used only for those timeouts and for optional real-time pacin
 from __future__ import annotations
 
 import argparse
+import functools
 import signal
 import socket
 import sys
@@ -34,6 +38,7 @@ import numpy as np
 from simlink.airframe import AIRFRAMES
 from simlink.atomic_io import write_json_atomic
 from simlink.geodesy import Home
+from simlink.hil_sensors import SensorFrames
 from simlink.poller import Poller
 from simlink.ports import SIM_PORT_BASE
 from simlink.px4_server import PEER_TIMEOUT_S, main_px4
@@ -71,8 +76,10 @@ class SimLinkServer:
     def __init__(self, sim: Simulator, bind: tuple[str, int], system_id: int = 1,
                  duration_s: float | None = None, speed_factor: float = 0.0,
                  resend_timeout_s: float = RESEND_TIMEOUT_S, log=None,
-                 busy_poll_s: float = 0.0):
+                 busy_poll_s: float = 0.0, sensors: bool = False):
         self.sim = sim
+        # the sensor mode: HIL_SENSOR from the sensor models and HIL_GPS (None: the state mode)
+        self.sensor_frames = SensorFrames(sim) if sensors else None
         self.busy_poll_s = busy_poll_s   # poll this long for the answer before blocking
         self.duration_steps = None if duration_s is None else int(round(duration_s / sim.dt_s))
         self.speed_factor = speed_factor
@@ -134,6 +141,9 @@ class SimLinkServer:
         perf = time.perf_counter
         measure, encode, step = sim.measure, self.encoder.encode_sim_datagram, sim.step
         background = sim.background
+        sensor_datagram = None
+        if self.sensor_frames is not None:
+            sensor_datagram = functools.partial(self.sensor_frames.datagram, self.encoder)
         self.wall_start = perf()
         peer_heard = self.wall_start     # wall time of the peer's last frame
         pacing = self.speed_factor > 0.0
@@ -148,7 +158,7 @@ class SimLinkServer:
                 delay = due - perf()
                 if delay > 0.0:
                     time.sleep(delay)
-            datagram = encode(*measure())
+            datagram = encode(*measure()) if sensor_datagram is None else sensor_datagram()
             sock.sendto(datagram, self.peer)
             sent_at = perf()
             counters.datagrams_sent += 1
@@ -236,7 +246,16 @@ class SimLinkServer:
                 "waiting_for_autopilot": 1e6 * self.wait_s / max(self.sim.step_index, 1)},
             "flight_sha256": self.sim.flight_sha256(),
             "link": vars(self.counters) | {"parser": self.parser.counters()},
+            "sensors": self._sensor_report(),
         }
+
+    def _sensor_report(self) -> dict:
+        """What the link served: the mode, and in the sensor mode the GPS fixes sent and the
+        sensors' biases at the end (the floors no estimator can see through)."""
+        frames = self.sensor_frames
+        if frames is None:
+            return {"mode": "state"}
+        return {"mode": "sensors", "gps_fixes": frames.gps_fixes, **frames.truth_biases()}
 
 
 def instance_port(base: int, instance: int) -> int:
@@ -267,6 +286,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
                         help="pace simulated time at this multiple of real time (0: as fast as "
                              "the lockstep allows; default 0, with --px4 PX4_SIM_SPEED_FACTOR or 1)")
     parser.add_argument("--home", default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
+    parser.add_argument("--sensors", action="store_true",
+                        help="serve the sensor models (HIL_SENSOR, HIL_GPS at 10 Hz) instead of the "
+                             "paper's measured state; also on for a scenario with sensors: true "
+                             "(the autopilot then needs SYS_EST_SRC 1; docs/estimation.md)")
     parser.add_argument("--resend-timeout", type=float, default=RESEND_TIMEOUT_S,
                         help=f"wall seconds without an answer before a frame is re-sent "
                              f"(default {RESEND_TIMEOUT_S:g}; doubles up to {RESEND_TIMEOUT_MAX_S:g})")
@@ -313,7 +336,8 @@ def main(argv: list[str] | None = None) -> int:
                                duration_s=None if args.keep_running else duration,
                                speed_factor=args.speed_factor,
                                resend_timeout_s=args.resend_timeout,
-                               busy_poll_s=args.busy_poll_ms * 1e-3)
+                               busy_poll_s=args.busy_poll_ms * 1e-3,
+                               sensors=args.sensors or scenario.sensors)
     except OSError as exc:
         print(f"quad-sim: cannot bind {args.host}:{port}: {exc}", file=sys.stderr)
         return 1
@@ -326,7 +350,8 @@ def main(argv: list[str] | None = None) -> int:
     # machine-readable for supervisors (quad-sitl) that asked for an ephemeral port
     print(f"READY {server.address[0]} {server.address[1]}", flush=True)
     server.log(f"listening on {server.address[0]}:{server.address[1]}, scenario "
-               f"{scenario.name}, seed {scenario.seed}, {duration:g} s at dt {scenario.dt_s:g} s")
+               f"{scenario.name}, seed {scenario.seed}, {duration:g} s at dt {scenario.dt_s:g} s, "
+               f"{'sensor' if server.sensor_frames is not None else 'state'} mode")
     try:
         server.run()
     finally:

@@ -565,6 +565,29 @@ class FrameParser:
         self.frames_ok += 2
         return hsq, sensor
 
+    def parse_sensor_frame(
+        self,
+        d: bytes,
+        _crc=_mcrf4xx,
+        _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]],
+        _bytes=bytes,
+    ) -> HilSensor | None:
+        """A datagram of exactly one unsigned, valid HIL_SENSOR (the sensor mode's usual
+        frame): the message; anything else: None."""
+        if type(d) is not _bytes:
+            return None
+        n = len(d)
+        if n < 12 or d[0] != 0xFD or d[2] or d[7] != 107 or d[8] or d[9]:
+            return None
+        c = 10 + d[1]
+        if c + 2 != n:
+            return None
+        crc = _crc(d[1:c], 0xFFFF)
+        if (crc >> 8) ^ _tab[crc & 0xFF] != d[c] | d[c + 1] << 8:
+            return None
+        self.frames_ok += 1
+        return _decode_hil_sensor(d, 10, c)
+
     def parse_actuator_controls(
         self,
         d: bytes,

@@ -1,0 +1,104 @@
+"""Our UDP link's sensor mode (SPEC §14, docs/estimation.md): what the vehicle's sensors report,
+from the models of :mod:`simlink.sensors` (the ones ``quad-sim --px4`` serves), as HIL_SENSOR
+every physics step and HIL_GPS at the GPS rate. Pure: no I/O.
+
+Per physics step k (t_k = k·dt):
+
+* the IMU is sampled once, at t_k, from the true specific force and body rates
+  (:meth:`Simulator.true_imu`): truth + turn-on bias + bias walk + white noise, the gyro and
+  accelerometer of every HIL_SENSOR (1 kHz at dt = 1 ms);
+* the magnetometer and the barometer are read every ``MAG_BARO_PERIOD_US`` (4 ms: 250 Hz, the
+  rate the PX4 link reads them at); between readings HIL_SENSOR repeats the last values and
+  ``fields_updated`` leaves their bits out, as PX4's ``simulator_mavlink`` expects;
+* the GPS receiver sees the truth of every step and reports, at 10 Hz on multiples of 100 ms,
+  the truth of 120 ms earlier plus noise (:class:`simlink.sensors.GpsModel`).
+
+Ground truth never reaches the vehicle in this mode: it stays in the simulator's truth record.
+The draws come from :func:`simlink.sensors.sensor_generators` (the flight's seed), so the same
+seed gives the same readings.
+"""
+
+from __future__ import annotations
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from simlink.frames import euler_to_quaternion
+from simlink.sensors import BaroModel, GpsFix, GpsModel, ImuModel, MagModel, SensorParams, sensor_generators
+from simlink.simulator import Simulator
+from simlink.wire import HilSensor, Mavlink2Encoder
+
+MAG_BARO_PERIOD_US = 4000
+# HIL_SENSOR fields_updated bits (MAVLink HIL_SENSOR_UPDATED_FLAGS)
+IMU_FIELDS = 0x3F          # xacc .. zgyro
+MAG_FIELDS = 0x1C0         # xmag, ymag, zmag
+BARO_FIELDS = 0x1E00       # abs_pressure, diff_pressure, pressure_alt, temperature
+
+
+class SensorFrames:
+    """The sensors of one :class:`Simulator`'s vehicle ("+" frame, FRD), read once per step."""
+
+    def __init__(self, sim: Simulator, sensors: SensorParams = SensorParams()):
+        sensors.check_noisy()
+        self.sim = sim
+        self.params = sensors
+        imu_rng, mag_rng, baro_rng, gps_rng = sensor_generators(sim.scenario.seed)
+        period_s = MAG_BARO_PERIOD_US * 1e-6
+        self.imu = ImuModel(sensors.imu, imu_rng, sim.dt_s)
+        self.mag = MagModel(sensors.mag, mag_rng, period_s)
+        self.baro = BaroModel(sensors.baro, baro_rng, period_s)
+        self.gps = GpsModel(sensors.gps, gps_rng, sim.home)
+        self._mag_baro = None      # (mag, baro) of the last reading
+        self._gps_mav = None       # pymavlink's encoder for HIL_GPS
+        self.gps_fixes = 0
+
+    def read(self) -> tuple[HilSensor, GpsFix | None]:
+        """The sensors at the simulator's current time: HIL_SENSOR, and a HIL_GPS fix if one is
+        due (else None). Call once per step, before :meth:`Simulator.step`."""
+        sim = self.sim
+        t_us = sim.time_usec
+        fx, fy, fz, p, q, r = sim.true_imu()
+        imu = self.imu
+        imu.add((fx, fy, fz), (p, q, r))
+        (ax, ay, az), (gx, gy, gz), _ = imu.read()
+        fields = IMU_FIELDS
+        if self._mag_baro is None or t_us % MAG_BARO_PERIOD_US == 0:
+            s = sim.state
+            self._mag_baro = (self.mag.read(euler_to_quaternion(s[6], s[7], s[8])),
+                              self.baro.read(sim.home.altitude_amsl_m - s[2]))
+            fields |= MAG_FIELDS | BARO_FIELDS
+        (mx, my, mz), baro = self._mag_baro
+        sensor = HilSensor(t_us, ax, ay, az, gx, gy, gz, mx, my, mz, baro.abs_pressure_hpa,
+                           baro.diff_pressure_hpa, baro.pressure_altitude_m, baro.temperature_c, fields, 0)
+        s = sim.state
+        gps = self.gps
+        gps.push(t_us, s[0:3], s[3:6])
+        fix = None
+        if gps.due(t_us):
+            fix = gps.read(t_us)
+            self.gps_fixes += 1
+        return sensor, fix
+
+    def datagram(self, encoder: Mavlink2Encoder) -> bytes:
+        """The sensor mode's datagram for the current step (:meth:`read`): HIL_SENSOR, then
+        HIL_GPS when a fix is due (pymavlink's encoder: ten times a second), one sequence
+        number each from ``encoder``'s counter, as the state mode's two-frame datagram."""
+        sensor, fix = self.read()
+        datagram = encoder.encode_hil_sensor(sensor)
+        if fix is not None:
+            mav = self._gps_mav
+            if mav is None or mav.srcSystem != encoder.system_id:
+                mav = self._gps_mav = mavlink.MAVLink(None, srcSystem=encoder.system_id,
+                                                      srcComponent=encoder.component_id)
+            mav.seq = encoder.seq
+            datagram += mavlink.MAVLink_hil_gps_message(*fix).pack(mav)
+            encoder.seq = mav.seq
+        return datagram
+
+    def truth_biases(self) -> dict:
+        """The sensors' biases now (turn-on + walk), for reports: what no estimator can tell
+        from a flight without rotation (docs/estimation.md, "floors")."""
+        return {"gyro_bias_frd_rad_s": list(self.imu.gyro_bias_frd_rad_s),
+                "accel_bias_frd_m_s2": list(self.imu.accel_bias_frd_m_s2),
+                "mag_bias_frd_gauss": list(self.mag.bias_frd_gauss),
+                "baro_drift_pa": self.baro.drift_pa}
+
