@@ -1,5 +1,8 @@
 """Turns the simulator's HIL messages into a :class:`VehicleEstimate`. Pure.
 
+This is the ``state`` estimate source (``SYS_EST_SRC`` = 0, the default; the vehicle's own
+estimator on its sensors is :mod:`autopilot.core.sensor_estimator`).
+
 Like PX4 SITL with ground-truth-based estimation: attitude from HIL_STATE_QUATERNION's
 (noisy) quaternion, body rates from HIL_SENSOR's gyro, position and velocity from the
 (noisy) geodetic position and NED velocity. No filtering: the noise the paper adds reaches
@@ -18,6 +21,15 @@ import math
 import numpy as np
 
 from autopilot.core.control import VehicleEstimate
+from autopilot.core.sensor_estimator import (
+    EST_ATTITUDE,
+    EST_POS_HORIZ_ABS,
+    EST_POS_HORIZ_REL,
+    EST_POS_VERT_ABS,
+    EST_VELOCITY_HORIZ,
+    EST_VELOCITY_VERT,
+    EstimatorStatus,
+)
 from simlink.geodesy import EARTH_RADIUS_M, Home
 from simlink.wire import HilSensor, HilStateQuaternion
 
@@ -53,6 +65,17 @@ def estimate_from_hil(state: HilStateQuaternion, sensor: HilSensor | None,
                              (roll, pitch, yaw),
                              (p + (q * sphi + r * cphi) * tth, q * cphi - r * sphi,
                               (q * sphi + r * cphi) / cth)))
+
+
+STATE_FLAGS = (EST_ATTITUDE | EST_VELOCITY_HORIZ | EST_VELOCITY_VERT | EST_POS_HORIZ_REL
+               | EST_POS_HORIZ_ABS | EST_POS_VERT_ABS)
+
+
+def state_status(time_usec: int, valid: bool) -> EstimatorStatus:
+    """ESTIMATOR_STATUS for the state source: every solution valid once a frame came, no
+    innovations (nothing is fused), no faults."""
+    return EstimatorStatus(time_usec, STATE_FLAGS if valid else 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                           frozenset(), (0.0, 0.0, 0.0))
 
 
 class BatchEstimator:

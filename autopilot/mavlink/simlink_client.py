@@ -2,7 +2,8 @@
 
 The autopilot sends HEARTBEAT to the simulator's port until frames arrive (the simulator
 answers to that source address); each frame — one datagram with HIL_STATE_QUATERNION and
-HIL_SENSOR — is handed to the :class:`FlightStack`, whose answer goes back as
+HIL_SENSOR (the simulator's state mode), or HIL_SENSOR and, when a fix is due, HIL_GPS (its
+sensor mode) — is handed to the :class:`FlightStack`, whose answer goes back as
 HIL_ACTUATOR_CONTROLS. No frame for ``stall_timeout_s`` of wall-clock time is a stalled
 simulator: reported once, heartbeats resume so a restarted simulator finds us again, and
 the GCS links keep being served by the caller's loop meanwhile.
@@ -23,9 +24,12 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.core.sensor_estimator import GpsReading
 from autopilot.vehicle.flight_stack import FlightStack
 from simlink.px4 import SEV_INFO, SEV_WARNING
 from simlink.wire import MSG_ID_HIL_SENSOR, MSG_ID_HIL_STATE_QUATERNION, FrameParser, Mavlink2Encoder
+
+MSG_ID_HIL_GPS = mavlink.MAVLINK_MSG_ID_HIL_GPS
 
 HEARTBEAT_PERIOD_S = 1.0
 STALL_TIMEOUT_S = 2.0
@@ -45,6 +49,42 @@ class SimLinkCounters:
     @property
     def dropped_datagrams(self) -> int:
         return self.incomplete + self.foreign_source + self.late
+
+
+def decode_sim_datagram(parser: FrameParser, data: bytes, mav: mavlink.MAVLink):
+    """A sim-link datagram's (HIL_STATE_QUATERNION, HIL_SENSOR, GpsReading, other frames):
+    the usual shapes by the direct decoders, anything else by the general parser (HIL_GPS, 10
+    times a second, by pymavlink). Messages a datagram lacks are None; a HIL_SENSOR or HIL_GPS
+    of another time than the step's (its first message's) is dropped."""
+    pair = parser.parse_sim_frame(data)
+    if pair is not None:
+        return pair[0], pair[1], None, 0
+    sensor = parser.parse_sensor_frame(data)
+    if sensor is not None:
+        return None, sensor, None, 0
+    state = sensor = gps = None
+    other = 0
+    for frame in parser.parse(data):
+        if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
+            state = frame.message
+        elif frame.msg_id == MSG_ID_HIL_SENSOR:
+            sensor = frame.message
+        elif frame.msg_id == MSG_ID_HIL_GPS:
+            try:
+                msg = mav.decode(bytearray(frame.raw))
+            except mavlink.MAVError:
+                other += 1
+                continue
+            gps = GpsReading(msg.time_usec, msg.fix_type, msg.lat, msg.lon, msg.alt, msg.vn, msg.ve,
+                             msg.vd, msg.satellites_visible)
+        else:
+            other += 1
+    t_us = state.time_usec if state is not None else (sensor.time_usec if sensor is not None else None)
+    if sensor is not None and sensor.time_usec != t_us:
+        sensor = None
+    if gps is not None and gps.time_usec != t_us:
+        gps = None
+    return state, sensor, gps, other
 
 
 class SimLinkClient:
@@ -104,8 +144,7 @@ class SimLinkClient:
         before = self.counters.replies
         perf = time.perf_counter
         sock = self.sock
-        parse = self.parser.parse
-        parse_sim_frame = self.parser.parse_sim_frame
+        parser, mav, decode = self.parser, self._mav, decode_sim_datagram
         stack = self.stack
         counters = self.counters
         encode = self.encoder.encode_hil_actuator_controls
@@ -120,25 +159,14 @@ class SimLinkClient:
             if addr != self.sim_address:
                 counters.foreign_source += 1
                 continue
-            pair = parse_sim_frame(data)     # the usual datagram, decoded directly
-            if pair is not None:
-                state, sensor = pair
-            else:
-                state = sensor = None
-                for frame in parse(data):
-                    if frame.msg_id == MSG_ID_HIL_STATE_QUATERNION:
-                        state = frame.message
-                    elif frame.msg_id == MSG_ID_HIL_SENSOR:
-                        sensor = frame.message
-                    else:
-                        counters.foreign += 1
-            if state is None:
+            state, sensor, gps, other = decode(parser, data, mav)
+            counters.foreign += other
+            if state is None and sensor is None:
                 self.counters.incomplete += 1
                 continue
-            if sensor is not None and sensor.time_usec != state.time_usec:
-                sensor = None
+            t_us = state.time_usec if state is not None else sensor.time_usec
             last = stack.last_time_us
-            if not self.stalled and last is not None and state.time_usec < last:
+            if not self.stalled and last is not None and t_us < last:
                 counters.late += 1
                 continue
             counters.frames += 1
@@ -147,7 +175,7 @@ class SimLinkClient:
                     stack.report(SEV_INFO, "Simulator link restored")
                 self.connected = True
                 self.stalled = False
-            reply = stack.control_step(state, sensor)
+            reply = stack.control_step(state, sensor, gps)
             try:
                 sock.sendto(encode(reply), addr)
                 counters.replies += 1
@@ -159,7 +187,7 @@ class SimLinkClient:
             # the simulator is integrating now: do the step's bookkeeping meanwhile
             stack.finish_step()
             if self.after_step is not None:
-                self.after_step(state.time_usec)
+                self.after_step(t_us)
         return self.counters.replies - before
 
     def active(self) -> bool:

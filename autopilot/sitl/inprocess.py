@@ -10,9 +10,13 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.mavlink.simlink_client import decode_sim_datagram
 from autopilot.vehicle.flight_stack import FlightStack
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.geodesy import Home
+from simlink.hil_sensors import SensorFrames
 from simlink.scenario import Scenario
 from simlink.simulator import Simulator
 from simlink.wire import (
@@ -27,9 +31,13 @@ if TYPE_CHECKING:
 
 def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorParams = NOMINAL,
                    home: Home = Home(), system_id: int = 1,
-                   stack: FlightStack | None = None) -> tuple[Simulator, FlightStack]:
-    """Run ``scenario`` to its end; returns the simulator (truth record) and the stack."""
+                   stack: FlightStack | None = None, sensors: bool | None = None
+                   ) -> tuple[Simulator, FlightStack]:
+    """Run ``scenario`` to its end; returns the simulator (truth record) and the stack.
+    ``sensors`` (default: the scenario's) serves the simulator's sensor mode, as
+    ``quad-sim --sensors``; the stack then needs SYS_EST_SRC 1."""
     sim = Simulator(scenario, airframe, home)
+    frames = SensorFrames(sim) if (scenario.sensors if sensors is None else sensors) else None
     if stack is None:
         stack = FlightStack(params, scenario, airframe, home, log_steps=scenario.step_count)
     sim_encoder = Mavlink2Encoder(system_id, 0)       # PX4's simulator uses component 0
@@ -37,10 +45,15 @@ def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorPa
     sim_parser, ap_parser = FrameParser(), FrameParser()
     # each side decodes the usual datagram with the direct decoder its process uses (the
     # processes fall back to the general parser for anything else; nothing else comes here)
+    mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
     for _ in range(scenario.step_count):
-        pair = ap_parser.parse_sim_frame(sim_encoder.encode_sim_datagram(*sim.measure()))
-        assert pair is not None, "the sim frame did not decode"
-        reply = stack.handle_sim_frame(*pair)
+        if frames is None:
+            pair = ap_parser.parse_sim_frame(sim_encoder.encode_sim_datagram(*sim.measure()))
+            assert pair is not None, "the sim frame did not decode"
+            reply = stack.handle_sim_frame(*pair)
+        else:
+            state, sensor, gps, _ = decode_sim_datagram(ap_parser, frames.datagram(sim_encoder), mav)
+            reply = stack.handle_sim_frame(state, sensor, gps)
         controls = sim_parser.parse_actuator_controls(ap_encoder.encode_hil_actuator_controls(reply))
         assert controls is not None, "the actuator controls did not decode"
         sim.step(controls.controls[:4], bool(controls.mode & MAV_MODE_FLAG_SAFETY_ARMED))

@@ -133,6 +133,7 @@ class Commander(Navigator, SetpointSources, Failsafes, LandDetector):
         self.gcs_heartbeat_us: int | None = None
         self.failsafe: str | None = None
         self._failsafe_since_us = 0
+        self.estimator_faults: frozenset[str] = frozenset()   # the sensor estimator's
         self._scenario_sp = None
         self._carrot: tuple[float, float, float, float] | None = None   # n, e, alt, yaw
         self._carrot_us = 0
@@ -189,6 +190,9 @@ class Commander(Navigator, SetpointSources, Failsafes, LandDetector):
             return TEMPORARILY_REJECTED
         if self.battery_level in ("critical", "emergency"):
             self.report(SEV_CRITICAL, f"Arming denied: battery {self.battery_level}")
+            return TEMPORARILY_REJECTED
+        if self.estimator_faults:
+            self.report(SEV_CRITICAL, f"Arming denied: estimator fault ({', '.join(sorted(self.estimator_faults))})")
             return TEMPORARILY_REJECTED
         est = self.estimate
         outside = self._fence_violation(est.position_ned_m[0], est.position_ned_m[1],
@@ -470,6 +474,8 @@ class Commander(Navigator, SetpointSources, Failsafes, LandDetector):
             self._fence_check_us = t_us
             self._check_geofence(est)
         sp = self._mode_setpoint(t_us, est)
+        if self.estimator_faults:
+            sp = self._degraded_setpoint(sp, est)
         self.setpoint = sp
         if self.armed and self._landing():
             self._land_detector(t_us)

@@ -1,13 +1,15 @@
 """Failsafes, as PX4's commander/failsafe (mixed into
 :class:`autopilot.vehicle.commander.Commander`, whose state it uses): GCS link loss
 (NAV_DLL_ACT), offboard loss (COM_OBL_ACT), manual control loss (NAV_RCL_ACT), the battery
-levels (COM_LOW_BAT_ACT) and the geofence (GF_ACTION), each in simulated time."""
+levels (COM_LOW_BAT_ACT), the geofence (GF_ACTION) and the estimator's faults (a failed IMU,
+a lost GPS, a failed barometer: docs/estimation.md), each in simulated time."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
-from autopilot.core.control import VehicleEstimate
+from autopilot.core.control import FlightSetpoint, VehicleEstimate
 from autopilot.vehicle import geofence
 from autopilot.vehicle.geofence import Fence
 from autopilot.vehicle.navigator import CMD_LAND, NAV_ACC_M_S2
@@ -27,6 +29,12 @@ RCL_ACTIONS = DLL_ACTIONS                 # NAV_RCL_ACT, the same values
 RCL_EXCEPT_BITS = {"mission": 1, "hold": 2, "takeoff": 2, "offboard": 4}
 OBL_ACTIONS = {0: "land", 1: "hold", 2: "rtl"}
 ACTION_BY_GF = {geofence.ACTION_HOLD: "hold", geofence.ACTION_RTL: "rtl", geofence.ACTION_LAND: "land"}
+# the estimator's faults (autopilot.core.sensor_estimator), what they mean and the failsafe
+ESTIMATOR_FAULTS = {
+    "imu": ("IMU failure: attitude estimate invalid", "imu failure"),
+    "gps": ("GPS lost: position estimate invalid", "gps lost"),
+    "baro": ("Baro fault: height from GPS", None),
+}
 
 
 class Failsafes:
@@ -57,6 +65,33 @@ class Failsafes:
             self._trigger("battery critical", "rtl", self.now_us)
         elif self.mode != "land":
             self._trigger(f"battery {level}", "land", self.now_us)
+
+    def on_estimator_faults(self, faults: frozenset[str]) -> None:
+        """The estimator's faults changed. A new IMU failure or GPS loss in flight lands, as
+        PX4's descend without a position: the set-point becomes level attitude (with the IMU
+        failed: the last attitude, so the loops hold still) while the altitude comes down on
+        the barometer (:meth:`_degraded_setpoint`). A barometer fault only warns: the
+        estimator flies on GPS height. Arming is denied while any fault lasts."""
+        new = faults - self.estimator_faults
+        for fault in sorted(faults - self.estimator_faults):
+            self.report(SEV_CRITICAL, ESTIMATOR_FAULTS[fault][0])
+        for fault in sorted(self.estimator_faults - faults):
+            self.report(SEV_INFO, f"Estimator: {fault} recovered")
+        self.estimator_faults = faults
+        cause = next((ESTIMATOR_FAULTS[f][1] for f in ("imu", "gps") if f in new), None)
+        if cause is not None and self.armed and not self.landed():
+            self._trigger(cause, "land", self.now_us)
+
+    def _degraded_setpoint(self, sp: FlightSetpoint, est: VehicleEstimate) -> FlightSetpoint:
+        """The set-point with a failed IMU or lost GPS: no horizontal position loop."""
+        faults = self.estimator_faults
+        if "imu" in faults:
+            roll, pitch, _ = est.euler_rad
+            return replace(sp, mode="attitude", roll_rad=roll, pitch_rad=pitch, yaw_rad=est.euler_rad[2],
+                           yaw_rate_rad_s=0.0)
+        if "gps" in faults and sp.mode == "position":
+            return replace(sp, mode="attitude", roll_rad=0.0, pitch_rad=0.0)
+        return sp
 
     def on_gcs_heartbeat(self) -> None:
         self.gcs_heartbeat_us = self.now_us

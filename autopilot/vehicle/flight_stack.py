@@ -23,7 +23,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from autopilot.core.control import ControllerGains, FlightController
-from autopilot.core.estimator import estimate_from_hil
+from autopilot.core.estimator import estimate_from_hil, state_status
+from autopilot.core.sensor_estimator import EstimatorConfig, EstimatorStatus, GpsReading, SensorEstimator
 from autopilot.vehicle.autotune import SmescAutotune
 from autopilot.vehicle.battery import SimulatedBattery
 from autopilot.vehicle.commander import Commander
@@ -52,6 +53,11 @@ _tnew = tuple.__new__     # NamedTuple construction without the Python-level __n
 LOG_COLUMNS = ("t_s", "roll_sp_rad", "pitch_sp_rad", "yaw_sp_rad", "altitude_sp_m",
                "thrust_n", "torque_roll_nm", "torque_pitch_nm", "torque_yaw_nm",
                "motor1", "motor2", "motor3", "motor4", "armed")
+#: the estimate the controllers saw, one row per step (the estimator report of metrics.json)
+ESTIMATE_LOG_COLUMNS = ("t_s", "north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s",
+                        "roll_rad", "pitch_rad", "yaw_rad")
+#: SYS_EST_SRC values
+EST_SOURCES = {0: "state", 1: "sensors"}
 
 if TYPE_CHECKING:
     from params.store import ParamStore
@@ -100,9 +106,39 @@ class FlightStack:
         # the log grows row by row in a flat float64 array (an append is far cheaper than a
         # numpy row assignment), up to log_steps rows
         self._log = array("d") if log_steps else None
+        self._estimate_log = array("d") if log_steps else None
         self._log_capacity = log_steps
         self._log_len = 0
         self._pending = None           # the last step's finish_step work, not yet done
+        # where the estimate comes from (SYS_EST_SRC, read at boot): the paper's measured
+        # state, or the sensor estimator (docs/estimation.md)
+        self.estimator: SensorEstimator | None = None
+        self.estimate_source = "state"
+        self._estimator_faults: frozenset[str] = frozenset()
+        self._source_warning: str | None = None
+        self._start_estimator()
+
+    def _start_estimator(self) -> None:
+        """The estimator of SYS_EST_SRC, configured by its params (at boot and at a reboot)."""
+        values = self.params.values()
+        self.estimate_source = EST_SOURCES[int(values["SYS_EST_SRC"])]
+        self._estimator_faults = frozenset()
+        self._source_warning = None
+        if self.estimate_source == "sensors":
+            self.estimator = SensorEstimator(EstimatorConfig(
+                gyro_cutoff_hz=float(values["IMU_GYRO_CUTOFF"]),
+                dgyro_cutoff_hz=float(values["IMU_DGYRO_CUTOFF"]),
+                gps_delay_s=float(values["EKF2_GPS_DELAY"]) * 1e-3,
+                mag_declination_rad=math.radians(float(values["EKF2_MAG_DECL"])),
+                gravity_m_s2=self.airframe.gravity_m_s2, home=self.home))
+        else:
+            self.estimator = None
+
+    def estimator_status(self) -> EstimatorStatus:
+        """ESTIMATOR_STATUS's content: the sensor estimator's, or the state source's."""
+        if self.estimator is not None:
+            return self.estimator.status()
+        return state_status(self.last_time_us or 0, self.last_estimate is not None)
 
     @property
     def armed(self) -> bool:
@@ -172,6 +208,7 @@ class FlightStack:
         self.last_time_us = None
         self.restarts += 1
         self.commander = self._new_commander()
+        self._start_estimator()
         self.report(SEV_WARNING, "Simulator restarted (time went backwards): controllers reset")
 
     def reboot(self) -> None:
@@ -183,20 +220,21 @@ class FlightStack:
             self._end_autotune()
         self.controller.reset()
         self.commander = self._new_commander()
+        self._start_estimator()
         self._applied_version = -1
         self._was_armed = False
         self.report(SEV_NOTICE, "Rebooted: flight stack state reset")
 
     # -- the step ---------------------------------------------------------------------
-    def handle_sim_frame(self, state: HilStateQuaternion,
-                         sensor: HilSensor | None) -> HilActuatorControls:
+    def handle_sim_frame(self, state: HilStateQuaternion | None, sensor: HilSensor | None,
+                         gps: GpsReading | None = None) -> HilActuatorControls:
         """One lockstep step: the answer to this frame, with the step's bookkeeping done."""
-        reply = self.control_step(state, sensor)
+        reply = self.control_step(state, sensor, gps)
         self.finish_step()
         return reply
 
-    def control_step(self, state: HilStateQuaternion,
-                     sensor: HilSensor | None) -> HilActuatorControls:
+    def control_step(self, state: HilStateQuaternion | None, sensor: HilSensor | None,
+                     gps: GpsReading | None = None) -> HilActuatorControls:
         """The lockstep's critical path: estimate → set-point → cascade → motor commands.
 
         The process sends the answer right away and calls :meth:`finish_step` while the
@@ -204,10 +242,14 @@ class FlightStack:
         work overlaps with the simulator's instead of adding to every step. Nothing of
         ``finish_step`` feeds this step's answer, and it always runs before the next frame
         is handled, so the results are those of :meth:`handle_sim_frame`.
+
+        A frame is the simulator's state mode (HIL_STATE_QUATERNION and HIL_SENSOR) or its
+        sensor mode (HIL_SENSOR, and HIL_GPS when a fix is due); the step's time is the
+        first message's.
         """
         if self._pending is not None:
             self.finish_step()
-        t_us = state.time_usec
+        t_us = state.time_usec if state is not None else sensor.time_usec
         last = self.last_time_us
         if last is not None:
             if t_us == last:
@@ -225,7 +267,18 @@ class FlightStack:
         if self.params.version != self._applied_version:
             self._apply_params(t_us)
 
-        est = estimate_from_hil(state, sensor, self.home)
+        estimator = self.estimator
+        if estimator is not None:
+            est = estimator.update(sensor, gps) if sensor is not None else None
+            if estimator.faults != self._estimator_faults:
+                self._estimator_faults = frozenset(estimator.faults)
+                self.commander.on_estimator_faults(self._estimator_faults)
+        elif state is not None:
+            est = estimate_from_hil(state, sensor, self.home)
+        else:
+            est = None
+        if est is None:
+            return self._no_estimate(t_us, state, sensor)
         self.last_estimate = est
         commander = self.commander
         setpoint = commander.update(t_us, est)
@@ -258,6 +311,23 @@ class FlightStack:
             t_us, controls, mode, HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP))
         return reply
 
+    def _no_estimate(self, t_us: int, state, sensor) -> HilActuatorControls:
+        """No estimate this step (the source's messages missing, the estimator not started):
+        motors off, and why, said once."""
+        if self.estimate_source == "state" and state is None:
+            why = ("SYS_EST_SRC is 0 (state) but the simulator sends no HIL_STATE_QUATERNION "
+                   "(its sensor mode): set SYS_EST_SRC 1")
+        elif sensor is None:
+            why = "SYS_EST_SRC is 1 (sensors) but the simulator sends no HIL_SENSOR"
+        else:
+            why = "Estimator not started: waiting for a usable IMU sample"
+        if why != self._source_warning:
+            self._source_warning = why
+            self.report(SEV_CRITICAL, why)
+        self._last_output = reply = _tnew(HilActuatorControls, (
+            t_us, ZERO_CONTROLS, 0, HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP))
+        return reply
+
     def finish_step(self) -> None:
         """The step's work off the critical path: the log row, SMESC's observation."""
         pending = self._pending
@@ -265,6 +335,12 @@ class FlightStack:
             return
         self._pending = None
         t_us, dt_s, est, setpoint, out, motors = pending
+        est_log = self._estimate_log
+        if est_log is not None and self._log_len < self._log_capacity:
+            est_log.append(t_us * 1e-6)
+            est_log.extend(est.position_ned_m)
+            est_log.extend(est.velocity_ned_m_s)
+            est_log.extend(est.euler_rad)
         battery = self.battery
         before = battery.remaining
         battery.update(dt_s, 0.0 if out is None else out.thrust_n / self._hover_thrust_n,
@@ -304,3 +380,11 @@ class FlightStack:
             return np.zeros((0, len(LOG_COLUMNS)))
         return np.frombuffer(self._log, dtype=np.float64).reshape(
             self._log_len, len(LOG_COLUMNS)).copy()
+
+    @property
+    def estimate_log(self) -> np.ndarray:
+        """(steps, ESTIMATE_LOG_COLUMNS): the estimate of every logged step."""
+        if self._estimate_log is None:
+            return np.zeros((0, len(ESTIMATE_LOG_COLUMNS)))
+        return np.frombuffer(self._estimate_log, dtype=np.float64).reshape(
+            -1, len(ESTIMATE_LOG_COLUMNS))[:self._log_len].copy()

@@ -114,6 +114,12 @@ EXPECTED = {
     "NAV_ACC_RAD": ParamType.FLOAT,
     "MPC_LAND_ALT1": ParamType.FLOAT,
     "MPC_LAND_ALT2": ParamType.FLOAT,
+    # estimation (params/estimator.yaml, issue 21)
+    "SYS_EST_SRC": ParamType.INT32,
+    "IMU_GYRO_CUTOFF": ParamType.FLOAT,
+    "IMU_DGYRO_CUTOFF": ParamType.FLOAT,
+    "EKF2_GPS_DELAY": ParamType.FLOAT,
+    "EKF2_MAG_DECL": ParamType.FLOAT,
 }
 
 
@@ -161,10 +167,14 @@ def test_shipped_schema_loads(schema):
         assert d.short_desc and d.long_desc and d.group and d.module
     assert schema["MAV_SYS_ID"].reboot_required and not schema["MAV_SYS_ID"].read_only
     assert schema["SYS_PARAM_VER"].read_only
-    assert not any(d.read_only or d.reboot_required for d in schema if d.module != "system")
+    # the estimator's params are taken when it starts (boot, reboot): a source switched in
+    # flight would hand the controllers a cold estimate
+    assert all(d.reboot_required and not d.read_only for d in schema if d.module == "estimator")
+    assert not any(d.read_only or d.reboot_required for d in schema
+                   if d.module not in ("system", "estimator"))
     assert {d.module for d in schema} == {"att_control", "alt_control", "pos_control", "system",
                                           "commander", "smesc", "battery", "geofence",
-                                          "manual_control"}
+                                          "manual_control", "estimator"}
 
 
 def test_index_order_is_alphabetical_and_stable(schema):
