@@ -22,7 +22,7 @@ from autopilot.mavlink.signing import SigningKeyError, load_key
 from autopilot.mavlink.simlink_client import SimLinkClient
 from autopilot.mavlink.tlog import TelemetryLog
 from autopilot.vehicle import mission as missions
-from autopilot.vehicle.flight_stack import LOG_COLUMNS, FlightStack
+from autopilot.vehicle.flight_stack import ESTIMATE_LOG_COLUMNS, LOG_COLUMNS, FlightStack
 from params.schema import ParamError, ParamSchema
 from params.store import ParamStore, load_file, save_atomic
 from simlink.atomic_io import discard_interrupted_writes, write_json_atomic
@@ -233,7 +233,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.out:
             out = Path(args.out)
             out.mkdir(parents=True, exist_ok=True)
-            np.savez(out / "autopilot_log.npz", log=stack.log, columns=np.array(LOG_COLUMNS))
+            np.savez(out / "autopilot_log.npz", log=stack.log, columns=np.array(LOG_COLUMNS),
+                     estimate=stack.estimate_log, estimate_columns=np.array(ESTIMATE_LOG_COLUMNS))
             session = stack.autotune_session()
             if session is not None:
                 write_json_atomic(out / "smesc.json", session.summary())
@@ -245,7 +246,8 @@ def main(argv: list[str] | None = None) -> int:
                 "answer_wall_us": 1e6 * sim_link.answer_s / max(sim_link.counters.replies, 1),
                 "signing": links.signing_rejections(),
                 "links": {e.name: vars(e.counters) for e in links.endpoints},
-                "parser": sim_link.parser.counters()})
+                "parser": sim_link.parser.counters(),
+                "estimator": stack.estimator_report()})
     print(f"quad-autopilot: stopped after {stack.steps} steps "
           f"({stack.duplicates} repeated frames answered, {stack.restarts} restarts)",
           file=sys.stderr, flush=True)

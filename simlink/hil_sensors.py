@@ -11,7 +11,9 @@ Per physics step k (t_k = k·dt):
   rate the PX4 link reads them at); between readings HIL_SENSOR repeats the last values and
   ``fields_updated`` leaves their bits out, as PX4's ``simulator_mavlink`` expects;
 * the GPS receiver sees the truth of every step and reports, at 10 Hz on multiples of 100 ms,
-  the truth of 120 ms earlier plus noise (:class:`simlink.sensors.GpsModel`).
+  the truth of 120 ms earlier plus noise (:class:`simlink.sensors.GpsModel`);
+* the scenario's ``sensor_faults`` (:data:`simlink.scenario.SENSOR_FAULTS`) are applied to
+  what is reported (the models run on underneath, so their draws do not depend on a fault).
 
 Ground truth never reaches the vehicle in this mode: it stays in the simulator's truth record.
 The draws come from :func:`simlink.sensors.sensor_generators` (the flight's seed), so the same
@@ -20,14 +22,27 @@ seed gives the same readings.
 
 from __future__ import annotations
 
+import math
+
 from pymavlink.dialects.v20 import common as mavlink
 
 from simlink.frames import euler_to_quaternion
-from simlink.sensors import BaroModel, GpsFix, GpsModel, ImuModel, MagModel, SensorParams, sensor_generators
+from simlink.sensors import (
+    BaroModel,
+    GpsFix,
+    GpsModel,
+    ImuModel,
+    MagModel,
+    SensorParams,
+    isa_pressure_pa,
+    sensor_generators,
+)
 from simlink.simulator import Simulator
 from simlink.wire import HilSensor, Mavlink2Encoder
 
 MAG_BARO_PERIOD_US = 4000
+GYRO_FULL_SCALE_RAD_S = math.radians(2000.0)    # what a saturated IMU reads
+ACCEL_FULL_SCALE_M_S2 = 16.0 * 9.80665
 # HIL_SENSOR fields_updated bits (MAVLink HIL_SENSOR_UPDATED_FLAGS)
 IMU_FIELDS = 0x3F          # xacc .. zgyro
 MAG_FIELDS = 0x1C0         # xmag, ymag, zmag
@@ -49,6 +64,7 @@ class SensorFrames:
         self.gps = GpsModel(sensors.gps, gps_rng, sim.home)
         self._mag_baro = None      # (mag, baro) of the last reading
         self._gps_mav = None       # pymavlink's encoder for HIL_GPS
+        self._stuck = None         # the IMU reading a stuck IMU repeats
         self.gps_fixes = 0
 
     def read(self) -> tuple[HilSensor, GpsFix | None]:
@@ -67,15 +83,38 @@ class SensorFrames:
                               self.baro.read(sim.home.altitude_amsl_m - s[2]))
             fields |= MAG_FIELDS | BARO_FIELDS
         (mx, my, mz), baro = self._mag_baro
-        sensor = HilSensor(t_us, ax, ay, az, gx, gy, gz, mx, my, mz, baro.abs_pressure_hpa,
-                           baro.diff_pressure_hpa, baro.pressure_altitude_m, baro.temperature_c, fields, 0)
+        pressure_alt, pressure_hpa = baro.pressure_altitude_m, baro.abs_pressure_hpa
         s = sim.state
         gps = self.gps
         gps.push(t_us, s[0:3], s[3:6])
         fix = None
         if gps.due(t_us):
             fix = gps.read(t_us)
+        faults = sim.scenario.sensor_faults
+        if faults:
+            t_s = sim.time_s
+            for fault in faults:
+                if not fault.active(t_s):
+                    continue
+                kind = (fault.sensor, fault.kind)
+                if kind == ("imu", "nan"):
+                    ax = ay = az = gx = gy = gz = math.nan
+                elif kind == ("imu", "stuck"):
+                    if self._stuck is None:
+                        self._stuck = (ax, ay, az, gx, gy, gz)
+                    ax, ay, az, gx, gy, gz = self._stuck
+                elif kind == ("imu", "saturate"):
+                    ax, ay, az = (math.copysign(ACCEL_FULL_SCALE_M_S2, v) for v in (ax, ay, az))
+                    gx, gy, gz = (math.copysign(GYRO_FULL_SCALE_RAD_S, v) for v in (gx, gy, gz))
+                elif kind == ("gps", "loss"):
+                    fix = None
+                elif kind == ("baro", "step"):
+                    pressure_alt += fault.value_m
+                    pressure_hpa = isa_pressure_pa(pressure_alt) * 0.01
+        if fix is not None:
             self.gps_fixes += 1
+        sensor = HilSensor(t_us, ax, ay, az, gx, gy, gz, mx, my, mz, pressure_hpa,
+                           baro.diff_pressure_hpa, pressure_alt, baro.temperature_c, fields, 0)
         return sensor, fix
 
     def datagram(self, encoder: Mavlink2Encoder) -> bytes:
@@ -93,6 +132,21 @@ class SensorFrames:
             datagram += mavlink.MAVLink_hil_gps_message(*fix).pack(mav)
             encoder.seq = mav.seq
         return datagram
+
+    def floors(self) -> dict:
+        """What no estimator can see through in a flight without rotation, from the biases now
+        (docs/estimation.md): the tilt that makes the biased accelerometer read a level
+        specific force, |b_a,xy| / g, and the heading by which the hard-iron bias turns the
+        horizontal field at the vehicle's heading now (level)."""
+        ba = self.imu.accel_bias_frd_m_s2
+        bm = self.mag.bias_frd_gauss
+        north, east, _ = self.mag.field_ned_gauss
+        yaw = self.sim.state[8]
+        fx = north * math.cos(yaw) + east * math.sin(yaw)      # the field in the heading frame
+        fy = -north * math.sin(yaw) + east * math.cos(yaw)
+        horizontal2 = fx * fx + fy * fy
+        return {"tilt_deg": math.degrees(math.hypot(ba[0], ba[1]) / self.sim.const.g),
+                "heading_deg": math.degrees(abs(fx * bm[1] - fy * bm[0]) / horizontal2)}
 
     def truth_biases(self) -> dict:
         """The sensors' biases now (turn-on + walk), for reports: what no estimator can tell

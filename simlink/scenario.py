@@ -19,6 +19,14 @@ import yaml
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 
 SETPOINT_MODES = ("attitude", "position")
+#: sensor faults a scenario can inject in the sensor mode (docs/estimation.md): what each does
+SENSOR_FAULTS = {
+    ("imu", "nan"): "gyro and accelerometer read NaN",
+    ("imu", "stuck"): "gyro and accelerometer repeat the reading of the fault's start",
+    ("imu", "saturate"): "gyro and accelerometer read their full scale (±2000 °/s, ±16 g)",
+    ("gps", "loss"): "no HIL_GPS",
+    ("baro", "step"): "the barometer's altitude jumps by value_m",
+}
 
 
 class ScenarioError(ValueError):
@@ -69,6 +77,20 @@ class Disturbance:
 
 
 @dataclass(frozen=True)
+class SensorFault:
+    """A sensor failure of the sensor mode on [t_s, t_s + duration_s) (``SENSOR_FAULTS``)."""
+
+    t_s: float
+    sensor: str
+    kind: str
+    duration_s: float = math.inf
+    value_m: float = 0.0
+
+    def active(self, t_s: float) -> bool:
+        return self.t_s <= t_s < self.t_s + self.duration_s
+
+
+@dataclass(frozen=True)
 class NoiseModel:
     """Zero-mean Gaussian measurement noise, standard deviations (paper §4.1)."""
 
@@ -102,6 +124,7 @@ class Scenario:
     # the simulator serves the sensor models (HIL_SENSOR from simlink.sensors, HIL_GPS) instead
     # of the paper's noisy state (HIL_STATE_QUATERNION): docs/estimation.md
     sensors: bool = False
+    sensor_faults: tuple[SensorFault, ...] = ()
     initial_position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_euler_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     setpoints: tuple[Setpoint, ...] = ()
@@ -208,6 +231,20 @@ def _parse_disturbance(raw: Any, where: str) -> Disturbance:
     return dist
 
 
+def _parse_sensor_fault(raw: Any, where: str) -> SensorFault:
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{where}: a sensor fault must be a mapping")
+    _check_keys(raw, {"t_s", "duration_s", "sensor", "kind", "value_m"}, where)
+    key = (raw.get("sensor"), raw.get("kind"))
+    if key not in SENSOR_FAULTS:
+        raise ScenarioError(f"{where}: unknown sensor fault {key!r}; known: "
+                            f"{', '.join(f'{s} {k}' for s, k in SENSOR_FAULTS)}")
+    return SensorFault(t_s=_number(raw, "t_s", 0.0, where, 0.0), sensor=key[0], kind=key[1],
+                       duration_s=(_number(raw, "duration_s", 0.0, where, 0.0, 1e6)
+                                   if "duration_s" in raw else math.inf),
+                       value_m=_number(raw, "value_m", 0.0, where, -1e4, 1e4))
+
+
 def _parse_plant(raw: Any, where: str) -> PlantChange:
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: a vehicle variation must be a mapping")
@@ -230,8 +267,8 @@ def parse_scenario(raw: Any, source: str = "<memory>") -> Scenario:
     if not isinstance(raw, dict):
         raise ScenarioError(f"{source}: a scenario must be a YAML mapping")
     _check_keys(raw, {"name", "description", "duration_s", "dt_s", "seed", "ground", "airborne",
-                      "auto_arm", "sensors", "initial", "setpoints", "disturbances", "noise", "vehicle",
-                      "vehicle_changes"}, source)
+                      "auto_arm", "sensors", "sensor_faults", "initial", "setpoints", "disturbances",
+                      "noise", "vehicle", "vehicle_changes"}, source)
     name = raw.get("name")
     if not isinstance(name, str) or not name:
         raise ScenarioError(f"{source}: 'name' (a non-empty string) is required")
@@ -278,6 +315,9 @@ def parse_scenario(raw: Any, source: str = "<memory>") -> Scenario:
     if not isinstance(changes, list):
         raise ScenarioError(f"{source}: 'vehicle_changes' must be a list")
     plant += [_parse_plant(c, f"{source}: vehicle_changes[{i}]") for i, c in enumerate(changes)]
+    faults = raw.get("sensor_faults", []) or []
+    if not isinstance(faults, list):
+        raise ScenarioError(f"{source}: 'sensor_faults' must be a list")
     for flag in ("ground", "airborne", "auto_arm", "sensors"):
         if flag in raw and not isinstance(raw[flag], bool):
             raise ScenarioError(f"{source}: '{flag}' must be true or false")
@@ -291,6 +331,8 @@ def parse_scenario(raw: Any, source: str = "<memory>") -> Scenario:
         airborne=raw.get("airborne", False),
         auto_arm=raw.get("auto_arm", True),
         sensors=raw.get("sensors", False),
+        sensor_faults=tuple(_parse_sensor_fault(f, f"{source}: sensor_faults[{i}]")
+                            for i, f in enumerate(faults)),
         initial_position_ned_m=tuple(float(v) for v in pos),
         initial_euler_rad=tuple(math.radians(float(v)) for v in euler),
         setpoints=parsed_sp,

@@ -255,7 +255,8 @@ class SimLinkServer:
         frames = self.sensor_frames
         if frames is None:
             return {"mode": "state"}
-        return {"mode": "sensors", "gps_fixes": frames.gps_fixes, **frames.truth_biases()}
+        return {"mode": "sensors", "gps_fixes": frames.gps_fixes, **frames.truth_biases(),
+                "floors": frames.floors()}
 
 
 def instance_port(base: int, instance: int) -> int:

@@ -104,13 +104,13 @@ class InsFilter:
         P = self.P
         if isinstance(h, int):
             ph = P[:, h].copy()
-            s = ph[h] + noise_var
-            y = innovation - self.dx[h]
+            s = float(ph[h]) + noise_var
+            y = innovation - float(self.dx[h])
         else:
             ph = P @ h
             s = float(h @ ph) + noise_var
             y = innovation - float(h @ self.dx)
-        ratio = abs(y) / (GATE_SIGMA * math.sqrt(s))
+        ratio = float(abs(y) / (GATE_SIGMA * math.sqrt(s)))
         if not ratio <= 1.0:           # (also a NaN innovation)
             self.rejected += 1
             return ratio

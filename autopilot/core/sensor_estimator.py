@@ -121,6 +121,9 @@ class EstimatorConfig:
     mag_declination_rad: float = math.radians(3.4)   # EKF2_MAG_DECL
     gravity_m_s2: float = 9.81
     home: Home = Home()
+    # the airframe's, for coasting on the dynamics when the IMU fails
+    inertia_frd_kg_m2: tuple[float, float, float] = (7.5e-3, 7.5e-3, 1.3e-2)
+    motor_time_constant_s: float = 0.02
 
 
 class Butterworth2:
@@ -192,7 +195,12 @@ class SensorEstimator:
         self._lpf = (0.0,) * 12
         self.ins: InsFilter | None = None
         self._mag = None                     # the latest usable magnetometer sample (body)
+        self._mag_h = np.zeros(STATES)       # the heading's Jacobian: heading error and b_ψ
+        self._mag_h[TH + 2], self._mag_h[BM] = 1.0, -1.0
         self._mag_fused_us: int | None = None
+        self._last_rates = (0.0, 0.0, 0.0)   # the controllers' body rates at the last good step
+        self._coast: list[float] | None = None   # body rates and lagged torques, IMU failed
+        self._coast_us = 0
         self._gps_good_us: int | None = None
         self._gps_rejections = 0
         self._baro_rejected_since_us: int | None = None
@@ -237,8 +245,12 @@ class SensorEstimator:
             else:
                 self.imu_rejected += 1
         else:
+            # bridged: the rates as last filtered (a held raw sample would carry its noise for
+            # the whole gap), the accelerometer as last read
             self.imu_rejected += 1
-            gx, gy, gz, ax, ay, az = self._last_imu
+            lr, bias = self._last_rates, self.gyro_bias
+            gx, gy, gz = lr[0] + bias[0], lr[1] + bias[1], lr[2] + bias[2]
+            ax, ay, az = self._last_imu[3:6]
         if t_us - self._imu_good_us > IMU_TIMEOUT_US:
             self.faults.add("imu")
             return self._frozen(t_us, sensor)
@@ -290,6 +302,7 @@ class SensorEstimator:
         else:
             j0, j1, j2 = f6, f8, f10
         self._lpf = (k0, f0, k1, f2, k2, f4, j0, f6, j1, f8, j2, f10)
+        self._last_rates = (p, qr, r)
         # Euler angles and rates from the rotation (quaternion_to_euler, body_rates_to_euler_rates,
         # with sφ cθ = r21, cφ cθ = r22, sθ = −r20)
         xx, yy = qx * qx, qy * qy
@@ -426,11 +439,25 @@ class SensorEstimator:
         return True
 
     def _frozen(self, t_us: int, sensor: HilSensor) -> VehicleEstimate | None:
-        """With the IMU failed: the last attitude, no rates, and the barometer's altitude
-        alone (what a descent needs); the horizontal position and velocity as last estimated."""
+        """With the IMU failed, a best effort for a descent: the attitude coasts on the rigid
+        body's dynamics (:meth:`coast`: the last body rates, changed by the torques the
+        controllers command), the altitude is the barometer's alone, the horizontal position
+        and velocity are as last estimated."""
         est = self.estimate
         if est is None:
             return None
+        if self._coast is None:                       # the failure's first step
+            self._coast = [self._last_rates[0], self._last_rates[1], self._last_rates[2], 0.0, 0.0, 0.0]
+            self._coast_us = t_us
+        p, qr, r = self._coast[0:3]
+        dt = min((t_us - self._coast_us) * 1e-6, 0.05)
+        self._coast_us = t_us
+        qw, qx, qy, qz = self.q
+        h = 0.5 * dt
+        qw, qx, qy, qz = (qw - h * (qx * p + qy * qr + qz * r), qx + h * (qw * p + qy * r - qz * qr),
+                          qy + h * (qw * qr + qz * p - qx * r), qz + h * (qw * r + qx * qr - qy * p))
+        n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        self.q = qw, qx, qy, qz = qw * n, qx * n, qy * n, qz * n
         pos, vel = self.position, self.velocity
         if sensor.fields_updated & 0x1E00 and math.isfinite(sensor.pressure_alt):
             down = self.config.home.altitude_amsl_m - sensor.pressure_alt
@@ -444,9 +471,27 @@ class SensorEstimator:
             self._last_baro_us = t_us
         self._position_out = (pos[0], pos[1], pos[2])
         self._velocity_out = (0.0, 0.0, vel[2])
+        roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+        pitch = math.asin(max(-1.0, min(1.0, 2.0 * (qw * qy - qz * qx))))
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        sr, cr, cp = math.sin(roll), math.cos(roll), math.cos(pitch)
+        rates = (p + (qr * sr + r * cr) * math.tan(pitch), qr * cr - r * sr, (qr * sr + r * cr) / cp)
         est = self.estimate = _tnew(VehicleEstimate, (t_us, self._position_out, self._velocity_out,
-                                                      est.euler_rad, (0.0, 0.0, 0.0)))
+                                                      (roll, pitch, yaw), rates))
         return est
+
+    def coast(self, torque_frd_nm, dt_s: float) -> None:
+        """The torques the controllers commanded this step (with the IMU failed): the body rates
+        of :meth:`_frozen` follow them through the motors' lag (ω̇ = τ / I, gyroscopic terms
+        left out)."""
+        coast = self._coast
+        if coast is None:
+            return
+        lag = min(dt_s / self.config.motor_time_constant_s, 1.0)
+        inertia = self.config.inertia_frd_kg_m2
+        for i in range(3):
+            coast[3 + i] += (torque_frd_nm[i] - coast[3 + i]) * lag
+            coast[i] += coast[3 + i] / inertia[i] * dt_s
 
     # -- corrections ---------------------------------------------------------------------
     def _level(self, ax, ay, az, r20, r21, r22, t_us) -> None:
@@ -476,22 +521,18 @@ class SensorEstimator:
 
     def _fuse_mag(self, t_us, r00, r01, r02, r10, r11, r12, r20, r21, r22) -> None:
         """The heading of the magnetometer's field, rotated to NED with the estimate, against
-        the declination. A tilt error rotates the vertical field into the horizontal: the
-        Jacobian has the tilt terms (V/H), so the filter does not read them as a heading."""
+        the declination, as EKF2's heading fusion: it observes the heading error (and the
+        hard-iron offset b_ψ), never the tilt, so a biased magnetometer cannot tilt the
+        estimate (a tilt error does turn the tilt-compensated field, by tan(inclination) ≈ 2
+        times itself: the GPS keeps the tilt small)."""
         self._mag_fused_us = t_us
         mx, my, mz = self._mag
         mn = r00 * mx + r01 * my + r02 * mz
         me = r10 * mx + r11 * my + r12 * mz
-        md = r20 * mx + r21 * my + r22 * mz
-        horizontal = math.hypot(mn, me)
-        if horizontal < 1e-3:
+        if mn * mn + me * me < 1e-6:
             return
         err = _wrap(self.config.mag_declination_rad - math.atan2(me, mn))
-        slope = md / horizontal                   # tan(inclination)
-        h = np.zeros(STATES)
-        h[TH], h[TH + 1], h[TH + 2] = -slope * mn / horizontal, -slope * me / horizontal, 1.0
-        h[BM] = -1.0             # the hard-iron heading offset (measured heading = true + b_ψ)
-        self._ratios[3] = self.ins.fuse(h, err, _MAG_NOISE_RAD ** 2)
+        self._ratios[3] = self.ins.fuse(self._mag_h, err, _MAG_NOISE_RAD ** 2)
 
     def _fuse_baro(self, pressure_alt_m: float, t_us: int) -> None:
         last = self._last_baro_us
@@ -569,20 +610,20 @@ class SensorEstimator:
     def _inject(self) -> None:
         """The filter's error estimate into the state: the attitude rotated by δθ (NED), the
         velocity, position and biases shifted."""
-        dx = self.ins.take()
+        dx = self.ins.take().tolist()       # Python floats: numpy scalars would slow every step
         dn, de, dd = 0.5 * dx[TH], 0.5 * dx[TH + 1], 0.5 * dx[TH + 2]
         qw, qx, qy, qz = self.q
         qw, qx, qy, qz = (qw - dn * qx - de * qy - dd * qz, qx + dn * qw + de * qz - dd * qy,
                           qy - dn * qz + de * qw + dd * qx, qz + dn * qy - de * qx + dd * qw)
         n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         self.q = (qw * n, qx * n, qy * n, qz * n)
-        self._shift_horizontal(float(dx[PN]), float(dx[PN + 1]), float(dx[VN]), float(dx[VN + 1]))
+        self._shift_horizontal(dx[PN], dx[PN + 1], dx[VN], dx[VN + 1])
         bias = self.gyro_bias
         for i in range(3):
-            bias[i] = _clamp(bias[i] + float(dx[BG + i]), GYRO_BIAS_MAX_RAD_S)
+            bias[i] = _clamp(bias[i] + dx[BG + i], GYRO_BIAS_MAX_RAD_S)
         ba = self.accel_bias
         for i in range(2):
-            ba[i] = _clamp(ba[i] + float(dx[BA + i]), ACCEL_BIAS_MAX_M_S2)
+            ba[i] = _clamp(ba[i] + dx[BA + i], ACCEL_BIAS_MAX_M_S2)
 
     def _delayed(self, t_us: int):
         """The ring's prediction at ``t_us`` (the latest at or before it; the oldest kept if

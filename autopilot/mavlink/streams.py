@@ -39,6 +39,7 @@ DEFAULT_RATES_HZ = {
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     modes.MSG_ID_CURRENT_MODE: 0.5,
     mavlink.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: 2.0,     # (while orbiting)
+    mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0,
 }
 #: streams sent only in some states (the others are sent at their rate whatever the state)
 CONDITIONAL_STREAMS = frozenset((mavlink.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS,))
@@ -86,6 +87,15 @@ class TelemetryStreams:
                        | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
                        | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
             health = sensors
+            faults = stack.commander.estimator_faults
+            if faults:
+                # the sensor estimator's faults, as PX4 reports its sensors' health
+                for fault, bits in (("imu", mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+                                     | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL),
+                                    ("gps", mavlink.MAV_SYS_STATUS_SENSOR_GPS),
+                                    ("baro", mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE)):
+                    if fault in faults:
+                        health &= ~bits
             commander = stack.commander
             if not (commander.sim_link_alive and commander.estimate is not None):
                 health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK    # as PX4: arming would be denied
@@ -130,6 +140,11 @@ class TelemetryStreams:
                 mavlink.MAV_FRAME_GLOBAL, lat, lon, stack.home.altitude_amsl_m + orbit.altitude_m)
         if msg_id == modes.MSG_ID_CURRENT_MODE:
             return modes.current_mode(stack.commander.mode, stack.commander.user_mode)
+        if msg_id == mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS:
+            st = stack.estimator_status()
+            return self.mav.estimator_status_encode(
+                st.time_usec, st.flags, st.vel_ratio, st.pos_horiz_ratio, st.pos_vert_ratio,
+                st.mag_ratio, 0.0, 0.0, st.pos_horiz_accuracy_m, st.pos_vert_accuracy_m)
         if msg_id == mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             return self.mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED,
                                                       self._landed_state())

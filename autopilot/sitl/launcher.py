@@ -33,6 +33,7 @@ from autopilot.tuning.cli import ProgressBar, pso_report, tune_params_file
 from autopilot.tuning.pso import PsoConfig
 from autopilot.tuning.report import (
     axis_metrics,
+    estimator_metrics,
     markdown_table,
     plot_responses,
     plot_smesc_costs,
@@ -78,6 +79,7 @@ class SitlConfig:
     api_port: int | None = None
     speed_factor: float | None = None
     signing_key: str | Path | None = None
+    sensors: bool = False
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> SitlConfig:
@@ -138,6 +140,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
                         help="autopilot API link port (default 14580 + instance; 0 = any free port)")
     parser.add_argument("--speed-factor", type=float, default=None,
                         help="simulated/real time pacing (default: as fast as possible; 1 with --keep-running)")
+    parser.add_argument("--sensors", action="store_true",
+                        help="fly on the vehicle's sensors: quad-sim serves HIL_SENSOR and HIL_GPS from its "
+                             "sensor models and the autopilot estimates (SYS_EST_SRC 1); also on for a "
+                             "scenario with sensors: true (docs/estimation.md)")
     return parser
 
 
@@ -262,6 +268,11 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
                 "--port", str(sim_port), "--speed-factor", str(speed), "--out", str(out)]
     if keep_running:
         sim_argv.append("--keep-running")
+    sensors = args.sensors or scenario.sensors
+    if sensors:
+        # the simulator's sensor mode and the estimator that reads it
+        sim_argv.append("--sensors")
+        param_sets = [*param_sets, "SYS_EST_SRC=1"]
     # an unpaced scripted flight is CPU-bound lockstep: poll for the peer's datagram instead
     # of sleeping in select (a wake-up costs more than a step here); paced or GCS sessions
     # sleep, leaving the cores to the ground stations
@@ -342,11 +353,24 @@ def write_report(out: Path, scenario, duration: float, tuner: str) -> dict:
         columns = [str(c) for c in data["columns"]]
     log_path = out / "autopilot_log.npz"
     ap_log, ap_columns = np.zeros((0, 0)), []
+    est_log, est_columns = np.zeros((0, 0)), []
     if log_path.is_file():
         with np.load(log_path) as data:
             ap_log = data["log"]
             ap_columns = [str(c) for c in data["columns"]]
+            if "estimate" in data:
+                est_log = data["estimate"]
+                est_columns = [str(c) for c in data["estimate_columns"]]
+    ap_result_path = out / "autopilot_result.json"
+    ap_result = json.loads(ap_result_path.read_text()) if ap_result_path.is_file() else {}
     axes = axis_metrics(record, scenario)
+    estimator = {"source": ap_result.get("estimator", {}).get("source")}
+    if est_columns:
+        estimator |= estimator_metrics(record, est_log, est_columns)
+    estimator |= {k: v for k, v in ap_result.get("estimator", {}).items() if k != "source"}
+    sensor_report = sim_result.get("sensors", {})
+    if sensor_report.get("mode") == "sensors":
+        estimator["floors"] = sensor_report.get("floors")
     doc = {
         "scenario": scenario.name,
         "tuner": tuner,
@@ -358,9 +382,11 @@ def write_report(out: Path, scenario, duration: float, tuner: str) -> dict:
         "axes": axes,
         "steps": int(len(record)),
         "link": sim_result.get("link"),
+        "estimator": estimator,
     }
     np.savez_compressed(out / "timeseries.npz", truth=record, truth_columns=np.array(columns),
-                        autopilot=ap_log, autopilot_columns=np.array(ap_columns))
+                        autopilot=ap_log, autopilot_columns=np.array(ap_columns),
+                        estimate=est_log, estimate_columns=np.array(est_columns))
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     if len(record) > 1:
         plot_responses(record, scenario, out / "responses.png")
@@ -394,6 +420,11 @@ def main(argv: list[str] | None = None) -> int:
     rtf = doc["real_time_factor"]
     print(f"\nreal-time factor: {rtf:.1f}x   flight_sha256: {doc['flight_sha256'][:16]}…"
           if rtf else f"\nflight_sha256: {doc['flight_sha256'][:16]}…")
+    est = doc.get("estimator") or {}
+    if est.get("attitude_rms_deg") is not None:
+        print(f"estimator ({est['source']}): attitude RMS {est['attitude_rms_deg']:.3f}° (tilt "
+              f"{est['tilt_rms_deg']:.3f}°), altitude RMS {est['altitude_rms_m']:.3f} m, position RMS "
+              f"{est['position_rms_m']:.3f} m, against the truth")
     print(f"results in {Path(args.out).resolve()}/ (metrics.json, timeseries.npz, responses.png)")
     return 0
 

@@ -209,3 +209,59 @@ def plot_smesc_costs(smesc: dict, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _quaternions(roll, pitch, yaw) -> np.ndarray:
+    """(N, 4) body-to-NED quaternions of ZYX Euler angles (:func:`simlink.frames.euler_to_quaternion`)."""
+    cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
+    cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
+    cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    return np.stack([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy], axis=1)
+
+
+def estimator_metrics(record: np.ndarray, estimate: np.ndarray, estimate_columns: list[str]) -> dict:
+    """The estimate the controllers flew on against the truth, at the same steps (docs/estimation.md):
+
+    * ``attitude_rms_deg``: RMS of the angle of the rotation from the true attitude to the
+      estimated one (tilt and heading together); ``tilt_rms_deg`` of the angle between the
+      true and estimated body z axes; ``roll/pitch/yaw_rms_deg`` per Euler angle;
+    * ``altitude_rms_m``: RMS of the altitude error; ``position_rms_m``: of the horizontal
+      position error (north, east); ``velocity_rms_m_s``: of the 3-D velocity error.
+
+    Rows are matched by time (µs); None when no step has both."""
+    est_col = {name: i for i, name in enumerate(estimate_columns)}
+    if len(record) == 0 or len(estimate) == 0:
+        return {"attitude_rms_deg": None, "altitude_rms_m": None, "position_rms_m": None}
+    truth_us = np.rint(record[:, _COL["t_s"]] * 1e6).astype(np.int64)
+    est_us = np.rint(estimate[:, est_col["t_s"]] * 1e6).astype(np.int64)
+    _, ti, ei = np.intersect1d(truth_us, est_us, return_indices=True)
+    truth, est = record[ti], estimate[ei]
+
+    def rms(x) -> float | None:
+        return _clean(math.sqrt(float(np.mean(np.square(x))))) if len(x) else None
+
+    euler = [(truth[:, _COL[f"{a}_rad"]], est[:, est_col[f"{a}_rad"]]) for a in ("roll", "pitch", "yaw")]
+    qt = _quaternions(*(t for t, _ in euler))
+    qe = _quaternions(*(e for _, e in euler))
+    dot = np.clip(np.abs(np.sum(qt * qe, axis=1)), 0.0, 1.0)
+    angle = 2.0 * np.arccos(dot)
+    # body z axis in NED: the third column of R(q)
+    def body_z(q):
+        w, x, y, z = q.T
+        return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    tilt = np.arccos(np.clip(np.sum(body_z(qt) * body_z(qe), axis=1), -1.0, 1.0))
+    yaw_err = (euler[2][1] - euler[2][0] + math.pi) % (2 * math.pi) - math.pi
+    pos = np.stack([est[:, est_col[c]] - truth[:, _COL[c]] for c in ("north_m", "east_m")], axis=1)
+    vel = np.stack([est[:, est_col[c]] - truth[:, _COL[c]] for c in ("vn_m_s", "ve_m_s", "vd_m_s")], axis=1)
+    return {
+        "attitude_rms_deg": _clean(math.degrees(rms(angle))),
+        "tilt_rms_deg": _clean(math.degrees(rms(tilt))),
+        "roll_rms_deg": _clean(math.degrees(rms(euler[0][1] - euler[0][0]))),
+        "pitch_rms_deg": _clean(math.degrees(rms(euler[1][1] - euler[1][0]))),
+        "yaw_rms_deg": _clean(math.degrees(rms(yaw_err))),
+        "altitude_rms_m": rms(est[:, est_col["down_m"]] - truth[:, _COL["down_m"]]),
+        "position_rms_m": rms(np.hypot(pos[:, 0], pos[:, 1])),
+        "velocity_rms_m_s": rms(np.linalg.norm(vel, axis=1)),
+        "steps": int(len(ti)),
+    }

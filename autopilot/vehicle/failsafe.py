@@ -68,9 +68,10 @@ class Failsafes:
 
     def on_estimator_faults(self, faults: frozenset[str]) -> None:
         """The estimator's faults changed. A new IMU failure or GPS loss in flight lands, as
-        PX4's descend without a position: the set-point becomes level attitude (with the IMU
-        failed: the last attitude, so the loops hold still) while the altitude comes down on
-        the barometer (:meth:`_degraded_setpoint`). A barometer fault only warns: the
+        PX4's descend without a position: the set-point becomes level attitude while the
+        altitude comes down on the barometer (:meth:`_degraded_setpoint`; with the IMU failed
+        the attitude coasts on the dynamics, a best effort for the seconds of a descent). A barometer
+        fault only warns: the
         estimator flies on GPS height. Arming is denied while any fault lasts."""
         new = faults - self.estimator_faults
         for fault in sorted(faults - self.estimator_faults):
@@ -83,13 +84,8 @@ class Failsafes:
             self._trigger(cause, "land", self.now_us)
 
     def _degraded_setpoint(self, sp: FlightSetpoint, est: VehicleEstimate) -> FlightSetpoint:
-        """The set-point with a failed IMU or lost GPS: no horizontal position loop."""
-        faults = self.estimator_faults
-        if "imu" in faults:
-            roll, pitch, _ = est.euler_rad
-            return replace(sp, mode="attitude", roll_rad=roll, pitch_rad=pitch, yaw_rad=est.euler_rad[2],
-                           yaw_rate_rad_s=0.0)
-        if "gps" in faults and sp.mode == "position":
+        """The set-point with a failed IMU or lost GPS: level, no horizontal position loop."""
+        if sp.mode == "position" and ("imu" in self.estimator_faults or "gps" in self.estimator_faults):
             return replace(sp, mode="attitude", roll_rad=0.0, pitch_rad=0.0)
         return sp
 

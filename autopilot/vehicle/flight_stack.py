@@ -125,14 +125,29 @@ class FlightStack:
         self._estimator_faults = frozenset()
         self._source_warning = None
         if self.estimate_source == "sensors":
+            airframe = self.airframe
             self.estimator = SensorEstimator(EstimatorConfig(
                 gyro_cutoff_hz=float(values["IMU_GYRO_CUTOFF"]),
                 dgyro_cutoff_hz=float(values["IMU_DGYRO_CUTOFF"]),
                 gps_delay_s=float(values["EKF2_GPS_DELAY"]) * 1e-3,
                 mag_declination_rad=math.radians(float(values["EKF2_MAG_DECL"])),
-                gravity_m_s2=self.airframe.gravity_m_s2, home=self.home))
+                gravity_m_s2=airframe.gravity_m_s2, home=self.home,
+                inertia_frd_kg_m2=(airframe.inertia_xx_kg_m2, airframe.inertia_yy_kg_m2,
+                                   airframe.inertia_zz_kg_m2),
+                motor_time_constant_s=airframe.motor_time_constant_s))
         else:
             self.estimator = None
+
+    def estimator_report(self) -> dict:
+        """The estimator's side of metrics.json's ``estimator`` report: the source and what it
+        saw (faults, rejected samples, the biases it settled on)."""
+        doc = {"source": self.estimate_source, "faults": sorted(self._estimator_faults)}
+        estimator = self.estimator
+        if estimator is not None:
+            doc |= {"imu_rejected": estimator.imu_rejected, "gps_glitches": estimator.gps_glitches,
+                    "gyro_bias_frd_rad_s": list(estimator.gyro_bias),
+                    "accel_bias_frd_m_s2": list(estimator.accel_bias)}
+        return doc
 
     def estimator_status(self) -> EstimatorStatus:
         """ESTIMATOR_STATUS's content: the sensor estimator's, or the state source's."""
@@ -271,8 +286,7 @@ class FlightStack:
         if estimator is not None:
             est = estimator.update(sensor, gps) if sensor is not None else None
             if estimator.faults != self._estimator_faults:
-                self._estimator_faults = frozenset(estimator.faults)
-                self.commander.on_estimator_faults(self._estimator_faults)
+                self._on_estimator_faults(frozenset(estimator.faults))
         elif state is not None:
             est = estimate_from_hil(state, sensor, self.home)
         else:
@@ -294,6 +308,8 @@ class FlightStack:
         if commander.armed:
             out = self.controller.update(est, setpoint, dt_s)
             self.last_control = out
+            if estimator is not None and "imu" in self._estimator_faults:
+                estimator.coast(out.torque_frd_nm, dt_s)      # the attitude on the dynamics
             motors = out.motors
             m1, m2, m3, m4 = motors
             if not (_isfinite(m1) and _isfinite(m2) and _isfinite(m3) and _isfinite(m4)):
@@ -310,6 +326,11 @@ class FlightStack:
         self._last_output = reply = _tnew(HilActuatorControls, (
             t_us, controls, mode, HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP))
         return reply
+
+    def _on_estimator_faults(self, faults: frozenset[str]) -> None:
+        """The commander hears of every change (its failsafes)."""
+        self._estimator_faults = faults
+        self.commander.on_estimator_faults(faults)
 
     def _no_estimate(self, t_us: int, state, sensor) -> HilActuatorControls:
         """No estimate this step (the source's messages missing, the estimator not started):
