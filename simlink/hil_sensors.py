@@ -130,7 +130,7 @@ class SensorFrames:
                                                       srcComponent=encoder.component_id)
             mav.seq = encoder.seq
             datagram += mavlink.MAVLink_hil_gps_message(*fix).pack(mav)
-            encoder.seq = mav.seq
+            encoder.seq = (encoder.seq + 1) & 0xFF      # (pack() uses the number, send() would count it)
         return datagram
 
     def floors(self) -> dict:

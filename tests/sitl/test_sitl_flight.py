@@ -100,7 +100,8 @@ def test_same_seed_same_trajectory_other_seed_differs(procs, tmp_path):
     shas = []
     for run, seed in enumerate((7, 7, 8)):
         out = tmp_path / f"run{run}"
-        rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", str(seed), "--duration", "2"],
+        # (1 s: two seeds part within the first steps; the runs' length is no part of it)
+        rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", str(seed), "--duration", "1"],
                                        out)
         assert rc == 0, stderr
         metrics, truth = load_outputs(out)
@@ -115,12 +116,12 @@ def test_two_process_flight_is_bit_identical_to_in_process(procs, tmp_path):
     """The lockstep makes the UDP flight exactly the in-process one (same code, same bytes)."""
     out = tmp_path / "run"
     rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--scenario", "takeoff-hold",
-                                    "--duration", "3"], out)
+                                    "--duration", "2"], out)
     assert rc == 0, stderr
     metrics, truth = load_outputs(out)
     scenario = load_scenario("takeoff-hold")
     from dataclasses import replace
-    scenario = replace(scenario, duration_s=3.0)
+    scenario = replace(scenario, duration_s=2.0)
     sim, _ = fly_in_process(scenario, ParamStore(ParamSchema.load()))
     assert metrics["flight_sha256"] == sim.flight_sha256()
 

@@ -622,6 +622,26 @@ def test_parse_actuator_controls_equals_the_generic_parse(msg, seq, mutation):
     assert fast.counters() == generic.counters()
 
 
+@PROP
+@given(sensor=sensor_msgs, seq=st.integers(0, 255), mutation=_mutation)
+def test_parse_sensor_frame_equals_the_generic_parse(sensor, seq, mutation):
+    """The sensor mode's usual datagram (one HIL_SENSOR) by its direct decoder (issue 21)."""
+    enc = Mavlink2Encoder(1, 0)
+    enc.seq = seq
+    data = _mutate(enc.encode_hil_sensor(sensor), mutation)
+    fast, generic = FrameParser(), FrameParser()
+    got = fast.parse_sensor_frame(data)
+    if mutation is None:
+        assert got is not None
+    if got is None:
+        assert fast.counters() == FrameParser().counters()
+        return
+    (frame,) = generic.parse(data)
+    assert frame.msg_id == wire.MSG_ID_HIL_SENSOR and len(frame.raw) == len(data)
+    assert _same_value(tuple(got), tuple(frame.message)) and type(got) is HilSensor
+    assert fast.counters() == generic.counters()
+
+
 def test_fast_paths_decline_other_shapes():
     enc = Mavlink2Encoder(1, 0)
     state = HilStateQuaternion(1, (1.0, 0.0, 0.0, 0.0), *([0.0] * 3), *([0] * 11))
@@ -636,4 +656,7 @@ def test_fast_paths_decline_other_shapes():
     assert parser.parse_sim_frame(bytearray(enc.encode_sim_datagram(state, sensor))) is None
     assert parser.parse_actuator_controls(two_answers) is None
     assert parser.parse_actuator_controls(hsq_only) is None
+    assert parser.parse_sensor_frame(hsq_only) is None
+    assert parser.parse_sensor_frame(enc.encode_sim_datagram(state, sensor)) is None
+    assert parser.parse_sensor_frame(enc.encode_hil_sensor(sensor) * 2) is None
     assert parser.counters() == FrameParser().counters()
