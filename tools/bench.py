@@ -8,7 +8,9 @@ measured in the same run (issue "Performance and scale").
 
 Rows: lockstep SITL real-time factor (two processes over UDP, SMESC adapting, as ``quad-sitl``
 reports it) with the per-step split between simulator, autopilot and link, vs the same code
-in-process and a bare UDP ping-pong; the Python work per step on each side's critical path;
+in-process and a bare UDP ping-pong; the same on the vehicle's sensors (``quad-sitl --sensors``,
+issue 21) as a fraction of that ping-pong ceiling; the sensor estimator's cost per step
+in-process, beside the state source's; the Python work per step on each side's critical path;
 MAVLink codec fast path vs pymavlink; batch closed-loop runs/s vs the same runs one at a time,
 and 1 vs 2 workers; PSO 30 x 50 wall time; param list download and PARAM_SET round trip;
 peak RSS of the simulator and the autopilot during a flight. These are measurements on the
@@ -65,6 +67,71 @@ def lockstep(duration_s: float, runs: int) -> dict:
     return {"smesc_on": statistics.median(tuning), "smesc_on_runs": tuning,
             "fixed": statistics.median(fixed), "inprocess": rtf_inproc,
             "sim_us": sim_us, "autopilot_us": ap_us, "link_us": wait_us - ap_us}
+
+
+def lockstep_sensors(duration_s: float, runs: int) -> dict:
+    """``quad-sitl --sensors --tuner fixed`` (paper-step: HIL_SENSOR/HIL_GPS and the estimator),
+    ``runs`` times, beside the same flight on the state source, alternating so both see the
+    same load; the median real-time factors."""
+    import statistics
+
+    def fly(extra):
+        out = Path(tempfile.mkdtemp(prefix="bench-sensors-"))
+        subprocess.run([sys.executable, "-m", "autopilot.sitl", "--tuner", "fixed", "--duration",
+                        str(duration_s), "--out", str(out), "--sim-port", "0", "--gcs-port", "0",
+                        "--api-port", "0", *extra], check=True, capture_output=True)
+        return json.loads((out / "metrics.json").read_text())["real_time_factor"]
+
+    sensors, state = [], []
+    for _ in range(runs):
+        sensors.append(fly(["--sensors"]))
+        state.append(fly([]))
+    return {"sensors": statistics.median(sensors), "sensors_runs": sensors,
+            "state": statistics.median(state)}
+
+
+def estimator_cost(duration_s: float, repeats: int) -> dict:
+    """The sensor estimator's work per step, in-process: the HIL_SENSOR/HIL_GPS inputs of a
+    takeoff-hold flight on the sensors recorded, then fed to a fresh estimator ``repeats``
+    times (the fastest pass: the cost of the code, not of the machine's other work); beside
+    it the state source's estimate (``estimate_from_hil``) on paper-step frames."""
+    from autopilot.core.estimator import estimate_from_hil
+    from autopilot.core.sensor_estimator import SensorEstimator
+    from autopilot.vehicle.flight_stack import FlightStack
+    from simlink.geodesy import Home
+    from simlink.simulator import Simulator
+
+    scenario = replace(load_scenario("takeoff-hold"), duration_s=duration_s)
+    store = ParamStore(ParamSchema.load())
+    store.set("SYS_EST_SRC", 1)
+    stack = FlightStack(store, scenario, log_steps=0)
+    inputs = []
+    update = stack.estimator.update
+
+    def recording(sensor, gps=None):
+        inputs.append((sensor, gps))
+        return update(sensor, gps)
+    stack.estimator.update = recording
+    fly_in_process(scenario, store, stack=stack, sensors=True)
+    config = stack.estimator.config
+    perf = time.perf_counter
+    best = math.inf
+    for _ in range(repeats):
+        step = SensorEstimator(config).update
+        t0 = perf()
+        for sensor, gps in inputs:
+            step(sensor, gps)
+        best = min(best, (perf() - t0) / len(inputs))
+    sim, home = Simulator(load_scenario("paper-step")), Home()
+    frames = [sim.measure() for _ in range(len(inputs))]
+    state_best = math.inf
+    for _ in range(repeats):
+        t0 = perf()
+        for state, sensor in frames:
+            estimate_from_hil(state, sensor, home)
+        state_best = min(state_best, (perf() - t0) / len(frames))
+    return {"sensors_us": best * 1e6, "state_us": state_best * 1e6, "steps": len(inputs),
+            "gps_fixes": sum(gps is not None for _, gps in inputs)}
 
 
 def critical_path(steps: int) -> dict:
@@ -278,6 +345,20 @@ def main(argv: list[str] | None = None) -> int:
         f"same run, tuned gains fixed: {ls['fixed']:.1f}x; in-process, same code: "
         f"{ls['inprocess']:.1f}x; raw UDP ping-pong of the same sizes, no work (the ceiling "
         f"here): {ceiling:.1f}x busy-polling, {ceiling_select:.1f}x with select")
+    lss = lockstep_sensors(1.0 if q else 10.0, 1 if q else 3)
+    fraction = lss["sensors"] / ceiling
+    row("lockstep SITL on the sensors, dt 1 ms, 2 processes, gains fixed", round(lss["sensors"], 1),
+        "x real time", ">= 0.16 of the UDP ceiling", fraction >= 0.16,
+        f"{fraction:.2f} of the raw UDP ping-pong ceiling ({ceiling:.1f}x busy-polling, measured "
+        f"above); median of {len(lss['sensors_runs'])} quad-sitl --sensors runs "
+        f"({', '.join(f'{v:.1f}' for v in lss['sensors_runs'])}); the same flights on the state "
+        f"source, alternating: {lss['state']:.1f}x ({lss['state'] / ceiling:.2f} of the ceiling)")
+    ec = estimator_cost(1.0 if q else 10.0, 2 if q else 7)
+    row("sensor estimator per step (in-process)", round(ec["sensors_us"], 2), "us", "<= 10",
+        ec["sensors_us"] <= 10.0,
+        f"fastest of the passes over a takeoff-hold flight's {ec['steps']} HIL_SENSOR and "
+        f"{ec['gps_fixes']} HIL_GPS inputs (filter, GPS and magnetometer fusions included); the state "
+        f"source's estimate: {ec['state_us']:.2f} us")
     cp = critical_path(1000 if q else 20000)
     row("lockstep step, Python work (in-process)", round(cp["sim_us"] + cp["autopilot_us"], 1),
         "us per step", "(lever)", None,

@@ -48,7 +48,7 @@ GYRO_BIAS_WALK_RAD_S2_RT_HZ = 1.0e-4      # IMU 3.9e-5
 ACCEL_BIAS_WALK_M_S3_RT_HZ = 1e-6
 GPS_VEL_NOISE_M_S = 0.1                   # GPS 0.06-0.08 horizontal
 GPS_POS_NOISE_M = 0.3                     # GPS 0.2
-MAG_HEADING_NOISE_RAD = 0.03              # 0.03 per sample at 250 Hz (the bias is b_ψ)
+MAG_HEADING_NOISE_RAD = 0.01              # 0.029 per sample at 250 Hz, 0.006 over 25 (the bias is b_ψ)
 MAG_HEADING_BIAS_RAD = 0.03               # hard-iron residual 5 mG over the 0.22 G horizontal field
 MAG_HEADING_BIAS_WALK_RAD_S_RT_HZ = 1e-4
 # initial uncertainty (after the alignment on the accelerometer and the magnetometer)

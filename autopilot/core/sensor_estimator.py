@@ -194,7 +194,8 @@ class SensorEstimator:
         self._filters = (0.0,) * 6
         self._lpf = (0.0,) * 12
         self.ins: InsFilter | None = None
-        self._mag = None                     # the latest usable magnetometer sample (body)
+        self._mag_sum = [0.0, 0.0, 0.0]      # the magnetometer's samples since the last fusion (body)
+        self._mag_count = 0
         self._mag_h = np.zeros(STATES)       # the heading's Jacobian: heading error and b_ψ
         self._mag_h[TH + 2], self._mag_h[BM] = 1.0, -1.0
         self._mag_fused_us: int | None = None
@@ -275,6 +276,8 @@ class SensorEstimator:
         self._acc_sum = (s0 + ax * dt, s1 + ay * dt, s2 + az * dt)
         if fields & 0x1FC0:
             self._aux = sensor               # a magnetometer or barometer reading, for _navigate
+            if fields & 0x1C0:
+                self._mag_sample(sensor)
         if gps is not None or t_us - self._nav_us >= NAV_PERIOD_US or self._aligning:
             self._navigate(t_us, ax, ay, az, gps)
             qw, qx, qy, qz = self.q
@@ -381,15 +384,11 @@ class SensorEstimator:
         else:
             if t_us - self._predicted[0] >= PREDICT_PERIOD_US:
                 self._predict(t_us, ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)))
-            if fields & 0x1C0:
-                mx, my, mz = aux.xmag, aux.ymag, aux.zmag
-                if math.isfinite(mx) and math.isfinite(my) and math.isfinite(mz):
-                    self._mag = (mx, my, mz)
             fused = False
             if gps is not None:
                 fused = self._fuse_gps(gps, t_us)
-            if self._mag is not None and (self._mag_fused_us is None
-                                          or t_us - self._mag_fused_us >= MAG_PERIOD_US):
+            if self._mag_count and (self._mag_fused_us is None
+                                    or t_us - self._mag_fused_us >= MAG_PERIOD_US):
                 self._fuse_mag(t_us, r00, r01, r02, r10, r11, r12, r20, r21, r22)
                 fused = True
             if fused:
@@ -519,14 +518,27 @@ class SensorEstimator:
                                     (fi[2] - f0[2]) / period_s), period_s)
         self._predicted = (t_us, (fi[0], fi[1], fi[2]))
 
+    def _mag_sample(self, sensor: HilSensor) -> None:
+        mx, my, mz = sensor.xmag, sensor.ymag, sensor.zmag
+        if math.isfinite(mx) and math.isfinite(my) and math.isfinite(mz):
+            acc = self._mag_sum
+            acc[0] += mx
+            acc[1] += my
+            acc[2] += mz
+            self._mag_count += 1
+
     def _fuse_mag(self, t_us, r00, r01, r02, r10, r11, r12, r20, r21, r22) -> None:
         """The heading of the magnetometer's field, rotated to NED with the estimate, against
-        the declination, as EKF2's heading fusion: it observes the heading error (and the
+        the declination, as EKF2's heading fusion (the mean of the samples since the last
+        fusion, 25 at 250 Hz: a fifth of one sample's noise): it observes the heading error (and the
         hard-iron offset b_ψ), never the tilt, so a biased magnetometer cannot tilt the
         estimate (a tilt error does turn the tilt-compensated field, by tan(inclination) ≈ 2
         times itself: the GPS keeps the tilt small)."""
         self._mag_fused_us = t_us
-        mx, my, mz = self._mag
+        acc, count = self._mag_sum, self._mag_count
+        mx, my, mz = acc[0] / count, acc[1] / count, acc[2] / count     # their mean: 25 samples
+        acc[0] = acc[1] = acc[2] = 0.0
+        self._mag_count = 0
         mn = r00 * mx + r01 * my + r02 * mz
         me = r10 * mx + r11 * my + r12 * mz
         if mn * mn + me * me < 1e-6:

@@ -16,6 +16,7 @@ def test_bench_quick_json_has_every_row():
     assert done.returncode == 0, done.stderr[-2000:]
     rows = json.loads(done.stdout)
     names = " ".join(r["benchmark"] for r in rows)
-    for expected in ("lockstep SITL", "codec", "batch", "PSO", "param list", "PARAM_SET", "RSS"):
+    for expected in ("lockstep SITL", "on the sensors", "sensor estimator", "codec", "batch", "PSO",
+                     "param list", "PARAM_SET", "RSS"):
         assert expected in names
     assert all(r["figure"] not in (None, "") for r in rows)
