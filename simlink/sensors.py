@@ -1,7 +1,7 @@
 """The simulated vehicle's sensors: IMU, magnetometer, barometer and GPS, written once for every
-simulator link (the PX4 TCP link of ``quad-sim --px4`` today; our own UDP link when the vehicle
-flies on its sensors, SPEC §14). Pure: no I/O; every draw comes from the numpy Generator a model
-is given, so the same seed gives the same readings.
+simulator link (the PX4 TCP link of ``quad-sim --px4``; our own UDP link's sensor mode,
+``quad-sim --sensors``, :mod:`simlink.hil_sensors`, SPEC §14). Pure: no I/O; every draw comes
+from the numpy Generator a model is given, so the same seed gives the same readings.
 
 Each model takes the truth (specific force and body rates in FRD, the attitude quaternion, the
 position and velocity in NED, the altitude AMSL) and returns what the sensor reports, in SI
@@ -79,6 +79,7 @@ ISA_EXPONENT = 5.25588              # g M / (R L)
 ISA_TROPOPAUSE_TEMPERATURE_C = -56.5
 
 NORMAL_BLOCK_ROWS = 64              # rows drawn at a time (the stream does not depend on it)
+SENSOR_STREAM_KEY = 0x5E5           # the sensors' seed stream, apart from the paper noise's
 
 
 # --------------------------------------------------------------------------- parameters
@@ -177,6 +178,14 @@ def noise_free(params: SensorParams = SensorParams()) -> SensorParams:
                 values[name] = tuple(0.0 for _ in value) if isinstance(value, tuple) else 0.0
         return replace(section, **values)
     return SensorParams(zeroed(params.imu), zeroed(params.mag), zeroed(params.baro), zeroed(params.gps))
+
+
+def sensor_generators(seed: int) -> list[np.random.Generator]:
+    """The four generators (IMU, magnetometer, barometer, GPS) of a flight with ``seed``, the
+    same for every link: spawned from ``(seed, SENSOR_STREAM_KEY)``, so the sensors' draws are
+    independent of the paper noise's (seeded with ``seed`` alone) and of each other."""
+    return [np.random.Generator(np.random.PCG64(s))
+            for s in np.random.SeedSequence([seed, SENSOR_STREAM_KEY]).spawn(4)]
 
 
 # --------------------------------------------------------------------------- readings

@@ -11,9 +11,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.mavlink.simlink_client import decode_sim_datagram
 from autopilot.vehicle.flight_stack import FlightStack
 from simlink.airframe import NOMINAL, QuadrotorParams
 from simlink.geodesy import Home
+from simlink.hil_sensors import SensorFrames
 from simlink.scenario import Scenario
 from simlink.simulator import Simulator
 from simlink.wire import (
@@ -28,11 +32,15 @@ if TYPE_CHECKING:
 
 def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorParams = NOMINAL,
                    home: Home = Home(), system_id: int = 1,
-                   stack: FlightStack | None = None,
-                   after_step: Callable[[int], None] | None = None) -> tuple[Simulator, FlightStack]:
+                   stack: FlightStack | None = None, sensors: bool | None = None,
+                   after_step: Callable[[int], None] | None = None
+                   ) -> tuple[Simulator, FlightStack]:
     """Run ``scenario`` to its end; returns the simulator (truth record) and the stack.
-    ``after_step(time_usec)`` runs after each step, as the process's streams and logger do."""
+    ``sensors`` (default: the scenario's) serves the simulator's sensor mode, as
+    ``quad-sim --sensors``; the stack then needs SYS_EST_SRC 1. ``after_step(time_usec)``
+    runs after each step, as the process's streams and logger do."""
     sim = Simulator(scenario, airframe, home)
+    frames = SensorFrames(sim) if (scenario.sensors if sensors is None else sensors) else None
     if stack is None:
         stack = FlightStack(params, scenario, airframe, home, log_steps=scenario.step_count)
     sim_encoder = Mavlink2Encoder(system_id, 0)       # PX4's simulator uses component 0
@@ -40,10 +48,15 @@ def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorPa
     sim_parser, ap_parser = FrameParser(), FrameParser()
     # each side decodes the usual datagram with the direct decoder its process uses (the
     # processes fall back to the general parser for anything else; nothing else comes here)
+    mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=1)
     for _ in range(scenario.step_count):
-        pair = ap_parser.parse_sim_frame(sim_encoder.encode_sim_datagram(*sim.measure()))
-        assert pair is not None, "the sim frame did not decode"
-        reply = stack.handle_sim_frame(*pair)
+        if frames is None:
+            pair = ap_parser.parse_sim_frame(sim_encoder.encode_sim_datagram(*sim.measure()))
+            assert pair is not None, "the sim frame did not decode"
+            reply = stack.handle_sim_frame(*pair)
+        else:
+            state, sensor, gps, _ = decode_sim_datagram(ap_parser, frames.datagram(sim_encoder), mav)
+            reply = stack.handle_sim_frame(state, sensor, gps)
         if after_step is not None:
             after_step(reply.time_usec)
         controls = sim_parser.parse_actuator_controls(ap_encoder.encode_hil_actuator_controls(reply))
