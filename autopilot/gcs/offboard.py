@@ -26,7 +26,7 @@ HOVER_THRUST_PARAM = "MPC_THR_HOVER"  # PX4's hover thrust
 
 
 def hover_thrust(client, listen_s: float = HOVER_SAMPLE_S) -> tuple[float, str]:
-    """The vehicle's hover thrust and where it came from: the mean ATTITUDE_TARGET thrust it
+    """The vehicle's hover thrust and where it came from: the median ATTITUDE_TARGET thrust it
     reports while it hovers (what its own controllers command), else PX4's MPC_THR_HOVER."""
     samples: list[float] = []
 
@@ -40,7 +40,7 @@ def hover_thrust(client, listen_s: float = HOVER_SAMPLE_S) -> tuple[float, str]:
     finally:
         client.unsubscribe(subscription)
     if len(samples) >= HOVER_SAMPLES_MIN:
-        return statistics.fmean(samples), "ATTITUDE_TARGET"
+        return statistics.median(samples), "ATTITUDE_TARGET"
     try:
         value = float(client.param_get(HOVER_THRUST_PARAM).value)
     except (ParamRejected, GcsTimeout):

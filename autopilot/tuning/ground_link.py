@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.gcs.client import LISTEN_URL, GcsClient, GcsTimeout, ParamRejected, euler_to_quaternion
+from autopilot.gcs.offboard import HOVER_THRUST_PARAM
 from autopilot.tuning.tuning_map import TuningMap
 
 URL_SCHEMES = ("udp:", "udpin:", "udpout:", "udpbcast:", "tcp:", "tcpin:")
@@ -59,7 +60,7 @@ class VehicleProfile:
     hover_param: str | None = None  # where the hover thrust is, if the vehicle has one
 
 
-PX4 = VehicleProfile("px4", "receipt", "MPC_THR_HOVER")
+PX4 = VehicleProfile("px4", "receipt", HOVER_THRUST_PARAM)
 NATIVE = VehicleProfile("native", "sample")
 
 

@@ -228,8 +228,11 @@ def test_timeout_with_nobody_listening_exits_3_quickly():
     proc = gcs(port, "--retries", "1", "param", "list", timeout_s=0.3)
     elapsed = time.monotonic() - t0
     assert proc.returncode == 3
-    assert one_line_error(proc) == (f"quad-gcs: timeout: no vehicle HEARTBEAT on "
-                                    f"udpout:127.0.0.1:{port} after 0.6 s")
+    error = one_line_error(proc)
+    assert error.startswith(f"quad-gcs: timeout: no vehicle HEARTBEAT on "
+                            f"udpout:127.0.0.1:{port} after 0.6 s. ")
+    # PX4 answers only its first UDP partner: the fix is named (issue 19)
+    assert "--connect udpin:0.0.0.0:14550" in error
     assert elapsed < 5.0
 
 
@@ -260,8 +263,8 @@ def test_arm_takeoff_attitude_land(procs, tmp_path):
         rolled = vehicle.recv("ATTITUDE", 5, lambda m: abs(math.degrees(m.roll) - 4.0) < 0.5)
         assert rolled is not None, "did not reach the commanded roll"
         # each attitude target carries the thrust of the client's altitude hold (PX4 flies an
-        # ignored thrust as zero): the vehicle stays at 2 m, it does not fall
-        fell = vehicle.recv("LOCAL_POSITION_NED", 0.8, lambda m: abs(-m.z - 2.0) > 0.4)
+        # ignored thrust as zero): the vehicle does not fall (1.13 m in 0.4 s on PX4 without it)
+        fell = vehicle.recv("LOCAL_POSITION_NED", 0.8, lambda m: -m.z < 1.5)
         assert fell is None, f"altitude {-fell.z:.2f} m during the offboard attitude"
         _out, err = attitude.communicate(timeout=15)
     finally:

@@ -23,8 +23,9 @@ from params.schema import ParamSchema
 ROOT = Path(__file__).resolve().parents[2]
 SCANNED = ("autopilot", "tools")
 NAME_SHAPE = re.compile(r"^[A-Z][A-Z0-9]*(?:_[A-Z0-9]+)+$")
-#: literals of param shape that are deliberately not declared params (none today)
-NOT_PARAMS: frozenset[str] = frozenset()
+#: literals of param shape that are deliberately not declared params: PX4's own, which the
+#: ground station reads from a PX4 vehicle (autopilot/gcs/offboard.py: its hover thrust)
+NOT_PARAMS: frozenset[str] = frozenset({"MPC_THR_HOVER"})
 MAVLINK_NAMES = frozenset(
     set(mavlink.enums)
     | {entry.name for enum in mavlink.enums.values() for entry in enum.values()}
