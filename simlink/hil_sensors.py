@@ -40,6 +40,7 @@ from simlink.sensors import (
 from simlink.simulator import Simulator
 from simlink.wire import HilSensor, Mavlink2Encoder
 
+_tnew = tuple.__new__      # a NamedTuple built without its Python-level __new__ (every step)
 MAG_BARO_PERIOD_US = 4000
 GYRO_FULL_SCALE_RAD_S = math.radians(2000.0)    # what a saturated IMU reads
 ACCEL_FULL_SCALE_M_S2 = 16.0 * 9.80665
@@ -73,9 +74,7 @@ class SensorFrames:
         sim = self.sim
         t_us = sim.time_usec
         fx, fy, fz, p, q, r = sim.true_imu()
-        imu = self.imu
-        imu.add((fx, fy, fz), (p, q, r))
-        (ax, ay, az), (gx, gy, gz), _ = imu.read()
+        ax, ay, az, gx, gy, gz = self.imu.sample((fx, fy, fz), (p, q, r))
         fields = IMU_FIELDS
         if self._mag_baro is None or t_us % MAG_BARO_PERIOD_US == 0:
             s = sim.state
@@ -113,8 +112,8 @@ class SensorFrames:
                     pressure_hpa = isa_pressure_pa(pressure_alt) * 0.01
         if fix is not None:
             self.gps_fixes += 1
-        sensor = HilSensor(t_us, ax, ay, az, gx, gy, gz, mx, my, mz, pressure_hpa,
-                           baro.diff_pressure_hpa, pressure_alt, baro.temperature_c, fields, 0)
+        sensor = _tnew(HilSensor, (t_us, ax, ay, az, gx, gy, gz, mx, my, mz, pressure_hpa,
+                                   baro.diff_pressure_hpa, pressure_alt, baro.temperature_c, fields, 0))
         return sensor, fix
 
     def datagram(self, encoder: Mavlink2Encoder) -> bytes:

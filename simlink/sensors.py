@@ -1,7 +1,7 @@
 """The simulated vehicle's sensors: IMU, magnetometer, barometer and GPS, written once for every
 simulator link (the PX4 TCP link of ``quad-sim --px4``; our own UDP link's sensor mode,
-``quad-sim --sensors``, :mod:`simlink.hil_sensors`, SPEC §14). Pure: no I/O; every draw comes from the numpy Generator a model
-is given, so the same seed gives the same readings.
+``quad-sim --sensors``, :mod:`simlink.hil_sensors`, SPEC §14). Pure: no I/O; every draw comes
+from the numpy Generator a model is given, so the same seed gives the same readings.
 
 Each model takes the truth (specific force and body rates in FRD, the attitude quaternion, the
 position and velocity in NED, the altitude AMSL) and returns what the sensor reports, in SI
@@ -311,6 +311,24 @@ class ImuModel:
         s[4] += gy + g0[1] + gb[1] + gs * n10
         s[5] += gz + g0[2] + gb[2] + gs * n11
         self._count += 1
+
+    def sample(self, accel_frd_m_s2, gyro_frd_rad_s) -> tuple[float, float, float, float, float, float]:
+        """:meth:`add` then :meth:`read` of that one sample (a reading per physics step, as our
+        UDP link's sensor mode takes them): accel then gyro, the values the pair gives (the
+        sum of one sample is the sample), without the sums; nothing may be pending."""
+        if self._count:
+            raise ValueError("samples pending: read() them first")
+        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self._normals.row()
+        gb, ab = self.gyro_walk_frd_rad_s, self.accel_walk_frd_m_s2
+        g0, a0 = self.gyro_turn_on_frd_rad_s, self.accel_turn_on_frd_m_s2
+        gphi, gwalk, aphi, awalk = self._gyro_phi, self._gyro_walk, self._accel_phi, self._accel_walk
+        gs, acs = self._gyro_sigma, self._accel_sigma
+        gb[0], gb[1], gb[2] = gphi * gb[0] + gwalk * n0, gphi * gb[1] + gwalk * n1, gphi * gb[2] + gwalk * n2
+        ab[0], ab[1], ab[2] = aphi * ab[0] + awalk * n3, aphi * ab[1] + awalk * n4, aphi * ab[2] + awalk * n5
+        ax, ay, az = accel_frd_m_s2
+        gx, gy, gz = gyro_frd_rad_s
+        return (ax + a0[0] + ab[0] + acs * n6, ay + a0[1] + ab[1] + acs * n7, az + a0[2] + ab[2] + acs * n8,
+                gx + g0[0] + gb[0] + gs * n9, gy + g0[1] + gb[1] + gs * n10, gz + g0[2] + gb[2] + gs * n11)
 
     @property
     def gyro_bias_frd_rad_s(self) -> tuple[float, float, float]:

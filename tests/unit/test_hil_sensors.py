@@ -56,6 +56,21 @@ def test_at_rest_the_sensors_read_gravity_the_field_and_home():
     assert fix.fix_type == 3 and abs(fix.alt - 488_000) < 3000
 
 
+def test_one_sample_reading_is_add_then_read():
+    """ImuModel.sample (the sensor mode's one reading per step) gives what add() then read()
+    give, draw for draw."""
+    from simlink.sensors import ImuModel, ImuParams, sensor_generators
+    a, b = (ImuModel(ImuParams(), sensor_generators(5)[0], 0.001) for _ in range(2))
+    for k in range(300):
+        accel, gyro = (0.1 * k, -9.8, 0.01 * k), (0.001 * k, -0.2, 0.3)
+        b.add(accel, gyro)
+        reading = b.read()
+        assert a.sample(accel, gyro) == reading.accel_frd_m_s2 + reading.gyro_frd_rad_s
+    b.add(accel, gyro)
+    with pytest.raises(ValueError, match="pending"):
+        b.sample(accel, gyro)
+
+
 def test_same_seed_same_readings():
     reads = []
     for seed in (7, 7, 8):
