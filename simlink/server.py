@@ -238,6 +238,7 @@ class SimLinkServer:
             "sim_time_s": sim_s,
             "wall_time_s": wall,
             "real_time_factor": sim_s / wall if wall > 0 else None,
+            "busy_poll_ms": self.busy_poll_s * 1e3,    # 0: it slept in epoll for each answer
             # where a step's wall time goes: the simulator's critical path (answer in ->
             # next frame sent) vs waiting for the answer (the autopilot's work plus both
             # link hops; the simulator's background work for the next step overlaps it)

@@ -1,8 +1,16 @@
 """Settings for the whole suite."""
 
+import os
+
 from hypothesis import settings
 
 # no wall-clock deadline on property tests: these shared 2-core machines are often loaded,
 # and a test's claim is never how fast one example runs (speed is tools/bench.py's job)
 settings.register_profile("suite", deadline=None)
 settings.load_profile("suite")
+
+# quad-sitl's lockstep processes sleep in epoll for their peer's datagram instead of spinning
+# for it (the blocking-wait mode): the suite runs flights side by side (pytest -n), and a
+# spinning process would take the core its own peer, or another test's, needs. Subprocesses
+# (quad-experiment, the tools) inherit it. tests/unit/test_launcher_options.py tests the option.
+os.environ.setdefault("QUAD_SITL_BUSY_POLL_MS", "0")

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import shutil
 import signal
@@ -48,6 +49,7 @@ from simlink.simulator import trajectory_sha256
 TUNERS = ("smesc", "pso", "fixed")
 STARTUP_TIMEOUT_S = 30.0
 STOP_TIMEOUT_S = 5.0
+BUSY_POLL_ENV = "QUAD_SITL_BUSY_POLL_MS"
 
 
 class SitlError(RuntimeError):
@@ -80,6 +82,7 @@ class SitlConfig:
     speed_factor: float | None = None
     signing_key: str | Path | None = None
     sensors: bool = False
+    busy_poll_ms: float | None = None
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> SitlConfig:
@@ -144,6 +147,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
                         help="fly on the vehicle's sensors: quad-sim serves HIL_SENSOR and HIL_GPS from its "
                              "sensor models and the autopilot estimates (SYS_EST_SRC 1); also on for a "
                              "scenario with sensors: true (docs/estimation.md)")
+    parser.add_argument("--busy-poll-ms", type=float, default=None,
+                        help="how long each process polls for its peer's datagram before sleeping in "
+                             "epoll (default: $QUAD_SITL_BUSY_POLL_MS, else 1 for an unpaced scripted "
+                             "flight and 0 otherwise; 0 = always sleep, best when flights share the cores)")
     return parser
 
 
@@ -204,6 +211,7 @@ def run_sitl(config: SitlConfig) -> dict:
     duration = args.duration if args.duration is not None else scenario.duration_s
     if duration <= 0.0:
         raise SitlError("--duration must be positive")
+    _busy_poll_ms(args.busy_poll_ms, 0.0, False)      # a bad value fails before anything starts
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     params = args.params
@@ -252,6 +260,24 @@ def run_sitl(config: SitlConfig) -> dict:
     return doc
 
 
+def _busy_poll_ms(requested: float | None, speed: float, keep_running: bool) -> float:
+    """The processes' ``--busy-poll-ms``: the option, else ``$QUAD_SITL_BUSY_POLL_MS`` (the test
+    suite sets 0: its flights run side by side, and a spinning process takes the core its peer
+    needs), else 1 ms for an unpaced scripted flight."""
+    if requested is None:
+        env = os.environ.get(BUSY_POLL_ENV)
+        if env is not None:
+            try:
+                requested = float(env)
+            except ValueError:
+                raise SitlError(f"{BUSY_POLL_ENV}={env!r} is not a number of milliseconds") from None
+    if requested is not None:
+        if not (math.isfinite(requested) and requested >= 0.0):
+            raise SitlError(f"--busy-poll-ms must be a finite number >= 0, not {requested:g}")
+        return requested
+    return 1.0 if speed == 0.0 and not keep_running else 0.0
+
+
 def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params,
          param_sets: list[str], keep_running: bool, speed: float) -> None:
     """Start, supervise and stop both processes for one flight, outputs in ``out``."""
@@ -276,7 +302,8 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
     # an unpaced scripted flight is CPU-bound lockstep: poll for the peer's datagram instead
     # of sleeping in select (a wake-up costs more than a step here); paced or GCS sessions
     # sleep, leaving the cores to the ground stations
-    busy_poll = ["--busy-poll-ms", "1"] if speed == 0.0 and not keep_running else []
+    busy_poll_ms = _busy_poll_ms(args.busy_poll_ms, speed, keep_running)
+    busy_poll = ["--busy-poll-ms", f"{busy_poll_ms:g}"] if busy_poll_ms > 0.0 else []
     sim_argv += busy_poll
     children: list[Child] = []
     interrupted = False

@@ -97,14 +97,17 @@ def test_tuner_pso_tunes_offline_then_flies_the_tuned_gains(procs, tmp_path):
 
 
 def test_same_seed_same_trajectory_other_seed_differs(procs, tmp_path):
+    """Same seed, same trajectory, whether the processes spin for their peer's datagram
+    (quad-sitl's own default for a scripted flight) or sleep for it (the suite's mode)."""
     shas = []
-    for run, seed in enumerate((7, 7, 8)):
+    for run, (seed, busy_poll_ms) in enumerate(((7, "1"), (7, "0"), (8, "0"))):
         out = tmp_path / f"run{run}"
         # (1 s: two seeds part within the first steps; the runs' length is no part of it)
-        rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", str(seed), "--duration", "1"],
-                                       out)
+        rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", str(seed), "--duration", "1",
+                                       "--busy-poll-ms", busy_poll_ms], out)
         assert rc == 0, stderr
         metrics, truth = load_outputs(out)
+        assert json.loads((out / "sim_result.json").read_text())["busy_poll_ms"] == float(busy_poll_ms)
         assert metrics["seed"] == seed
         assert metrics["flight_sha256"] == trajectory_sha256(truth)
         shas.append(metrics["flight_sha256"])
