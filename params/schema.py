@@ -184,8 +184,10 @@ class ParamDef:
         return shortest_text(float(value))
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that refuses duplicate mapping keys (PyYAML keeps the last)."""
+class _UniqueKeyLoader(getattr(yaml, "CSafeLoader", yaml.SafeLoader)):
+    """SafeLoader that refuses duplicate mapping keys (PyYAML keeps the last). On libyaml's
+    parser where PyYAML has it (its wheels do): 7x faster than the pure-Python one, and every
+    process and most tests load all the declarations."""
 
 
 def _construct_unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):

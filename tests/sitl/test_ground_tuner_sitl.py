@@ -84,7 +84,10 @@ def test_ground_session_beats_the_defaults_on_every_axis(procs, tmp_path):
     # improve by more than that coupling costs it; 30 s on a loaded CI machine once did not.
     with SitlVehicle(tmp_path / "vehicle", seed=101, speed_factor=3.0,
                      register=procs.pids.add) as vehicle:
-        rc, stdout, stderr = tune_from_ground(vehicle.url, tmp_path / "tune", 60.0, timeout_s=240)
+        # the claim is the tuning, not the link watchdog (its own tests below): a loaded
+        # machine running the suite's other flights beside it has stalled telemetry 0.5 s
+        rc, stdout, stderr = tune_from_ground(vehicle.url, tmp_path / "tune", 60.0,
+                                              extra=("--link-timeout", "2"), timeout_s=240)
         assert rc == EXIT_OK, stdout + stderr
         with GcsClient(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
             tuned = gains_from_params(tmp_path / "tune" / "tuned.params")
