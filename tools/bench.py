@@ -290,8 +290,8 @@ def pso(swarm: int, iters: int, duration_s: float | None) -> float:
 def params(sets: int, lists: int) -> dict:
     import statistics
 
-    from autopilot.sitl.procs import ProcessRegistry
-    from autopilot.sitl.vehicle import Vehicle
+    from autopilot.testing.live_vehicle import Vehicle
+    from autopilot.testing.procs import ProcessRegistry
 
     count = len(ParamSchema.load())
     registry = ProcessRegistry()

@@ -14,8 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from autopilot.sitl.procs import ProcessRegistry
-from autopilot.sitl.vehicle import Vehicle  # the same process harness the tests use)
+from autopilot.testing.live_vehicle import Vehicle  # the same process harness the tests use)
+from autopilot.testing.procs import ProcessRegistry
 from params.schema import ParamSchema
 
 

@@ -2,7 +2,7 @@
 """How fast ``quad-sim --px4`` runs free (``--speed-factor 0``) in lockstep, in multiples of
 real time. Not a test: it prints what it measured on this machine.
 
-    python tools/bench_px4sim.py                  # the scripted PX4 client (autopilot.sitl.px4_peer), 3 runs
+    python tools/bench_px4sim.py                  # the scripted PX4 client (autopilot.testing.px4_sim_client), 3 runs
     python tools/bench_px4sim.py --steps 5000 --runs 5 --json
     python tools/bench_px4sim.py --real-px4 -i 0 --duration 60
         # serves a real PX4 SITL on TCP 4560 + i for 60 simulated seconds; start PX4 yourself
@@ -34,7 +34,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from autopilot.sitl.px4_peer import Px4Peer
+from autopilot.testing.px4_sim_client import Px4Peer
 from simlink.airframe import IRIS
 from simlink.ready_line import read_ready
 

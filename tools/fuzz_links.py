@@ -2,10 +2,10 @@
 """Soak fuzz: a flying vehicle gets hundreds of thousands of fuzz datagrams on every port.
 
 Starts quad-sim + quad-autopilot (ephemeral loopback ports), arms, takes off to 2.5 m and holds,
-then sends seeded fuzz datagrams (autopilot/sitl/fuzz.py: a mutator of valid pymavlink
+then sends seeded fuzz datagrams (autopilot/testing/fuzz.py: a mutator of valid pymavlink
 frames of every message the vehicle handles, valid-CRC frames with absurd contents, spoofed sim
 frames, raw garbage, floods) round robin to the GCS and API links, the autopilot's sim-link
-socket and the simulator's port. Then checks, as the CI test does (autopilot/sitl/fuzz_campaign.py):
+socket and the simulator's port. Then checks, as the CI test does (autopilot/testing/fuzz_campaign.py):
 both processes alive, simulated time advancing, altitude 2.5 ± 0.3 m, armed in hold, the whole
 param list byte-identical, drops counted and reported. Prints the figures; exit status 1 if
 anything was out of place.
@@ -21,8 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from autopilot.sitl.fuzz_campaign import run_campaign  # the same harness the CI test uses
-from autopilot.sitl.procs import ProcessRegistry
+from autopilot.testing.fuzz_campaign import run_campaign  # the same harness the CI test uses
+from autopilot.testing.procs import ProcessRegistry
 
 
 def main() -> int:

@@ -4,7 +4,7 @@
 Each kill: the autopilot (loopback, ephemeral ports, its --param-file) gets PARAM_SETs back to
 back and is SIGKILLed after a random 20-400 ms; the params file must load with the strict
 importer, hold the old or the new value of every param, and the restarted autopilot must serve
-those values (autopilot/sitl/param_kill_loop.py). Prints the figures; exit status 1 on any problem.
+those values (autopilot/testing/param_kill_loop.py). Prints the figures; exit status 1 on any problem.
 
 Usage: python tools/kill_params.py [--kills N] [--seed S] [--keep]
 """
@@ -17,8 +17,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from autopilot.sitl.param_kill_loop import run_kills  # the same loop the CI test runs
-from autopilot.sitl.procs import ProcessRegistry
+from autopilot.testing.param_kill_loop import run_kills  # the same loop the CI test runs
+from autopilot.testing.procs import ProcessRegistry
 
 
 def main() -> int:

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Attitude steps against body-rate steps for PX4's rate-loop map, on the scripted PX4-like
-peer (tests/sitl/px4_peer.py; CI has no PX4): which excitation should ``quad-tune smesc
+peer (autopilot/testing/px4_gcs_peer.py; CI has no PX4): which excitation should ``quad-tune smesc
 --map px4_rate`` fly (issue 19)?
 
 For each seed and each excitation, ``quad-tune smesc`` (a process, as a user runs it) tunes the
@@ -33,14 +33,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+from autopilot.testing.px4_gcs_peer import Px4Peer, load_px4_params
+from autopilot.testing.px4_peer_model import FlightModel, Setpoint
+from autopilot.vehicle.autotune import predicted_step_cost
+from params.qgc_file import parse_qgc_entries
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests" / "sitl"))
-
-from px4_peer import Px4Peer, load_px4_params  # noqa: E402
-from px4_peer_model import FlightModel, Setpoint  # noqa: E402
-
-from autopilot.vehicle.autotune import predicted_step_cost  # noqa: E402
-from params.qgc_file import parse_qgc_entries  # noqa: E402
 
 AXES = ("roll", "pitch", "yaw")
 PREFIX = {"roll": "MC_ROLLRATE", "pitch": "MC_PITCHRATE", "yaw": "MC_YAWRATE"}

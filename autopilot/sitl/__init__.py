@@ -1,4 +1,4 @@
-"""Software-in-the-loop: the ``quad-sitl`` launcher, the in-process flight (simulator and
-flight stack in one process, no sockets) and the process harness the tests and tools use
-(process registry, UDP fault proxy, a scripted GCS vehicle link, fuzzers).
+"""Software-in-the-loop: the ``quad-sitl`` launcher and the in-process flight (simulator and
+flight stack in one process, no sockets). The process harness the tests and tools use lives
+in :mod:`autopilot.testing`.
 """

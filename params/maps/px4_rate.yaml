@@ -1,6 +1,6 @@
 # quad-tune smesc map for PX4's multicopter rate controller (mc_rate_control) and the
 # vertical velocity loop of mc_pos_control (PX4 v1.16 names). Tried against a scripted
-# PX4-like peer in CI (tests/sitl/px4_peer.py) -- not yet against a real PX4 here; check the
+# PX4-like peer in CI (autopilot/testing/px4_gcs_peer.py) -- not yet against a real PX4 here; check the
 # names and ranges against your PX4 version's parameter reference before flying it.
 #
 # Excitation: attitude steps (SET_ATTITUDE_TARGET, each with the tuner's own thrust: PX4

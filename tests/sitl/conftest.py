@@ -1,6 +1,6 @@
 import pytest
 
-from autopilot.sitl.procs import ProcessRegistry
+from autopilot.testing.procs import ProcessRegistry
 
 
 @pytest.fixture

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema, ParamType
 from params.store import ParamStore

@@ -10,15 +10,15 @@ hundreds of thousands. What "nothing out of place" means is checked in
 
 from __future__ import annotations
 
-from autopilot.sitl.fuzz import PORTS, FuzzGenerator
-from autopilot.sitl.fuzz_campaign import run_campaign
+from autopilot.testing.fuzz import PORTS, FuzzGenerator
+from autopilot.testing.fuzz_campaign import run_campaign
 from params.schema import ParamSchema
 
 
 def test_corpus_is_absurd_but_well_formed():
     """Every corpus frame is one valid message; none but the COMMAND_LONGs (checked one by one
     in the corpus' comments) would act by the conservative classifier."""
-    from autopilot.sitl.fuzz import _check_corpus
+    from autopilot.testing.fuzz import _check_corpus
     _check_corpus()
     gen = FuzzGenerator(7)
     for i in range(2000):

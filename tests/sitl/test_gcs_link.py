@@ -11,7 +11,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
 from params.store import ParamStore

@@ -8,7 +8,7 @@ import time
 
 from pymavlink import mavutil
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 from simlink.frames import euler_to_quaternion, quaternion_to_euler
 from simlink.geodesy import Home
 

@@ -9,7 +9,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 from simlink.geodesy import Home, ned_to_geodetic_e7
 
 MAV = mavutil.mavlink

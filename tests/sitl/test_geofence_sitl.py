@@ -13,7 +13,7 @@ from test_gcs_services import command_int, global_of
 from test_mission_protocol import download, item, upload
 from test_return_to_launch import set_params
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 
 MAV = mavutil.mavlink
 FENCE = MAV.MAV_MISSION_TYPE_FENCE

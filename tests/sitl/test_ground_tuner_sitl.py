@@ -21,9 +21,9 @@ from pathlib import Path
 import pytest
 
 from autopilot.gcs.client import GcsClient
-from autopilot.sitl.fault_proxy import FaultPlan, UdpFaultProxy
 from autopilot.sitl.inprocess import fly_in_process
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.fault_proxy import FaultPlan, UdpFaultProxy
+from autopilot.testing.live_vehicle import Vehicle
 from autopilot.tuning.ground_tuner import (
     EXIT_ABORTED,
     EXIT_INTERRUPTED,

@@ -5,7 +5,7 @@ runs the same loop 100+ times; the checks are in :func:`param_kill_loop.run_kill
 
 from __future__ import annotations
 
-from autopilot.sitl.param_kill_loop import run_kills
+from autopilot.testing.param_kill_loop import run_kills
 
 
 def test_kill_9_while_setting_params_loses_nothing(procs, tmp_path):

@@ -8,7 +8,7 @@ import math
 from pymavlink import mavutil
 
 from autopilot.gcs.thrust_hold import ThrustHold
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 from simlink.frames import euler_to_quaternion, quaternion_to_euler
 
 MAV = mavutil.mavlink

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from autopilot.sitl.fault_proxy import FaultPlan, fly_through_proxy
+from autopilot.testing.fault_proxy import FaultPlan, fly_through_proxy
 
 
 def fly(procs, tmp_path, name, to_sim: FaultPlan | None, to_ap: FaultPlan | None,

@@ -11,7 +11,7 @@ from pymavlink import mavutil
 from test_clients import free_udp_port, mavsdk_autopilot
 from test_return_to_launch import set_params
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 
 MAV = mavutil.mavlink
 POSCTL, ALTCTL, STABILIZED = 3 << 16, 2 << 16, 7 << 16

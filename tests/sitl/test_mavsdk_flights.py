@@ -12,7 +12,7 @@ import pytest
 from pymavlink import mavutil
 from test_clients import first, free_udp_port, mavsdk_autopilot
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 from simlink.geodesy import Home, geodetic_e7_to_ned, ned_to_geodetic_e7
 
 MAV = mavutil.mavlink

@@ -11,7 +11,7 @@ import time
 from pymavlink import mavutil
 from test_gcs_services import global_of
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 
 MAV = mavutil.mavlink
 REL = MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT

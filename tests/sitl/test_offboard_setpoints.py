@@ -8,7 +8,7 @@ import math
 
 from pymavlink import mavutil
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 
 MAV = mavutil.mavlink
 IGNORE_POSITION = 1 | 2 | 4

@@ -1,4 +1,4 @@
-"""``quad-sim --px4`` served to a scripted PX4 ``simulator_mavlink`` (autopilot.sitl.px4_peer,
+"""``quad-sim --px4`` served to a scripted PX4 ``simulator_mavlink`` (autopilot.testing.px4_sim_client,
 built from the capture px4_simlink.tlog) and to PX4's own captured frames, replayed byte for
 byte: the protocol, the lockstep, the sensors, and bad clients.
 
@@ -25,8 +25,8 @@ import pytest
 from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.sitl.procs import ProcessRegistry, read_ready_port, wait_exit
-from autopilot.sitl.px4_peer import Px4Peer, Step, captured_px4_frames, replay_answers
+from autopilot.testing.procs import ProcessRegistry, read_ready_port, wait_exit
+from autopilot.testing.px4_sim_client import Px4Peer, Step, captured_px4_frames, replay_answers
 from simlink import server as sim_server
 from simlink.simulator import RECORD_COLUMNS
 from simlink.wire import MSG_ID_HEARTBEAT, MSG_ID_HIL_STATE_QUATERNION, HilActuatorControls

@@ -19,9 +19,10 @@ import time
 from pathlib import Path
 
 import pytest
-from px4_peer import MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL, Px4Peer, load_px4_params
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.testing.px4_gcs_peer import MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL, Px4Peer, load_px4_params
 
 CAPTURES = Path(os.environ.get("PX4_CAPTURES",
                                Path(__file__).resolve().parents[3] / "shared" / "px4-captures"))

@@ -24,9 +24,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from px4_peer import MODE_LOITER, Px4Peer
 
 from autopilot.gcs.client import GcsClient
+from autopilot.testing.px4_gcs_peer import MODE_LOITER, Px4Peer
 
 SPEED = 4.0
 EXIT_OK, EXIT_REFUSED, EXIT_ABORTED, EXIT_INTERRUPTED = 0, 1, 3, 130

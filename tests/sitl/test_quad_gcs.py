@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.sitl.procs import ProcessRegistry
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.procs import ProcessRegistry
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
 from params.store import ParamStore

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot.sitl.procs import ProcessRegistry, read_ready_port, wait_exit
+from autopilot.testing.procs import ProcessRegistry, read_ready_port, wait_exit
 from simlink.simulator import RECORD_COLUMNS
 
 PX4_BUILD = os.environ.get("PX4_BUILD")

@@ -9,7 +9,7 @@ import struct
 from pymavlink import mavutil
 from test_gcs_services import command_int, global_of
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 
 MAV = mavutil.mavlink
 RTL_CUSTOM_MODE = (4 << 16) | (5 << 24)

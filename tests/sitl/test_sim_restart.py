@@ -18,8 +18,8 @@ import time
 
 from pymavlink import mavutil
 
-from autopilot.sitl.procs import read_ready_port
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.procs import read_ready_port
 
 MAV = mavutil.mavlink
 

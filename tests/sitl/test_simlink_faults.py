@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from autopilot.sitl.fault_proxy import FaultPlan, fly_through_proxy
+from autopilot.testing.fault_proxy import FaultPlan, fly_through_proxy
 from autopilot.tuning.report import axis_metrics
 from simlink.scenario import load_scenario
 

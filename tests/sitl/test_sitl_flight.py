@@ -138,7 +138,7 @@ def test_instances_offset_ports_and_system_id(procs, tmp_path, instance):
     sim = procs.start([sys.executable, "-m", "simlink.server", "-i", str(instance),
                        "--duration", "0.05", "--out", str(out)], tmp_path / "sim.log",
                       stdout=__import__("subprocess").PIPE)
-    from autopilot.sitl.procs import read_ready_port, wait_exit
+    from autopilot.testing.procs import read_ready_port, wait_exit
     assert read_ready_port(sim) == 4560 + instance
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.settimeout(5.0)

@@ -12,7 +12,7 @@ import time
 
 from pymavlink import mavutil
 
-from autopilot.sitl.procs import kill_pid
+from autopilot.testing.procs import kill_pid
 from simlink.ready_line import ready_fields
 
 MAV = mavutil.mavlink

@@ -11,7 +11,7 @@ import sys
 from pymavlink import mavutil
 
 from autopilot.core.control import AXES
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
 from params.store import ParamStore

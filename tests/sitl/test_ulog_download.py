@@ -15,7 +15,7 @@ from pymavlink import mavutil
 from test_clients import free_udp_port, mavsdk_autopilot
 
 from autopilot.logger import topics
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 
 pyulog = pytest.importorskip("pyulog", reason="pyulog (the [test] extra) reads the logs")
 

@@ -24,6 +24,7 @@ VEHICLE = {"autopilot.vehicle"}
 MAVLINK = {"autopilot.mavlink"}
 LOGGER = {"autopilot.logger"}
 PARAMS = {"params"}
+TEST_SUPPORT = "autopilot.testing"    # the harness: tests and tools import it, the product never
 
 # package (or module) -> the first-party prefixes it may import, besides itself
 ALLOWED: dict[str, set[str]] = {
@@ -43,6 +44,9 @@ ALLOWED: dict[str, set[str]] = {
                         | SIMLINK_ALL,
     "autopilot.sitl": {"autopilot.main", "autopilot.tuning", "autopilot.gcs"} | MAVLINK | LOGGER | VEHICLE
                       | CORE | PARAMS | SIMLINK_ALL,
+    # test support (process harness, fuzzers, scripted peers): may use the whole product, and
+    # nothing in the product may import it (no layer above lists it)
+    "autopilot.testing": {"autopilot"} | PARAMS | SIMLINK_ALL,
     "autopilot.experiments": {"autopilot"} | PARAMS | SIMLINK_ALL,
 }
 # the pure core: no sockets, clocks, processes, files or prints
@@ -110,7 +114,9 @@ def _violations(sources: dict[str, ast.Module]) -> list[str]:
         for target in sorted(_imports(tree, set(sources))):
             if target.split(".")[0] not in FIRST_PARTY or target in FIRST_PARTY:
                 continue
-            if _within(target, own) or _within(target, ALLOWED[layer]):
+            if _within(target, {TEST_SUPPORT}) and layer != TEST_SUPPORT:
+                pass        # even a layer that may import all of autopilot
+            elif _within(target, own) or _within(target, ALLOWED[layer]):
                 continue
             out.append(f"{module} imports {target}")
     return out
@@ -120,12 +126,22 @@ def test_every_import_follows_the_layers():
     assert _violations(_sources()) == []
 
 
+def test_no_product_module_imports_the_test_support():
+    importers = sorted(m for m, tree in _sources().items() if not _within(m, {TEST_SUPPORT})
+                       and any(_within(t, {TEST_SUPPORT}) for t in _imports(tree)))
+    assert importers == []
+
+
 def test_the_layer_check_can_fail():
     sources = _sources()
     sources["autopilot.core.bad"] = ast.parse("from simlink.simulator import Simulator\n")
     sources["autopilot.gcs.bad"] = ast.parse("def f():\n    from autopilot.vehicle import commander\n")
+    sources["autopilot.sitl.bad"] = ast.parse("from autopilot.testing.procs import ProcessRegistry\n")
+    sources["autopilot.experiments.bad"] = ast.parse("import autopilot.testing.fuzz\n")
     assert _violations(sources) == ["autopilot.core.bad imports simlink.simulator",
-                                    "autopilot.gcs.bad imports autopilot.vehicle.commander"]
+                                    "autopilot.experiments.bad imports autopilot.testing.fuzz",
+                                    "autopilot.gcs.bad imports autopilot.vehicle.commander",
+                                    "autopilot.sitl.bad imports autopilot.testing.procs"]
 
 
 def _impurities(tree: ast.Module) -> list[str]:

@@ -161,7 +161,7 @@ def fly_through_proxy(procs, out, to_sim: FaultPlan, to_ap: FaultPlan, duration_
     import subprocess
     import sys
 
-    from autopilot.sitl.procs import read_ready_port, wait_exit
+    from autopilot.testing.procs import read_ready_port, wait_exit
 
     out.mkdir(parents=True, exist_ok=True)
     argv = [sys.executable, "-m", "simlink.server", "--scenario", "paper-step", "--port", "0",

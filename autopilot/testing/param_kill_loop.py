@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.live_vehicle import Vehicle
 from params.float32 import round_float32
 from params.mavlink_codec import decode_mavlink_value, encode_mavlink_value
 from params.qgc_file import import_qgc

@@ -7,7 +7,7 @@ the ATTITUDE_TARGET stream, the capture), never from what a client would like:
   14550) until the first datagram from a loopback address arrives; from then on everything
   goes to that address only. Datagrams from others are still read and acted on (PX4 does), but
   their answers go to the partner: a second client hears nothing;
-* **params as PX4 has them** (tests/sitl/px4_sih_params.json, from the capture): REAL32 and
+* **params as PX4 has them** (autopilot/testing/px4_sih_params.json, from the capture): REAL32 and
   INT32, INT32 sent bytewise; zero defaults (MC_YAWRATE_D, MPC_Z_VEL_D_ACC); a PARAM_SET of an
   unknown name is not answered; NaN is accepted;
 * **ATTITUDE at the interval asked for** (up to 250 Hz), **ATTITUDE_TARGET only when the
@@ -38,8 +38,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from px4_peer_model import CONTROL_DT_S, FlightModel, Setpoint
 from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot.testing.px4_peer_model import CONTROL_DT_S, FlightModel, Setpoint
 
 PARAMS_FILE = Path(__file__).with_name("px4_sih_params.json")
 REAL32, INT32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32

@@ -26,8 +26,8 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from autopilot.sitl.fuzz import PORTS, FuzzGenerator
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.fuzz import PORTS, FuzzGenerator
+from autopilot.testing.live_vehicle import Vehicle
 from params.schema import ParamSchema
 
 MAV = mavutil.mavlink

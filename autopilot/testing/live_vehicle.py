@@ -10,7 +10,7 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from autopilot.sitl.procs import ProcessRegistry, read_ready_port
+from autopilot.testing.procs import ProcessRegistry, read_ready_port
 from simlink.ready_line import read_ready
 
 
