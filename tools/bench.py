@@ -290,13 +290,13 @@ def pso(swarm: int, iters: int, duration_s: float | None) -> float:
 def params(sets: int, lists: int) -> dict:
     import statistics
 
-    from autopilot.testing.live_vehicle import Vehicle
+    from autopilot.testing.live_vehicle import LiveVehicle
     from autopilot.testing.procs import ProcessRegistry
 
     count = len(ParamSchema.load())
     registry = ProcessRegistry()
     try:
-        vehicle = Vehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
+        vehicle = LiveVehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
         set_times, list_times = [], []
         for i in range(sets):
             value = 0.25 + 0.001 * (i % 10 + 1)

@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from autopilot.testing.live_vehicle import Vehicle  # the same process harness the tests use)
+from autopilot.testing.live_vehicle import LiveVehicle  # the same process harness the tests use)
 from autopilot.testing.procs import ProcessRegistry
 from params.schema import ParamSchema
 
@@ -27,7 +27,7 @@ def main() -> int:
     count = len(ParamSchema.load())
     registry = ProcessRegistry()
     try:
-        vehicle = Vehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
+        vehicle = LiveVehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
         set_times = []
         for i in range(args.sets):
             value = 0.25 + 0.001 * (i % 10 + 1)

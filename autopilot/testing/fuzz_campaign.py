@@ -2,7 +2,7 @@
 
 Used by ``tests/sitl/test_fuzz_links.py`` (bounded, CI) and ``tools/fuzz_links.py`` (soak runs).
 
-The vehicle (quad-sim + quad-autopilot, :class:`gcs_vehicle.Vehicle`) is armed, takes off to
+The vehicle (quad-sim + quad-autopilot, :class:`live_vehicle.LiveVehicle`) is armed, takes off to
 MIS_TAKEOFF_ALT (2.5 m) and holds. Then :class:`mavlink_fuzz.FuzzGenerator` datagrams go, from
 several loopback sockets, round robin to the autopilot's GCS and API links, its sim-link socket
 and the simulator's port, paced with floods in between, while the test's GCS keeps its 1 Hz-ish
@@ -27,7 +27,7 @@ from pathlib import Path
 from pymavlink import mavutil
 
 from autopilot.testing.fuzz import PORTS, FuzzGenerator
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from params.schema import ParamSchema
 
 MAV = mavutil.mavlink
@@ -109,7 +109,7 @@ class FuzzReport:
         return "\n".join(lines)
 
 
-def drain(vehicle: Vehicle, seen: Observed) -> None:
+def drain(vehicle: LiveVehicle, seen: Observed) -> None:
     """Read everything pending on the GCS connection, without blocking."""
     while True:
         msg = vehicle.gcs.recv_match(blocking=False)
@@ -131,7 +131,7 @@ def drain(vehicle: Vehicle, seen: Observed) -> None:
             seen.heartbeat = msg
 
 
-def param_list(vehicle: Vehicle, timeout_s: float = 10.0) -> dict[int, tuple]:
+def param_list(vehicle: LiveVehicle, timeout_s: float = 10.0) -> dict[int, tuple]:
     """The whole list over PARAM_REQUEST_LIST: index -> (name, raw value bytes, type, count).
     Missing indices are asked for again by PARAM_REQUEST_READ, as QGroundControl does."""
     count = len(ParamSchema.load())
@@ -151,7 +151,7 @@ def param_list(vehicle: Vehicle, timeout_s: float = 10.0) -> dict[int, tuple]:
     return found
 
 
-def fly_to_hold(vehicle: Vehicle, timeout_s: float = 30.0) -> float:
+def fly_to_hold(vehicle: LiveVehicle, timeout_s: float = 30.0) -> float:
     """Arm, take off to MIS_TAKEOFF_ALT (NaN altitude), wait until it holds there: the
     take-off overshoots to about 3 m and settles in about 8 s simulated, so wait for ten
     LOCAL_POSITION_NED in a row (1 s simulated) within 5 cm and 0.1 m/s."""
@@ -171,7 +171,7 @@ def fly_to_hold(vehicle: Vehicle, timeout_s: float = 30.0) -> float:
     return -msg.z
 
 
-def fuzz(vehicle: Vehicle, datagrams: int, seed: int, rate_hz: float, burst_every: int,
+def fuzz(vehicle: LiveVehicle, datagrams: int, seed: int, rate_hz: float, burst_every: int,
          burst_size: int, speed_factor: float, report: FuzzReport, seen: Observed,
          progress=None) -> None:
     """Send ``datagrams`` fuzz datagrams round robin over the four ports."""
@@ -231,7 +231,7 @@ def run_campaign(procs, workdir: Path, datagrams: int, seed: int = 1, rate_hz: f
     # loss afterwards would rightly start PX4's manual-control-loss failsafe. The campaign
     # checks robustness in hold, so hold is excepted (COM_RCL_EXCEPT), as a PX4 user flying
     # from a GCS sets it
-    vehicle = Vehicle(procs, workdir, speed_factor=speed_factor,
+    vehicle = LiveVehicle(procs, workdir, speed_factor=speed_factor,
                       extra_ap_args=["--param", "COM_RCL_EXCEPT=2"])
     fly_to_hold(vehicle)
     before = param_list(vehicle)

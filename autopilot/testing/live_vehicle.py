@@ -21,7 +21,7 @@ def read_autopilot_ports(proc: subprocess.Popen, timeout_s: float = 20.0) -> tup
     return int(words[1]), int(words[3]), int(words[5])
 
 
-class Vehicle:
+class LiveVehicle:
     """quad-sim (keep running) + quad-autopilot on ephemeral ports; ``gcs`` is a mavutil link."""
 
     def __init__(self, procs: ProcessRegistry, workdir: Path, scenario: str = "ground-idle",

@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from params.float32 import round_float32
 from params.mavlink_codec import decode_mavlink_value, encode_mavlink_value
 from params.qgc_file import import_qgc
@@ -82,7 +82,7 @@ def _new_value(rng: random.Random, defn, current):
             return value
 
 
-def _set_until_killed(vehicle: Vehicle, rng: random.Random, schema, confirmed: dict,
+def _set_until_killed(vehicle: LiveVehicle, rng: random.Random, schema, confirmed: dict,
                       report: KillReport):
     """PARAM_SET after PARAM_SET until the process dies; returns the set in flight, if any."""
     in_flight = None
@@ -129,7 +129,7 @@ def run_kills(procs, workdir: Path, kills: int, seed: int = 1, min_delay_s: floa
     rng = random.Random(seed)
     schema = ParamSchema.load()
     started = time.monotonic()
-    vehicle = Vehicle(procs, workdir, with_sim=False)
+    vehicle = LiveVehicle(procs, workdir, with_sim=False)
     param_file = vehicle.param_file
     confirmed = dict(ParamStore(schema).values())       # no file yet: the defaults
     confirmed["MAV_SYS_ID"] = 1

@@ -1,7 +1,7 @@
 """Real, unmodified ground-station clients against the running SITL, with their default settings:
 MAVProxy (headless, on the GCS link) and MAVSDK-Python 4.x (the native binding, on the API link).
 Each lists the params, sets a gain that the autopilot then flies with, and arms / takes off /
-lands. A separate pymavlink GCS (the harness's ``Vehicle.gcs``) checks what the vehicle did."""
+lands. A separate pymavlink GCS (the harness's ``LiveVehicle.gcs``) checks what the vehicle did."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema, ParamType
 from params.store import ParamStore
@@ -32,7 +32,7 @@ SPEED_FACTOR = 3.0          # simulated seconds per wall second: flights of a fe
 NEW_ROLL_KP = 0.3
 
 
-def param_value(vehicle: Vehicle, name: str) -> float:
+def param_value(vehicle: LiveVehicle, name: str) -> float:
     """The vehicle's value of ``name``, read by the harness's own pymavlink GCS."""
     return vehicle.param_value(name)
 
@@ -61,20 +61,20 @@ async def first(generator, condition, timeout_s: float, what: str):
         raise AssertionError(f"MAVSDK: no {what} within {timeout_s} s") from None
 
 
-def drain(vehicle: Vehicle) -> None:
+def drain(vehicle: LiveVehicle) -> None:
     """Drop what the harness link buffered while a client flew: later checks see fresh data."""
     while vehicle.gcs.recv_match(blocking=False) is not None:
         pass
 
 
-def latest_altitude(vehicle: Vehicle) -> float:
+def latest_altitude(vehicle: LiveVehicle) -> float:
     drain(vehicle)
     msg = vehicle.recv("LOCAL_POSITION_NED", 3)
     assert msg is not None
     return -msg.z
 
 
-def assert_steady_hover(vehicle: Vehicle, altitude_m: float, seconds: float = 1.0) -> None:
+def assert_steady_hover(vehicle: LiveVehicle, altitude_m: float, seconds: float = 1.0) -> None:
     """Level for ``seconds`` of simulated time and near ``altitude_m`` (the gains fly it; the
     default altitude loop overshoots a 2.5 m take-off by ~0.55 m, its integral wound up)."""
     drain(vehicle)
@@ -166,7 +166,7 @@ class MavproxyConsole:
 
 def test_mavproxy_params_gain_and_flight(procs, tmp_path):
     pytest.importorskip("MAVProxy", reason="MAVProxy is not installed (pip install -e '.[test]')")
-    vehicle = Vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR)
+    vehicle = LiveVehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR)
     mp = MavproxyConsole(procs, tmp_path / "mavproxy", vehicle.gcs_port)
     try:
         # on connect MAVProxy recognises a PX4 vehicle and downloads every param (its FTP
@@ -232,7 +232,7 @@ def test_mavsdk_params_gain_and_flight(procs, tmp_path):
 
     # as PX4 SITL: the API link streams to the port MAVSDK listens on (udpin, PX4's 14540 + N)
     port = free_udp_port()
-    vehicle = Vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR, api_remote_port=port)
+    vehicle = LiveVehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR, api_remote_port=port)
     target_alt = 2.0
 
     async def harness(fn, *args):

@@ -8,7 +8,7 @@ import time
 
 from pymavlink import mavutil
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 
 MAV = mavutil.mavlink
 
@@ -17,11 +17,11 @@ def int_param(value: int) -> float:
     return struct.unpack("<f", struct.pack("<i", value))[0]
 
 
-def airborne(vehicle: Vehicle) -> None:
+def airborne(vehicle: LiveVehicle) -> None:
     vehicle.take_off(timeout_s=20)
 
 
-def enter_offboard(vehicle: Vehicle, mask: int, position_ned_m) -> None:
+def enter_offboard(vehicle: LiveVehicle, mask: int, position_ned_m) -> None:
     """Stream a SET_POSITION_TARGET_LOCAL_NED, switch to OFFBOARD, and keep streaming until a
     HEARTBEAT shows it (main mode 6); the stream then stops, as a lost offboard link does."""
     def target():
@@ -37,7 +37,7 @@ def enter_offboard(vehicle: Vehicle, mask: int, position_ned_m) -> None:
 
 
 def test_offboard_loss_holds_then_lands(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     vehicle.param_set("COM_FS_HOLD_T", 1.0)
     assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "COM_FS_HOLD_T") is not None
     airborne(vehicle)
@@ -54,7 +54,7 @@ def test_offboard_loss_holds_then_lands(procs, tmp_path):
 
 
 def test_gcs_link_loss_triggers_nav_dll_act(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     vehicle.param_set("COM_DL_LOSS_T", 2.0)
     vehicle.param_set("NAV_DLL_ACT", int_param(3), MAV.MAV_PARAM_TYPE_INT32)   # land
     assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "NAV_DLL_ACT") is not None
@@ -69,7 +69,7 @@ def test_gcs_link_loss_triggers_nav_dll_act(procs, tmp_path):
 def test_manual_disarm_after_a_failsafe_landing_clears_it_for_the_next_flight(procs, tmp_path):
     """Issue 13, unsafe bug 2: offboard loss → hold → land; the user disarms on touchdown before
     COM_DISARM_LAND; the next flight (arm, take off, hold, land) sees no failsafe at all."""
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     for name, value in (("COM_FS_HOLD_T", 1.0), ("COM_DISARM_LAND", 15.0)):
         vehicle.param_set(name, value)
         assert vehicle.recv("PARAM_VALUE", 3, lambda m, n=name: m.param_id == n) is not None

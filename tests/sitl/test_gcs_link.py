@@ -11,7 +11,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
 from params.store import ParamStore
@@ -22,7 +22,7 @@ N_PARAMS = len(ParamSchema.load())
 
 @pytest.fixture
 def vehicle(procs, tmp_path):
-    return Vehicle(procs, tmp_path / "vehicle")
+    return LiveVehicle(procs, tmp_path / "vehicle")
 
 
 def test_heartbeat_declares_px4_quadrotor(vehicle):
@@ -133,7 +133,7 @@ def test_param_set_echoes_once_and_persists_across_restart(vehicle):
 
 
 def test_commands_arm_takeoff_land(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=3.0)
     assert vehicle.recv("HEARTBEAT", 5) is not None
     ack = vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7))
     assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED      # not armed yet
@@ -152,7 +152,7 @@ def test_commands_arm_takeoff_land(procs, tmp_path):
 
 
 def test_arming_refused_without_sim_link(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", with_sim=False)
+    vehicle = LiveVehicle(procs, tmp_path / "v", with_sim=False)
     ack = vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED
     text = vehicle.recv("STATUSTEXT", 3, lambda m: "Arming denied" in m.text)
@@ -234,7 +234,7 @@ def test_tlog_holds_each_message_once(vehicle):
 
 def test_long_statustext_is_sent_in_chunks(procs, tmp_path):
     """Texts over 50 bytes are split with MAVLink 2 id/chunk_seq (as PX4 does), not cut."""
-    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v")
     expected = "Offboard mode rejected: no recent offboard set-point"      # 52 bytes
     ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
     assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED

@@ -8,7 +8,7 @@ import time
 
 from pymavlink import mavutil
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from simlink.frames import euler_to_quaternion, quaternion_to_euler
 from simlink.geodesy import Home
 
@@ -16,7 +16,7 @@ MAV = mavutil.mavlink
 
 
 def test_position_status_and_quaternion_streams(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v")
     home = Home()
     status = vehicle.recv("SYS_STATUS", 5)
     assert status is not None
@@ -43,7 +43,7 @@ def test_position_status_and_quaternion_streams(procs, tmp_path):
 
 def test_attitude_target_with_thrust_flies_open_loop_thrust(procs, tmp_path):
     """SET_ATTITUDE_TARGET with a thrust (no altitude hold): a thrust above hover climbs."""
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=2.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=2.0)
     assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
     assert vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
     assert vehicle.wait_altitude(2.5, 0.2, 20) is not None
@@ -74,7 +74,7 @@ def test_setup_signing_rotates_the_key_only_over_an_authenticated_link(procs, tm
     key_file = tmp_path / "key"
     old_key, new_key = os.urandom(32), os.urandom(32)
     key_file.write_bytes(old_key)
-    vehicle = Vehicle(procs, tmp_path / "v", extra_ap_args=["--signing-key", str(key_file)])
+    vehicle = LiveVehicle(procs, tmp_path / "v", extra_ap_args=["--signing-key", str(key_file)])
     # unsigned SETUP_SIGNING (an attacker on the network): refused, key file untouched
     vehicle.gcs.mav.setup_signing_send(1, 1, list(new_key), 1)
     assert vehicle.recv("STATUSTEXT", 5, lambda m: "SETUP_SIGNING refused" in m.text
@@ -100,7 +100,7 @@ def test_a_first_key_by_setup_signing_only_on_the_ground(procs, tmp_path):
     """No key configured: SETUP_SIGNING installs the first one while disarmed (the bench setup
     ArduPilot allows over USB), and is refused in flight."""
     key = os.urandom(32)
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=3.0)
     assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
     vehicle.gcs.mav.setup_signing_send(1, 1, list(key), 1)
     assert vehicle.recv("STATUSTEXT", 5, lambda m: "SETUP_SIGNING refused: armed" in m.text)

@@ -9,14 +9,14 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from simlink.geodesy import Home, ned_to_geodetic_e7
 
 MAV = mavutil.mavlink
 
 
 def test_timesync_request_is_answered_with_our_time_and_its_ts1(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v")
     att = vehicle.recv("ATTITUDE", 5)
     vehicle.gcs.mav.timesync_send(0, 123456789)
     reply = vehicle.recv("TIMESYNC", 5)
@@ -31,7 +31,7 @@ def test_timesync_request_is_answered_with_our_time_and_its_ts1(procs, tmp_path)
 
 
 def test_ping_request_is_echoed_to_the_sender(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v")
     vehicle.gcs.mav.ping_send(1_700_000_000_000_000, 77, 0, 0)
     reply = vehicle.recv("PING", 5)
     assert reply is not None
@@ -43,7 +43,7 @@ def test_ping_request_is_echoed_to_the_sender(procs, tmp_path):
     assert vehicle.recv("PING", 1.0) is None
 
 
-def command_int(vehicle: Vehicle, command: int, frame: int = MAV.MAV_FRAME_GLOBAL_INT,
+def command_int(vehicle: LiveVehicle, command: int, frame: int = MAV.MAV_FRAME_GLOBAL_INT,
                 params=(0.0, 0.0, 0.0, 0.0), x: int = 0, y: int = 0, z: float = 0.0):
     """COMMAND_INT to system 1 / component 1; returns its COMMAND_ACK (or None)."""
     vehicle.gcs.mav.command_int_send(1, 1, frame, command, 0, 0, *params, x, y, z)
@@ -57,7 +57,7 @@ def global_of(north_m: float, east_m: float) -> tuple[int, int]:
 
 
 def test_command_int_goes_where_command_long_goes(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v")
     # the same answers as COMMAND_LONG for commands without a position
     vehicle.gcs.mav.command_int_send(1, 1, 0, MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0, 0,
                                      1, 0, 0, 0, 0, 0, 0)
@@ -99,7 +99,7 @@ def test_command_int_goes_where_command_long_goes(procs, tmp_path):
 
 
 def test_home_commands(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v")
     assert vehicle.command(MAV.MAV_CMD_GET_HOME_POSITION).result == MAV.MAV_RESULT_ACCEPTED
     home = vehicle.recv("HOME_POSITION", 3)
     assert home is not None and (home.latitude, home.longitude) == global_of(0.0, 0.0)
@@ -124,7 +124,7 @@ def test_home_commands(procs, tmp_path):
 
 
 def test_takeoff_reposition_and_change_speed_by_command_int(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
     # take off to 4 m above home (relative-altitude frame; x, y not used: INT32_MAX)
     ack = command_int(vehicle, MAV.MAV_CMD_NAV_TAKEOFF, MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -176,7 +176,7 @@ def test_takeoff_reposition_and_change_speed_by_command_int(procs, tmp_path):
 
 
 def test_preflight_storage_and_reboot(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v")
     vehicle.param_set("MPC_XY_CRUISE", 7.0)
     assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "MPC_XY_CRUISE") is not None
     # write: already saved by the PARAM_SET; the file holds it
@@ -206,7 +206,7 @@ def test_preflight_storage_and_reboot(procs, tmp_path):
 
 
 def test_new_streams_vfr_hud_battery_altitude_system_time_mission_current(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     vehicle.param_set("SIM_BAT_DRAIN", 20.0)
     assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "SIM_BAT_DRAIN") is not None
     got = {}
@@ -235,7 +235,7 @@ def test_new_streams_vfr_hud_battery_altitude_system_time_mission_current(procs,
 def test_standard_modes_protocol(procs, tmp_path):
     """AVAILABLE_MODES (all, and one by index), CURRENT_MODE streamed, AVAILABLE_MODES_MONITOR
     on request, and MAV_CMD_DO_SET_STANDARD_MODE, read with the development dialect (as QGC)."""
-    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v")
     dev = mavutil.mavlink_connection(f"udpout:127.0.0.1:{vehicle.gcs_port}", source_system=254,
                                      source_component=190, dialect="development")
     try:
@@ -300,7 +300,7 @@ def _first(connection, kind, condition, timeout_s):
 def test_do_orbit_flies_the_circle(procs, tmp_path):
     """MAV_CMD_DO_ORBIT (QGC's "Orbit at location"): to the circle, then around it clockwise at
     the radius, ORBIT_EXECUTION_STATUS streamed, PX4's orbit mode in the HEARTBEAT; hold ends it."""
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     vehicle.take_off()
     lat, lon = global_of(6.0, 0.0)
     # bad input first: a radius below 1 m, an infinite speed

@@ -13,7 +13,7 @@ from test_gcs_services import command_int, global_of
 from test_mission_protocol import download, item, upload
 from test_return_to_launch import set_params
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 
 MAV = mavutil.mavlink
 FENCE = MAV.MAV_MISSION_TYPE_FENCE
@@ -76,7 +76,7 @@ def farthest_for(vehicle, sim_s: float) -> float:
     (0, 8.0, 13.0)])
 def test_an_inclusion_circle_stops_reposition_and_offboard_flight(procs, tmp_path, predict,
                                                                   closest, farthest_allowed):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     set_params(vehicle, GF_PREDICT=predict)
     assert upload(vehicle, [circle(0, 0.0, 0.0, 8.0)], FENCE) == MAV.MAV_MISSION_ACCEPTED
     vehicle.take_off()
@@ -119,7 +119,7 @@ def test_an_inclusion_circle_stops_reposition_and_offboard_flight(procs, tmp_pat
 
 
 def test_a_malformed_fence_is_refused_and_the_old_one_kept(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v")
     good = [circle(0, 0.0, 0.0, 30.0)]
     assert upload(vehicle, good, FENCE) == MAV.MAV_MISSION_ACCEPTED
     # a polygon of 2 vertices
@@ -142,7 +142,7 @@ def test_mavsdk_geofence_upload_refuses_arming_outside(procs, tmp_path):
     from mavsdk.plugins.geofence import Circle, FenceType, GeofenceData, Point, Polygon
 
     port = free_udp_port()
-    vehicle = Vehicle(procs, tmp_path / "v", api_remote_port=port)
+    vehicle = LiveVehicle(procs, tmp_path / "v", api_remote_port=port)
 
     def point(north, east):
         lat, lon = global_of(north, east)

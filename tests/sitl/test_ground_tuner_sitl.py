@@ -23,7 +23,7 @@ import pytest
 from autopilot.gcs.client import GcsClient
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.testing.fault_proxy import FaultPlan, UdpFaultProxy
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from autopilot.tuning.ground_tuner import (
     EXIT_ABORTED,
     EXIT_INTERRUPTED,
@@ -181,7 +181,7 @@ def test_unknown_param_and_rejected_param_set_leave_verified_original_gains(proc
 def test_signing_key_needed_and_ctrl_c_restores_the_original_gains(procs, tmp_path):
     key_file = tmp_path / "signing.key"
     key_file.write_text(os.urandom(32).hex() + "\n")
-    vehicle = Vehicle(procs, tmp_path / "v", scenario="smesc-tune", speed_factor=SPEED,
+    vehicle = LiveVehicle(procs, tmp_path / "v", scenario="smesc-tune", speed_factor=SPEED,
                       extra_ap_args=["--scenario", "smesc-tune", "--signing-key", str(key_file)])
     url = f"udpout:127.0.0.1:{vehicle.gcs_port}"
     # without the key the vehicle ignores every request: refused, nothing written

@@ -11,13 +11,13 @@ import time
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 
 MAV = mavutil.mavlink
 
 
 def test_arming_refused_in_offboard_without_setpoints(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     mask = 0b0000_1111_1111_1000
     for _ in range(5):
         vehicle.gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED, mask,
@@ -92,7 +92,7 @@ def test_bad_signature_flood_does_not_disturb_the_flight(procs, tmp_path):
     key_file = tmp_path / "key"
     key = os.urandom(32)
     key_file.write_bytes(key)
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=2.0,
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=2.0,
                       extra_ap_args=["--signing-key", str(key_file)])
     vehicle.gcs.setup_signing(key, sign_outgoing=True, link_id=1)
     assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED

@@ -8,7 +8,7 @@ import math
 from pymavlink import mavutil
 
 from autopilot.gcs.thrust_hold import ThrustHold
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from simlink.frames import euler_to_quaternion, quaternion_to_euler
 
 MAV = mavutil.mavlink
@@ -21,7 +21,7 @@ class Pilot:
     """Offboard attitude targets, each with its thrust from a ground-side altitude hold (PX4's
     rule: an ignored thrust is zero thrust, so no GCS may rely on an altitude target)."""
 
-    def __init__(self, vehicle: Vehicle):
+    def __init__(self, vehicle: LiveVehicle):
         self.vehicle = vehicle
         self.hold = ThrustHold(HOVER_THRUST)
         self.tilt = (0.0, 0.0)
@@ -81,7 +81,7 @@ def time_to_fraction(samples, step_rad: float, fraction: float) -> float:
 
 
 def test_param_set_mid_flight_changes_the_response(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=2.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=2.0)
     ack = vehicle.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, MAV.MAVLINK_MSG_ID_ATTITUDE, 5000)
     assert ack.result == MAV.MAV_RESULT_ACCEPTED                   # 200 Hz of simulated time
     assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED

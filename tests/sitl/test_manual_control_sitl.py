@@ -11,7 +11,7 @@ from pymavlink import mavutil
 from test_clients import free_udp_port, mavsdk_autopilot
 from test_return_to_launch import set_params
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 
 MAV = mavutil.mavlink
 POSCTL, ALTCTL, STABILIZED = 3 << 16, 2 << 16, 7 << 16
@@ -40,7 +40,7 @@ def select(vehicle, custom_mode):
 
 
 def test_posctl_altctl_and_stabilized_fly_the_sticks(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=2.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=2.0)
     set_params(vehicle, COM_RC_LOSS_T=3.0)        # (a loaded machine must not look like a loss)
     vehicle.take_off()
     # POSCTL: pitch stick forward for 4 s of simulated time
@@ -67,7 +67,7 @@ def test_posctl_altctl_and_stabilized_fly_the_sticks(procs, tmp_path):
 
 
 def test_a_loss_of_sticks_returns(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=2.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=2.0)
     set_params(vehicle, RTL_RETURN_ALT=4.0, RTL_DESCEND_ALT=3.0, COM_RC_LOSS_T=3.0)
     vehicle.take_off()
     fly_sticks(vehicle, 0, 0, 500, 0, 0.5)
@@ -92,7 +92,7 @@ def test_mavsdk_manual_control(procs, tmp_path):
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     port = free_udp_port()
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=2.0, api_remote_port=port)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=2.0, api_remote_port=port)
     set_params(vehicle, COM_RC_LOSS_T=3.0)
 
     async def run():

@@ -12,14 +12,14 @@ import pytest
 from pymavlink import mavutil
 from test_clients import first, free_udp_port, mavsdk_autopilot
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from simlink.geodesy import Home, geodetic_e7_to_ned, ned_to_geodetic_e7
 
 MAV = mavutil.mavlink
 SPEED_FACTOR = 4.0
 
 
-def set_param(vehicle: Vehicle, name: str, value: float) -> None:
+def set_param(vehicle: LiveVehicle, name: str, value: float) -> None:
     vehicle.param_set(name, value)
     assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == name) is not None
 
@@ -45,7 +45,7 @@ def test_mavsdk_mission_goto_offboard_battery_and_return(procs, tmp_path):
     from mavsdk.plugins.offboard import VelocityNedYaw
 
     port = free_udp_port()
-    vehicle = Vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR,
+    vehicle = LiveVehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR,
                       api_remote_port=port)
     for name, value in (("RTL_RETURN_ALT", 5.0), ("RTL_DESCEND_ALT", 3.0),
                         ("SIM_BAT_DRAIN", 120.0), ("MPC_XY_CRUISE", 4.0)):
@@ -151,7 +151,7 @@ def test_mavsdk_failsafe_landing_then_manual_disarm_then_a_clean_flight(procs, t
     from mavsdk.plugins.telemetry import FlightMode, LandedState
 
     port = free_udp_port()
-    vehicle = Vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR, api_remote_port=port)
+    vehicle = LiveVehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR, api_remote_port=port)
     for name, value in (("COM_FS_HOLD_T", 1.0), ("COM_DISARM_LAND", 15.0)):
         set_param(vehicle, name, value)
 

@@ -11,7 +11,7 @@ import time
 from pymavlink import mavutil
 from test_gcs_services import global_of
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 
 MAV = mavutil.mavlink
 REL = MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
@@ -23,7 +23,7 @@ def item(seq, command, x=0, y=0, z=0.0, params=(0.0, 0.0, 0.0, math.nan), frame=
     return (seq, frame, command, current, 1, *params, x, y, z, mission_type)
 
 
-def upload(vehicle: Vehicle, items, mission_type=MAV.MAV_MISSION_TYPE_MISSION):
+def upload(vehicle: LiveVehicle, items, mission_type=MAV.MAV_MISSION_TYPE_MISSION):
     """The client side of an upload; returns the MISSION_ACK type (None: no ACK)."""
     vehicle.gcs.mav.mission_count_send(1, 1, len(items), mission_type)
     for _ in range(4 * len(items) + 4):
@@ -38,7 +38,7 @@ def upload(vehicle: Vehicle, items, mission_type=MAV.MAV_MISSION_TYPE_MISSION):
     raise AssertionError("upload did not end")
 
 
-def download(vehicle: Vehicle, mission_type=MAV.MAV_MISSION_TYPE_MISSION):
+def download(vehicle: LiveVehicle, mission_type=MAV.MAV_MISSION_TYPE_MISSION):
     vehicle.gcs.mav.mission_request_list_send(1, 1, mission_type)
     count = vehicle.recv("MISSION_COUNT", 3, lambda m: m.mission_type == mission_type)
     assert count is not None, f"no MISSION_COUNT for type {mission_type}"
@@ -69,7 +69,7 @@ def three_items():
 
 
 def test_upload_download_rejections_and_persistence(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v")
     # QGC asks for all three lists on connect: each is answered (empty for now)
     for mission_type in (0, 1, 2):
         assert download(vehicle, mission_type) == []
@@ -141,7 +141,7 @@ def test_upload_download_rejections_and_persistence(procs, tmp_path):
 
 
 def test_mission_flown_in_auto_mission_with_current_and_reached(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     lat1, lon1 = global_of(5.0, 0.0)
     lat2, lon2 = global_of(5.0, 5.0)
     items = [item(0, MAV.MAV_CMD_NAV_TAKEOFF, z=3.0),

@@ -8,7 +8,7 @@ import math
 
 from pymavlink import mavutil
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 
 MAV = mavutil.mavlink
 IGNORE_POSITION = 1 | 2 | 4
@@ -20,18 +20,18 @@ VELOCITY_AND_YAW = IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW_RATE
 POSITION_AND_YAW = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW_RATE
 
 
-def airborne(vehicle: Vehicle) -> None:
+def airborne(vehicle: LiveVehicle) -> None:
     vehicle.take_off(timeout_s=30)
 
 
-def send_target(vehicle: Vehicle, mask: int, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
+def send_target(vehicle: LiveVehicle, mask: int, position=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0),
                 acceleration=(0.0, 0.0, 0.0), yaw: float = 0.0, yaw_rate: float = 0.0) -> None:
     vehicle.gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV.MAV_FRAME_LOCAL_NED, mask,
                                                        *position, *velocity, *acceleration,
                                                        yaw, yaw_rate)
 
 
-def fly(vehicle: Vehicle, duration_s: float, send, timed: bool = False) -> list:
+def fly(vehicle: LiveVehicle, duration_s: float, send, timed: bool = False) -> list:
     """Keep streaming ``send()`` (``send(t_s)``, simulated seconds since the first sample, if
     ``timed``) while collecting LOCAL_POSITION_NED for ``duration_s`` of simulated time
     (time_boot_ms is the simulator's clock)."""
@@ -51,7 +51,7 @@ def fly(vehicle: Vehicle, duration_s: float, send, timed: bool = False) -> list:
     raise AssertionError("no simulated time went by")
 
 
-def enter_offboard(vehicle: Vehicle, send) -> None:
+def enter_offboard(vehicle: LiveVehicle, send) -> None:
     send()
     ack = vehicle.command(MAV.MAV_CMD_DO_SET_MODE, MAV.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
     assert ack is not None and ack.result == MAV.MAV_RESULT_ACCEPTED
@@ -72,7 +72,7 @@ def slope(samples, attr: str) -> float:
 
 
 def test_velocity_setpoint_flies_east_at_1_m_s(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=3.0)
     airborne(vehicle)
     # first fly to (2, 0, -2.5) by position: the hold point (0, 0) is now an old one, which
     # a velocity stream must not fly back to
@@ -103,7 +103,7 @@ def test_velocity_setpoint_flies_east_at_1_m_s(procs, tmp_path):
 
 
 def test_climb_rate_setpoint_and_position_with_velocity_feed_forward(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=3.0)
     airborne(vehicle)
     hold = fly(vehicle, 5.0, lambda: None)[-1]        # let the take-off settle in hold
     # climb at 0.5 m/s (vz = -0.5 NED), horizontal velocity zero: straight up
@@ -128,7 +128,7 @@ def test_climb_rate_setpoint_and_position_with_velocity_feed_forward(procs, tmp_
 
 def test_yaw_rate_setpoint_turns_in_place(procs, tmp_path):
     """Position held, yaw ignored, yaw rate 0.4 rad/s: the heading turns at 0.4 rad/s."""
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=3.0)
     airborne(vehicle)
     hold = fly(vehicle, 3.0, lambda: None)[-1]
     turn = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW
@@ -158,7 +158,7 @@ def test_yaw_rate_setpoint_turns_in_place(procs, tmp_path):
 
 
 def test_unsupported_setpoints_are_refused_once_and_not_flown(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=3.0)
     airborne(vehicle)
     before = vehicle.recv("LOCAL_POSITION_NED", 5)
     refusals = {"acceleration": 0, "frame": 0}
@@ -188,7 +188,7 @@ def test_unsupported_setpoints_are_refused_once_and_not_flown(procs, tmp_path):
 
 def test_offset_body_and_global_frames_as_px4_reads_them(procs, tmp_path):
     from test_gcs_services import global_of
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     # an offset set-point is sent once (streamed, it would move the target every time, as in
     # PX4): allow 10 s between set-points
     vehicle.param_set("COM_OF_LOSS_T", 10.0)
@@ -241,7 +241,7 @@ def test_an_ignored_thrust_is_zero_thrust_whatever_came_before(procs, tmp_path):
     streamed a z-only position target before each such attitude target (what quad-tune and
     quad-gcs attitude once sent) must free-fall here as it does on PX4 (1.13 m lost in 0.4 s
     there, px4-captures), or the bundled tests cannot catch it."""
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=3.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=3.0)
     airborne(vehicle)
     start = fly(vehicle, 1.0, lambda: None)[-1]
     z_only = IGNORE_VELOCITY | IGNORE_ACCELERATION | IGNORE_YAW | IGNORE_YAW_RATE | 1 | 2

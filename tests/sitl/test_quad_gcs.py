@@ -2,7 +2,7 @@
 
 Every call runs the installed console script as a subprocess with
 ``--connect udpout:127.0.0.1:<gcs_port>``, as a user would; the harness' own pymavlink link
-(``Vehicle.gcs``) checks what the vehicle really did.
+(``LiveVehicle.gcs``) checks what the vehicle really did.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from autopilot.testing.procs import ProcessRegistry
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
@@ -59,10 +59,10 @@ def module_procs():
 @pytest.fixture(scope="module")
 def vehicle(module_procs, tmp_path_factory):
     """One ground-idle vehicle shared by the param tests (each test uses its own params)."""
-    return Vehicle(module_procs, tmp_path_factory.mktemp("gcs") / "vehicle", speed_factor=1.0)
+    return LiveVehicle(module_procs, tmp_path_factory.mktemp("gcs") / "vehicle", speed_factor=1.0)
 
 
-def drain(vehicle: Vehicle, limit_s: float = 1.0) -> None:
+def drain(vehicle: LiveVehicle, limit_s: float = 1.0) -> None:
     """Read what queued up on the harness link while a quad-gcs process ran: with the sim
     running faster than real time the telemetry fills the socket buffer in well under a
     second, and a full buffer drops the next answer."""
@@ -71,13 +71,13 @@ def drain(vehicle: Vehicle, limit_s: float = 1.0) -> None:
         pass
 
 
-def harness_value(vehicle: Vehicle, name: str) -> float:
+def harness_value(vehicle: LiveVehicle, name: str) -> float:
     """param_value as the harness reads it (raw float field)."""
     drain(vehicle)
     return vehicle.param_value(name, timeout_s=1.0)
 
 
-def get(vehicle: Vehicle, name: str) -> str:
+def get(vehicle: LiveVehicle, name: str) -> str:
     proc = gcs(vehicle.gcs_port, "param", "get", name)
     assert proc.returncode == 0, proc.stderr
     out_name, value = proc.stdout.split()
@@ -236,7 +236,7 @@ def test_timeout_with_nobody_listening_exits_3_quickly():
 # -- commands -------------------------------------------------------------------------------
 
 def test_arm_takeoff_attitude_land(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     proc = gcs(vehicle.gcs_port, "takeoff", "2")
     assert proc.returncode == 1
     assert one_line_error(proc) == ("quad-gcs: MAV_CMD_NAV_TAKEOFF rejected: TEMPORARILY_REJECTED "
@@ -336,7 +336,7 @@ def test_signing_vehicle(procs, tmp_path):
     key_file = tmp_path / "key"
     key_file.write_bytes(KEY)
     os.chmod(key_file, 0o600)
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=1.0,
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=1.0,
                       extra_ap_args=["--signing-key", str(key_file)])
     proc = gcs(vehicle.gcs_port, "--signing-key", str(key_file), "param", "set", "POS_KP", "0.1")
     assert proc.returncode == 0, proc.stderr

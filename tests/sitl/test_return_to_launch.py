@@ -9,13 +9,13 @@ import struct
 from pymavlink import mavutil
 from test_gcs_services import command_int, global_of
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 
 MAV = mavutil.mavlink
 RTL_CUSTOM_MODE = (4 << 16) | (5 << 24)
 
 
-def set_params(vehicle: Vehicle, **values) -> None:
+def set_params(vehicle: LiveVehicle, **values) -> None:
     for name, value in values.items():
         if isinstance(value, int):
             vehicle.param_set(name, struct.unpack("<f", struct.pack("<i", value))[0],
@@ -26,7 +26,7 @@ def set_params(vehicle: Vehicle, **values) -> None:
 
 
 def test_auto_rtl_climbs_returns_descends_and_lands_at_home(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     set_params(vehicle, RTL_RETURN_ALT=5.0, RTL_DESCEND_ALT=3.0, MPC_XY_CRUISE=4.0)
     vehicle.take_off()
     lat, lon = global_of(10.0, 6.0)
@@ -68,7 +68,7 @@ def test_auto_rtl_climbs_returns_descends_and_lands_at_home(procs, tmp_path):
 
 
 def test_gcs_link_loss_returns_with_nav_dll_act_2(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     # (no return cone: from home it would not climb at all, as PX4)
     set_params(vehicle, COM_DL_LOSS_T=2.0, NAV_DLL_ACT=2, RTL_RETURN_ALT=4.0, RTL_CONE_ANG=0)
     vehicle.take_off()

@@ -18,13 +18,13 @@ import time
 
 from pymavlink import mavutil
 
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from autopilot.testing.procs import read_ready_port
 
 MAV = mavutil.mavlink
 
 
-def take_off(vehicle: Vehicle) -> None:
+def take_off(vehicle: LiveVehicle) -> None:
     ack = vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack is not None and ack.result == MAV.MAV_RESULT_ACCEPTED, ack
     ack = vehicle.command(MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7))
@@ -33,7 +33,7 @@ def take_off(vehicle: Vehicle) -> None:
 
 
 def test_killed_simulator_is_reported_and_a_new_one_is_flown(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     take_off(vehicle)
     port = vehicle.sim_port
     os.kill(vehicle.sim.pid, signal.SIGKILL)

@@ -11,7 +11,7 @@ import sys
 from pymavlink import mavutil
 
 from autopilot.core.control import AXES
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
 from params.store import ParamStore
@@ -61,7 +61,7 @@ def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
 
 
 def test_autotune_command_changes_live_params_a_gcs_sees(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "v", speed_factor=4.0)
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     ack = vehicle.command(MAV.MAV_CMD_DO_AUTOTUNE_ENABLE, 1)
     assert ack.result == MAV.MAV_RESULT_TEMPORARILY_REJECTED     # on the ground
     assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED

@@ -15,7 +15,7 @@ from pymavlink import mavutil
 from test_clients import free_udp_port, mavsdk_autopilot
 
 from autopilot.logger import topics
-from autopilot.testing.live_vehicle import Vehicle
+from autopilot.testing.live_vehicle import LiveVehicle
 
 pyulog = pytest.importorskip("pyulog", reason="pyulog (the [test] extra) reads the logs")
 
@@ -24,7 +24,7 @@ SPEED_FACTOR = 4.0          # simulated seconds per wall second
 LOG_DATA_BYTES = 90
 
 
-def list_logs(vehicle: Vehicle) -> list:
+def list_logs(vehicle: LiveVehicle) -> list:
     """LOG_REQUEST_LIST → the LOG_ENTRYs, by id (re-asked once if one went missing)."""
     for _ in range(2):
         vehicle.drain()
@@ -40,7 +40,7 @@ def list_logs(vehicle: Vehicle) -> list:
     raise AssertionError(f"incomplete log list: {sorted(entries)}")
 
 
-def download(vehicle: Vehicle, entry, timeout_s: float = 30.0) -> bytes:
+def download(vehicle: LiveVehicle, entry, timeout_s: float = 30.0) -> bytes:
     """The log's ``entry.size`` bytes by LOG_REQUEST_DATA, re-asking for any gap (UDP)."""
     size = entry.size
     data = bytearray(size)
@@ -74,7 +74,7 @@ def check_flight_log(log, minimum_s: float) -> None:
 
 
 def test_a_flight_log_downloads_over_mavlink_and_parses(procs, tmp_path):
-    vehicle = Vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR)
+    vehicle = LiveVehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR)
     # an earlier run: a few simulated seconds on the ground, then the autopilot restarts
     assert vehicle.recv("ATTITUDE", 10, lambda m: m.time_boot_ms >= 1000) is not None
     vehicle.stop_autopilot()
@@ -120,7 +120,7 @@ def test_mavsdk_log_files_lists_downloads_and_erases(procs, tmp_path):
     from mavsdk.plugins.log_files import LogFilesResult
 
     port = free_udp_port()
-    vehicle = Vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR,
+    vehicle = LiveVehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR,
                       api_remote_port=port)
     assert vehicle.recv("ATTITUDE", 10, lambda m: m.time_boot_ms >= 1000) is not None
     vehicle.stop_autopilot()
