@@ -179,7 +179,7 @@ parameters:
             Size of the excitation steps added to the yaw set-point (as SMESC_EXC_ATT).
             10 deg: over 200 random yaw gain sets, the cost of the session's 1.5 s yaw
             windows ranks them most like the ISE of the paper-step-nodist evaluation
-            among 5-30 deg steps (python tools/yaw_step_size.py); larger steps saturate
+            among 5-30 deg steps (python -m tools.yaw_step_size); larger steps saturate
             the yaw torque, whose authority comes from rotor drag only, and the
             windows then prefer gains the evaluation does not.
         type: float
@@ -198,7 +198,7 @@ parameters:
             climb of a few metres is limited by ALT_ACC_MAX, and the gains that are best for
             a small step are underdamped for a large one (the altitude Kd the windows prefer
             at Kp 20: 5 with 1.5 m steps, 6 with 3 m, 7 with 4 m, 8 with 5 m, as the 5 m
-            climb of paper-step-nodist does; python tools/altitude_step_size.py). 4 m climbs
+            climb of paper-step-nodist does; python -m tools.altitude_step_size). 4 m climbs
             end 180 s of tuning at 1.00x PSO's ISE there (1.5 m steps: 1.09x). The session
             scales it down from the measured thrust-to-weight ratio (a vehicle that cannot
             brake a descent as fast as ALT_ACC_MAX gets smaller climbs) and reverts gains

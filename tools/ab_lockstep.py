@@ -2,9 +2,9 @@
 """Lockstep speed of two git revisions side by side: alternating `quad-sitl` runs, so both
 see the same machine load (on a shared VM a figure measured minutes apart means little).
 
-    python tools/ab_lockstep.py 7d20e38 HEAD            # --tuner fixed, 4 runs each
-    python tools/ab_lockstep.py 7d20e38 HEAD --smesc    # the SMESC-on tuning flight (10 s)
-    python tools/ab_lockstep.py b5428a8 HEAD --inprocess  # per-step work, no sockets
+    python -m tools.ab_lockstep 7d20e38 HEAD            # --tuner fixed, 4 runs each
+    python -m tools.ab_lockstep 7d20e38 HEAD --smesc    # the SMESC-on tuning flight (10 s)
+    python -m tools.ab_lockstep b5428a8 HEAD --inprocess  # per-step work, no sockets
 
 Each revision is checked out in a temporary git worktree and run from it (PYTHONPATH), with
 the installed dependencies of this environment. Prints the median real-time factor and the

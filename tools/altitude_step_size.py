@@ -15,7 +15,7 @@ Kd costs on the evaluation, and the rank correlation of window cost and evaluati
 random altitude gains inside the params' bounds. Batched: the same controller and physics as
 the SITL (``autopilot.tuning.batch_eval``).
 
-    python tools/altitude_step_size.py [--kp 20 --ki 1.5] [--sizes 1.5,2,3,4,5] [--random 64]
+    python -m tools.altitude_step_size [--kp 20 --ki 1.5] [--sizes 1.5,2,3,4,5] [--random 64]
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ ISE of ATTITUDE against the target (the tuner's cost: 1 s windows, the tail extr
 10 s, :func:`autopilot.vehicle.autotune.predicted_step_cost`), the overshoot and the 10-90 %
 rise time, medians over the steps. Each step is placed where ATTITUDE_TARGET echoes it.
 
-    python tools/attitude_steps.py --connect udpin:127.0.0.1:14657 --out steps.json
+    python -m tools.attitude_steps --connect udpin:127.0.0.1:14657 --out steps.json
 
 The vehicle must hover (LOITER); it is left in LOITER. Prints one Markdown row per axis.
 """

@@ -2,9 +2,9 @@
 """Every performance benchmark in one table, each figure beside its target and the comparison
 measured in the same run (issue "Performance and scale").
 
-    python tools/bench.py            # the full run (~2 min; PSO 30 x 50 alone is ~50 s)
-    python tools/bench.py --quick    # a smoke run: tiny sizes, figures not meaningful
-    python tools/bench.py --json     # machine-readable
+    python -m tools.bench            # the full run (~2 min; PSO 30 x 50 alone is ~50 s)
+    python -m tools.bench --quick    # a smoke run: tiny sizes, figures not meaningful
+    python -m tools.bench --json     # machine-readable
 
 Rows: lockstep SITL real-time factor (two processes over UDP, SMESC adapting, as ``quad-sitl``
 reports it) with the per-step split between simulator, autopilot and link, vs the same code
@@ -29,14 +29,13 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import bench_codec
-
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning import batch_eval
 from params.schema import ParamSchema
 from params.store import ParamStore
 from simlink.poller import Poller
 from simlink.scenario import load_scenario
+from tools import bench_codec
 
 
 def lockstep(duration_s: float, runs: int) -> dict:

@@ -23,10 +23,10 @@ identical bytes and equal decoded values for the benchmark messages.
 
 Usage::
 
-    python tools/bench_codec.py            # full run, table
-    python tools/bench_codec.py --quick    # short smoke run
-    python tools/bench_codec.py --json     # machine-readable output
-    python tools/bench_codec.py --min-speedup 10   # exit 1 if an enc+dec row is slower
+    python -m tools.bench_codec            # full run, table
+    python -m tools.bench_codec --quick    # short smoke run
+    python -m tools.bench_codec --json     # machine-readable output
+    python -m tools.bench_codec --min-speedup 10   # exit 1 if an enc+dec row is slower
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 """Param protocol timings on loopback: full PARAM_REQUEST_LIST download and PARAM_SET round trip.
 
 Starts a simulator + autopilot (ephemeral ports, ground-idle), talks to it as a pymavlink GCS,
-and prints median/max wall times. Usage: python tools/bench_params.py [--sets N] [--lists N]
+and prints median/max wall times. Usage: python -m tools.bench_params [--sets N] [--lists N]
 """
 
 from __future__ import annotations

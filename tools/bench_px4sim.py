@@ -2,16 +2,16 @@
 """How fast ``quad-sim --px4`` runs free (``--speed-factor 0``) in lockstep, in multiples of
 real time. Not a test: it prints what it measured on this machine.
 
-    python tools/bench_px4sim.py                  # the scripted PX4 client (autopilot.testing.px4_sim_client), 3 runs
-    python tools/bench_px4sim.py --steps 5000 --runs 5 --json
-    python tools/bench_px4sim.py --real-px4 -i 0 --duration 60
+    python -m tools.bench_px4sim                  # the scripted PX4 client (autopilot.testing.px4_sim_client), 3 runs
+    python -m tools.bench_px4sim --steps 5000 --runs 5 --json
+    python -m tools.bench_px4sim --real-px4 -i 0 --duration 60
         # serves a real PX4 SITL on TCP 4560 + i for 60 simulated seconds; start PX4 yourself
         # (docs/px4_sim.md), e.g. `PX4_SIM_MODEL=none_iris make px4_sitl none_iris`
-    python tools/bench_px4sim.py --sih udpin:127.0.0.1:14550 [--real-px4 ...]
+    python -m tools.bench_px4sim --sih udpin:127.0.0.1:14550 [--real-px4 ...]
         # first PX4 SIH's own speed: a running PX4 SIH (`PX4_SIM_SPEED_FACTOR=F make px4_sitl
         # sihsim_quadx`), timed by its clock (ATTITUDE.time_boot_ms) on its GCS link over the wall
         # clock; then (stop SIH, start PX4 none_iris when asked) quad-sim's figure beside it
-    python tools/bench_px4sim.py --real-px4 --dt 0.004
+    python -m tools.bench_px4sim --real-px4 --dt 0.004
         # quad-sim --dt 0.004: one physics step per lockstep step (Gazebo's 4 ms), faster
 
 The scripted client answers every HIL_SENSOR at once (armed, hover thrust), so its figure is the

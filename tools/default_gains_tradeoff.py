@@ -19,7 +19,7 @@ gains:
 
 Batched: the same controller and physics as the SITL (``autopilot.tuning.batch_eval``).
 
-    python tools/default_gains_tradeoff.py [--pso docs/results/campaign/pso-nominal.json]
+    python -m tools.default_gains_tradeoff [--pso docs/results/campaign/pso-nominal.json]
                                            [--scales 0.25,0.4,0.5,0.6,0.75,1,1.5] [--loss 0.3]
 """
 
@@ -32,12 +32,12 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from altitude_step_size import eval_ise, window_costs
 
 from autopilot.tuning.batch_eval import evaluate
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
 from simlink.scenario import PlantChange, load_scenario
+from tools.altitude_step_size import eval_ise, window_costs
 
 OLD_DEFAULTS = (0.25, 0.05, 0.05)       # the roll/pitch defaults before issue 10
 LOSS_AT_S = 2.0

@@ -10,7 +10,7 @@ both processes alive, simulated time advancing, altitude 2.5 ± 0.3 m, armed in 
 param list byte-identical, drops counted and reported. Prints the figures; exit status 1 if
 anything was out of place.
 
-Usage: python tools/fuzz_links.py [--datagrams N] [--seed S] [--rate HZ] [--rounds R] [--kinds]
+Usage: python -m tools.fuzz_links [--datagrams N] [--seed S] [--rate HZ] [--rounds R] [--kinds]
 """
 
 from __future__ import annotations

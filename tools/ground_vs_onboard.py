@@ -9,7 +9,7 @@ session flies the same scenario and seed for the same time in-process
 gain sets and the defaults are judged like the campaign does: the ISE per axis on
 paper-step-nodist, evaluation seed 7 (:func:`autopilot.campaign.evaluate_gains`).
 
-    python tools/ground_vs_onboard.py --seeds 3 --duration 60 --out ground-vs-onboard
+    python -m tools.ground_vs_onboard --seeds 3 --duration 60 --out ground-vs-onboard
 
 Writes OUT/ground_vs_onboard.json and OUT/ground_vs_onboard.md, and each session's
 tuned.params / smesc.json / smesc_cost.png under OUT/ground-SEED/.

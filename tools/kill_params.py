@@ -6,7 +6,7 @@ back and is SIGKILLed after a random 20-400 ms; the params file must load with t
 importer, hold the old or the new value of every param, and the restarted autopilot must serve
 those values (autopilot/testing/param_kill_loop.py). Prints the figures; exit status 1 on any problem.
 
-Usage: python tools/kill_params.py [--kills N] [--seed S] [--keep]
+Usage: python -m tools.kill_params [--kills N] [--seed S] [--keep]
 """
 
 from __future__ import annotations

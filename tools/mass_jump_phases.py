@@ -7,7 +7,7 @@ lowest and highest altitude of each run and the lowest of all. The default is th
 excitation, 4 m climbs with a ramp return in 6 s windows; ``--shape 0 --size 1.5 --window 3``
 is the ±0.75 m square wave it replaced.
 
-    python tools/mass_jump_phases.py [--shape 1 --size 4 --window 6] [--phases 16] [--mass 1.5]
+    python -m tools.mass_jump_phases [--shape 1 --size 4 --window 6] [--phases 16] [--mass 1.5]
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 """Monte Carlo soak of SMESC adaptation with sudden plant changes; see
 :mod:`autopilot.experiments.monte_carlo`.
 
-    python tools/monte_carlo.py --runs 200 --workers 2
+    python -m tools.monte_carlo --runs 200 --workers 2
 """
 
 import sys

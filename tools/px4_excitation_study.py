@@ -15,7 +15,7 @@ model, the same way for all:
 * what a cost on step responses cannot see: the RMS of the rate controllers' output in a
   hover (gyro noise through P and D to the motors).
 
-    python tools/px4_excitation_study.py --seeds 3 --duration 60 --out px4-excitation
+    python -m tools.px4_excitation_study --seeds 3 --duration 60 --out px4-excitation
 
 Writes OUT/px4_excitation.json and OUT/px4_excitation.md. The peer is crude (docs/
 ground_tuner.md, "Excitation"): its numbers rank the two excitations on a model built from

@@ -16,7 +16,7 @@ evaluation relative to the best set, and the noise of ln J: its standard deviati
 exceed, params/NOTES.md). The other axes fly their default gains. Batched: the
 same controller and physics as the SITL (``autopilot.tuning.batch_eval``).
 
-    python tools/yaw_step_size.py [--sizes 5,10,15,20,30] [--random 200] [--window 1.5]
+    python -m tools.yaw_step_size [--sizes 5,10,15,20,30] [--random 200] [--window 1.5]
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ import argparse
 import math
 
 import numpy as np
-from altitude_step_size import eval_ise, random_gains, window_costs
 from scipy.stats import spearmanr
 
 from autopilot.tuning.batch_eval import independent_seeds
+from tools.altitude_step_size import eval_ise, random_gains, window_costs
 
 
 def study(sizes_deg: list[float], n: int, window_s: float, windows: int, seed: int,

@@ -12,8 +12,8 @@ base + i for the scenario noise
 and for its plant change. Prints the violation rates side by side and, for SMESC on, whether
 every adapted gain stayed inside its bounds.
 
-    python tools/monte_carlo.py --runs 200 --workers 2            # the soak figure
-    python tools/monte_carlo.py --runs 4 --duration 12 --json -   # a smoke run
+    python -m tools.monte_carlo --runs 200 --workers 2            # the soak figure
+    python -m tools.monte_carlo --runs 4 --duration 12 --json -   # a smoke run
 """
 
 from __future__ import annotations

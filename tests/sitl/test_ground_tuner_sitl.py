@@ -8,7 +8,6 @@ teardown, whatever the outcome.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -35,13 +34,8 @@ from params.schema import ParamSchema
 from params.store import ParamStore
 from simlink.scenario import load_scenario
 
-# the measurement tool's vehicle and tuner runners (tools/ is not a package)
-_spec = importlib.util.spec_from_file_location(
-    "ground_vs_onboard", Path(__file__).resolve().parents[2] / "tools" / "ground_vs_onboard.py")
-_tool = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_tool)
-SitlVehicle, gains_from_params, tune_from_ground = (_tool.SitlVehicle, _tool.gains_from_params,
-                                                    _tool.tune_from_ground)
+# the measurement tool's vehicle and tuner runners
+from tools.ground_vs_onboard import SitlVehicle, gains_from_params, tune_from_ground
 
 SPEED = 4.0
 SCHEMA = ParamSchema.load()

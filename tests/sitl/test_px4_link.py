@@ -366,9 +366,9 @@ def test_cli_rejects_bad_speed_factors(capsys, monkeypatch):
 
 def test_the_bench_tool_runs():
     """tools/bench_px4sim.py (not a test: this only checks that it works and reports)."""
-    tool = Path(__file__).resolve().parents[2] / "tools" / "bench_px4sim.py"
-    done = subprocess.run([sys.executable, str(tool), "--steps", "50", "--runs", "1", "--dt", "0.004", "--json"],
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run([sys.executable, "-m", "tools.bench_px4sim", "--steps", "50", "--runs", "1", "--dt", "0.004",
+                           "--json"], capture_output=True, text=True, timeout=120,
+                          cwd=Path(__file__).resolve().parents[2])
     assert done.returncode == 0, done.stderr[-2000:]
     summary = json.loads(done.stdout)
     assert summary["median_real_time_factor"] > 0 and summary["runs"][0]["lockstep_steps"] == 50

@@ -170,6 +170,28 @@ def test_the_purity_check_can_fail():
     assert _impurities(ast.parse("import time\nprint(time.monotonic())\n")) == ["calls print()", "imports time"]
 
 
+def _path_edits(tree: ast.Module) -> list[int]:
+    """Lines that touch ``sys.path`` or load a module from a file path (the way around imports)."""
+    return sorted(node.lineno for node in ast.walk(tree)
+                  if isinstance(node, ast.Attribute) and (
+                      (node.attr == "path" and isinstance(node.value, ast.Name) and node.value.id == "sys")
+                      or node.attr == "spec_from_file_location"))
+
+
+def test_tools_and_tests_import_by_name_without_sys_path_edits():
+    """tools/ is a package (``python -m tools.NAME``); the tests import it and the harness
+    (autopilot.testing) by name."""
+    edits = {str(p.relative_to(ROOT)): lines for d in ("tools", "tests") for p in sorted((ROOT / d).rglob("*.py"))
+             if (lines := _path_edits(ast.parse(p.read_text())))}
+    assert edits == {}
+
+
+def test_the_path_edit_check_can_fail():
+    tree = ast.parse("import sys, importlib.util\nsys.path.insert(0, 'tools')\n"
+                     "importlib.util.spec_from_file_location('x', 'tools/x.py')\n")
+    assert _path_edits(tree) == [2, 3]
+
+
 def _loaded_by(statement: str) -> set[str]:
     code = f"import sys\n{statement}\nprint('\\n'.join(sys.modules))"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)

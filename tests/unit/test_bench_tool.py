@@ -8,11 +8,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+ROOT = Path(__file__).resolve().parents[2]
+
 
 def test_bench_quick_json_has_every_row():
-    tool = Path(__file__).resolve().parents[2] / "tools" / "bench.py"
-    done = subprocess.run([sys.executable, str(tool), "--quick", "--json"], capture_output=True,
-                          text=True, timeout=300)
+    done = subprocess.run([sys.executable, "-m", "tools.bench", "--quick", "--json"], capture_output=True,
+                          text=True, timeout=300, cwd=ROOT)
     assert done.returncode == 0, done.stderr[-2000:]
     rows = json.loads(done.stdout)
     names = " ".join(r["benchmark"] for r in rows)

@@ -71,12 +71,11 @@ def test_small_pso_campaign_on_dask_equals_local(dask_address):
 def test_monte_carlo_tool_runs_on_dask(dask_address):
     import subprocess
 
-    tool = Path(__file__).resolve().parents[2] / "tools" / "monte_carlo.py"
     outputs = []
     for executor in ("local", dask_address):
-        done = subprocess.run([sys.executable, str(tool), "--runs", "2", "--duration", "6",
+        done = subprocess.run([sys.executable, "-m", "tools.monte_carlo", "--runs", "2", "--duration", "6",
                                "--executor", executor], capture_output=True, text=True,
-                              timeout=300)
+                              timeout=300, cwd=Path(__file__).resolve().parents[2])
         assert done.returncode == 0, done.stderr[-2000:]
         outputs.append([line for line in done.stdout.splitlines() if line.startswith("| 2 ×")][0])
     strip_wall = [row.rsplit("|", 2)[0] for row in outputs]     # the wall time differs

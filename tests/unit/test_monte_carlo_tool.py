@@ -28,9 +28,9 @@ def test_small_campaign_reports_violation_rates_side_by_side():
     """The CI-sized campaign: the tool runs end to end and prints both rates."""
     import subprocess
 
-    tool = Path(__file__).resolve().parents[2] / "tools" / "monte_carlo.py"
-    done = subprocess.run([sys.executable, str(tool), "--runs", "3", "--duration", "12",
-                           "--workers", "1"], capture_output=True, text=True, timeout=300)
+    done = subprocess.run([sys.executable, "-m", "tools.monte_carlo", "--runs", "3", "--duration", "12",
+                           "--workers", "1"], capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).resolve().parents[2])
     assert done.returncode == 0, done.stderr
     assert "SMESC off: envelope violations" in done.stdout
     row = [line for line in done.stdout.splitlines() if line.startswith("| 3 × 12 s")]

@@ -3,30 +3,17 @@ tools/coupling_oracle.py, tools/mass_jump_phases.py, tools/default_gains_tradeof
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 
 from autopilot.tuning.batch_eval import evaluate
 from simlink.scenario import load_scenario
-
-TOOLS = Path(__file__).resolve().parents[2] / "tools"
-
-
-def _load(name: str):
-    if str(TOOLS) not in sys.path:          # the tools import each other, as scripts do
-        sys.path.insert(0, str(TOOLS))
-    spec = importlib.util.spec_from_file_location(name, TOOLS / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from tools import altitude_step_size, coupling_oracle, default_gains_tradeoff, mass_jump_phases, yaw_step_size
 
 
 def test_small_altitude_steps_prefer_less_damping_than_the_evaluation_climb():
-    tool = _load("altitude_step_size")
+    tool = altitude_step_size
     gains = np.array([[20.0, 1.5, 5.0], [20.0, 1.5, 8.0]])          # Kd 5 and 8
     small = tool.window_costs(gains, 1.5, 3.0, 4, seed=3)
     large = tool.window_costs(gains, 5.0, 3.0, 4, seed=3)
@@ -40,7 +27,7 @@ def test_small_altitude_steps_prefer_less_damping_than_the_evaluation_climb():
 
 
 def test_yaw_windows_rank_like_the_evaluation_at_10_degrees_not_at_30():
-    tool = _load("altitude_step_size")
+    tool = altitude_step_size
     # the defaults, PSO's nominal yaw gains, a softer set
     gains = np.array([[0.15, 0.02, 0.06], [8.0, 0.11, 0.57], [2.0, 0.05, 0.3]])
     evaluation = tool.eval_ise(gains, "yaw")
@@ -53,13 +40,13 @@ def test_yaw_windows_rank_like_the_evaluation_at_10_degrees_not_at_30():
     scenario = tool.window_scenario(0.2, 1.5, 3, "yaw")
     assert [sp.yaw_rad for sp in scenario.setpoints] == [0.0, 0.1, -0.1, 0.1]
     assert {sp.altitude_m for sp in scenario.setpoints} == {5.0}
-    rows = _load("yaw_step_size").study([10.0], 12, 1.5, 3, seed=3, noise_seeds=8)
+    rows = yaw_step_size.study([10.0], 12, 1.5, 3, seed=3, noise_seeds=8)
     assert len(rows) == 1 and rows[0][0] == 10.0 and rows[0][3] >= 1.0
     assert 0.0 < rows[0][4] < 0.05              # ln J noise of one window: far below β
 
 
 def test_coupling_oracle_search_never_ends_above_its_start():
-    tool = _load("coupling_oracle")
+    tool = coupling_oracle
     scenario = load_scenario("paper-step-nodist", seed=7)
     others = {"roll": [5.0, 0.5, 0.3], "pitch": [5.0, 0.5, 0.3], "yaw": [0.15, 0.02, 0.06],
               "altitude": [20.0, 1.5, 8.0]}
@@ -76,7 +63,7 @@ def test_coupling_oracle_search_never_ends_above_its_start():
 
 
 def test_climb_excitation_climbs_and_never_goes_below_the_held_altitude():
-    tool = _load("mass_jump_phases")
+    tool = mass_jump_phases
     # no mass change: the session's 4 m climbs from 5 m, and returns to 5 m, not below it
     _, low, high = tool.fly((1, 4.0, 6.0, 1.0, 8.0, 11))
     assert 5.0 + 0.9 * 4.0 < high < 5.0 + 4.0 + 2.0
@@ -87,7 +74,7 @@ def test_climb_excitation_climbs_and_never_goes_below_the_held_altitude():
 
 
 def test_shipped_defaults_survive_a_motor_loss_that_the_old_ones_do_not():
-    tool = _load("default_gains_tradeoff")
+    tool = default_gains_tradeoff
     gains = np.array([tool.OLD_DEFAULTS, [1.0, 0.2, 0.15]])
     tilt, low = tool.motor_loss(gains, 0.3)
     assert not np.isfinite(tilt[0]) or tilt[0] > 80.0        # the old defaults tip over
