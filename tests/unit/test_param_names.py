@@ -52,8 +52,13 @@ def undeclared(source: str, filename: str = "<source>") -> list[str]:
             for line, text in param_like_literals(source, filename) if text not in SCHEMA]
 
 
+#: the scripted PX4-like peer models PX4, whose params are PX4's, not this vehicle's
+PX4_MODELS = frozenset({"autopilot/testing/px4_gcs_peer.py", "autopilot/testing/px4_peer_model.py"})
+
+
 def _sources() -> list[Path]:
-    return sorted(p for folder in SCANNED for p in (ROOT / folder).rglob("*.py"))
+    return sorted(p for folder in SCANNED for p in (ROOT / folder).rglob("*.py")
+                  if p.relative_to(ROOT).as_posix() not in PX4_MODELS)
 
 
 def test_every_param_name_literal_is_declared():
