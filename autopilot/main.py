@@ -1,6 +1,6 @@
 """``quad-autopilot``: the flight-stack process (docs/architecture.md, docs/protocol.md, docs/model.md).
 
-One thread, one readiness loop (epoll/poll, :mod:`simlink.poller`): the sim link is served
+One thread, one readiness loop (epoll/poll, :mod:`simlink.contract.poller`): the sim link is served
 first on every wake-up (it is the lockstep's critical path), and each frame is answered before
 its bookkeeping is done; link supervision (heartbeats, stall detection) runs on the wall clock,
 which never reaches the controllers.
@@ -29,12 +29,12 @@ from autopilot.vehicle import mission as missions
 from autopilot.vehicle.flight_stack import ESTIMATE_LOG_COLUMNS, LOG_COLUMNS, FlightStack
 from params.schema import ParamError, ParamSchema
 from params.store import ParamStore, load_file, save_atomic
-from simlink.atomic_io import discard_interrupted_writes, write_json_atomic
-from simlink.geodesy import Home
-from simlink.poller import Poller
-from simlink.ports import API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, GCS_REMOTE_PORT, SIM_PORT_BASE
-from simlink.px4 import SEV_ERROR
-from simlink.scenario import ScenarioError, load_scenario
+from simlink.contract.atomic_io import discard_interrupted_writes, write_json_atomic
+from simlink.contract.geodesy import Home
+from simlink.contract.poller import Poller
+from simlink.contract.ports import API_BIND_PORT, API_REMOTE_PORT, GCS_BIND_PORT, GCS_REMOTE_PORT, SIM_PORT_BASE
+from simlink.contract.px4 import SEV_ERROR
+from simlink.contract.scenario import ScenarioError, load_scenario
 
 MAV_SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO",
                       "DEBUG")

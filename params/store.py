@@ -15,7 +15,7 @@ their safe point, they call :meth:`ParamStore.snapshot` (or compare
 use those values for the whole cycle.
 
 Persistence uses QGroundControl's ``.params`` text format (:mod:`params.qgc_file`).
-:func:`save_atomic` writes a complete snapshot with :func:`simlink.atomic_io.write_atomic`
+:func:`save_atomic` writes a complete snapshot with :func:`simlink.contract.atomic_io.write_atomic`
 (temporary file in the same folder, fsync, rename, fsync of the folder); an interrupted
 save leaves the previous file intact.
 """
@@ -30,7 +30,7 @@ from typing import Any, NamedTuple, Union
 
 from params.qgc_file import ImportReport, format_qgc, import_qgc
 from params.schema import ParamError, ParamSchema, ReadOnlyParamError, coerce_value
-from simlink.atomic_io import write_atomic
+from simlink.contract.atomic_io import write_atomic
 
 __all__ = [
     "ParamStore",
@@ -172,10 +172,10 @@ class ParamStore:
 def save_atomic(store: ParamStore, path: PathLike, system_id: int = 1, component_id: int = 1) -> None:
     """Persist every parameter (a complete snapshot) to ``path``, atomically.
 
-    The snapshot is written with :func:`simlink.atomic_io.write_atomic`: if the process or
+    The snapshot is written with :func:`simlink.contract.atomic_io.write_atomic`: if the process or
     machine dies at any point, ``path`` holds either the complete old file or the complete
     new one. Temporary files left by a killed process are removed by
-    :func:`simlink.atomic_io.discard_interrupted_writes`.
+    :func:`simlink.contract.atomic_io.discard_interrupted_writes`.
     """
     write_atomic(path, format_qgc(store, system_id, component_id))
 

@@ -1,1 +1,2 @@
-"""Lockstep quadrotor simulator: batched dynamics, sensors, scenarios, and the sim-link server."""
+"""Lockstep quadrotor simulator: batched dynamics, sensors, scenarios, and the sim-link server.
+What both ends of a link agree on is :mod:`simlink.contract`; the rest is the simulator."""

@@ -37,7 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from simlink.airframe import QuadrotorParams
+from simlink.contract.airframe import QuadrotorParams
 
 STATE_SIZE = 16
 POS = slice(0, 3)

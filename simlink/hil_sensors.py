@@ -12,7 +12,7 @@ Per physics step k (t_k = k·dt):
   ``fields_updated`` leaves their bits out, as PX4's ``simulator_mavlink`` expects;
 * the GPS receiver sees the truth of every step and reports, at 10 Hz on multiples of 100 ms,
   the truth of 120 ms earlier plus noise (:class:`simlink.sensors.GpsModel`);
-* the scenario's ``sensor_faults`` (:data:`simlink.scenario.SENSOR_FAULTS`) are applied to
+* the scenario's ``sensor_faults`` (:data:`simlink.contract.scenario.SENSOR_FAULTS`) are applied to
   what is reported (the models run on underneath, so their draws do not depend on a fault).
 
 Ground truth never reaches the vehicle in this mode: it stays in the simulator's truth record.
@@ -26,7 +26,8 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from simlink.frames import euler_to_quaternion
+from simlink.contract.frames import euler_to_quaternion
+from simlink.contract.wire import HilSensor, Mavlink2Encoder
 from simlink.sensors import (
     BaroModel,
     GpsFix,
@@ -38,7 +39,6 @@ from simlink.sensors import (
     sensor_generators,
 )
 from simlink.simulator import Simulator
-from simlink.wire import HilSensor, Mavlink2Encoder
 
 _tnew = tuple.__new__      # a NamedTuple built without its Python-level __new__ (every step)
 MAG_BARO_PERIOD_US = 4000

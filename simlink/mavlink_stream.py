@@ -2,7 +2,7 @@
 
 A datagram holds whole frames; a TCP stream does not: a frame may arrive in pieces, several
 in one read, or behind garbage. :class:`StreamFramer` keeps the bytes of an incomplete frame
-until the rest arrives, and hands every complete candidate to :class:`simlink.wire.FrameParser`
+until the rest arrives, and hands every complete candidate to :class:`simlink.contract.wire.FrameParser`
 (which checks the CRC and decodes the hot HIL messages). A candidate that is not a valid frame
 (bad CRC, unknown id, bad flags) costs one byte: the scan resumes after its start marker, so a
 real frame behind a garbage 0xFD/0xFE is never lost. Bytes that cannot start a frame are
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from simlink.wire import (
+from simlink.contract.wire import (
     HEADER_LEN_V1,
     HEADER_LEN_V2,
     MAVLINK1_STX,

@@ -45,13 +45,9 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from simlink.atomic_io import write_json_atomic
-from simlink.mavlink_stream import StreamFramer
-from simlink.ports import SIM_PORT_BASE
-from simlink.px4_vehicle import HIL_PERIOD_US, Px4Vehicle
-from simlink.sensors import GpsFix
-from simlink.simulator import RECORD_COLUMNS
-from simlink.wire import (
+from simlink.contract.atomic_io import write_json_atomic
+from simlink.contract.ports import SIM_PORT_BASE
+from simlink.contract.wire import (
     MAV_MODE_FLAG_SAFETY_ARMED,
     MSG_ID_HEARTBEAT,
     MSG_ID_HIL_ACTUATOR_CONTROLS,
@@ -60,6 +56,10 @@ from simlink.wire import (
     HilStateQuaternion,
     Mavlink2Encoder,
 )
+from simlink.mavlink_stream import StreamFramer
+from simlink.px4_vehicle import HIL_PERIOD_US, Px4Vehicle
+from simlink.sensors import GpsFix
+from simlink.simulator import RECORD_COLUMNS
 
 PEER_TIMEOUT_S = 10.0            # wall seconds of silence after which a client is dropped
 PX4_RECORD_S = 600.0             # truth record kept without --duration (simulated seconds)

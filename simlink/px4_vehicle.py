@@ -21,9 +21,10 @@ from __future__ import annotations
 import numpy as np
 
 from simlink import quad_x
-from simlink.airframe import IRIS, QuadrotorParams
-from simlink.geodesy import Home, ned_to_geodetic_e7
-from simlink.scenario import Scenario
+from simlink.contract.airframe import IRIS, QuadrotorParams
+from simlink.contract.geodesy import Home, ned_to_geodetic_e7
+from simlink.contract.scenario import Scenario
+from simlink.contract.wire import HilSensor, HilStateQuaternion
 from simlink.sensors import (
     BaroModel,
     GpsFix,
@@ -35,7 +36,6 @@ from simlink.sensors import (
     sensor_generators,
 )
 from simlink.simulator import GRAVITY_STD_M_S2, Simulator, trajectory_sha256
-from simlink.wire import HilSensor, HilStateQuaternion
 
 HIL_PERIOD_US = 4000
 TIME_OFFSET_US = 1_000_000

@@ -5,7 +5,7 @@ counter-clockwise seen from above) number their motors
 
     motor 1 front-right CCW    motor 2 rear-left CCW    motor 3 front-left CW    motor 4 rear-right CW
 
-The dynamics (:mod:`simlink.airframe`) number a "+" layout: rotor 1 on +x (CW), 2 on +y (CCW),
+The dynamics (:mod:`simlink.contract.airframe`) number a "+" layout: rotor 1 on +x (CW), 2 on +y (CCW),
 3 on −x (CW), 4 on −y (CCW). An X quadrotor with equal arms and Ix = Iy is exactly that "+"
 vehicle in a frame P yawed by −45° from the X body frame B: P's +x points front-left, +y
 front-right. So PX4's motors drive the dynamics' rotors as
@@ -26,8 +26,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from simlink import frames
-from simlink.scenario import Disturbance, PlantChange, Scenario
+from simlink.contract import frames
+from simlink.contract.scenario import Disturbance, PlantChange, Scenario
 
 #: 0-based: ROTOR_OF_MOTOR[m] is the dynamics rotor PX4 motor m + 1 drives
 ROTOR_OF_MOTOR = (1, 3, 0, 2)
@@ -95,7 +95,7 @@ def scenario_in_dynamics_frame(scenario: Scenario) -> Scenario:
 
 
 def _quaternion_to_euler_batch(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`simlink.frames.quaternion_to_euler` on a (4, N) array."""
+    """:func:`simlink.contract.frames.quaternion_to_euler` on a (4, N) array."""
     w, x, y, z = q
     roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))

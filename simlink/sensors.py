@@ -44,7 +44,7 @@ checks that this table and the defaults agree):
 its IMU defaults became IIM-42653 figures without bias walk in 2025; the bias figures are its
 former ADIS16448 defaults. [2] Gazebo's former 0.196 m/s² is an uncalibrated sensor's and
 reaches EKF2_ABL_LIM (0.4 m/s²) at 2σ. [3] PX4's `geo_magnetic_tables.hpp`, interpolated at
-47.397742°N 8.545594°E (simlink.geodesy.Home); another home needs its own field. [4] PX4's
+47.397742°N 8.545594°E (simlink.contract.geodesy.Home); another home needs its own field. [4] PX4's
 `px4-rc.simulator` sets EKF2_GPS_DELAY to 10 ms when it starts `simulator_mavlink`: set it to
 120 ms to match (docs/px4_sim.md).
 
@@ -68,7 +68,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from simlink.geodesy import Home, ned_to_geodetic_e7
+from simlink.contract.geodesy import Home, ned_to_geodetic_e7
 
 # ISA troposphere (the barometer): p = P0 (1 − k h)^n, T = T0 − L h
 ISA_SEA_LEVEL_PRESSURE_PA = 101325.0

@@ -35,22 +35,22 @@ from pathlib import Path
 
 import numpy as np
 
-from simlink.airframe import AIRFRAMES
-from simlink.atomic_io import write_json_atomic
-from simlink.geodesy import Home
-from simlink.hil_sensors import SensorFrames
-from simlink.poller import Poller
-from simlink.ports import SIM_PORT_BASE
-from simlink.px4_server import PEER_TIMEOUT_S, main_px4
-from simlink.scenario import ScenarioError, load_scenario
-from simlink.simulator import RECORD_COLUMNS, Simulator
-from simlink.wire import (
+from simlink.contract.airframe import AIRFRAMES
+from simlink.contract.atomic_io import write_json_atomic
+from simlink.contract.geodesy import Home
+from simlink.contract.poller import Poller
+from simlink.contract.ports import SIM_PORT_BASE
+from simlink.contract.scenario import ScenarioError, load_scenario
+from simlink.contract.wire import (
     MAV_MODE_FLAG_SAFETY_ARMED,
     MSG_ID_HEARTBEAT,
     MSG_ID_HIL_ACTUATOR_CONTROLS,
     FrameParser,
     Mavlink2Encoder,
 )
+from simlink.hil_sensors import SensorFrames
+from simlink.px4_server import PEER_TIMEOUT_S, main_px4
+from simlink.simulator import RECORD_COLUMNS, Simulator
 
 RESEND_TIMEOUT_S = 0.05
 RESEND_TIMEOUT_MAX_S = 1.0   # back off while no autopilot answers at all

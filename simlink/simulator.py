@@ -14,12 +14,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from simlink import dynamics, frames, geodesy
-from simlink.airframe import NOMINAL, QuadrotorParams
+from simlink import dynamics
+from simlink.contract import frames, geodesy
+from simlink.contract.airframe import NOMINAL, QuadrotorParams
+from simlink.contract.geodesy import Home, ned_to_geodetic_e7
+from simlink.contract.scenario import PlantChange, Scenario
+from simlink.contract.wire import HilSensor, HilStateQuaternion
 from simlink.dynamics import PlantConstants
-from simlink.geodesy import Home, ned_to_geodetic_e7
-from simlink.scenario import PlantChange, Scenario
-from simlink.wire import HilSensor, HilStateQuaternion
 
 GRAVITY_STD_M_S2 = 9.80665             # MAVLink's "mG" unit uses standard gravity
 EARTH_FIELD_NED_GAUSS = (0.21, 0.015, 0.43)  # roughly Zurich, for the magnetometer
@@ -82,7 +83,7 @@ def quantize(sample: SensorSample, home: Home) -> tuple[HilStateQuaternion, HilS
     HIL_SENSOR's field types. Attitude as a quaternion, position in degE7 / mm (int32),
     velocity in cm/s and acceleration in mG (int16, rounded half to even and clamped); the
     float fields stay Python floats here and become float32 when the wire encodes them
-    (:mod:`simlink.wire`), which :func:`quantize_batch` reproduces for the batch."""
+    (:mod:`simlink.contract.wire`), which :func:`quantize_batch` reproduces for the batch."""
     (t, roll, pitch, yaw, p, q, r, north, east, down, vn, ve, vd, fx, fy, fz, mx, my, mz,
      alt_amsl, pressure_hpa) = sample
     lat_e7, lon_e7, alt_mm = ned_to_geodetic_e7(north, east, down, home)
@@ -326,7 +327,7 @@ def _reference_clamp_int(value: float, lo: int, hi: int) -> int:
 
 
 def reference_measure(sim: Simulator) -> tuple[HilStateQuaternion, HilSensor]:
-    """:meth:`Simulator.measure` as first written, on the generic helpers (:mod:`simlink.frames`,
+    """:meth:`Simulator.measure` as first written, on the generic helpers (:mod:`simlink.contract.frames`,
     the plain geodesy, a plain integer clamp): the reference the fast path is tested against.
     Draws the simulator's next noise row, as ``measure`` does."""
     def rotate_ned_to_body(vn, ve, vd):
@@ -438,7 +439,7 @@ def quantize_batch(sensors: BatchSensors, home: Home = Home()) -> None:
     """:func:`quantize`, the wire (float32) and the estimator's decoding
     (:func:`autopilot.core.estimator.estimate_from_hil`) applied to :class:`BatchSensors`'
     outputs in place, the same way the SITL applies them: attitude through a float32
-    quaternion and back (the scalar :mod:`simlink.frames` functions, column by column:
+    quaternion and back (the scalar :mod:`simlink.contract.frames` functions, column by column:
     numpy's atan2/asin may differ from libm's in the last bit), gyro to float32, altitude
     to integer mm and vd to integer cm/s (rounded half to even, clamped to int16). For
     validation: a Python loop over the vehicles."""

@@ -52,7 +52,7 @@ try:
 except ImportError:
     from autopilot.inprocess import fly_in_process
     from autopilot.param_store import ParamSchema, ParamStore
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 scenario = replace(load_scenario("paper-step"), duration_s=10.0)
 best = float("inf")
 for _ in range(3):

@@ -31,7 +31,7 @@ from autopilot.tuning.batch_eval import evaluate
 from autopilot.vehicle.autotune import TAIL_FRACTION, predicted_step_cost
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 
 FIRST_STEP_S = 1.0
 EVAL_SEED = 7

@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.gcs.client import GcsClient, euler_to_quaternion
 from autopilot.gcs.thrust_hold import ThrustHold
 from autopilot.vehicle.autotune import predicted_step_cost
-from simlink.frames import quaternion_to_euler
+from simlink.contract.frames import quaternion_to_euler
 
 AXES = ("roll", "pitch", "yaw")
 PATTERN_DEG = (6.0, -6.0, 6.0, -6.0, 6.0, -6.0, 6.0)    # from level: the first is a half step

@@ -33,8 +33,8 @@ from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning import batch_eval
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.poller import Poller
-from simlink.scenario import load_scenario
+from simlink.contract.poller import Poller
+from simlink.contract.scenario import load_scenario
 from tools import bench_codec
 
 
@@ -97,7 +97,7 @@ def estimator_cost(duration_s: float, repeats: int) -> dict:
     from autopilot.core.estimator import estimate_from_hil
     from autopilot.core.sensor_estimator import SensorEstimator
     from autopilot.vehicle.flight_stack import FlightStack
-    from simlink.geodesy import Home
+    from simlink.contract.geodesy import Home
     from simlink.simulator import Simulator
 
     scenario = replace(load_scenario("takeoff-hold"), duration_s=duration_s)
@@ -142,8 +142,8 @@ def critical_path(steps: int) -> dict:
     from autopilot.logger.log_directory import LogDirectory
     from autopilot.main import log_info
     from autopilot.vehicle.flight_stack import FlightStack
+    from simlink.contract.wire import FrameParser, Mavlink2Encoder
     from simlink.simulator import Simulator
-    from simlink.wire import FrameParser, Mavlink2Encoder
 
     scenario = replace(load_scenario("smesc-tune"), duration_s=steps * 1e-3)
     store = ParamStore(ParamSchema.load())

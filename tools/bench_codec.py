@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark the sim-link MAVLink codec: pymavlink vs ``simlink.wire`` side by side.
+"""Benchmark the sim-link MAVLink codec: pymavlink vs ``simlink.contract.wire`` side by side.
 
 Cases (per lockstep step the simulator sends HIL_STATE_QUATERNION + HIL_SENSOR in one
 datagram and the autopilot answers with one HIL_ACTUATOR_CONTROLS frame):
@@ -41,7 +41,7 @@ import timeit
 import pymavlink
 from pymavlink.dialects.v20 import common as mavcommon
 
-from simlink.wire import (
+from simlink.contract.wire import (
     FrameParser,
     HilActuatorControls,
     HilSensor,

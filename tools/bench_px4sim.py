@@ -35,8 +35,8 @@ import time
 from pathlib import Path
 
 from autopilot.testing.px4_sim_client import Px4Peer
-from simlink.airframe import IRIS
-from simlink.ready_line import read_ready
+from simlink.contract.airframe import IRIS
+from simlink.contract.ready_line import read_ready
 
 HOVER = 1.0 / IRIS.thrust_to_weight
 

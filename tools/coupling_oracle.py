@@ -26,7 +26,7 @@ import numpy as np
 from autopilot.tuning.batch_eval import evaluate
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 
 AXES = tuple(GAIN_PARAMS)
 

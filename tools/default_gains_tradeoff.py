@@ -36,7 +36,7 @@ import numpy as np
 from autopilot.tuning.batch_eval import evaluate
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
-from simlink.scenario import PlantChange, load_scenario
+from simlink.contract.scenario import PlantChange, load_scenario
 from tools.altitude_step_size import eval_ise, window_costs
 
 OLD_DEFAULTS = (0.25, 0.05, 0.05)       # the roll/pitch defaults before issue 10

@@ -42,7 +42,7 @@ from autopilot.experiments.campaign import (
 from autopilot.tuning.tuning_map import native_map
 from params.qgc_file import parse_qgc_entries
 
-# quad-sitl's READY line (simlink.ready_line)
+# quad-sitl's READY line (simlink.contract.ready_line)
 PORTS = re.compile(r"READY sim \d+ gcs (\d+) api \d+ sim_pid (\d+) autopilot_pid (\d+)")
 TARGET_RATIO = 1.3
 

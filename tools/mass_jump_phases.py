@@ -22,7 +22,7 @@ from autopilot.tuning.executors import open_executor
 from autopilot.vehicle.autotune import STEP_OFFSETS
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.scenario import PlantChange, load_scenario
+from simlink.contract.scenario import PlantChange, load_scenario
 from simlink.simulator import RECORD_COLUMNS
 
 DOWN = RECORD_COLUMNS.index("down_m")

@@ -26,7 +26,7 @@ import numpy as np
 from autopilot.core.mixer import BatchMixer, MixerScales, MixerStatus, QuadMixer, reference_mix, torque_limits
 from autopilot.core.pid import BatchPid, Pid, PidGains, PidStatus, reference_pid_step
 from params.names import ALT_ACC_MAX, ATT_TILT_MAX, GAIN_PARAMS, POS_GAIN_PARAMS
-from simlink.airframe import QuadrotorParams
+from simlink.contract.airframe import QuadrotorParams
 
 POSITION_LOOP_PERIOD_US = 20_000   # 50 Hz outer loop (paper §4.1)
 #: the tuned axes, in the order every table, gain vector and report uses (defined here only)
@@ -49,7 +49,7 @@ class VehicleEstimate(NamedTuple):
 
 @dataclass(frozen=True)
 class FlightSetpoint:
-    """A reference for the cascade (same meaning as :class:`simlink.scenario.Setpoint`)."""
+    """A reference for the cascade (same meaning as :class:`simlink.contract.scenario.Setpoint`)."""
 
     mode: str = "attitude"          # "attitude" | "position"
     roll_rad: float = 0.0

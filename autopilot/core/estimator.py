@@ -9,8 +9,8 @@ Like PX4 SITL with ground-truth-based estimation: attitude from HIL_STATE_QUATER
 the controllers, as in its §4.1.
 
 :func:`estimate_from_hil` runs on the lockstep's critical path every step, so it writes out
-:func:`simlink.frames.quaternion_to_euler`, :func:`~simlink.frames.body_rates_to_euler_rates`
-and :func:`simlink.geodesy.geodetic_e7_to_ned` with the same expressions in the same order
+:func:`simlink.contract.frames.quaternion_to_euler`, :func:`~simlink.contract.frames.body_rates_to_euler_rates`
+and :func:`simlink.contract.geodesy.geodetic_e7_to_ned` with the same expressions in the same order
 (bit-identical: ``tests/unit/test_fast_paths.py`` holds it to those helpers).
 """
 
@@ -30,8 +30,8 @@ from autopilot.core.sensor_estimator import (
     EST_VELOCITY_VERT,
     EstimatorStatus,
 )
-from simlink.geodesy import EARTH_RADIUS_M, Home
-from simlink.wire import HilSensor, HilStateQuaternion
+from simlink.contract.geodesy import EARTH_RADIUS_M, Home
+from simlink.contract.wire import HilSensor, HilStateQuaternion
 
 _tnew = tuple.__new__
 
@@ -80,7 +80,7 @@ def state_status(time_usec: int, valid: bool) -> EstimatorStatus:
 
 class BatchEstimator:
     """:func:`estimate_from_hil`'s Euler rates for N vehicles: the gyro's body rates converted
-    with the *measured* roll and pitch (:func:`simlink.frames.body_rates_to_euler_rates`,
+    with the *measured* roll and pitch (:func:`simlink.contract.frames.body_rates_to_euler_rates`,
     same expressions and order, bit-identical per column). Bound to its arrays once (the
     batch loop calls :meth:`update` every step): measured (φ, θ) ``angles`` (2, N), ``gyro``
     (3, N) in, Euler rates ``out`` (3, N); the measured angles' cosines stay on

@@ -2,7 +2,7 @@
 
 Inputs are physical (collective thrust in N, body torques in N m); outputs are normalized
 motor commands in [0, 1], thrust-linear (the simulator maps u to Ω = Ω_max √u, so thrust =
-u · T_max per rotor). Rotor layout and spin directions: see :mod:`simlink.airframe`.
+u · T_max per rotor). Rotor layout and spin directions: see :mod:`simlink.contract.airframe`.
 
 In normalized units, with c the collective, r/p/y the roll/pitch/yaw contributions::
 
@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from simlink.airframe import NOMINAL, QuadrotorParams
+from simlink.contract.airframe import NOMINAL, QuadrotorParams
 
 _tnew = tuple.__new__    # a NamedTuple built without its Python-level __new__ (one per step)
 YAW_THRUST_MARGIN = 0.15  # the collective given up for yaw at most (PX4: MINIMUM_YAW_MARGIN)

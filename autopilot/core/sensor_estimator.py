@@ -45,8 +45,8 @@ from autopilot.core.ins_filter import BA, BG, BM, PN, PREDICT_PERIOD_US, STATES,
 from autopilot.core.ins_filter import GPS_POS_NOISE_M as _GPS_POS_NOISE_M
 from autopilot.core.ins_filter import GPS_VEL_NOISE_M_S as _GPS_VEL_NOISE_M_S
 from autopilot.core.ins_filter import MAG_HEADING_NOISE_RAD as _MAG_NOISE_RAD
-from simlink.geodesy import Home, geodetic_e7_to_ned
-from simlink.wire import HilSensor
+from simlink.contract.geodesy import Home, geodetic_e7_to_ned
+from simlink.contract.wire import HilSensor
 
 # -- the filter's constants (docs/estimation.md says where each comes from) ----------------
 ALIGN_S = 0.03                 # accelerometer taken as gravity for this long after the start

@@ -38,7 +38,7 @@ from autopilot.tuning.pso import PsoConfig, gain_bounds, tune_gains
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.scenario import PlantChange, Scenario, load_scenario
+from simlink.contract.scenario import PlantChange, Scenario, load_scenario
 
 TUNE_SCENARIO = "smesc-tune"
 EVAL_SCENARIO = "paper-step-nodist"

@@ -43,7 +43,7 @@ from autopilot.tuning.report import AXES, EFFORT_UNITS, axis_signals, markdown_t
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
 from params.store import ParamStore, load_file, save_atomic
-from simlink.scenario import load_scenario, resolve_scenario_path
+from simlink.contract.scenario import load_scenario, resolve_scenario_path
 
 VARIANTS = {
     "mass +30 %": {"mass_scale": 1.3},

@@ -33,7 +33,7 @@ from autopilot.vehicle.autotune import AXIS_BITS
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.scenario import PlantChange, load_scenario
+from simlink.contract.scenario import PlantChange, load_scenario
 from simlink.simulator import RECORD_COLUMNS
 
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}

@@ -31,7 +31,7 @@ from autopilot.gcs.client import (
 )
 from params.mavlink_codec import format_param_value
 from params.qgc_file import ParamFileError
-from simlink.px4 import MODES
+from simlink.contract.px4 import MODES
 
 PROG = "quad-gcs"
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_TIMEOUT = 0, 1, 2, 3

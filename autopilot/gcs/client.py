@@ -62,10 +62,10 @@ from params.mavlink_codec import (
     raw_param_value,
     unpack_param_value,
 )
-from simlink.px4 import MODES, mode_from_px4
+from simlink.contract.px4 import MODES, mode_from_px4
 
 DEFAULT_HOST = "127.0.0.1"
-DEFAULT_PORT = 18570                 # the vehicle's GCS link (simlink.ports.GCS_BIND_PORT)
+DEFAULT_PORT = 18570                 # the vehicle's GCS link (simlink.contract.ports.GCS_BIND_PORT)
 DEFAULT_TIMEOUT_S = 1.0              # per attempt
 DEFAULT_RETRIES = 3                  # re-sends after the first attempt
 # where a ground station listens (QGroundControl's udpin; PX4 SITL's GCS link sends there)

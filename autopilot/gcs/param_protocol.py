@@ -12,7 +12,7 @@ from autopilot.gcs.types import GcsTimeout, LoadReport, Param, ParamRejected, va
 from params.mavlink_codec import ParamSetExact, pack_param_value, unpack_param_value
 from params.qgc_file import format_qgc_entries, parse_qgc_entries
 from params.schema import ParamError
-from simlink.atomic_io import write_atomic
+from simlink.contract.atomic_io import write_atomic
 
 PARAM_STALL_S = 0.3                  # a list download with no new index for this long: re-request
 

@@ -48,9 +48,9 @@ from autopilot.vehicle.autotune import AXIS_BITS
 from autopilot.vehicle.battery import CELLS
 from params.names import GAIN_PARAMS
 from params.schema import ParamType
-from simlink.frames import euler_rates_to_body_rates, euler_to_quaternion
-from simlink.geodesy import ned_to_geodetic_e7
-from simlink.px4 import SEV_ERROR, px4_custom_mode
+from simlink.contract.frames import euler_rates_to_body_rates, euler_to_quaternion
+from simlink.contract.geodesy import ned_to_geodetic_e7
+from simlink.contract.px4 import SEV_ERROR, px4_custom_mode
 
 if TYPE_CHECKING:
     from autopilot.vehicle.flight_stack import FlightStack

@@ -13,8 +13,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.mavlink import modes
 from params.schema import ParamError
 from params.store import load_file, save_atomic
-from simlink.geodesy import geodetic_e7_to_ned
-from simlink.px4 import (
+from simlink.contract.geodesy import geodetic_e7_to_ned
+from simlink.contract.px4 import (
     ACCEPTED,
     DENIED,
     FAILED,

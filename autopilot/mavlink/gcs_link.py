@@ -38,7 +38,7 @@ from autopilot.mavlink.streams import DEFAULT_RATES_HZ, Streams, TelemetryStream
 from autopilot.mavlink.timesync import TimesyncService
 from autopilot.vehicle.manual_control import sticks_from_message
 from params.store import ParamStore
-from simlink.px4 import ACCEPTED, SEV_ERROR, SEV_WARNING
+from simlink.contract.px4 import ACCEPTED, SEV_ERROR, SEV_WARNING
 
 DROP_REPORT_PERIOD_S = 5.0    # at most one "dropped datagrams" STATUSTEXT per this period
 

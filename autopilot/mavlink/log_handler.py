@@ -31,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from autopilot.logger.log_directory import LogEntry
-from simlink.px4 import SEV_WARNING
+from simlink.contract.px4 import SEV_WARNING
 
 LOG_DATA_BYTES = 90          # LOG_DATA.data
 LOG_DATA_BURST = 64          # LOG_DATA per endpoint per loop pass (≈ 0.6 MB/s at 100 passes)

@@ -37,7 +37,7 @@ from autopilot.vehicle.mission import (
     check_item,
     check_plan,
 )
-from simlink.px4 import SEV_ERROR, SEV_INFO, SEV_WARNING
+from simlink.contract.px4 import SEV_ERROR, SEV_INFO, SEV_WARNING
 
 RETRY_S = 0.25
 TIMEOUT_S = 5.0

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import development as dev
 
-from simlink.px4 import MODES, px4_custom_mode
+from simlink.contract.px4 import MODES, px4_custom_mode
 
 MSG_ID_AVAILABLE_MODES = dev.MAVLINK_MSG_ID_AVAILABLE_MODES
 MSG_ID_CURRENT_MODE = dev.MAVLINK_MSG_ID_CURRENT_MODE

@@ -29,9 +29,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.core.control import wrap_pi
 from autopilot.vehicle.commander import OffboardTarget
-from simlink.frames import quaternion_to_euler
-from simlink.geodesy import geodetic_e7_to_ned
-from simlink.px4 import (
+from simlink.contract.frames import quaternion_to_euler
+from simlink.contract.geodesy import geodetic_e7_to_ned
+from simlink.contract.px4 import (
     SEV_WARNING,
 )
 

@@ -13,7 +13,7 @@ from autopilot.mavlink.endpoint import MavlinkEndpoint
 from params.mavlink_codec import decode_mavlink_value, encode_mavlink_value
 from params.schema import ParamError, UnknownParamError
 from params.store import save_atomic
-from simlink.px4 import (
+from simlink.contract.px4 import (
     SEV_ERROR,
     SEV_WARNING,
 )

@@ -23,8 +23,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from simlink.atomic_io import write_atomic
-from simlink.px4 import SEV_NOTICE, SEV_WARNING
+from simlink.contract.atomic_io import write_atomic
+from simlink.contract.px4 import SEV_NOTICE, SEV_WARNING
 
 KEY_BYTES = 32
 MAVLINK_EPOCH_UNIX_S = 1420070400          # 2015-01-01, the signing timestamp's epoch

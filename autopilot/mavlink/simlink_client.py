@@ -26,8 +26,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.core.sensor_estimator import GpsReading
 from autopilot.vehicle.flight_stack import FlightStack
-from simlink.px4 import SEV_INFO, SEV_WARNING
-from simlink.wire import MSG_ID_HIL_SENSOR, MSG_ID_HIL_STATE_QUATERNION, FrameParser, Mavlink2Encoder
+from simlink.contract.px4 import SEV_INFO, SEV_WARNING
+from simlink.contract.wire import MSG_ID_HIL_SENSOR, MSG_ID_HIL_STATE_QUATERNION, FrameParser, Mavlink2Encoder
 
 MSG_ID_HIL_GPS = mavlink.MAVLINK_MSG_ID_HIL_GPS
 

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink import modes
-from simlink.frames import euler_to_quaternion
-from simlink.geodesy import ned_to_geodetic_e7
-from simlink.px4 import (
+from simlink.contract.frames import euler_to_quaternion
+from simlink.contract.geodesy import ned_to_geodetic_e7
+from simlink.contract.px4 import (
     ACCEPTED,
     DENIED,
     TEMPORARILY_REJECTED,

@@ -15,16 +15,16 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink.simlink_client import decode_sim_datagram
 from autopilot.vehicle.flight_stack import FlightStack
-from simlink.airframe import NOMINAL, QuadrotorParams
-from simlink.geodesy import Home
-from simlink.hil_sensors import SensorFrames
-from simlink.scenario import Scenario
-from simlink.simulator import Simulator
-from simlink.wire import (
+from simlink.contract.airframe import NOMINAL, QuadrotorParams
+from simlink.contract.geodesy import Home
+from simlink.contract.scenario import Scenario
+from simlink.contract.wire import (
     MAV_MODE_FLAG_SAFETY_ARMED,
     FrameParser,
     Mavlink2Encoder,
 )
+from simlink.hil_sensors import SensorFrames
+from simlink.simulator import Simulator
 
 if TYPE_CHECKING:
     from params.store import ParamStore

@@ -40,9 +40,9 @@ from autopilot.tuning.report import (
     smesc_table,
 )
 from params.schema import ParamError
-from simlink.ports import SIM_PORT_BASE
-from simlink.ready_line import ReadyTimeout, read_ready
-from simlink.scenario import ScenarioError, load_scenario, resolve_scenario_path
+from simlink.contract.ports import SIM_PORT_BASE
+from simlink.contract.ready_line import ReadyTimeout, read_ready
+from simlink.contract.scenario import ScenarioError, load_scenario, resolve_scenario_path
 from simlink.simulator import trajectory_sha256
 
 TUNERS = ("smesc", "pso", "fixed")
@@ -310,7 +310,7 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
               f"sim pid {sim.pid} on 127.0.0.1:{port}, autopilot pid {autopilot.pid} "
               f"(GCS link udp 127.0.0.1:{gcs_port}, API link udp 127.0.0.1:{api_port})",
               file=sys.stderr, flush=True)
-        # the machine-readable form, for supervisors (simlink.ready_line.parse_ready_lines)
+        # the machine-readable form, for supervisors (simlink.contract.ready_line.parse_ready_lines)
         print(f"READY sim {port} gcs {gcs_port} api {api_port} sim_pid {sim.pid} "
               f"autopilot_pid {autopilot.pid}", flush=True)
         wall_limit = time.monotonic() + STARTUP_TIMEOUT_S + (

@@ -32,8 +32,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from params.mavlink_codec import decode_mavlink_value
 from params.schema import ParamError, ParamSchema
 from params.store import ParamStore
-from simlink.px4 import mode_from_px4
-from simlink.wire import HilActuatorControls, HilSensor, HilStateQuaternion, Mavlink2Encoder
+from simlink.contract.px4 import mode_from_px4
+from simlink.contract.wire import HilActuatorControls, HilSensor, HilStateQuaternion, Mavlink2Encoder
 
 NAN, INF = float("nan"), float("inf")
 PORTS = ("gcs", "api", "ap-sim", "sim")

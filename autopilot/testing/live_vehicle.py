@@ -11,7 +11,7 @@ from pathlib import Path
 from pymavlink import mavutil
 
 from autopilot.testing.procs import ProcessRegistry, read_ready_port
-from simlink.ready_line import read_ready
+from simlink.contract.ready_line import read_ready
 
 
 def read_autopilot_ports(proc: subprocess.Popen, timeout_s: float = 20.0) -> tuple[int, int, int]:

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from simlink.ready_line import parse_ready_lines, read_ready
+from simlink.contract.ready_line import parse_ready_lines, read_ready
 
 
 def kill_pid(pid: int) -> None:

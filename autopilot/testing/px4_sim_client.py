@@ -24,14 +24,14 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from simlink.mavlink_stream import StreamFramer
-from simlink.wire import (
+from simlink.contract.wire import (
     MSG_ID_HIL_SENSOR,
     HilActuatorControls,
     HilSensor,
     Mavlink2Encoder,
     ParsedFrame,
 )
+from simlink.mavlink_stream import StreamFramer
 
 PX4_COMPONENT_ID = 1
 MODE_DISARMED, MODE_ARMED = 1, 129           # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | SAFETY_ARMED

@@ -78,9 +78,9 @@ from autopilot.tuning.report import flight_windows
 from autopilot.vehicle.flight_stack import DT_MAX_S, DT_MIN_S
 from params.names import ALT_ACC_MAX, ATT_TILT_MAX, GAIN_PARAMS
 from simlink import dynamics
-from simlink.airframe import NOMINAL, QuadrotorParams
+from simlink.contract.airframe import NOMINAL, QuadrotorParams
+from simlink.contract.scenario import Scenario
 from simlink.dynamics import F_PHI, F_PSI, F_Z, PlantConstants
-from simlink.scenario import Scenario
 from simlink.simulator import BATCH_NOISE_CHANNELS, NOISE_CHANNELS, BatchSensors, quantize_batch
 
 __all__ = [

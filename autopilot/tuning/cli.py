@@ -43,7 +43,7 @@ from autopilot.tuning.pso import PsoConfig, TuneResult, apply_gains, gain_bounds
 from params.names import GAIN_PARAMS
 from params.schema import ParamError, ParamSchema
 from params.store import ParamStore, load_file, save_atomic
-from simlink.scenario import Scenario, ScenarioError, load_scenario
+from simlink.contract.scenario import Scenario, ScenarioError, load_scenario
 
 DEFAULT_OUT = "pso_tuned.params"
 

@@ -52,7 +52,7 @@ from autopilot.tuning.ground_link import (
 )
 from autopilot.tuning.ground_session import GroundSession, SessionConfig, Target, phases
 from autopilot.tuning.tuning_map import MapError, TuningMap
-from simlink.frames import quaternion_to_euler
+from simlink.contract.frames import quaternion_to_euler
 
 # telemetry the session needs, Hz of vehicle time: the attitude loops' step responses rise in
 # ~0.1 s (a rate step in ~0.05 s), so 250 Hz puts ~25 (~12) samples on the rise and the

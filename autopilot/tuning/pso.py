@@ -43,7 +43,7 @@ import numpy as np
 
 from autopilot.tuning.batch_eval import AXES, default_gains, evaluate, scored_axes
 from params.names import GAIN_PARAMS
-from simlink.scenario import Scenario
+from simlink.contract.scenario import Scenario
 
 __all__ = [
     "C1",

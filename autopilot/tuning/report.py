@@ -22,8 +22,8 @@ import numpy as np
 
 from autopilot.core.control import AXES
 from autopilot.core.metrics import step_metrics
-from simlink.airframe import NOMINAL, QuadrotorParams
-from simlink.scenario import Scenario
+from simlink.contract.airframe import NOMINAL, QuadrotorParams
+from simlink.contract.scenario import Scenario
 from simlink.simulator import RECORD_COLUMNS
 
 _COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
@@ -212,7 +212,7 @@ def plot_smesc_costs(smesc: dict, path) -> None:
 
 
 def _quaternions(roll, pitch, yaw) -> np.ndarray:
-    """(N, 4) body-to-NED quaternions of ZYX Euler angles (:func:`simlink.frames.euler_to_quaternion`)."""
+    """(N, 4) body-to-NED quaternions of ZYX Euler angles (:func:`simlink.contract.frames.euler_to_quaternion`)."""
     cr, sr = np.cos(0.5 * roll), np.sin(0.5 * roll)
     cp, sp = np.cos(0.5 * pitch), np.sin(0.5 * pitch)
     cy, sy = np.cos(0.5 * yaw), np.sin(0.5 * yaw)

@@ -54,8 +54,8 @@ from dataclasses import dataclass, field, replace
 from autopilot.core.control import FlightController, FlightSetpoint, wrap_pi
 from autopilot.core.smesc import SmescAxis, SmescConfig
 from params.names import ALT_ACC_MAX, GAIN_PARAMS
-from simlink.airframe import NOMINAL
-from simlink.px4 import SEV_NOTICE, SEV_WARNING
+from simlink.contract.airframe import NOMINAL
+from simlink.contract.px4 import SEV_NOTICE, SEV_WARNING
 
 AXIS_BITS = {"roll": 1, "pitch": 2, "yaw": 4, "altitude": 8}
 TELEMETRY_PREFIX = {"roll": "SM_R", "pitch": "SM_P", "yaw": "SM_Y", "altitude": "SM_A"}

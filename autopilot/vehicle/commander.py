@@ -87,7 +87,7 @@ from autopilot.vehicle.setpoint_sources import (  # noqa: F401  (re-exported)
     OffboardTarget,
     SetpointSources,
 )
-from simlink.px4 import (  # noqa: F401  (re-exported for the links)
+from simlink.contract.px4 import (  # noqa: F401  (re-exported for the links)
     ACCEPTED,
     DENIED,
     FAILED,
@@ -101,7 +101,7 @@ from simlink.px4 import (  # noqa: F401  (re-exported for the links)
     mode_from_px4,
     px4_custom_mode,
 )
-from simlink.scenario import Scenario
+from simlink.contract.scenario import Scenario
 
 TAKEOFF_REACHED_M = 0.15
 

@@ -13,7 +13,7 @@ from autopilot.core.control import FlightSetpoint, VehicleEstimate
 from autopilot.vehicle import geofence
 from autopilot.vehicle.geofence import Fence
 from autopilot.vehicle.navigator import CMD_LAND, NAV_ACC_M_S2
-from simlink.px4 import (
+from simlink.contract.px4 import (
     SEV_CRITICAL,
     SEV_INFO,
     SEV_WARNING,

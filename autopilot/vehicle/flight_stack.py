@@ -30,11 +30,11 @@ from autopilot.vehicle.battery import SimulatedBattery
 from autopilot.vehicle.commander import Commander
 from autopilot.vehicle.geofence import fence_from_items
 from autopilot.vehicle.mission import FENCE, MISSION, MissionStore, plan_from_items
-from simlink.airframe import NOMINAL, QuadrotorParams
-from simlink.geodesy import Home
-from simlink.px4 import SEV_CRITICAL, SEV_NOTICE, SEV_WARNING
-from simlink.scenario import Scenario
-from simlink.wire import (
+from simlink.contract.airframe import NOMINAL, QuadrotorParams
+from simlink.contract.geodesy import Home
+from simlink.contract.px4 import SEV_CRITICAL, SEV_NOTICE, SEV_WARNING
+from simlink.contract.scenario import Scenario
+from simlink.contract.wire import (
     HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP,
     MAV_MODE_FLAG_SAFETY_ARMED,
     HilActuatorControls,

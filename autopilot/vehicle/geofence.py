@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.vehicle.mission import MissionItem
-from simlink.geodesy import Home, geodetic_e7_to_ned
+from simlink.contract.geodesy import Home, geodetic_e7_to_ned
 
 CIRCLE_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
 CIRCLE_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION

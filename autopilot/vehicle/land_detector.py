@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from autopilot.vehicle import manual_control as sticks_mod
 from autopilot.vehicle.manual_control import STICK_MODES
-from simlink.px4 import (
+from simlink.contract.px4 import (
     SEV_INFO,
 )
 

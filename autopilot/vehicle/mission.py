@@ -25,8 +25,8 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from simlink.atomic_io import write_json_atomic
-from simlink.geodesy import Home, geodetic_e7_to_ned
+from simlink.contract.atomic_io import write_json_atomic
+from simlink.contract.geodesy import Home, geodetic_e7_to_ned
 
 MISSION, FENCE, RALLY = (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
                          mavlink.MAV_MISSION_TYPE_RALLY)
@@ -266,7 +266,7 @@ class MissionStore:
 
 
 def save_atomic(store: MissionStore, path: os.PathLike | str) -> None:
-    """Persist the store as JSON with :func:`simlink.atomic_io.write_atomic` (the old file
+    """Persist the store as JSON with :func:`simlink.contract.atomic_io.write_atomic` (the old file
     or the new one, never a torn one), like the param file."""
     write_json_atomic(path, store.to_json(), indent=1, sort_keys=False)
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass, replace
 
 from autopilot.core.control import FlightSetpoint, VehicleEstimate, wrap_pi
 from autopilot.vehicle.mission import NavStep
-from simlink.px4 import (
+from simlink.contract.px4 import (
     SEV_INFO,
     SEV_WARNING,
 )

@@ -12,7 +12,7 @@ from autopilot.core.control import FlightSetpoint, VehicleEstimate, wrap_pi
 from autopilot.vehicle import manual_control as sticks_mod
 from autopilot.vehicle.manual_control import Sticks
 from autopilot.vehicle.navigator import leash
-from simlink.px4 import (
+from simlink.contract.px4 import (
     SEV_INFO,
 )
 

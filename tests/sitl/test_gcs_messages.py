@@ -9,8 +9,8 @@ import time
 from pymavlink import mavutil
 
 from autopilot.testing.live_vehicle import LiveVehicle
-from simlink.frames import euler_to_quaternion, quaternion_to_euler
-from simlink.geodesy import Home
+from simlink.contract.frames import euler_to_quaternion, quaternion_to_euler
+from simlink.contract.geodesy import Home
 
 MAV = mavutil.mavlink
 

@@ -10,7 +10,7 @@ import pytest
 from pymavlink import mavutil
 
 from autopilot.testing.live_vehicle import LiveVehicle
-from simlink.geodesy import Home, ned_to_geodetic_e7
+from simlink.contract.geodesy import Home, ned_to_geodetic_e7
 
 MAV = mavutil.mavlink
 

@@ -32,7 +32,7 @@ from autopilot.tuning.ground_tuner import (
 from autopilot.tuning.report import axis_metrics
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 
 # the measurement tool's vehicle and tuner runners
 from tools.ground_vs_onboard import SitlVehicle, gains_from_params, tune_from_ground

@@ -48,7 +48,7 @@ def test_adversarial_smesc_and_a_mass_jump_stay_in_the_envelope(procs, tmp_path)
 
     from params.schema import ParamSchema
     from params.store import ParamStore, save_atomic
-    from simlink.scenario import resolve_scenario_path
+    from simlink.contract.scenario import resolve_scenario_path
     from simlink.simulator import RECORD_COLUMNS
 
     raw = yaml.safe_load(resolve_scenario_path("smesc-tune").read_text())

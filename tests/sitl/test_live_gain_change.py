@@ -9,7 +9,7 @@ from pymavlink import mavutil
 
 from autopilot.gcs.thrust_hold import ThrustHold
 from autopilot.testing.live_vehicle import LiveVehicle
-from simlink.frames import euler_to_quaternion, quaternion_to_euler
+from simlink.contract.frames import euler_to_quaternion, quaternion_to_euler
 
 MAV = mavutil.mavlink
 ATTITUDE_AND_THRUST = 0b0000_0111               # body rates ignored (1|2|4), thrust used

@@ -13,7 +13,7 @@ from pymavlink import mavutil
 from test_clients import first, free_udp_port, mavsdk_autopilot
 
 from autopilot.testing.live_vehicle import LiveVehicle
-from simlink.geodesy import Home, geodetic_e7_to_ned, ned_to_geodetic_e7
+from simlink.contract.geodesy import Home, geodetic_e7_to_ned, ned_to_geodetic_e7
 
 MAV = mavutil.mavlink
 SPEED_FACTOR = 4.0

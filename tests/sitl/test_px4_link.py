@@ -28,8 +28,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from autopilot.testing.procs import ProcessRegistry, read_ready_port, wait_exit
 from autopilot.testing.px4_sim_client import Px4Peer, Step, captured_px4_frames, replay_answers
 from simlink import server as sim_server
+from simlink.contract.wire import MSG_ID_HEARTBEAT, MSG_ID_HIL_STATE_QUATERNION, HilActuatorControls
 from simlink.simulator import RECORD_COLUMNS
-from simlink.wire import MSG_ID_HEARTBEAT, MSG_ID_HIL_STATE_QUATERNION, HilActuatorControls
 
 CAPTURE = Path(__file__).resolve().parents[1] / "data" / "px4_simlink_px4_frames.tlog"
 MSG_ID_HIL_GPS, MSG_ID_STATUSTEXT = 113, 253

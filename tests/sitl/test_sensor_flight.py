@@ -14,7 +14,7 @@ from pymavlink import mavutil
 from autopilot.sitl.inprocess import fly_in_process
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 from simlink.simulator import RECORD_COLUMNS
 
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}

@@ -22,7 +22,7 @@ import numpy as np
 
 from autopilot.testing.fault_proxy import FaultPlan, fly_through_proxy
 from autopilot.tuning.report import axis_metrics
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 
 DURATION_S = 10.0
 BOUNDS = {"altitude": 0.05, "roll": 0.01, "pitch": 0.01, "yaw": 0.01}

@@ -14,8 +14,8 @@ from params.names import GAIN_PARAMS
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.airframe import NOMINAL
-from simlink.scenario import load_scenario
+from simlink.contract.airframe import NOMINAL
+from simlink.contract.scenario import load_scenario
 from simlink.simulator import RECORD_COLUMNS, trajectory_sha256
 
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}

@@ -13,7 +13,7 @@ import time
 from pymavlink import mavutil
 
 from autopilot.testing.procs import kill_pid
-from simlink.ready_line import ready_fields
+from simlink.contract.ready_line import ready_fields
 
 MAV = mavutil.mavlink
 READY = r"READY sim \d+ gcs \d+ api \d+ sim_pid \d+ autopilot_pid \d+"

@@ -14,10 +14,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 FIRST_PARTY = ("autopilot", "simlink", "params")
 
-# what both sides of every link agree on: the autopilot and the GCS may import these
-SIMLINK_CONTRACT = {f"simlink.{m}" for m in (
-    "wire", "ports", "frames", "px4", "airframe", "geodesy", "scenario", "ready_line", "poller",
-    "atomic_io")}
+# what both sides of every link agree on (simlink/contract/: wire, ports, frames, px4, airframe,
+# geodesy, scenario, ready_line, poller, atomic_io): the autopilot and the GCS may import it
+SIMLINK_CONTRACT = {"simlink.contract"}
 SIMLINK_ALL = {"simlink"}       # the simulator itself: only the offline layers model or run it
 CORE = {"autopilot.core"}
 VEHICLE = {"autopilot.vehicle"}
@@ -29,7 +28,7 @@ TEST_SUPPORT = "autopilot.testing"    # the harness: tests and tools import it, 
 # package (or module) -> the first-party prefixes it may import, besides itself
 ALLOWED: dict[str, set[str]] = {
     "autopilot": set(),
-    "params": {"simlink.atomic_io"},
+    "params": {"simlink.contract.atomic_io"},
     "simlink.contract": SIMLINK_CONTRACT,
     "simlink.internal": SIMLINK_ALL,
     "autopilot.core": {"params.names"} | SIMLINK_CONTRACT,
@@ -93,7 +92,7 @@ def _layer(module: str) -> str:
     if module.startswith("params"):
         return "params"
     if module.startswith("simlink"):
-        return "simlink.contract" if module in SIMLINK_CONTRACT or module == "simlink" else "simlink.internal"
+        return "simlink.contract" if _within(module, SIMLINK_CONTRACT) or module == "simlink" else "simlink.internal"
     parts = module.split(".")
     return ".".join(parts[:2]) if len(parts) > 1 else module
 
@@ -126,6 +125,26 @@ def test_every_import_follows_the_layers():
     assert _violations(_sources()) == []
 
 
+# the offline layers, which model or run the simulator; every other layer of autopilot and params
+# imports simlink only through its contract
+OFFLINE = {"autopilot.tuning", "autopilot.sitl", "autopilot.experiments", "autopilot.testing"}
+
+
+def test_only_the_offline_layers_reach_past_the_simlink_contract():
+    beyond = {layer for layer, allowed in ALLOWED.items() if layer.startswith(("autopilot", "params"))
+              and any(_within(p, SIMLINK_ALL) and not _within(p, SIMLINK_CONTRACT) for p in allowed)}
+    assert beyond == OFFLINE
+    assert {m for m in _sources() if m.startswith("simlink.contract.")} == {
+        f"simlink.contract.{m}" for m in ("wire", "ports", "frames", "px4", "airframe", "geodesy", "scenario",
+                                          "ready_line", "poller", "atomic_io")}
+
+
+def test_the_contract_loads_nothing_of_the_simulator():
+    contract = [m for m in _sources() if m.startswith("simlink.contract.")]
+    loaded = _loaded_by("import " + ", ".join(contract))
+    assert {m for m in loaded if m.startswith("simlink")} - {"simlink", "simlink.contract"} == set(contract)
+
+
 def test_no_product_module_imports_the_test_support():
     importers = sorted(m for m, tree in _sources().items() if not _within(m, {TEST_SUPPORT})
                        and any(_within(t, {TEST_SUPPORT}) for t in _imports(tree)))
@@ -138,10 +157,14 @@ def test_the_layer_check_can_fail():
     sources["autopilot.gcs.bad"] = ast.parse("def f():\n    from autopilot.vehicle import commander\n")
     sources["autopilot.sitl.bad"] = ast.parse("from autopilot.testing.procs import ProcessRegistry\n")
     sources["autopilot.experiments.bad"] = ast.parse("import autopilot.testing.fuzz\n")
+    sources["simlink.contract.bad"] = ast.parse("from simlink import dynamics\n")
+    sources["autopilot.vehicle.bad"] = ast.parse("import simlink.sensors\n")
     assert _violations(sources) == ["autopilot.core.bad imports simlink.simulator",
                                     "autopilot.experiments.bad imports autopilot.testing.fuzz",
                                     "autopilot.gcs.bad imports autopilot.vehicle.commander",
-                                    "autopilot.sitl.bad imports autopilot.testing.procs"]
+                                    "autopilot.sitl.bad imports autopilot.testing.procs",
+                                    "autopilot.vehicle.bad imports simlink.sensors",
+                                    "simlink.contract.bad imports simlink.dynamics"]
 
 
 def _impurities(tree: ast.Module) -> list[str]:

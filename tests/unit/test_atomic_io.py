@@ -1,4 +1,4 @@
-"""simlink.atomic_io.write_atomic: the one crash-safe writer (params, missions, keys, results)."""
+"""simlink.contract.atomic_io.write_atomic: the one crash-safe writer (params, missions, keys, results)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import stat
 
 import pytest
 
-from simlink import atomic_io
-from simlink.atomic_io import discard_interrupted_writes, write_atomic, write_json_atomic
+from simlink.contract import atomic_io
+from simlink.contract.atomic_io import discard_interrupted_writes, write_atomic, write_json_atomic
 
 
 def test_replaces_the_file_and_leaves_no_temp(tmp_path):

@@ -30,7 +30,7 @@ from autopilot.tuning import batch_eval as be
 from autopilot.tuning.report import axis_metrics
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.scenario import load_scenario, parse_scenario
+from simlink.contract.scenario import load_scenario, parse_scenario
 from simlink.simulator import RECORD_COLUMNS, Simulator
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=200)

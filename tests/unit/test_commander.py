@@ -135,7 +135,7 @@ def test_smesc_excitation_keeps_the_velocity_feed_forward():
     """SMESC's excitation moves the references and keeps the velocity feed-forward."""
     from autopilot.vehicle.autotune import SmescAutotune
     from autopilot.vehicle.flight_stack import FlightStack
-    from simlink.wire import HilStateQuaternion
+    from simlink.contract.wire import HilStateQuaternion
 
     stack = FlightStack(ParamStore(ParamSchema.load()))
     flown = []

@@ -22,7 +22,7 @@ from autopilot.core.mixer import MixerStatus
 from autopilot.core.pid import PidGains
 from params.schema import ParamSchema
 from simlink import dynamics as dyn
-from simlink.airframe import NOMINAL
+from simlink.contract.airframe import NOMINAL
 from simlink.dynamics import PlantConstants
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=300)

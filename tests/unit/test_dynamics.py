@@ -20,10 +20,10 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from simlink import dynamics as dyn
-from simlink import frames
-from simlink.airframe import NOMINAL
+from simlink.contract import frames
+from simlink.contract.airframe import NOMINAL
+from simlink.contract.scenario import load_scenario
 from simlink.dynamics import PlantConstants
-from simlink.scenario import load_scenario
 from simlink.simulator import RECORD_COLUMNS, Simulator
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=200)

@@ -41,7 +41,7 @@ from autopilot.core.pid import BatchPid, Pid, PidGains, reference_pid_step
 from params.schema import ParamSchema
 from params.store import ParamStore
 from simlink import dynamics
-from simlink.airframe import NOMINAL, QuadrotorParams
+from simlink.contract.airframe import NOMINAL, QuadrotorParams
 from simlink.dynamics import PlantConstants
 
 N = 16                  # independent sequences (the batch's columns)

@@ -15,7 +15,7 @@ from autopilot.tuning.executors import ExecutorError, open_executor, parse_spec
 from autopilot.tuning.pso import PsoConfig, gain_bounds, tune_gains
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 
 distributed = pytest.importorskip("distributed", reason="dask.distributed not installed "
                                   '(pip install -e ".[dask]")')

@@ -3,7 +3,7 @@
 The lockstep SITL's speed comes partly from hand-unrolled scalar code (``ScalarRk4``'s rotor
 command, the simulator's ``measure`` with shared trigonometry, the cached geodesy terms).
 These tests hold them to the references in the library (``simlink.simulator.reference_measure``,
-``simlink.geodesy.reference_*``) exactly — equal floats, equal MAVLink bytes — not approximately: the SITL's
+``simlink.contract.geodesy.reference_*``) exactly — equal floats, equal MAVLink bytes — not approximately: the SITL's
 determinism and its bit-identity with the in-process runner rest on it. The PID, mixer,
 plant step and controller cascade are checked reference × scalar × batch in
 ``test_equivalence.py``.
@@ -21,19 +21,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from simlink import dynamics as dyn
-from simlink import frames
-from simlink.airframe import NOMINAL, QuadrotorParams
-from simlink.dynamics import PlantConstants, ScalarRk4
-from simlink.geodesy import (
+from simlink.contract import frames
+from simlink.contract.airframe import NOMINAL, QuadrotorParams
+from simlink.contract.geodesy import (
     Home,
     geodetic_e7_to_ned,
     ned_to_geodetic_e7,
     reference_geodetic_e7_to_ned,
     reference_ned_to_geodetic_e7,
 )
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
+from simlink.contract.wire import HilSensor, HilStateQuaternion, Mavlink2Encoder
+from simlink.dynamics import PlantConstants, ScalarRk4
 from simlink.simulator import Simulator, _int16, _reference_clamp_int, reference_measure
-from simlink.wire import HilSensor, HilStateQuaternion, Mavlink2Encoder
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=300)
 
@@ -151,7 +151,7 @@ def test_background_work_between_frames_changes_nothing(name):
     """The server runs ``background()`` (record row, noise refill, RK4's first stage) while
     it waits for the autopilot; a simulator stepped without it must give the same frames and
     the same record, bit for bit — here with a mid-flight vehicle change too."""
-    from simlink.scenario import PlantChange
+    from simlink.contract.scenario import PlantChange
     scenario = load_scenario(name)
     scenario = replace(scenario, duration_s=1.5, plant=scenario.plant + (
         PlantChange(0.7, mass_scale=1.2, inertia_scale=0.9, motor_efficiency=(0.8, 1, 1, 1)),))

@@ -18,10 +18,10 @@ from autopilot.vehicle.flight_stack import FlightStack
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema, ParamType
 from params.store import ParamStore
-from simlink.px4 import SEV_WARNING
-from simlink.scenario import load_scenario
+from simlink.contract.px4 import SEV_WARNING
+from simlink.contract.scenario import load_scenario
+from simlink.contract.wire import HilStateQuaternion
 from simlink.simulator import trajectory_sha256
-from simlink.wire import HilStateQuaternion
 
 pyulog = pytest.importorskip("pyulog", reason="pyulog (the [test] extra) reads the logs")
 

@@ -8,7 +8,7 @@ import pytest
 
 from autopilot.core.gain_limits import MIN_PHASE_MARGIN_DEG, max_phase_margin_deg, phase_margin_deg
 from params.schema import ParamSchema
-from simlink.airframe import NOMINAL
+from simlink.contract.airframe import NOMINAL
 
 SCHEMA = ParamSchema.load()
 TAU = NOMINAL.motor_time_constant_s

@@ -32,8 +32,8 @@ from params.mavlink_codec import (
 from params.qgc_file import ParamFileError, format_qgc, format_qgc_entries, import_qgc, parse_qgc_entries
 from params.schema import ParamError, ParamSchema
 from params.store import ParamStore
-from simlink.frames import euler_to_quaternion as sim_euler_to_quaternion
-from simlink.frames import quaternion_to_euler
+from simlink.contract.frames import euler_to_quaternion as sim_euler_to_quaternion
+from simlink.contract.frames import quaternion_to_euler
 
 INT32, REAL32 = mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32
 

@@ -17,7 +17,7 @@ from autopilot.vehicle.geofence import Circle, Fence, Polygon, braking_distance_
 from autopilot.vehicle.mission import FENCE, ItemRejected, MissionItem, MissionStore, check_fence
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.geodesy import Home, ned_to_geodetic_e7
+from simlink.contract.geodesy import Home, ned_to_geodetic_e7
 
 HOME = Home()
 DT_US = 4000

@@ -19,7 +19,7 @@ from autopilot.mavlink.gcs_link import GroundLinks
 from autopilot.vehicle.flight_stack import FlightStack
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.wire import HilStateQuaternion
+from simlink.contract.wire import HilStateQuaternion
 
 NAN, INF = float("nan"), float("inf")
 

@@ -16,11 +16,11 @@ from autopilot.sitl.inprocess import fly_in_process
 from autopilot.vehicle.flight_stack import FlightStack
 from params.schema import ParamSchema
 from params.store import ParamStore
+from simlink.contract.scenario import ScenarioError, load_scenario, parse_scenario
+from simlink.contract.wire import FrameParser, Mavlink2Encoder
 from simlink.hil_sensors import BARO_FIELDS, IMU_FIELDS, MAG_FIELDS, SensorFrames
-from simlink.scenario import ScenarioError, load_scenario, parse_scenario
 from simlink.sensors import isa_altitude_m
 from simlink.simulator import Simulator
-from simlink.wire import FrameParser, Mavlink2Encoder
 
 
 def resting(**extra):

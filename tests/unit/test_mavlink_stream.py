@@ -8,8 +8,8 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
+from simlink.contract.wire import HilActuatorControls, HilSensor, Mavlink2Encoder
 from simlink.mavlink_stream import StreamFramer
-from simlink.wire import HilActuatorControls, HilSensor, Mavlink2Encoder
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=150)
 ENC = Mavlink2Encoder(8, 1)

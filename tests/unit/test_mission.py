@@ -9,7 +9,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.vehicle import mission
 from autopilot.vehicle.mission import ItemRejected, MissionItem, MissionStore, check_item
-from simlink.geodesy import Home, ned_to_geodetic_e7
+from simlink.contract.geodesy import Home, ned_to_geodetic_e7
 
 REL = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from autopilot.core.mixer import YAW_THRUST_MARGIN, MixerStatus, QuadMixer
 from simlink import dynamics as dyn
-from simlink.airframe import NOMINAL
+from simlink.contract.airframe import NOMINAL
 from simlink.dynamics import PlantConstants
 
 PROP = settings(derandomize=True, database=None, deadline=None, max_examples=500)

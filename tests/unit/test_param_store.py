@@ -30,7 +30,7 @@ from params.schema import (
     UnknownParamError,
 )
 from params.store import ParamStore, load_file, save_atomic
-from simlink.atomic_io import discard_interrupted_writes
+from simlink.contract.atomic_io import discard_interrupted_writes
 
 INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 

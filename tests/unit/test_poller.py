@@ -1,4 +1,4 @@
-"""simlink.poller: the busy-poll primitive of both lockstep processes, on both backends."""
+"""simlink.contract.poller: the busy-poll primitive of both lockstep processes, on both backends."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import time
 
 import pytest
 
-from simlink import poller
-from simlink.poller import Poller
+from simlink.contract import poller
+from simlink.contract.poller import Poller
 
 
 @pytest.fixture(params=["epoll", "poll"])

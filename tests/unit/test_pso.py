@@ -17,7 +17,7 @@ from autopilot.tuning import pso
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
 from params.store import ParamStore, load_file
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 
 SCHEMA = ParamSchema.load()
 

@@ -10,10 +10,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from simlink import frames, quad_x
-from simlink.airframe import IRIS
+from simlink import quad_x
+from simlink.contract import frames
+from simlink.contract.airframe import IRIS
+from simlink.contract.scenario import Disturbance, PlantChange, load_scenario
 from simlink.px4_vehicle import FIELDS_BARO, FIELDS_DIFF_PRESSURE, FIELDS_IMU, FIELDS_MAG, Px4Vehicle
-from simlink.scenario import Disturbance, PlantChange, load_scenario
 from simlink.sensors import SensorParams, isa_pressure_pa, noise_free
 from simlink.simulator import RECORD_COLUMNS
 

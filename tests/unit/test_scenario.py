@@ -1,4 +1,4 @@
-"""Tests for simlink.scenario: shipped scenarios, schedule semantics, validation."""
+"""Tests for simlink.contract.scenario: shipped scenarios, schedule semantics, validation."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import pytest
 
-from simlink.scenario import (
+from simlink.contract.scenario import (
     SCENARIO_DIR,
     Disturbance,
     NoiseModel,

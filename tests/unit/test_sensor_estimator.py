@@ -22,8 +22,8 @@ from autopilot.core.sensor_estimator import (
     SensorEstimator,
 )
 from params.schema import ParamSchema
+from simlink.contract.scenario import parse_scenario
 from simlink.hil_sensors import SensorFrames
-from simlink.scenario import parse_scenario
 from simlink.sensors import GpsParams, MagParams
 from simlink.simulator import Simulator
 
@@ -86,7 +86,7 @@ def test_rate_filters_follow_the_params():
     roll, pitch, _ = out.euler_rad
     rates = (sensor.xgyro - bias[0], sensor.ygyro - bias[1], sensor.zgyro - bias[2])
     # body_rates_to_euler_rates of the unfiltered rates
-    from simlink.frames import body_rates_to_euler_rates
+    from simlink.contract.frames import body_rates_to_euler_rates
     assert out.euler_rate_rad_s == pytest.approx(body_rates_to_euler_rates(roll, pitch, *rates), abs=1e-12)
 
 

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from simlink import sensors
-from simlink.geodesy import Home, ned_to_geodetic_e7
+from simlink.contract.geodesy import Home, ned_to_geodetic_e7
 from simlink.sensors import (
     BaroModel,
     BaroParams,

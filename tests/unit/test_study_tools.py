@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from autopilot.tuning.batch_eval import evaluate
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 from tools import altitude_step_size, coupling_oracle, default_gains_tradeoff, mass_jump_phases, yaw_step_size
 
 

@@ -1,4 +1,4 @@
-"""Unit tests for simlink.wire: byte-identity with pymavlink, decoding, robustness."""
+"""Unit tests for simlink.contract.wire: byte-identity with pymavlink, decoding, robustness."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mavcommon
 
-from simlink import wire
-from simlink.wire import (
+from simlink.contract import wire
+from simlink.contract.wire import (
     FrameParser,
     HilActuatorControls,
     HilSensor,

@@ -16,7 +16,7 @@ from typing import Any
 
 import yaml
 
-SCENARIO_DIR = Path(__file__).with_name("scenarios")
+SCENARIO_DIR = Path(__file__).resolve().parents[1] / "scenarios"
 
 SETPOINT_MODES = ("attitude", "position")
 #: sensor faults a scenario can inject in the sensor mode (docs/estimation.md): what each does
