@@ -289,11 +289,11 @@ def pso(swarm: int, iters: int, duration_s: float | None) -> float:
 def params(sets: int, lists: int) -> dict:
     import statistics
 
+    from autopilot.sitl.supervisor import Supervisor
     from autopilot.testing.live_vehicle import LiveVehicle
-    from autopilot.testing.procs import ProcessRegistry
 
     count = len(ParamSchema.load())
-    registry = ProcessRegistry()
+    registry = Supervisor()
     try:
         vehicle = LiveVehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
         set_times, list_times = [], []

@@ -14,8 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from autopilot.sitl.supervisor import Supervisor
 from autopilot.testing.live_vehicle import LiveVehicle  # the same process harness the tests use)
-from autopilot.testing.procs import ProcessRegistry
 from params.schema import ParamSchema
 
 
@@ -25,7 +25,7 @@ def main() -> int:
     parser.add_argument("--lists", type=int, default=5)
     args = parser.parse_args()
     count = len(ParamSchema.load())
-    registry = ProcessRegistry()
+    registry = Supervisor()
     try:
         vehicle = LiveVehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
         set_times = []

@@ -21,8 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from autopilot.sitl.supervisor import Supervisor
 from autopilot.testing.fuzz_campaign import run_campaign  # the same harness the CI test uses
-from autopilot.testing.procs import ProcessRegistry
 
 
 def main() -> int:
@@ -48,7 +48,7 @@ def main() -> int:
     for round_index in range(args.rounds):
         seed = args.seed + round_index
         workdir = Path(tempfile.mkdtemp(prefix=f"fuzz-links-{seed}-"))
-        registry = ProcessRegistry()
+        registry = Supervisor()
         last = [time.monotonic()]
 
         def progress(i: int, last=last, seed=seed) -> None:

@@ -19,13 +19,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import re
 import signal
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from autopilot.core.control import AXES
@@ -39,63 +36,45 @@ from autopilot.experiments.campaign import (
     evaluate_gains,
     run_tuning,
 )
+from autopilot.sitl.supervisor import Supervisor, kill_pid
 from autopilot.tuning.tuning_map import native_map
 from params.qgc_file import parse_qgc_entries
+from simlink.contract.ready_line import ReadyTimeout
 
-# quad-sitl's READY line (simlink.contract.ready_line)
-PORTS = re.compile(r"READY sim \d+ gcs (\d+) api \d+ sim_pid (\d+) autopilot_pid (\d+)")
 TARGET_RATIO = 1.3
 
 
 class SitlVehicle:
-    """``quad-sitl --keep-running`` on ephemeral loopback ports, stopped by PID.
-
-    ``register`` (optional) is called with every PID started (the test harness kills them
-    even if a test fails).
-    """
+    """``quad-sitl --keep-running`` on ephemeral loopback ports, through the supervisor
+    (``supervisor``: the test's ``procs``, else one of its own); stopped with SIGINT as a user
+    does, then by PID."""
 
     def __init__(self, out: Path, seed: int, speed_factor: float = 4.0,
-                 scenario: str = TUNE_SCENARIO, register=None, timeout_s: float = 30.0):
+                 scenario: str = TUNE_SCENARIO, supervisor: Supervisor | None = None,
+                 timeout_s: float = 30.0):
         out.mkdir(parents=True, exist_ok=True)
-        self.stderr_path = out / "quad-sitl.stderr.log"
-        self._stderr = open(self.stderr_path, "w")   # noqa: SIM115 (closed in stop())
+        self.supervisor = supervisor if supervisor is not None else Supervisor()
+        self._own_supervisor = supervisor is None
         argv = [sys.executable, "-m", "autopilot.sitl", "--keep-running", "--scenario", scenario,
                 "--tuner", "fixed", "--seed", str(seed), "--speed-factor", str(speed_factor),
                 "--sim-port", "0", "--gcs-port", "0", "--api-port", "0", "--out", str(out / "sitl")]
-        self.proc = subprocess.Popen(argv, stdout=self._stderr, stderr=self._stderr,
-                                     start_new_session=True)
-        self.pids = [self.proc.pid]
-        if register is not None:
-            register(self.proc.pid)
-        deadline = time.monotonic() + timeout_s
-        match = None
-        while match is None:
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.stop()
-                raise RuntimeError(f"quad-sitl did not start:\n{self.stderr_path.read_text()}")
-            time.sleep(0.1)
-            match = PORTS.search(self.stderr_path.read_text())
-        self.pids += [int(match[2]), int(match[3])]
-        if register is not None:
-            register(int(match[2]))
-            register(int(match[3]))
-        self.gcs_port = int(match[1])
+        self.proc = self.supervisor.start(argv, out / "quad-sitl.stderr.log", stdout=subprocess.PIPE)
+        try:
+            fields = self.proc.ready_fields(timeout_s)
+        except ReadyTimeout as exc:
+            self.stop()
+            raise RuntimeError(f"quad-sitl did not start ({exc}):\n{self.proc.tail(40)}") from exc
+        self.supervisor.adopt_ready(fields)
+        self.pids = [self.proc.pid, fields["sim_pid"], fields["autopilot_pid"]]
+        self.gcs_port = fields["gcs"]
         self.url = f"udpout:127.0.0.1:{self.gcs_port}"
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(10.0)
-            except subprocess.TimeoutExpired:
-                pass
-        for pid in self.pids:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-        self.proc.wait()
-        self._stderr.close()
+        self.proc.stop(10.0, first_signal=signal.SIGINT)
+        for pid in self.pids[1:]:
+            kill_pid(pid)
+        if self._own_supervisor:
+            self.supervisor.cleanup()
 
     def __enter__(self):
         return self

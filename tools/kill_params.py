@@ -17,8 +17,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from autopilot.sitl.supervisor import Supervisor
 from autopilot.testing.param_kill_loop import run_kills  # the same loop the CI test runs
-from autopilot.testing.procs import ProcessRegistry
 
 
 def main() -> int:
@@ -30,7 +30,7 @@ def main() -> int:
     parser.add_argument("--keep", action="store_true", help="keep the work folder")
     args = parser.parse_args()
     workdir = Path(tempfile.mkdtemp(prefix="kill-params-"))
-    registry = ProcessRegistry()
+    registry = Supervisor()
 
     def progress(report) -> None:
         if report.kills % 10 == 0:

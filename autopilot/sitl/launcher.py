@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import shutil
 import signal
 import subprocess
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.mavlink.signing import SigningKeyError, load_key
+from autopilot.sitl.supervisor import STOP_TIMEOUT_S, Child, Supervisor
 from autopilot.tuning.batch_eval import AXES
 from autopilot.tuning.cli import ProgressBar, pso_report, tune_params_file
 from autopilot.tuning.pso import PsoConfig
@@ -41,13 +41,12 @@ from autopilot.tuning.report import (
 )
 from params.schema import ParamError
 from simlink.contract.ports import SIM_PORT_BASE
-from simlink.contract.ready_line import ReadyTimeout, read_ready
+from simlink.contract.ready_line import ReadyTimeout
 from simlink.contract.scenario import ScenarioError, load_scenario, resolve_scenario_path
 from simlink.simulator import trajectory_sha256
 
 TUNERS = ("smesc", "pso", "fixed")
 STARTUP_TIMEOUT_S = 30.0
-STOP_TIMEOUT_S = 5.0
 
 
 class SitlError(RuntimeError):
@@ -147,49 +146,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class Child:
-    """A supervised child process with its stdout/stderr in files."""
-
-    def __init__(self, name: str, argv: list[str], out: Path, pipe_stdout: bool = False):
-        self.name = name
-        self.stderr_path = out / f"{name}.stderr.log"
-        self._stderr = open(self.stderr_path, "w")
-        self.proc = subprocess.Popen(
-            argv, stdout=subprocess.PIPE if pipe_stdout else subprocess.DEVNULL,
-            stderr=self._stderr, text=True, start_new_session=True)
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def poll(self) -> int | None:
-        return self.proc.poll()
-
-    def stop(self) -> int | None:
-        """SIGTERM, wait, SIGKILL: the child is gone when this returns."""
-        if self.proc.poll() is None:
-            try:
-                os.kill(self.proc.pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-            try:
-                self.proc.wait(STOP_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                os.kill(self.proc.pid, signal.SIGKILL)
-                self.proc.wait()
-        self._stderr.close()
-        return self.proc.returncode
-
-    def tail(self, lines: int = 15) -> str:
-        try:
-            return "\n".join(self.stderr_path.read_text().splitlines()[-lines:])
-        except OSError:
-            return ""
-
-
 def _ready_words(child: Child) -> list[str]:
     try:
-        return read_ready(child.proc, STARTUP_TIMEOUT_S)
+        return child.ready(STARTUP_TIMEOUT_S)
     except ReadyTimeout as exc:
         raise SitlError(f"{child.name} did not start ({exc}):\n{child.tail()}") from exc
 
@@ -278,7 +237,7 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
     # sleep, leaving the cores to the ground stations
     busy_poll = ["--busy-poll-ms", "1"] if speed == 0.0 and not keep_running else []
     sim_argv += busy_poll
-    children: list[Child] = []
+    supervisor = Supervisor()
     interrupted = False
 
     def on_signal(_signum, _frame):
@@ -287,8 +246,8 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        sim = Child("quad-sim", sim_argv, out, pipe_stdout=True)
-        children.append(sim)
+        sim = supervisor.start(sim_argv, out / "quad-sim.stderr.log", name="quad-sim",
+                               stdout=subprocess.PIPE)
         port = int(_ready_words(sim)[1])
         ap_argv = [sys.executable, "-m", "autopilot.main", "--scenario", str(scenario_path),
                    "-i", str(args.instance), "--sim-port", str(port), "--out", str(out),
@@ -302,8 +261,8 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
                             ("--signing-key", args.signing_key)):
             if value is not None:
                 ap_argv += [flag, str(value)]
-        autopilot = Child("quad-autopilot", ap_argv, out, pipe_stdout=True)
-        children.append(autopilot)
+        autopilot = supervisor.start(ap_argv, out / "quad-autopilot.stderr.log", name="quad-autopilot",
+                                     stdout=subprocess.PIPE)
         words = _ready_words(autopilot)
         gcs_port, api_port = int(words[1]), int(words[3])
         print(f"quad-sitl: {scenario.name} (seed {scenario.seed}, {duration:g} s), "
@@ -331,8 +290,7 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
                                 f"sim: {sim.tail(5)}\nautopilot: {autopilot.tail(5)}")
             time.sleep(0.02)
     finally:
-        for child in reversed(children):
-            child.stop()
+        supervisor.stop_all(2 * STOP_TIMEOUT_S)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     if interrupted and not keep_running:

@@ -10,7 +10,8 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from autopilot.testing.procs import ProcessRegistry, read_ready_port
+from autopilot.sitl.supervisor import Supervisor
+from autopilot.testing.procs import read_ready_port
 from simlink.contract.ready_line import read_ready
 
 
@@ -24,7 +25,7 @@ def read_autopilot_ports(proc: subprocess.Popen, timeout_s: float = 20.0) -> tup
 class LiveVehicle:
     """quad-sim (keep running) + quad-autopilot on ephemeral ports; ``gcs`` is a mavutil link."""
 
-    def __init__(self, procs: ProcessRegistry, workdir: Path, scenario: str = "ground-idle",
+    def __init__(self, procs: Supervisor, workdir: Path, scenario: str = "ground-idle",
                  speed_factor: float = 0.0, with_sim: bool = True, extra_ap_args=(),
                  api_remote_port: int | None = None):
         self.procs = procs

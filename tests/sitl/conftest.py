@@ -1,11 +1,11 @@
 import pytest
 
-from autopilot.testing.procs import ProcessRegistry
+from autopilot.sitl.supervisor import Supervisor
 
 
 @pytest.fixture
 def procs():
-    registry = ProcessRegistry()
+    registry = Supervisor()
     try:
         yield registry
     finally:

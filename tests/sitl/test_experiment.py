@@ -7,7 +7,7 @@ import json
 import subprocess
 import sys
 
-from autopilot.testing.procs import kill_pid
+from autopilot.sitl.supervisor import kill_pid
 
 
 def test_quick_paper_experiment_writes_every_output(tmp_path):

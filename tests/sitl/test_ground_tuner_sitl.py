@@ -77,7 +77,7 @@ def test_ground_session_beats_the_defaults_on_every_axis(procs, tmp_path):
     # gains: ISE 0.0325 with the default roll/pitch gains, 0.0359 with PSO's), so yaw must
     # improve by more than that coupling costs it; 30 s on a loaded CI machine once did not.
     with SitlVehicle(tmp_path / "vehicle", seed=101, speed_factor=3.0,
-                     register=procs.pids.add) as vehicle:
+                     supervisor=procs) as vehicle:
         rc, stdout, stderr = tune_from_ground(vehicle.url, tmp_path / "tune", 60.0, timeout_s=240)
         assert rc == EXIT_OK, stdout + stderr
         with GcsClient(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
@@ -114,7 +114,7 @@ def test_ground_session_beats_the_defaults_on_every_axis(procs, tmp_path):
 
 def test_telemetry_cut_mid_session_restores_the_original_gains_and_holds(procs, tmp_path):
     with SitlVehicle(tmp_path / "vehicle", seed=102, speed_factor=SPEED,
-                     register=procs.pids.add) as vehicle, \
+                     supervisor=procs) as vehicle, \
             UdpFaultProxy(("127.0.0.1", vehicle.gcs_port), FaultPlan(), FaultPlan()) as proxy, \
             GcsClient(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
         # the proxy's "to_autopilot" direction is vehicle -> tuner here: the telemetry
@@ -142,7 +142,7 @@ def test_telemetry_cut_mid_session_restores_the_original_gains_and_holds(procs, 
 
 def test_unknown_param_and_rejected_param_set_leave_verified_original_gains(procs, tmp_path):
     with SitlVehicle(tmp_path / "vehicle", seed=103, speed_factor=SPEED,
-                     register=procs.pids.add) as vehicle, \
+                     supervisor=procs) as vehicle, \
             GcsClient(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
         unknown = tmp_path / "unknown.yaml"
         unknown.write_text("axes:\n  roll:\n    params: [ATT_ROLL_KP, ATT_ROLL_KX, ATT_ROLL_KD]\n"

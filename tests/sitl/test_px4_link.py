@@ -25,7 +25,8 @@ import pytest
 from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
-from autopilot.testing.procs import ProcessRegistry, read_ready_port, wait_exit
+from autopilot.sitl.supervisor import Supervisor
+from autopilot.testing.procs import read_ready_port, wait_exit
 from autopilot.testing.px4_sim_client import Px4Peer, Step, captured_px4_frames, replay_answers
 from simlink import server as sim_server
 from simlink.contract.wire import MSG_ID_HEARTBEAT, MSG_ID_HIL_STATE_QUATERNION, HilActuatorControls
@@ -61,7 +62,7 @@ class Sim:
             time.sleep(0.02)
 
 
-def start_sim(registry: ProcessRegistry, out: Path, *args: str) -> Sim:
+def start_sim(registry: Supervisor, out: Path, *args: str) -> Sim:
     out.mkdir(parents=True, exist_ok=True)
     log = out / "quad-sim.log"
     proc = registry.start([sys.executable, "-m", "simlink.server", "--px4", "--port", "0",
@@ -73,7 +74,7 @@ def start_sim(registry: ProcessRegistry, out: Path, *args: str) -> Sim:
 def shared_sim(tmp_path_factory):
     """One simulator for the tests that only need a live server (each connects anew); after
     them all it is still serving and has logged no traceback."""
-    registry = ProcessRegistry()
+    registry = Supervisor()
     try:
         sim = start_sim(registry, tmp_path_factory.mktemp("px4-shared"), "--peer-timeout", str(PEER_TIMEOUT_S))
         yield sim
@@ -264,7 +265,7 @@ def climb_and_hold(step: Step):
 
 
 def test_same_seed_same_bytes_and_trajectory(tmp_path):
-    registry = ProcessRegistry()
+    registry = Supervisor()
     try:
         runs = []
         for name, seed in (("a", "5"), ("b", "5"), ("c", "6")):
@@ -299,7 +300,7 @@ def test_replaying_px4s_captured_frames_holds_lockstep(tmp_path):
     4.132 s (simulated 3.132 s) with its idle outputs, on the ground."""
     hello, answers = replay_answers(captured_px4_frames(CAPTURE))
     assert len(hello) == 2 and len(answers) == 885 and min(answers) == 1_064_000
-    registry = ProcessRegistry()
+    registry = Supervisor()
     try:
         sim = start_sim(registry, tmp_path, "--duration", str((max(answers) - 1_000_000) * 1e-6))
         peer = sim.peer()
@@ -339,7 +340,7 @@ def test_replaying_px4s_captured_frames_holds_lockstep(tmp_path):
 def test_dt_option_one_physics_step_per_lockstep_step(tmp_path, capsys):
     """--dt 0.004: one physics step (one record row) per 4 ms lockstep step, as Gazebo classic's
     PX4 worlds; a step that does not divide 4 ms, or is out of range, is refused."""
-    registry = ProcessRegistry()
+    registry = Supervisor()
     try:
         sim = start_sim(registry, tmp_path, "--dt", "0.004", "--duration", "0.4")
         peer = connected(sim)

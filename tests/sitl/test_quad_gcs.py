@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.sitl.supervisor import Supervisor
 from autopilot.testing.live_vehicle import LiveVehicle
-from autopilot.testing.procs import ProcessRegistry
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
 from params.store import ParamStore
@@ -49,7 +49,7 @@ def one_line_error(proc) -> str:
 
 @pytest.fixture(scope="module")
 def module_procs():
-    registry = ProcessRegistry()
+    registry = Supervisor()
     try:
         yield registry
     finally:

@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot.testing.procs import ProcessRegistry, read_ready_port, wait_exit
+from autopilot.sitl.supervisor import Supervisor
+from autopilot.testing.procs import read_ready_port, wait_exit
 from simlink.simulator import RECORD_COLUMNS
 
 PX4_BUILD = os.environ.get("PX4_BUILD")
@@ -201,7 +202,7 @@ def px4_in_quad_sim(tmp_path):
     etc = px4_etc_with_gcs_port(build, tmp_path, gcs_port)
     wd = tmp_path / "wd"
     wd.mkdir()
-    registry = ProcessRegistry()
+    registry = Supervisor()
     gcs = Gcs(gcs_port, instance + 1)
     run = None
     try:

@@ -5,28 +5,16 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import signal
+import subprocess
 import sys
 import time
 
 from pymavlink import mavutil
 
-from autopilot.testing.procs import kill_pid
-from simlink.contract.ready_line import ready_fields
+from autopilot.sitl.supervisor import kill_pid
 
 MAV = mavutil.mavlink
-READY = r"READY sim \d+ gcs \d+ api \d+ sim_pid \d+ autopilot_pid \d+"
-
-
-def wait_for(pattern: str, path, timeout_s: float = 30.0) -> re.Match:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        match = re.search(pattern, path.read_text() if path.exists() else "")
-        if match:
-            return match
-        time.sleep(0.05)
-    raise AssertionError(f"{pattern!r} not in {path}:\n{path.read_text() if path.exists() else ''}")
 
 
 def recv(conn, kind, timeout_s, condition=lambda m: True):
@@ -52,11 +40,10 @@ def test_keep_running_waits_on_the_ground_for_a_gcs(procs, tmp_path):
     log = tmp_path / "sitl.log"
     sitl = procs.start([sys.executable, "-m", "autopilot.sitl", "--keep-running", "--sim-port", "0",
                         "--gcs-port", "0", "--api-port", "0", "--speed-factor", "3",
-                        "--out", str(tmp_path / "out")], log)
-    match = wait_for(READY, log)
-    fields = ready_fields(match.group(0).split()[1:])
+                        "--out", str(tmp_path / "out")], log, stdout=subprocess.PIPE)
+    fields = sitl.ready_fields(30)
+    procs.adopt_ready(fields)
     sim_pid, ap_pid, gcs_port = fields["sim_pid"], fields["autopilot_pid"], fields["gcs"]
-    procs.pids.update({sim_pid, ap_pid})
     conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{gcs_port}", source_system=255,
                                       source_component=190)
     try:
@@ -93,10 +80,10 @@ def test_ctrl_c_stops_a_long_flight_with_its_outputs(procs, tmp_path):
     out = tmp_path / "out"
     sitl = procs.start([sys.executable, "-m", "autopilot.sitl", "--tuner", "fixed", "--duration",
                         "3000", "--speed-factor", "0", "--sim-port", "0", "--gcs-port", "0",
-                        "--api-port", "0", "--out", str(out)], log)
-    fields = ready_fields(wait_for(READY, log).group(0).split()[1:])
+                        "--api-port", "0", "--out", str(out)], log, stdout=subprocess.PIPE)
+    fields = sitl.ready_fields(30)
+    procs.adopt_ready(fields)
     sim_pid, ap_pid = fields["sim_pid"], fields["autopilot_pid"]
-    procs.pids.update({sim_pid, ap_pid})
     os.kill(sitl.pid, signal.SIGINT)
     assert sitl.wait(timeout=60) == 130
     text = log.read_text()

@@ -155,7 +155,7 @@ def test_the_layer_check_can_fail():
     sources = _sources()
     sources["autopilot.core.bad"] = ast.parse("from simlink.simulator import Simulator\n")
     sources["autopilot.gcs.bad"] = ast.parse("def f():\n    from autopilot.vehicle import commander\n")
-    sources["autopilot.sitl.bad"] = ast.parse("from autopilot.testing.procs import ProcessRegistry\n")
+    sources["autopilot.sitl.bad"] = ast.parse("from autopilot.testing.procs import wait_exit\n")
     sources["autopilot.experiments.bad"] = ast.parse("import autopilot.testing.fuzz\n")
     sources["simlink.contract.bad"] = ast.parse("from simlink import dynamics\n")
     sources["autopilot.vehicle.bad"] = ast.parse("import simlink.sensors\n")
