@@ -15,7 +15,7 @@ Kd costs on the evaluation, and the rank correlation of window cost and evaluati
 random altitude gains inside the params' bounds. Batched: the same controller and physics as
 the SITL (``autopilot.tuning.batch_eval``).
 
-    python tools/altitude_step_size.py [--kp 20 --ki 1.5] [--sizes 1.5,2,3,4,5] [--random 64]
+    python -m tools.altitude_step_size [--kp 20 --ki 1.5] [--sizes 1.5,2,3,4,5] [--random 64]
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from autopilot.tuning.batch_eval import evaluate
 from autopilot.vehicle.autotune import TAIL_FRACTION, predicted_step_cost
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 
 FIRST_STEP_S = 1.0
 EVAL_SEED = 7

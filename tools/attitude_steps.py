@@ -6,7 +6,7 @@ ISE of ATTITUDE against the target (the tuner's cost: 1 s windows, the tail extr
 10 s, :func:`autopilot.vehicle.autotune.predicted_step_cost`), the overshoot and the 10-90 %
 rise time, medians over the steps. Each step is placed where ATTITUDE_TARGET echoes it.
 
-    python tools/attitude_steps.py --connect udpin:127.0.0.1:14657 --out steps.json
+    python -m tools.attitude_steps --connect udpin:127.0.0.1:14657 --out steps.json
 
 The vehicle must hover (LOITER); it is left in LOITER. Prints one Markdown row per axis.
 """
@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from autopilot.gcs.client import GcsClient, euler_to_quaternion
 from autopilot.gcs.thrust_hold import ThrustHold
 from autopilot.vehicle.autotune import predicted_step_cost
-from simlink.frames import quaternion_to_euler
+from simlink.contract.frames import quaternion_to_euler
 
 AXES = ("roll", "pitch", "yaw")
 PATTERN_DEG = (6.0, -6.0, 6.0, -6.0, 6.0, -6.0, 6.0)    # from level: the first is a half step

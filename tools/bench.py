@@ -2,9 +2,9 @@
 """Every performance benchmark in one table, each figure beside its target and the comparison
 measured in the same run (issue "Performance and scale").
 
-    python tools/bench.py            # the full run (~2 min; PSO 30 x 50 alone is ~50 s)
-    python tools/bench.py --quick    # a smoke run: tiny sizes, figures not meaningful
-    python tools/bench.py --json     # machine-readable
+    python -m tools.bench            # the full run (~2 min; PSO 30 x 50 alone is ~50 s)
+    python -m tools.bench --quick    # a smoke run: tiny sizes, figures not meaningful
+    python -m tools.bench --json     # machine-readable
 
 Rows: lockstep SITL real-time factor (two processes over UDP, SMESC adapting, as ``quad-sitl``
 reports it) with the per-step split between simulator, autopilot and link, vs the same code
@@ -29,14 +29,13 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import bench_codec
-
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning import batch_eval
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.poller import Poller
-from simlink.scenario import load_scenario
+from simlink.contract.poller import Poller
+from simlink.contract.scenario import load_scenario
+from tools import bench_codec
 
 
 def lockstep(duration_s: float, runs: int) -> dict:
@@ -98,7 +97,7 @@ def estimator_cost(duration_s: float, repeats: int) -> dict:
     from autopilot.core.estimator import estimate_from_hil
     from autopilot.core.sensor_estimator import SensorEstimator
     from autopilot.vehicle.flight_stack import FlightStack
-    from simlink.geodesy import Home
+    from simlink.contract.geodesy import Home
     from simlink.simulator import Simulator
 
     scenario = replace(load_scenario("takeoff-hold"), duration_s=duration_s)
@@ -143,8 +142,8 @@ def critical_path(steps: int) -> dict:
     from autopilot.logger.log_directory import LogDirectory
     from autopilot.main import log_info
     from autopilot.vehicle.flight_stack import FlightStack
+    from simlink.contract.wire import FrameParser, Mavlink2Encoder
     from simlink.simulator import Simulator
-    from simlink.wire import FrameParser, Mavlink2Encoder
 
     scenario = replace(load_scenario("smesc-tune"), duration_s=steps * 1e-3)
     store = ParamStore(ParamSchema.load())
@@ -290,13 +289,13 @@ def pso(swarm: int, iters: int, duration_s: float | None) -> float:
 def params(sets: int, lists: int) -> dict:
     import statistics
 
-    from autopilot.sitl.procs import ProcessRegistry
-    from autopilot.sitl.vehicle import Vehicle
+    from autopilot.sitl.supervisor import Supervisor
+    from autopilot.testing.live_vehicle import LiveVehicle
 
     count = len(ParamSchema.load())
-    registry = ProcessRegistry()
+    registry = Supervisor()
     try:
-        vehicle = Vehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
+        vehicle = LiveVehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
         set_times, list_times = [], []
         for i in range(sets):
             value = 0.25 + 0.001 * (i % 10 + 1)

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark the sim-link MAVLink codec: pymavlink vs ``simlink.wire`` side by side.
+"""Benchmark the sim-link MAVLink codec: pymavlink vs ``simlink.contract.wire`` side by side.
 
 Cases (per lockstep step the simulator sends HIL_STATE_QUATERNION + HIL_SENSOR in one
 datagram and the autopilot answers with one HIL_ACTUATOR_CONTROLS frame):
@@ -23,10 +23,10 @@ identical bytes and equal decoded values for the benchmark messages.
 
 Usage::
 
-    python tools/bench_codec.py            # full run, table
-    python tools/bench_codec.py --quick    # short smoke run
-    python tools/bench_codec.py --json     # machine-readable output
-    python tools/bench_codec.py --min-speedup 10   # exit 1 if an enc+dec row is slower
+    python -m tools.bench_codec            # full run, table
+    python -m tools.bench_codec --quick    # short smoke run
+    python -m tools.bench_codec --json     # machine-readable output
+    python -m tools.bench_codec --min-speedup 10   # exit 1 if an enc+dec row is slower
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ import timeit
 import pymavlink
 from pymavlink.dialects.v20 import common as mavcommon
 
-from simlink.wire import (
+from simlink.contract.wire import (
     FrameParser,
     HilActuatorControls,
     HilSensor,

@@ -2,7 +2,7 @@
 """Param protocol timings on loopback: full PARAM_REQUEST_LIST download and PARAM_SET round trip.
 
 Starts a simulator + autopilot (ephemeral ports, ground-idle), talks to it as a pymavlink GCS,
-and prints median/max wall times. Usage: python tools/bench_params.py [--sets N] [--lists N]
+and prints median/max wall times. Usage: python -m tools.bench_params [--sets N] [--lists N]
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from autopilot.sitl.procs import ProcessRegistry
-from autopilot.sitl.vehicle import Vehicle  # the same process harness the tests use)
+from autopilot.sitl.supervisor import Supervisor
+from autopilot.testing.live_vehicle import LiveVehicle  # the same process harness the tests use)
 from params.schema import ParamSchema
 
 
@@ -25,9 +25,9 @@ def main() -> int:
     parser.add_argument("--lists", type=int, default=5)
     args = parser.parse_args()
     count = len(ParamSchema.load())
-    registry = ProcessRegistry()
+    registry = Supervisor()
     try:
-        vehicle = Vehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
+        vehicle = LiveVehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
         set_times = []
         for i in range(args.sets):
             value = 0.25 + 0.001 * (i % 10 + 1)

@@ -11,7 +11,7 @@ refinement around the best. It prints, per session, the session's ratio to PSO's
 ratio with PSO's gains on that axis, and the best ratio any gains on that axis reach. When the
 best is above a target, no tuning of that axis alone can reach it.
 
-    python tools/coupling_oracle.py docs/results/campaign [--axes yaw] [--duration 180]
+    python -m tools.coupling_oracle docs/results/campaign [--axes yaw] [--duration 180]
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 from autopilot.tuning.batch_eval import evaluate
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 
 AXES = tuple(GAIN_PARAMS)
 

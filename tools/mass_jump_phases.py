@@ -7,7 +7,7 @@ lowest and highest altitude of each run and the lowest of all. The default is th
 excitation, 4 m climbs with a ramp return in 6 s windows; ``--shape 0 --size 1.5 --window 3``
 is the ±0.75 m square wave it replaced.
 
-    python tools/mass_jump_phases.py [--shape 1 --size 4 --window 6] [--phases 16] [--mass 1.5]
+    python -m tools.mass_jump_phases [--shape 1 --size 4 --window 6] [--phases 16] [--mass 1.5]
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from autopilot.tuning.executors import open_executor
 from autopilot.vehicle.autotune import STEP_OFFSETS
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.scenario import PlantChange, load_scenario
+from simlink.contract.scenario import PlantChange, load_scenario
 from simlink.simulator import RECORD_COLUMNS
 
 DOWN = RECORD_COLUMNS.index("down_m")

@@ -12,8 +12,8 @@ base + i for the scenario noise
 and for its plant change. Prints the violation rates side by side and, for SMESC on, whether
 every adapted gain stayed inside its bounds.
 
-    python tools/monte_carlo.py --runs 200 --workers 2            # the soak figure
-    python tools/monte_carlo.py --runs 4 --duration 12 --json -   # a smoke run
+    python -m tools.monte_carlo --runs 200 --workers 2            # the soak figure
+    python -m tools.monte_carlo --runs 4 --duration 12 --json -   # a smoke run
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from autopilot.vehicle.autotune import AXIS_BITS
 from params.names import GAIN_PARAMS
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.scenario import PlantChange, load_scenario
+from simlink.contract.scenario import PlantChange, load_scenario
 from simlink.simulator import RECORD_COLUMNS
 
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}

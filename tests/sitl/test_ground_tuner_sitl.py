@@ -8,7 +8,6 @@ teardown, whatever the outcome.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -21,9 +20,9 @@ from pathlib import Path
 import pytest
 
 from autopilot.gcs.client import GcsClient
-from autopilot.sitl.fault_proxy import FaultPlan, UdpFaultProxy
 from autopilot.sitl.inprocess import fly_in_process
-from autopilot.sitl.vehicle import Vehicle
+from autopilot.testing.fault_proxy import FaultPlan, UdpFaultProxy
+from autopilot.testing.live_vehicle import LiveVehicle
 from autopilot.tuning.ground_tuner import (
     EXIT_ABORTED,
     EXIT_INTERRUPTED,
@@ -33,15 +32,10 @@ from autopilot.tuning.ground_tuner import (
 from autopilot.tuning.report import axis_metrics
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.scenario import load_scenario
+from simlink.contract.scenario import load_scenario
 
-# the measurement tool's vehicle and tuner runners (tools/ is not a package)
-_spec = importlib.util.spec_from_file_location(
-    "ground_vs_onboard", Path(__file__).resolve().parents[2] / "tools" / "ground_vs_onboard.py")
-_tool = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_tool)
-SitlVehicle, gains_from_params, tune_from_ground = (_tool.SitlVehicle, _tool.gains_from_params,
-                                                    _tool.tune_from_ground)
+# the measurement tool's vehicle and tuner runners
+from tools.ground_vs_onboard import SitlVehicle, gains_from_params, tune_from_ground
 
 SPEED = 4.0
 SCHEMA = ParamSchema.load()
@@ -83,7 +77,7 @@ def test_ground_session_beats_the_defaults_on_every_axis(procs, tmp_path):
     # gains: ISE 0.0325 with the default roll/pitch gains, 0.0359 with PSO's), so yaw must
     # improve by more than that coupling costs it; 30 s on a loaded CI machine once did not.
     with SitlVehicle(tmp_path / "vehicle", seed=101, speed_factor=3.0,
-                     register=procs.pids.add) as vehicle:
+                     supervisor=procs) as vehicle:
         # the claim is the tuning, not the link watchdog (its own tests below): a loaded
         # machine running the suite's other flights beside it has stalled telemetry 0.5 s
         rc, stdout, stderr = tune_from_ground(vehicle.url, tmp_path / "tune", 60.0,
@@ -123,7 +117,7 @@ def test_ground_session_beats_the_defaults_on_every_axis(procs, tmp_path):
 
 def test_telemetry_cut_mid_session_restores_the_original_gains_and_holds(procs, tmp_path):
     with SitlVehicle(tmp_path / "vehicle", seed=102, speed_factor=SPEED,
-                     register=procs.pids.add) as vehicle, \
+                     supervisor=procs) as vehicle, \
             UdpFaultProxy(("127.0.0.1", vehicle.gcs_port), FaultPlan(), FaultPlan()) as proxy, \
             GcsClient(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
         # the proxy's "to_autopilot" direction is vehicle -> tuner here: the telemetry
@@ -151,7 +145,7 @@ def test_telemetry_cut_mid_session_restores_the_original_gains_and_holds(procs, 
 
 def test_unknown_param_and_rejected_param_set_leave_verified_original_gains(procs, tmp_path):
     with SitlVehicle(tmp_path / "vehicle", seed=103, speed_factor=SPEED,
-                     register=procs.pids.add) as vehicle, \
+                     supervisor=procs) as vehicle, \
             GcsClient(vehicle.url, source_system=MONITOR_SYSTEM_ID) as monitor:
         unknown = tmp_path / "unknown.yaml"
         unknown.write_text("axes:\n  roll:\n    params: [ATT_ROLL_KP, ATT_ROLL_KX, ATT_ROLL_KD]\n"
@@ -184,7 +178,7 @@ def test_unknown_param_and_rejected_param_set_leave_verified_original_gains(proc
 def test_signing_key_needed_and_ctrl_c_restores_the_original_gains(procs, tmp_path):
     key_file = tmp_path / "signing.key"
     key_file.write_text(os.urandom(32).hex() + "\n")
-    vehicle = Vehicle(procs, tmp_path / "v", scenario="smesc-tune", speed_factor=SPEED,
+    vehicle = LiveVehicle(procs, tmp_path / "v", scenario="smesc-tune", speed_factor=SPEED,
                       extra_ap_args=["--scenario", "smesc-tune", "--signing-key", str(key_file)])
     url = f"udpout:127.0.0.1:{vehicle.gcs_port}"
     # without the key the vehicle ignores every request: refused, nothing written

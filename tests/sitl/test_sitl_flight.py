@@ -14,8 +14,8 @@ from params.names import GAIN_PARAMS
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
 from params.store import ParamStore
-from simlink.airframe import NOMINAL
-from simlink.scenario import load_scenario
+from simlink.contract.airframe import NOMINAL
+from simlink.contract.scenario import load_scenario
 from simlink.simulator import RECORD_COLUMNS, trajectory_sha256
 
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
@@ -141,7 +141,7 @@ def test_instances_offset_ports_and_system_id(procs, tmp_path, instance):
     sim = procs.start([sys.executable, "-m", "simlink.server", "-i", str(instance),
                        "--duration", "0.05", "--out", str(out)], tmp_path / "sim.log",
                       stdout=__import__("subprocess").PIPE)
-    from autopilot.sitl.procs import read_ready_port, wait_exit
+    from autopilot.testing.procs import read_ready_port, wait_exit
     assert read_ready_port(sim) == 4560 + instance
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.settimeout(5.0)

@@ -10,8 +10,9 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from autopilot.sitl.procs import ProcessRegistry, read_ready_port
-from simlink.ready_line import read_ready
+from autopilot.sitl.supervisor import Supervisor
+from autopilot.testing.procs import read_ready_port
+from simlink.contract.ready_line import read_ready
 
 
 def read_autopilot_ports(proc: subprocess.Popen, timeout_s: float = 20.0) -> tuple[int, int, int]:
@@ -21,10 +22,10 @@ def read_autopilot_ports(proc: subprocess.Popen, timeout_s: float = 20.0) -> tup
     return int(words[1]), int(words[3]), int(words[5])
 
 
-class Vehicle:
+class LiveVehicle:
     """quad-sim (keep running) + quad-autopilot on ephemeral ports; ``gcs`` is a mavutil link."""
 
-    def __init__(self, procs: ProcessRegistry, workdir: Path, scenario: str = "ground-idle",
+    def __init__(self, procs: Supervisor, workdir: Path, scenario: str = "ground-idle",
                  speed_factor: float = 0.0, with_sim: bool = True, extra_ap_args=(),
                  api_remote_port: int | None = None):
         self.procs = procs
