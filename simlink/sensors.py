@@ -13,11 +13,11 @@ checks that this table and the defaults agree):
 | sensor | parameter | default | unit | mirrors |
 |---|---|---|---|---|
 | gyro | noise density | 8.7266e-4 | rad/s/√Hz | Gazebo `gazebo_imu_plugin` default (IIM-42653), iris's IMU [1] |
-| gyro | turn-on bias σ | 8.7e-3 | rad/s | Gazebo's former default (ADIS16448, 0.5 °/s) |
+| gyro | turn-on bias σ | 4.0e-4 | rad/s | ours: the residual of PX4's gyro calibration at rest before arming [5] |
 | gyro | bias random walk | 3.8785e-5 | rad/s²/√Hz | Gazebo's former default (ADIS16448) |
 | gyro | bias correlation time | 1000 | s | Gazebo `gazebo_imu_plugin` |
 | accel | noise density | 6.37e-3 | m/s²/√Hz | Gazebo `gazebo_imu_plugin` default (IIM-42653) [1] |
-| accel | turn-on bias σ | 0.1 | m/s² | ours: a calibrated sensor's residual [2] |
+| accel | turn-on bias σ | 0.01 | m/s² | ours: a calibrated sensor's residual (1 mg) [2] |
 | accel | bias random walk | 6.0e-3 | m/s³/√Hz | Gazebo's former default (ADIS16448) |
 | accel | bias correlation time | 300 | s | Gazebo `gazebo_imu_plugin` |
 | mag | declination | 3.4 | deg | PX4's WMM table at PX4 SITL's home [3] |
@@ -25,7 +25,7 @@ checks that this table and the defaults agree):
 | mag | field strength | 0.482 | gauss | PX4's WMM table at that home |
 | mag | rate | 50 | Hz | PX4 `sensor_mag_sim` (Gazebo iris: 100) |
 | mag | noise density | 4.0e-4 | gauss/√Hz | Gazebo `gazebo_magnetometer_plugin` (iris.sdf) |
-| mag | turn-on bias σ | 5.0e-3 | gauss | ours: hard-iron residual after calibration (Gazebo has none) |
+| mag | turn-on bias σ | 0.0 | gauss | calibrated: no hard-iron residual, as Gazebo `gazebo_magnetometer_plugin` [6] |
 | mag | bias random walk | 6.4e-6 | gauss/s/√Hz | Gazebo `gazebo_magnetometer_plugin` (iris.sdf) |
 | mag | bias correlation time | 600 | s | Gazebo `gazebo_magnetometer_plugin` (iris.sdf) |
 | baro | rate | 50 | Hz | Gazebo `gazebo_barometer_plugin` (iris.sdf; PX4 `sensor_baro_sim`: 20) |
@@ -43,10 +43,20 @@ checks that this table and the defaults agree):
 [1] Gazebo classic = PX4-SITL_gazebo-classic (`include/gazebo_*_plugin.h`, `models/iris/iris.sdf.jinja`);
 its IMU defaults became IIM-42653 figures without bias walk in 2025; the bias figures are its
 former ADIS16448 defaults. [2] Gazebo's former 0.196 m/s² is an uncalibrated sensor's and
-reaches EKF2_ABL_LIM (0.4 m/s²) at 2σ. [3] PX4's `geo_magnetic_tables.hpp`, interpolated at
+reaches EKF2_ABL_LIM (0.4 m/s²) at 2σ; PX4 calibrates the accelerometer before flight (six
+orientations at rest, each averaged over seconds, and the level-horizon calibration), so what
+is left is the sensor's stability, about 1 mg for a consumer MEMS IMU. No estimator sees a
+horizontal accelerometer bias in a flight that does not yaw: it reads as a tilt of |b| / g.
+[3] PX4's `geo_magnetic_tables.hpp`, interpolated at
 47.397742°N 8.545594°E (simlink.geodesy.Home); another home needs its own field. [4] PX4's
 `px4-rc.simulator` sets EKF2_GPS_DELAY to 10 ms when it starts `simulator_mavlink`: set it to
-120 ms to match (docs/px4_sim.md).
+120 ms to match (docs/px4_sim.md). [5] Gazebo iris's gyro has a 0.5 °/s (8.7e-3 rad/s)
+turn-on bias; PX4 learns it on the ground before arming (the `gyro_calibration` module at rest,
+EKF2's bias states): the residual is the mean of the gyro's noise over that time, 8.7e-4 rad/s/√Hz
+over about 5 s. The scenarios arm at t = 0, so the simulator serves the calibrated gyro rather
+than a pre-flight period (docs/estimation.md). [6] PX4-SITL_gazebo-classic's magnetometer adds
+noise and a bias walk, no turn-on (hard-iron) offset; a real one's is removed by PX4's
+magnetometer calibration.
 
 White noise given as a density N is drawn per sample with σ = N / √dt, so the average of the
 samples over an interval T has σ = N / √T whatever the sample rate (the IMU is sampled at the
@@ -88,11 +98,11 @@ class ImuParams:
     """Gyro and accelerometer noise (module table)."""
 
     gyro_noise_density_rad_s_rt_hz: float = 8.7266e-4
-    gyro_bias_turn_on_sigma_rad_s: float = 8.7e-3
+    gyro_bias_turn_on_sigma_rad_s: float = 4.0e-4
     gyro_bias_random_walk_rad_s2_rt_hz: float = 3.8785e-5
     gyro_bias_correlation_time_s: float = 1000.0
     accel_noise_density_m_s2_rt_hz: float = 6.37e-3
-    accel_bias_turn_on_sigma_m_s2: float = 0.1
+    accel_bias_turn_on_sigma_m_s2: float = 0.01
     accel_bias_random_walk_m_s3_rt_hz: float = 6.0e-3
     accel_bias_correlation_time_s: float = 300.0
 
@@ -106,7 +116,7 @@ class MagParams:
     field_strength_gauss: float = 0.482
     rate_hz: float = 50.0
     noise_density_gauss_rt_hz: float = 4.0e-4
-    bias_turn_on_sigma_gauss: float = 5.0e-3
+    bias_turn_on_sigma_gauss: float = 0.0
     bias_random_walk_gauss_s_rt_hz: float = 6.4e-6
     bias_correlation_time_s: float = 600.0
 

@@ -19,10 +19,16 @@ filter's gain for it starts high while the gyro bias is unknown and settles as t
 covariance shrinks, which a fixed-gain complementary filter cannot do. The horizontal
 accelerometer bias looks exactly like a tilt unless the vehicle yaws: the filter carries it
 so as not to be overconfident, but the tilt it settles on is off by about |b_a,xy| / g (the
-"floor" of docs/estimation.md). Likewise the magnetometer's hard-iron residual turns its
-heading by a constant b_ψ that only the GPS (when the vehicle accelerates) can tell from a
-heading error: carried as a state, it keeps the filter from taking the offset for a tilt
-(a tilt error turns the tilt-compensated field by tan(inclination) ≈ 2 times as much).
+"floor" of docs/estimation.md; for the calibrated accelerometer's 0.01 m/s² residual, 0.06°
+at 1σ). Likewise a magnetometer's hard-iron offset turns its heading by a constant b_ψ that
+only the GPS (when the vehicle accelerates) can tell from a heading error: the state is
+carried, but with a calibrated magnetometer (no hard-iron residual, as PX4 SITL's Gazebo
+magnetometer) its prior is small, so the heading is what the magnetometer says.
+
+The priors are those of a vehicle calibrated on the ground as PX4's (the gyro's offset at
+rest, the accelerometer and magnetometer calibrations): a loose gyro-bias prior (the raw
+turn-on σ) lets the filter chase the GPS velocity's noise with the bias, which doubled the
+attitude error (docs/estimation.md, "the second increment").
 
 The covariance is propagated every ``PREDICT_PERIOD_US`` (with Φ = I + FT + (FT)²/2), the
 measurements are fused one scalar at a time (H selects a state, or a row for the heading),
@@ -49,14 +55,14 @@ ACCEL_BIAS_WALK_M_S3_RT_HZ = 1e-6
 GPS_VEL_NOISE_M_S = 0.1                   # GPS 0.06-0.08 horizontal
 GPS_POS_NOISE_M = 0.3                     # GPS 0.2
 MAG_HEADING_NOISE_RAD = 0.01              # 0.029 per sample at 250 Hz, 0.006 over 25 (the bias is b_ψ)
-MAG_HEADING_BIAS_RAD = 0.03               # hard-iron residual 5 mG over the 0.22 G horizontal field
+MAG_HEADING_BIAS_RAD = 1e-3               # calibrated: no hard-iron residual (simlink.sensors)
 MAG_HEADING_BIAS_WALK_RAD_S_RT_HZ = 1e-4
 # initial uncertainty (after the alignment on the accelerometer and the magnetometer)
-INIT_TILT_RAD = math.radians(1.0)
-INIT_HEADING_RAD = math.radians(5.0)
+INIT_TILT_RAD = 4e-3                      # 30 ms of accelerometer: σ 0.037 m/s² over g
+INIT_HEADING_RAD = 0.035                  # one magnetometer sample: σ 0.029 rad
 INIT_VEL_M_S = 0.3
 INIT_POS_M = 1.0
-INIT_GYRO_BIAS_RAD_S = 0.01               # turn-on σ 8.7e-3
+INIT_GYRO_BIAS_RAD_S = 1e-3               # calibrated at rest: turn-on residual σ 4e-4
 INIT_ACCEL_BIAS_M_S2 = 1e-4
 
 

@@ -8,6 +8,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 import yaml
 from pymavlink import mavutil
 
@@ -54,6 +55,23 @@ def test_sensor_flight_is_the_in_process_one_and_reports_its_estimator(procs, tm
     while (msg := log.recv_match(type="ESTIMATOR_STATUS")) is not None:
         statuses.append(msg)
     assert len(statuses) >= 1 and all(m.flags & 1 for m in statuses)       # attitude valid
+
+
+@pytest.mark.parametrize("scenario, attitude_target_deg", [("takeoff-hold", 0.3), ("paper-step", 1.0)])
+def test_the_issue_targets_on_the_sensors(procs, tmp_path, scenario, attitude_target_deg):
+    """Issue 21's targets, `quad-sitl --sensors --tuner fixed --seed 1` over the whole flight:
+    attitude RMS ≤ 0.3° on takeoff-hold and ≤ 1.0° on paper-step, altitude RMS ≤ 0.15 m, against
+    the truth (measured 0.274° / 0.414°, 0.031 m / 0.036 m: docs/estimation.md). The tilt sits at
+    the calibrated accelerometer's floor |b_a,xy| / g (0.13° and 0.08° for seed 1) within 0.1°."""
+    out = tmp_path / "run"
+    rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--sensors", "--seed", "1", "--scenario", scenario],
+                                   out, timeout_s=300.0)
+    assert rc == 0, stderr
+    est = json.loads((out / "metrics.json").read_text())["estimator"]
+    assert est["source"] == "sensors" and est["faults"] == []
+    assert 0.0 < est["attitude_rms_deg"] <= attitude_target_deg
+    assert 0.0 < est["altitude_rms_m"] <= 0.15
+    assert est["tilt_rms_deg"] < est["floors"]["tilt_deg"] + 0.1
 
 
 def test_gps_loss_through_the_link_lands_level(procs, tmp_path):

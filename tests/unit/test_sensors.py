@@ -165,14 +165,20 @@ def test_mag_field_is_the_wmm_field_at_home_rotated_into_the_body():
     assert (x, y, z) == pytest.approx((east, -north, down))
 
 
-def test_mag_noise_and_bias():
-    params = MagParams()
+@pytest.mark.parametrize("hard_iron_gauss", [5.0e-3, 0.0])
+def test_mag_noise_and_bias(hard_iron_gauss):
+    """A hard-iron offset when one is configured; the default (calibrated, as Gazebo's) has
+    none: its bias is the walk alone, σ_w √T ≈ 5e-5 G after the 20 s read here."""
+    params = replace(MagParams(), bias_turn_on_sigma_gauss=hard_iron_gauss)
+    assert MagParams().bias_turn_on_sigma_gauss == 0.0
     mag = MagModel(params, rng(5), 0.004)
     readings = np.array([mag.read((1.0, 0.0, 0.0, 0.0)) for _ in range(5000)])
     sigma = params.noise_density_gauss_rt_hz / math.sqrt(0.004)
     np.testing.assert_allclose(readings.std(axis=0), sigma, rtol=0.06)   # 5000 readings: ±6 % ≈ 6 s.e.
     bias = np.array(mag.bias_frd_gauss)
-    assert 0.0 < np.abs(bias).max() < 5 * params.bias_turn_on_sigma_gauss
+    walk_sigma = params.bias_random_walk_gauss_s_rt_hz * math.sqrt(5000 * 0.004)
+    assert 0.0 < np.abs(bias).max() < 5 * max(params.bias_turn_on_sigma_gauss, walk_sigma)
+    assert (np.abs(bias).max() > 5 * walk_sigma) == (hard_iron_gauss > 0.0)
     np.testing.assert_allclose(readings.mean(axis=0) - bias, params.field_ned_gauss, atol=5 * sigma / math.sqrt(5000))
 
 
