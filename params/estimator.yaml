@@ -10,15 +10,16 @@ parameters:
           short: Estimate source
           long: >-
             Where the controllers' attitude, position and velocity come from.
-            0 State: the simulator's measured state (HIL_STATE_QUATERNION, truth
-            plus the paper's noise model, §4.1) with the gyro of HIL_SENSOR, no
-            filtering: the model every published result was flown on. 1 Sensors:
-            the vehicle's own estimator on HIL_SENSOR (IMU, magnetometer,
-            barometer) and HIL_GPS, as PX4 flies; the simulator must serve its
-            sensor mode (quad-sim --sensors, or a scenario with sensors: true).
-            Taken at start-up and at a reboot.
+            1 Sensors (the default): the vehicle's own estimator on HIL_SENSOR
+            (IMU, magnetometer, barometer) and HIL_GPS, as PX4 flies; the
+            simulator serves its sensor mode (quad-sim's default). 0 State: the
+            simulator's measured state (HIL_STATE_QUATERNION, truth plus the
+            paper's noise model, §4.1) with the gyro of HIL_SENSOR, no filtering,
+            with quad-sim --state (or a scenario with sensors: false): what
+            quad-experiment paper, the SMESC campaigns, the Monte Carlo soak and
+            the batch evaluator (PSO) fly. Taken at start-up and at a reboot.
         type: int32
-        default: 0
+        default: 1
         min: 0
         max: 1
         unit: ""

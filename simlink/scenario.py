@@ -121,9 +121,9 @@ class Scenario:
     ground: bool = True
     airborne: bool = False          # start in the air with the rotors at hover speed
     auto_arm: bool = True           # the autopilot arms at t = 0 (a scripted flight)
-    # the simulator serves the sensor models (HIL_SENSOR from simlink.sensors, HIL_GPS) instead
-    # of the paper's noisy state (HIL_STATE_QUATERNION): docs/estimation.md
-    sensors: bool = False
+    # the simulator serves the sensor models (HIL_SENSOR from simlink.sensors, HIL_GPS), as PX4
+    # flies; false: the paper's noisy state (HIL_STATE_QUATERNION, its §4.1): docs/estimation.md
+    sensors: bool = True
     sensor_faults: tuple[SensorFault, ...] = ()
     initial_position_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     initial_euler_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -330,7 +330,7 @@ def parse_scenario(raw: Any, source: str = "<memory>") -> Scenario:
         ground=raw.get("ground", True),
         airborne=raw.get("airborne", False),
         auto_arm=raw.get("auto_arm", True),
-        sensors=raw.get("sensors", False),
+        sensors=raw.get("sensors", True),
         sensor_faults=tuple(_parse_sensor_fault(f, f"{source}: sensor_faults[{i}]")
                             for i, f in enumerate(faults)),
         initial_position_ned_m=tuple(float(v) for v in pos),

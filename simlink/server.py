@@ -4,10 +4,10 @@ Protocol, per physics step k (t_k = k·dt):
 
 1. The simulator binds UDP 127.0.0.1:4560 (+ instance) and waits for the autopilot's
    first MAVLink frame (a HEARTBEAT); it then answers to that source address.
-2. It sends one datagram: HIL_STATE_QUATERNION + HIL_SENSOR, both stamped t_k (the state
-   mode: the paper's measured state); or, in the sensor mode (``--sensors``, or a scenario
-   with ``sensors: true``), HIL_SENSOR from the sensor models and, when a fix is due, HIL_GPS
-   (:mod:`simlink.hil_sensors`; ground truth stays in the truth record).
+2. It sends one datagram: in the sensor mode (the default), HIL_SENSOR from the sensor
+   models and, when a fix is due, HIL_GPS (:mod:`simlink.hil_sensors`; ground truth stays in
+   the truth record); or, in the state mode (``--state``, or a scenario with ``sensors:
+   false``: the paper's measured state), HIL_STATE_QUATERNION + HIL_SENSOR, both stamped t_k.
 3. It waits for HIL_ACTUATOR_CONTROLS with ``time_usec == t_k``, applies it over
    [t_k, t_k+1) and advances. Replies for other times are stale duplicates and are ignored.
 4. If no answer arrives within the re-send timeout (wall clock), it re-sends the same
@@ -288,9 +288,13 @@ def build_arg_parser() -> argparse.ArgumentParser:
                              "the lockstep allows; default 0, with --px4 PX4_SIM_SPEED_FACTOR or 1)")
     parser.add_argument("--home", default=None, help="home LAT,LON,ALT (deg, deg, m AMSL)")
     parser.add_argument("--sensors", action="store_true",
-                        help="serve the sensor models (HIL_SENSOR, HIL_GPS at 10 Hz) instead of the "
-                             "paper's measured state; also on for a scenario with sensors: true "
-                             "(the autopilot then needs SYS_EST_SRC 1; docs/estimation.md)")
+                        help="serve the sensor models (HIL_SENSOR, HIL_GPS at 10 Hz): the default, "
+                             "this forces it for a scenario with sensors: false (the autopilot's "
+                             "SYS_EST_SRC 1; docs/estimation.md)")
+    parser.add_argument("--state", action="store_true",
+                        help="serve the paper's measured state (HIL_STATE_QUATERNION: truth plus its "
+                             "§4.1 noise) instead of the sensor models (the autopilot then needs "
+                             "SYS_EST_SRC 0)")
     parser.add_argument("--resend-timeout", type=float, default=RESEND_TIMEOUT_S,
                         help=f"wall seconds without an answer before a frame is re-sent "
                              f"(default {RESEND_TIMEOUT_S:g}; doubles up to {RESEND_TIMEOUT_MAX_S:g})")
@@ -330,6 +334,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.px4:
         return main_px4(args, scenario, home, AIRFRAMES[args.airframe])
+    if args.state and args.sensors:
+        print("quad-sim: --state and --sensors exclude each other", file=sys.stderr)
+        return 2
     if args.speed_factor is None:
         args.speed_factor = 0.0
     duration = args.duration if args.duration is not None else scenario.duration_s
@@ -342,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
                                speed_factor=args.speed_factor,
                                resend_timeout_s=args.resend_timeout,
                                busy_poll_s=args.busy_poll_ms * 1e-3,
-                               sensors=args.sensors or scenario.sensors)
+                               sensors=args.sensors or (scenario.sensors and not args.state))
     except OSError as exc:
         print(f"quad-sim: cannot bind {args.host}:{port}: {exc}", file=sys.stderr)
         return 1

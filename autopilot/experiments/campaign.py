@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.core.control import AXES
-from autopilot.sitl.inprocess import fly_in_process
+from autopilot.sitl.inprocess import fly_in_process, on_the_state_loop
 from autopilot.tuning.batch_eval import evaluate
 from autopilot.tuning.pso import PsoConfig, gain_bounds, tune_gains
 from params.names import GAIN_PARAMS
@@ -84,6 +84,7 @@ def run_tuning(job: TuningJob) -> dict:
     for name, value in job.start_gains + job.params:
         store.set(name, value)
     store.set("SMESC_EN", 1)
+    scenario = on_the_state_loop(scenario, store)      # PSO's loop, the ratios' reference
     started = time.perf_counter()
     _, stack = fly_in_process(scenario, store)
     session = stack.autotune_session()

@@ -60,10 +60,12 @@ class ExperimentError(RuntimeError):
 
 
 def _sitl(out: Path, **options) -> dict:
-    """One ``quad-sitl`` run on ephemeral ports (``options``: :class:`SitlConfig` fields)."""
+    """One ``quad-sitl --state`` run on ephemeral ports (``options``: :class:`SitlConfig`
+    fields): the paper's experiments fly its measured-state model (§4.1: truth plus noise,
+    SYS_EST_SRC 0), not the vehicle's sensors, and PSO's batch evaluation flies the same loop."""
     shown = " ".join(f"{k}={v}" for k, v in options.items())
-    print(f"quad-experiment: flying {shown}", file=sys.stderr, flush=True)
-    return run_sitl(SitlConfig(out=out, sim_port=0, gcs_port=0, api_port=0, **options))
+    print(f"quad-experiment: flying (the paper's measured-state model) {shown}", file=sys.stderr, flush=True)
+    return run_sitl(SitlConfig(out=out, sim_port=0, gcs_port=0, api_port=0, state=True, **options))
 
 
 def _variant_scenario(base: str, variant: dict, folder: Path, name: str) -> Path:

@@ -27,7 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from autopilot.sitl.inprocess import fly_in_process
+from autopilot.sitl.inprocess import fly_in_process, on_the_state_loop
 from autopilot.tuning.executors import open_executor
 from autopilot.vehicle.autotune import AXIS_BITS
 from params.names import GAIN_PARAMS
@@ -75,6 +75,7 @@ def fly_one(job: tuple[int, float, bool, bool]) -> dict:
             # the most aggressive settings the params allow
             store.set("SMESC_K", float(store.schema["SMESC_K"].max))
             store.set("SMESC_BETA", float(store.schema["SMESC_BETA"].min))
+    scenario = on_the_state_loop(scenario, store)      # the loop its figures were measured on
     sim, stack = fly_in_process(scenario, store)
     record = sim.record
     tilt = np.maximum(np.abs(record[:, COL["roll_rad"]]), np.abs(record[:, COL["pitch_rad"]]))

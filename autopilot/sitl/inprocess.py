@@ -9,6 +9,7 @@ tuning, batch experiments and fast tests; the SITL remains the product.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -28,6 +29,14 @@ from simlink.wire import (
 
 if TYPE_CHECKING:
     from params.store import ParamStore
+
+
+def on_the_state_loop(scenario: Scenario, params: ParamStore) -> Scenario:
+    """``scenario`` on the paper's measured-state model (its §4.1; ``quad-sim --state``), with
+    ``params``' SYS_EST_SRC set to 0 (State): the loop the batch evaluator and PSO fly, so the
+    campaigns and the Monte Carlo soak that compare with them fly it too (docs/estimation.md)."""
+    params.set("SYS_EST_SRC", 0)
+    return replace(scenario, sensors=False)
 
 
 def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorParams = NOMINAL,

@@ -79,7 +79,8 @@ class SitlConfig:
     api_port: int | None = None
     speed_factor: float | None = None
     signing_key: str | Path | None = None
-    sensors: bool = False
+    sensors: bool = False          # force the sensor mode (the default unless the scenario says not)
+    state: bool = False            # force the paper's measured-state model (quad-sim --state, SYS_EST_SRC 0)
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> SitlConfig:
@@ -96,6 +97,8 @@ class SitlConfig:
             scenario = "ground-idle" if self.keep_running else "paper-step"
         if tuner not in TUNERS:
             raise SitlError(f"unknown tuner {tuner!r} (choose from {', '.join(TUNERS)})")
+        if self.sensors and self.state:
+            raise SitlError("--sensors and --state exclude each other")
         return replace(self, tuner=tuner, scenario=scenario)
 
 
@@ -141,9 +144,12 @@ def build_arg_parser() -> argparse.ArgumentParser:
     parser.add_argument("--speed-factor", type=float, default=None,
                         help="simulated/real time pacing (default: as fast as possible; 1 with --keep-running)")
     parser.add_argument("--sensors", action="store_true",
-                        help="fly on the vehicle's sensors: quad-sim serves HIL_SENSOR and HIL_GPS from its "
-                             "sensor models and the autopilot estimates (SYS_EST_SRC 1); also on for a "
-                             "scenario with sensors: true (docs/estimation.md)")
+                        help="fly on the vehicle's sensors (the default): quad-sim serves HIL_SENSOR and "
+                             "HIL_GPS from its sensor models and the autopilot estimates (SYS_EST_SRC 1); "
+                             "forces it for a scenario with sensors: false (docs/estimation.md)")
+    parser.add_argument("--state", action="store_true",
+                        help="fly the paper's measured-state model instead (its §4.1: truth plus noise as "
+                             "HIL_STATE_QUATERNION, SYS_EST_SRC 0), as quad-experiment paper does")
     return parser
 
 
@@ -268,11 +274,14 @@ def _fly(args, scenario_path: Path, scenario, duration: float, out: Path, params
                 "--port", str(sim_port), "--speed-factor", str(speed), "--out", str(out)]
     if keep_running:
         sim_argv.append("--keep-running")
-    sensors = args.sensors or scenario.sensors
-    if sensors:
-        # the simulator's sensor mode and the estimator that reads it
+    if args.sensors or (scenario.sensors and not args.state):
+        # the simulator's sensor mode and the estimator that reads it (the default)
         sim_argv.append("--sensors")
         param_sets = [*param_sets, "SYS_EST_SRC=1"]
+    else:
+        # the paper's measured-state model (its §4.1), HIL_STATE_QUATERNION
+        sim_argv.append("--state")
+        param_sets = [*param_sets, "SYS_EST_SRC=0"]
     # an unpaced scripted flight is CPU-bound lockstep: poll for the peer's datagram instead
     # of sleeping in select (a wake-up costs more than a step here); paced or GCS sessions
     # sleep, leaving the cores to the ground stations

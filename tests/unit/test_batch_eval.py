@@ -25,7 +25,7 @@ from hypothesis import strategies as st
 
 from autopilot.core.control import _wrap_pi_inplace, wrap_pi, wrap_pi_batch
 from autopilot.core.pid import BatchPid, Pid, PidGains
-from autopilot.sitl.inprocess import fly_in_process
+from autopilot.sitl.inprocess import fly_in_process, on_the_state_loop
 from autopilot.tuning import batch_eval as be
 from autopilot.tuning.report import axis_metrics
 from params.schema import ParamSchema
@@ -51,8 +51,15 @@ TAKEOFF = parse_scenario({
 })
 
 
+def state_loop_flight(scenario):
+    """The in-process flight of the loop the batch twins: the paper's measured state
+    (SYS_EST_SRC 0; the default flies the sensors, which the batch does not model yet)."""
+    store = ParamStore(ParamSchema.load())
+    return fly_in_process(on_the_state_loop(scenario, store), store)
+
+
 def sitl_ise(scenario):
-    sim, _ = fly_in_process(scenario, ParamStore(ParamSchema.load()))
+    sim, _ = state_loop_flight(scenario)
     return {axis: m["ise"] for axis, m in axis_metrics(sim.record, scenario).items()}
 
 
@@ -97,7 +104,7 @@ def test_quantized_batch_of_one_is_the_in_process_flight(scenario):
     step (the ground, the gust and the plant change included). The ISE then agrees to the
     last few bits: the batch sums it step by step, axis_metrics with a trapezoid over the
     record (another summation order), hence 1e-13 relative (measured: up to 2.5e-15)."""
-    sim, _ = fly_in_process(scenario, ParamStore(ParamSchema.load()))
+    sim, _ = state_loop_flight(scenario)
     batch = be.evaluate(scenario, base_params=PARAMS, record=True, quantize=True)
     record = sim.record
     column = {name: i for i, name in enumerate(RECORD_COLUMNS)}

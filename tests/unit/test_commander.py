@@ -137,7 +137,9 @@ def test_smesc_excitation_keeps_the_velocity_feed_forward():
     from autopilot.vehicle.flight_stack import FlightStack
     from simlink.wire import HilStateQuaternion
 
-    stack = FlightStack(ParamStore(ParamSchema.load()))
+    store = ParamStore(ParamSchema.load())
+    store.set("SYS_EST_SRC", 0)          # the state source: HIL_STATE_QUATERNION frames below
+    stack = FlightStack(store)
     flown = []
     controller_update = stack.controller.update
     stack.controller.update = lambda est, sp, dt: (flown.append(sp), controller_update(est, sp, dt))[1]

@@ -221,7 +221,9 @@ def test_flight_log_rows_are_the_steps_outputs():
     from params.schema import ParamSchema
     from params.store import ParamStore
     scenario = replace(load_scenario("paper-step"), duration_s=0.05)
-    stack = FlightStack(ParamStore(ParamSchema.load()), scenario, log_steps=scenario.step_count)
+    store = ParamStore(ParamSchema.load())
+    store.set("SYS_EST_SRC", 0)          # the state source: sim.measure()'s frames below
+    stack = FlightStack(store, scenario, log_steps=scenario.step_count)
     sim = Simulator(scenario)
     expected = []
     for k in range(scenario.step_count + 5):

@@ -27,6 +27,7 @@ NAN, INF = float("nan"), float("inf")
 @pytest.fixture
 def links():
     store = ParamStore(ParamSchema.load())
+    store.set("SYS_EST_SRC", 0)      # the state source: these tests feed HIL_STATE_QUATERNION
     stack = FlightStack(store)
     endpoint = MavlinkEndpoint("gcs", ("127.0.0.1", 0), None, 1)
     ground = GroundLinks(stack, store, [endpoint], 1)
@@ -185,6 +186,7 @@ def test_stream_skip_interval_sends_exactly_what_the_full_loop_sends(monkeypatch
 
     def make():
         store = ParamStore(ParamSchema.load())
+        store.set("SYS_EST_SRC", 0)      # the state source: HIL_STATE_QUATERNION frames below
         stack = FlightStack(store)
         endpoint = MavlinkEndpoint("gcs", ("127.0.0.1", 0), None, 1)
         ground = GroundLinks(stack, store, [endpoint], 1)

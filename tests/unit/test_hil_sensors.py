@@ -199,7 +199,9 @@ def test_a_baro_fault_warns_and_arming_is_denied_while_a_fault_lasts():
 
 def test_state_source_with_sensor_frames_says_why_it_cannot_fly():
     """SYS_EST_SRC 0 while the simulator serves its sensor mode: motors off, and why."""
-    stack = FlightStack(ParamStore(ParamSchema.load()), load_scenario("takeoff-hold"))
+    store = ParamStore(ParamSchema.load())
+    store.set("SYS_EST_SRC", 0)
+    stack = FlightStack(store, load_scenario("takeoff-hold"))
     sim, frames = resting()
     sensor, _ = frames.read()
     reply = stack.handle_sim_frame(None, sensor)

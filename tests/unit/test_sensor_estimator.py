@@ -254,12 +254,12 @@ def test_no_estimate_before_a_usable_first_sample():
 def test_estimator_param_defaults_match_the_simulator():
     """EKF2_MAG_DECL is the declination quad-sim serves at the default home, EKF2_GPS_DELAY
     its GPS latency; the filters default to PX4's (IMU_GYRO_CUTOFF 40 Hz, IMU_DGYRO_CUTOFF
-    20 Hz since v1.17) and the source to the paper's state model."""
+    20 Hz since v1.17) and the source to the sensors (issue 21: as PX4 flies)."""
     schema = ParamSchema.load()
     assert schema["EKF2_MAG_DECL"].default == pytest.approx(MagParams().declination_deg)
     assert schema["EKF2_GPS_DELAY"].default == pytest.approx(GpsParams().delay_s * 1000.0)
     assert (schema["IMU_GYRO_CUTOFF"].default, schema["IMU_DGYRO_CUTOFF"].default) == (40.0, 20.0)
-    assert schema["SYS_EST_SRC"].default == 0 and dict(schema["SYS_EST_SRC"].values) == {0: "State",
+    assert schema["SYS_EST_SRC"].default == 1 and dict(schema["SYS_EST_SRC"].values) == {0: "State",
                                                                                           1: "Sensors"}
     config = EstimatorConfig()
     assert (config.gyro_cutoff_hz, config.dgyro_cutoff_hz) == (40.0, 20.0)
