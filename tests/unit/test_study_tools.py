@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from autopilot.tuning.batch_eval import evaluate
 from simlink.scenario import load_scenario
@@ -92,3 +93,16 @@ def test_shipped_defaults_survive_a_motor_loss_that_the_old_ones_do_not():
     tilt, low = tool.motor_loss(gains, 0.3)
     assert not np.isfinite(tilt[0]) or tilt[0] > 80.0        # the old defaults tip over
     assert tilt[1] < 25.0 and low[1] > 4.5                    # the shipped ones hold (14.8°)
+
+
+def test_the_calibration_study_flies_the_default_sensors_in_its_last_row():
+    """tools/sensor_calibration_study.py: its last row is the shipped sensor loop (the default
+    SensorParams, the filter's default priors, 0.414° on paper-step seed 1 as quad-sitl), and the
+    first increment's raw turn-on biases fly a worse attitude (docs/estimation.md)."""
+    study = _load("sensor_calibration_study")
+    label, sigmas, first_priors = study.ROWS[-1]
+    assert not first_priors and study.sensor_params(sigmas) == study.SensorParams()
+    calibrated = study.fly("paper-step", 1, study.sensor_params(sigmas))
+    raw = study.fly("paper-step", 1, study.sensor_params(study.RAW))
+    assert calibrated["attitude_rms_deg"] == pytest.approx(0.414, abs=5e-4)
+    assert raw["attitude_rms_deg"] > 2.0 * calibrated["attitude_rms_deg"]
