@@ -12,7 +12,7 @@ import pytest
 import yaml
 from pymavlink import mavutil
 
-from autopilot.sitl.inprocess import fly_in_process
+from autopilot.sitl.inprocess import fly_in_process, on_the_state_loop
 from params.schema import ParamSchema
 from params.store import ParamStore
 from simlink.scenario import load_scenario
@@ -72,6 +72,25 @@ def test_the_issue_targets_on_the_sensors(procs, tmp_path, scenario, attitude_ta
     assert 0.0 < est["attitude_rms_deg"] <= attitude_target_deg
     assert 0.0 < est["altitude_rms_m"] <= 0.15
     assert est["tilt_rms_deg"] < est["floors"]["tilt_deg"] + 0.1
+
+
+def test_state_flag_flies_the_papers_measured_state_model(procs, tmp_path):
+    """quad-sitl --state: quad-sim serves HIL_STATE_QUATERNION (the paper's §4.1 model), the
+    autopilot's SYS_EST_SRC is 0, and the flight is the in-process state-loop flight bit for
+    bit (what quad-experiment paper, the campaigns and PSO fly); --state with --sensors is
+    refused with a clear message and nothing started."""
+    out = tmp_path / "run"
+    rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--state", "--duration", "1.5"], out)
+    assert rc == 0, stderr
+    metrics, _ = outputs(out)
+    store = ParamStore(ParamSchema.load())
+    scenario = on_the_state_loop(replace(load_scenario("paper-step"), duration_s=1.5), store)
+    sim, _ = fly_in_process(scenario, store)
+    assert metrics["flight_sha256"] == sim.flight_sha256()
+    assert metrics["estimator"]["source"] == "state" and "floors" not in metrics["estimator"]
+    rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--state", "--sensors"], tmp_path / "both")
+    assert rc != 0 and "--sensors and --state exclude each other" in stderr
+    assert not (tmp_path / "both" / "metrics.json").exists()
 
 
 def test_gps_loss_through_the_link_lands_level(procs, tmp_path):

@@ -34,6 +34,16 @@ def test_shipped_scenarios_load():
     assert load_scenario(SCENARIO_DIR / "paper-step.yaml") == load_scenario("paper-step")
 
 
+def test_scenarios_fly_the_sensors_unless_they_say_sensors_false():
+    """Issue 21: the vehicle flies its sensors by default (every shipped scenario); a scenario
+    with sensors: false flies the paper's measured-state model; anything else is an error."""
+    assert all(load_scenario(name).sensors for name in available_scenarios())
+    assert parse_scenario({"name": "s"}).sensors is True
+    assert parse_scenario({"name": "s", "sensors": False}).sensors is False
+    with pytest.raises(ScenarioError, match="sensors"):
+        parse_scenario({"name": "s", "sensors": "state"})
+
+
 def test_paper_step_matches_the_paper():
     # Paper §4.1/§4.3: from rest at the origin, step at t = 0 to altitude 5 m and 5° on
     # roll, pitch and yaw (attitude mode: x/y loops off); disturbances at 2, 4, 6 s lasting
