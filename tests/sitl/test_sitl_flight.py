@@ -134,22 +134,25 @@ def test_instances_offset_ports_and_system_id(procs, tmp_path, instance):
 
     from pymavlink.dialects.v20 import common as mavlink
 
-    out = tmp_path / "run"
-    sim = procs.start([sys.executable, "-m", "simlink.server", "-i", str(instance),
-                       "--duration", "0.05", "--out", str(out)], tmp_path / "sim.log",
-                      stdout=__import__("subprocess").PIPE)
     from autopilot.sitl.procs import read_ready_port, wait_exit
-    assert read_ready_port(sim) == 4560 + instance
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.settimeout(5.0)
-    mav = mavlink.MAVLink(None, srcSystem=1 + instance, srcComponent=1)
-    sock.sendto(mav.heartbeat_encode(2, 12, 0, 0, 3).pack(mav), ("127.0.0.1", 4560 + instance))
-    data, _ = sock.recvfrom(65535)
-    parser = mavlink.MAVLink(None)
-    msgs = parser.parse_buffer(data)
-    assert [m.get_type() for m in msgs] == ["HIL_STATE_QUATERNION", "HIL_SENSOR"]
-    assert all(m.get_srcSystem() == 1 + instance for m in msgs)
-    assert msgs[0].time_usec == 0 and msgs[1].time_usec == 0
-    sim.terminate()
-    wait_exit(sim, 10)
-    sock.close()
+    # the default is the sensor mode (HIL_SENSOR, and HIL_GPS: a fix is due at t = 0); --state
+    # the paper's measured state
+    for mode, expected in (([], ["HIL_SENSOR", "HIL_GPS"]), (["--state"], ["HIL_STATE_QUATERNION", "HIL_SENSOR"])):
+        out = tmp_path / f"run{len(mode)}"
+        sim = procs.start([sys.executable, "-m", "simlink.server", "-i", str(instance), *mode,
+                           "--duration", "0.05", "--out", str(out)], tmp_path / f"sim{len(mode)}.log",
+                          stdout=__import__("subprocess").PIPE)
+        assert read_ready_port(sim) == 4560 + instance
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.settimeout(5.0)
+        mav = mavlink.MAVLink(None, srcSystem=1 + instance, srcComponent=1)
+        sock.sendto(mav.heartbeat_encode(2, 12, 0, 0, 3).pack(mav), ("127.0.0.1", 4560 + instance))
+        data, _ = sock.recvfrom(65535)
+        parser = mavlink.MAVLink(None)
+        msgs = parser.parse_buffer(data)
+        assert [m.get_type() for m in msgs] == expected
+        assert all(m.get_srcSystem() == 1 + instance for m in msgs)
+        assert msgs[0].time_usec == 0 and msgs[1].time_usec == 0
+        sim.terminate()
+        wait_exit(sim, 10)
+        sock.close()
