@@ -1,6 +1,6 @@
 """The simulated vehicle's sensors: IMU, magnetometer, barometer and GPS, written once for every
 simulator link (the PX4 TCP link of ``quad-sim --px4``; our own UDP link's sensor mode,
-``quad-sim --sensors``, :mod:`simlink.hil_sensors`, SPEC §14). Pure: no I/O; every draw comes
+``quad-sim``'s default, :mod:`simlink.hil_sensors`, SPEC §14). Pure: no I/O; every draw comes
 from the numpy Generator a model is given, so the same seed gives the same readings.
 
 Each model takes the truth (specific force and body rates in FRD, the attitude quaternion, the

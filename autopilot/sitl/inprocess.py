@@ -45,8 +45,9 @@ def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorPa
                    after_step: Callable[[int], None] | None = None
                    ) -> tuple[Simulator, FlightStack]:
     """Run ``scenario`` to its end; returns the simulator (truth record) and the stack.
-    ``sensors`` (default: the scenario's) serves the simulator's sensor mode, as
-    ``quad-sim --sensors``; the stack then needs SYS_EST_SRC 1. ``after_step(time_usec)``
+    ``sensors`` (default: the scenario's, true unless it says ``sensors: false``) serves the
+    simulator's sensor mode, as ``quad-sim`` does by default; the stack then needs SYS_EST_SRC
+    1 (its default), the state mode SYS_EST_SRC 0 (:func:`on_the_state_loop`). ``after_step(time_usec)``
     runs after each step, as the process's streams and logger do."""
     sim = Simulator(scenario, airframe, home)
     frames = SensorFrames(sim) if (scenario.sensors if sensors is None else sensors) else None
