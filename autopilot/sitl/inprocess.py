@@ -9,6 +9,7 @@ tuning, batch experiments and fast tests; the SITL remains the product.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -30,14 +31,23 @@ if TYPE_CHECKING:
     from params.store import ParamStore
 
 
+def on_the_state_loop(scenario: Scenario, params: ParamStore) -> Scenario:
+    """``scenario`` on the paper's measured-state model (its §4.1; ``quad-sim --state``), with
+    ``params``' SYS_EST_SRC set to 0 (State): the loop the batch evaluator and PSO fly, so the
+    campaigns and the Monte Carlo soak that compare with them fly it too (docs/estimation.md)."""
+    params.set("SYS_EST_SRC", 0)
+    return replace(scenario, sensors=False)
+
+
 def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorParams = NOMINAL,
                    home: Home = Home(), system_id: int = 1,
                    stack: FlightStack | None = None, sensors: bool | None = None,
                    after_step: Callable[[int], None] | None = None
                    ) -> tuple[Simulator, FlightStack]:
     """Run ``scenario`` to its end; returns the simulator (truth record) and the stack.
-    ``sensors`` (default: the scenario's) serves the simulator's sensor mode, as
-    ``quad-sim --sensors``; the stack then needs SYS_EST_SRC 1. ``after_step(time_usec)``
+    ``sensors`` (default: the scenario's, true unless it says ``sensors: false``) serves the
+    simulator's sensor mode, as ``quad-sim`` does by default; the stack then needs SYS_EST_SRC
+    1 (its default), the state mode SYS_EST_SRC 0 (:func:`on_the_state_loop`). ``after_step(time_usec)``
     runs after each step, as the process's streams and logger do."""
     sim = Simulator(scenario, airframe, home)
     frames = SensorFrames(sim) if (scenario.sensors if sensors is None else sensors) else None
