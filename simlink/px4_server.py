@@ -157,6 +157,7 @@ class Px4SimServer:
         self._answered = False           # PX4 answered on this connection: lockstep
         self._ground_truth_interval_us = 0
         self._next_ground_truth_us = 0
+        self._pending_truth: bytes | None = None     # the last step's HIL_STATE_QUATERNION
         self._next_heartbeat_us = 0
         self._last_discard_log = -math.inf
         self._discarded_logged = 0
@@ -208,6 +209,7 @@ class Px4SimServer:
         self._answers = []
         self._answered = False
         self._ground_truth_interval_us = 0
+        self._pending_truth = None
         self._last_heard = time.monotonic()
         self.counters.connections += 1
         self.log(f"PX4 connected from {self._peer}")
@@ -367,10 +369,15 @@ class Px4SimServer:
                     raise Disconnected(f"PX4 at {self._peer} read nothing for {self.peer_timeout_s:g} s")
 
     def _send_step(self) -> None:
-        """The messages of the current time: HIL_SENSOR, and what is due of the rest."""
+        """The messages of the current time: HIL_SENSOR, and what is due of the rest; the
+        ground truth of the last step (:meth:`_prepare_truth`) goes out first."""
         vehicle, enc, c = self.vehicle, self.encoder, self.counters
         t = vehicle.time_usec
         parts = []
+        if self._pending_truth is not None:
+            parts.append(self._pending_truth)
+            self._pending_truth = None
+            c.ground_truth_sent += 1
         if t >= self._next_heartbeat_us:
             parts.append(enc.heartbeat())
             c.heartbeats_sent += 1
@@ -379,15 +386,23 @@ class Px4SimServer:
         if fix is not None:
             parts.append(enc.hil_gps(fix))
             c.hil_gps_sent += 1
-        interval = self._ground_truth_interval_us
-        if interval and t >= self._next_ground_truth_us:
-            parts.append(enc.hil_state_quaternion(vehicle.ground_truth()))
-            c.ground_truth_sent += 1
-            self._next_ground_truth_us = (t // interval + 1) * interval
         # HIL_SENSOR last: PX4 steps its clock on it, so the rest of the step is there first
         parts.append(enc.hil_sensor(vehicle.hil_sensor()))
         c.hil_sensor_sent += 1
         self._send(b"".join(parts))
+
+    def _prepare_truth(self) -> None:
+        """The ground truth of the current time, if due, encoded while PX4 computes and sent
+        with the next step's messages. PX4 stamps HIL_STATE_QUATERNION with its clock when it
+        arrives (``hrt_absolute_time()`` in ``simulator_mavlink``): before the next HIL_SENSOR
+        its clock is this step's time, the state's own; sent before this step's HIL_SENSOR it
+        read the step before's. It only feeds PX4's ground-truth topics (the log), so it need
+        not wait on the lockstep's critical path."""
+        interval = self._ground_truth_interval_us
+        t = self.vehicle.time_usec
+        if interval and t >= self._next_ground_truth_us:
+            self._pending_truth = self.encoder.hil_state_quaternion(self.vehicle.ground_truth())
+            self._next_ground_truth_us = (t // interval + 1) * interval
 
     # -- the lockstep loop ----------------------------------------------------------------
     def _serve(self) -> None:
@@ -421,6 +436,7 @@ class Px4SimServer:
                         time.sleep(delay)
                 self._send_step()
                 vehicle.prepare()
+                self._prepare_truth()
                 if lockstep:
                     c.lockstep_steps += 1
                     answer = self._answer_for(stamp, None)

@@ -79,6 +79,7 @@ class Px4Vehicle:
         self._mag_reading = (0.0, 0.0, 0.0)
         self._baro_reading = None
         self._true_imu = None                          # (step index, true IMU in P) after advance
+        self._gps_truth = None                         # this step's truth for the GPS, not yet pushed
         self.steps = 0                                 # lockstep steps taken
 
     def _sensor_period_us(self, name: str, rate_hz: float) -> int:
@@ -111,13 +112,22 @@ class Px4Vehicle:
             # quad_x.body_from_dynamics of both vectors, written out (the per-substep path)
             add(c * (fx + fy), c * (fy - fx), fz, c * (p + q), c * (q - p), r)
         self._true_imu = (sim.step_index, fx, fy, fz, p, q, r)
+        if self._gps_truth is not None:
+            self._push_gps_truth()
         s = sim.state
-        self.gps.push_ned(self.time_usec, s[0], s[1], s[2], s[3], s[4], s[5])
+        self._gps_truth = (self.time_usec, s[0], s[1], s[2], s[3], s[4], s[5])
         self.steps += 1
 
+    def _push_gps_truth(self) -> None:
+        self.gps.push_ned(*self._gps_truth)
+        self._gps_truth = None
+
     def prepare(self) -> None:
-        """The next step's work that needs no command (the record row, RK4's first stage): for
-        the server to do while PX4 computes."""
+        """The next step's work that needs no command (the record row, RK4's first stage, the
+        GPS receiver's truth of this step, which no fix reads before the GPS latency has
+        passed): for the server to do while PX4 computes."""
+        if self._gps_truth is not None:
+            self._push_gps_truth()
         self.sim.commit_record()
         self.sim.prepare_step()
 
@@ -152,7 +162,11 @@ class Px4Vehicle:
     def gps_fix(self) -> GpsFix | None:
         """A HIL_GPS fix if one is due now (``GpsParams.rate_hz``), else None."""
         t = self.time_usec
-        return self.gps.read(t) if self.gps.due(t) else None
+        if not self.gps.due(t):
+            return None
+        if self._gps_truth is not None and self.gps.delay_us < self.hil_period_us:
+            self._push_gps_truth()                     # a latency under a step reads this one
+        return self.gps.read(t)
 
     def ground_truth(self) -> HilStateQuaternion:
         """The true state as HIL_STATE_QUATERNION (no noise): what PX4 logs as ground truth."""

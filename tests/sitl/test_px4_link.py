@@ -106,6 +106,12 @@ def test_lockstep_one_sensor_per_answer_4000_us_apart_with_gps_truth_and_heartbe
     # ground truth at the 5000 µs PX4 asked for (400 in 2 s), HEARTBEAT every simulated second
     truth = [f.message for s in steps for f in s.of(MSG_ID_HIL_STATE_QUATERNION)]
     assert 399 <= len(truth) <= 401
+    # ... each the state of the step before, first in its step's messages: PX4 stamps it with
+    # its clock on arrival, which is then that step's time (encoded while PX4 computed)
+    with_truth = [s for s in steps if s.of(MSG_ID_HIL_STATE_QUATERNION)]
+    assert all(s.frames[0].msg_id == MSG_ID_HIL_STATE_QUATERNION for s in with_truth)
+    assert all(s.of(MSG_ID_HIL_STATE_QUATERNION)[0].message.time_usec == s.sensor.time_usec - 4000
+               for s in with_truth)
     assert truth[0].zacc == -1000 and truth[0].attitude_quaternion == pytest.approx((1.0, 0.0, 0.0, 0.0))
     assert 2 <= sum(len(s.of(MSG_ID_HEARTBEAT)) for s in steps) <= 3
     # the sensors at rest: gravity on the accelerometer, home's pressure altitude, the field
