@@ -664,10 +664,15 @@ class GroundSession:
         return out
 
 
-def phases(axes) -> list[tuple[str, ...]]:
-    """The session's phases: the attitude axes together, then altitude on its own."""
+def phases(axes, groups=None) -> list[tuple[str, ...]]:
+    """The session's phases: the attitude axes together, or in the map's ``groups`` (an axis
+    in no group flies with the first), then altitude on its own."""
     attitude = tuple(a for a in AXES if a in axes and a != "altitude")
-    out = [attitude] if attitude else []
+    out = [flown for flown in (tuple(a for a in attitude if a in g) for g in groups or ()) if flown]
+    rest = [a for a in attitude if not any(a in flown for flown in out)]
+    if rest:
+        first = set(out[0]) if out else set()
+        out[:1] = [tuple(a for a in attitude if a in first or a in rest)]
     if "altitude" in axes:
         out.append(("altitude",))
     return out

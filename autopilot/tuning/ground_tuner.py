@@ -12,8 +12,9 @@ session (:class:`GroundTuner`); the session's law and schedule are in
   for, measured in the vehicle's own time. ATTITUDE_TARGET has no floor: PX4 sends it only when
   its set-point changes (125 Hz from its own controllers, once per set-point in OFFBOARD);
   where it comes it places the attitude steps and shows the hover thrust;
-* **phases:** the attitude axes together (attitude or body-rate steps, by the map), then
-  altitude on its own (position set-points), each for ``--duration`` of flight, in OFFBOARD;
+* **phases:** the attitude axes together (attitude or body-rate steps, by the map), or in the
+  map's groups (``phases``: yaw apart on PX4), then altitude on its own (position
+  set-points), each for ``--duration`` of flight, in OFFBOARD;
 * **thrust:** PX4 flies an attitude target's thrust as given and an ignored thrust as zero,
   so in the attitude phase every set-point carries the thrust of a ground-side altitude hold
   (:class:`autopilot.gcs.thrust_hold.ThrustHold`) around the vehicle's hover thrust (the
@@ -188,7 +189,7 @@ class GroundTuner:
         """Position set-points: in the altitude phase, and before a session that starts with
         it (the vehicle never flies an attitude target it does not need)."""
         if self.session is None:
-            return phases(self.config.axes)[0] == ("altitude",)
+            return phases(self.config.axes, self.map.phases)[0] == ("altitude",)
         return "altitude" in self.session.config.axes
 
     def _stream(self, force: bool = False) -> None:
@@ -358,7 +359,7 @@ class GroundTuner:
         reason, fault = "done", False
         try:
             self._enter_offboard()
-            for axes in phases(self.config.axes):
+            for axes in phases(self.config.axes, self.map.phases):
                 reason, fault = self._phase(axes)
                 if fault:
                     break

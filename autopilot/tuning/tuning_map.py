@@ -15,6 +15,7 @@ outside the map's bounds. Two sources:
       autopilot: px4                    # optional: px4 | native (default: detected)
       excitation: rate                  # optional: attitude (default) | rate
       default_axes: [roll, pitch, yaw]  # optional: what --axes defaults to (default: all)
+      phases: [[roll, pitch], [yaw]]    # optional: attitude axes tuned apart (default: together)
       axes:                             # any of roll, pitch, yaw, altitude
         roll:
           params: [MC_ROLLRATE_P, MC_ROLLRATE_I, MC_ROLLRATE_D]    # P, I, D
@@ -23,6 +24,13 @@ outside the map's bounds. Two sources:
   ``excitation`` says what the attitude axes' gains shape: ``attitude`` steps for attitude
   PIDs (the native map), ``rate`` steps (body rates, the cost on the body rates) for a
   rate loop's gains (PX4's MC_*RATE_*): docs/ground_tuner.md, "Excitation".
+
+  ``phases`` groups the attitude axes into phases flown one after the other (each for
+  ``--duration``); an attitude axis in no group is flown with the first; altitude always has
+  a phase of its own. Apart, one axis's steps cannot disturb another's windows: on a vehicle
+  whose control allocation leaks yaw torque into roll (PX4 none_iris's rotor geometry on
+  another frame), yaw steps inside roll windows trip roll's excursion guard
+  (docs/px4_sim.md, "Tuning").
 
   Every bound is a pair of finite numbers with 0 < low < high (log scale); a gain that is
   zero on the vehicle is held at zero (PX4's MC_YAWRATE_D, MPC_Z_VEL_D_ACC). A map cannot
@@ -87,6 +95,7 @@ class TuningMap:
     autopilot: str | None = None          # None: detected from the vehicle
     excitation: str = "attitude"
     default_axes: tuple[str, ...] | None = None
+    phases: tuple[tuple[str, ...], ...] | None = None    # attitude axes flown apart
 
     def axis(self, name: str) -> AxisMap:
         for entry in self.axes:
@@ -102,7 +111,7 @@ class TuningMap:
     def select(self, axes) -> TuningMap:
         """The map restricted to ``axes`` (each must be mapped)."""
         return TuningMap(self.name, tuple(self.axis(a) for a in axes), self.description,
-                         self.autopilot, self.excitation, self.default_axes)
+                         self.autopilot, self.excitation, self.default_axes, self.phases)
 
 
 def native_map(schema: ParamSchema | None = None) -> TuningMap:
@@ -134,7 +143,7 @@ def parse_map(raw, source: str = "map") -> TuningMap:
     """A :class:`TuningMap` from the parsed YAML document (see the module docstring)."""
     if not isinstance(raw, dict):
         raise MapError(f"{source}: expected a mapping with an 'axes' key")
-    keys = ("name", "description", "autopilot", "excitation", "default_axes", "axes")
+    keys = ("name", "description", "autopilot", "excitation", "default_axes", "phases", "axes")
     unknown = set(raw) - set(keys)
     if unknown:
         raise MapError(f"{source}: unknown keys {sorted(unknown)} ({', '.join(keys)})")
@@ -193,7 +202,22 @@ def parse_map(raw, source: str = "map") -> TuningMap:
         default_axes = tuple(a for a in AXES if a in default_axes)
     order = {a: i for i, a in enumerate(AXES)}
     return TuningMap(name, tuple(sorted(entries, key=lambda e: order[e.axis])), description,
-                     autopilot, excitation, default_axes)
+                     autopilot, excitation, default_axes, _phases(raw.get("phases"), axes_raw, source))
+
+
+def _phases(raw, axes_raw, source: str) -> tuple[tuple[str, ...], ...] | None:
+    """The ``phases`` key: lists of mapped attitude axes, each axis in one list at most."""
+    if raw is None:
+        return None
+    where = f"{source}: phases"
+    if not isinstance(raw, list) or not raw or not all(isinstance(g, list) and g for g in raw):
+        raise MapError(f"{where} must be a list of non-empty lists of axes")
+    flat = [a for group in raw for a in group]
+    if any(a not in axes_raw or a == "altitude" for a in flat):
+        raise MapError(f"{where}: only the map's attitude axes (altitude has a phase of its own)")
+    if len(set(flat)) != len(flat):
+        raise MapError(f"{where}: each axis in one phase only")
+    return tuple(tuple(a for a in AXES if a in group) for group in raw)
 
 
 def check_against_schema(tuning_map: TuningMap, schema: ParamSchema) -> None:

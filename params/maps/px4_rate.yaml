@@ -27,6 +27,13 @@ description: PX4 rate loops (MC_*RATE_P/I/D) and vertical velocity loop (MPC_Z_V
 autopilot: px4
 excitation: attitude
 default_axes: [roll, pitch, yaw]
+# Yaw in a phase of its own (each phase flies --duration): PX4 none_iris's allocation
+# (CA_ROTOR*: front arms 0.245 m, rear 0.1875 m) turns a yaw torque into a roll torque on a
+# frame of other geometry (-0.47 of roll's unit on quad-sim's square X, -0.36 on Gazebo's
+# iris), so yaw steps inside roll windows tripped roll's excursion guard: against PX4
+# none_iris in quad-sim, 18 of 23 roll windows discarded and roll left untuned in one phase
+# (docs/px4_sim.md, "Tuning"); tests/sitl/test_px4_peer_tuner.py reproduces it on the peer.
+phases: [[roll, pitch], [yaw]]
 axes:
   roll:
     params: [MC_ROLLRATE_P, MC_ROLLRATE_I, MC_ROLLRATE_D]

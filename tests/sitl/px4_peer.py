@@ -100,7 +100,7 @@ class Px4Peer:
     """The peer (see the module docstring). ``with Px4Peer(remote_port) as peer: ...``"""
 
     def __init__(self, remote_port: int, speed_factor: float = 4.0, seed: int = 1,
-                 system_id: int = 8, altitude_m: float = 10.0):
+                 system_id: int = 8, altitude_m: float = 10.0, yaw_to_roll_leak: float = 0.0):
         self.system_id = system_id
         self.speed_factor = float(speed_factor)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -117,7 +117,8 @@ class Px4Peer:
         self.parser = mavlink.MAVLink(None)
         self.lock = threading.RLock()
         self.record = PeerRecord()
-        self.model = FlightModel(_Values(self.params), altitude_m=altitude_m, seed=seed)
+        self.model = FlightModel(_Values(self.params), altitude_m=altitude_m, seed=seed,
+                                 yaw_to_roll_leak=yaw_to_roll_leak)
         self.t_us = 1_000_000
         self.mode = MODE_LOITER
         self.hold_altitude_m = altitude_m

@@ -93,8 +93,13 @@ class Airframe:
 class FlightModel:
     """PX4's control chain around the crude airframe (see the module docstring)."""
 
-    def __init__(self, params: dict[str, float], altitude_m: float = 10.0, seed: int = 1):
+    def __init__(self, params: dict[str, float], altitude_m: float = 10.0, seed: int = 1,
+                 yaw_to_roll_leak: float = 0.0):
         self.params = params               # live: the peer's param table (values by name)
+        # roll torque per unit yaw torque command: an allocation whose rotor geometry is not
+        # the airframe's (PX4 none_iris's CA_ROTOR* on quad-sim's square X: -0.47 of the roll
+        # command's unit, B_plant · pinv(B_px4)); 0: SIH, whose allocation is its airframe
+        self.yaw_to_roll_leak = yaw_to_roll_leak
         self.air = Airframe(altitude_m=altitude_m)
         self.rng = random.Random(seed)
         self.air.collective = self.air.thrust_command = self._hover_collective()
@@ -197,10 +202,12 @@ class FlightModel:
     def _physics(self, dt: float) -> None:
         air = self.air
         tau = max(self._p("SIH_T_TAU"), 1e-3)
-        for axis, s in enumerate(air.state):
+        for s in air.state:
             s.torque += (s.command - s.torque) * dt / tau
+        leak = (self.yaw_to_roll_leak * air.state[2].torque, 0.0, 0.0)
+        for axis, s in enumerate(air.state):
             damping = self._p("SIH_KDW") / (self._p("SIH_IXX") if axis < 2 else self._p("SIH_IZZ"))
-            accel = (TORQUE_GAIN_RAD_S2[axis] * (s.torque + TORQUE_BIAS[axis])
+            accel = (TORQUE_GAIN_RAD_S2[axis] * (s.torque + TORQUE_BIAS[axis] + leak[axis])
                      - damping * s.rate_rad_s)
             s.rate_rad_s += accel * dt
             s.angle_rad += s.rate_rad_s * dt

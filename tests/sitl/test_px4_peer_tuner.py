@@ -143,6 +143,38 @@ def test_the_session_never_free_falls_the_vehicle(procs, peer, tmp_path, excitat
     assert record.failsafes == 0 and peer.mode == MODE_LOITER
 
 
+def test_yaw_apart_keeps_an_allocation_leak_out_of_the_roll_windows(procs, tmp_path):
+    """PX4 none_iris flying in quad-sim: its allocation (CA_ROTOR*, front arms wider than the
+    rear ones) turns yaw torque into roll torque on quad-sim's square X (-0.47 of roll's unit),
+    so with yaw stepping in the roll and pitch phase the roll windows that a yaw step falls into
+    overshoot and trip the excursion guard: on the real PX4, 18 of 23 roll windows discarded in
+    60 s and roll left on its defaults. The shipped map tunes yaw in a phase of its own; the same
+    map without it (one phase) reproduces the failure on the peer with that leak."""
+    shipped = Path(__file__).parents[2] / "params" / "maps" / "px4_rate.yaml"
+    one_phase = tmp_path / "one_phase.yaml"
+    text = shipped.read_text()
+    assert "\nphases: [[roll, pitch], [yaw]]\n" in text
+    one_phase.write_text(text.replace("\nphases: [[roll, pitch], [yaw]]\n", "\n"))
+    roll = {}
+    for name, map_arg in (("one phase", str(one_phase)), ("shipped", "px4_rate")):
+        with Px4Peer(free_udp_port(), speed_factor=SPEED, yaw_to_roll_leak=-0.47) as leaky:
+            argv = tuner_argv(listen_url(leaky), tmp_path / name, "--duration", "20")
+            argv[argv.index("px4_rate")] = map_arg
+            code, log = run_tuner(procs, argv, tmp_path / f"{name}.log")
+            assert code == EXIT_OK, log
+        doc = json.loads((tmp_path / name / "smesc.json").read_text())
+        roll[name] = doc["smesc"]["roll"]
+        assert [p["axes"] for p in doc["phases"]] == (
+            [["roll", "pitch", "yaw"]] if name == "one phase" else [["roll", "pitch"], ["yaw"]])
+        assert doc["smesc"]["pitch"]["discarded_windows"] == 0          # no leak into pitch
+    # (measured: one phase 7-19 of roll's windows discarded, 5-9 updates; apart 0, 19-28)
+    assert roll["one phase"]["discarded_windows"] >= 4, roll["one phase"]
+    assert roll["shipped"]["discarded_windows"] <= 1, roll["shipped"]
+    assert roll["one phase"]["updates"] < 0.7 * roll["shipped"]["updates"], roll
+    assert roll["shipped"]["updates"] >= 15
+    assert roll["shipped"]["best_cost"] < 0.8 * roll["shipped"]["cost_history"][0]
+
+
 # -- the rest of PX4 mode -------------------------------------------------------------------
 
 def test_altitude_is_tuned_in_its_own_session_with_position_setpoints_only(procs, peer, tmp_path):

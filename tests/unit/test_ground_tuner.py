@@ -497,6 +497,24 @@ def test_phases_put_altitude_on_its_own():
         make_session(axes=("roll", "altitude"))
 
 
+def test_a_map_flies_its_attitude_axes_in_the_phases_it_groups():
+    groups = (("roll", "pitch"), ("yaw",))
+    assert phases(("roll", "pitch", "yaw", "altitude"), groups) == [("roll", "pitch"), ("yaw",), ("altitude",)]
+    assert phases(("yaw",), groups) == [("yaw",)]
+    assert phases(("pitch", "yaw"), groups) == [("pitch",), ("yaw",)]
+    assert phases(("roll", "yaw"), (("yaw",),)) == [("roll", "yaw")]       # ungrouped: with the first
+    assert load_map("px4_rate").phases == groups
+    assert load_map("px4_rate").select(("roll", "yaw")).phases == groups
+    assert NATIVE.phases is None
+    axes = {a: {"params": [f"{a}P", f"{a}I", f"{a}D"], "bounds": [[1, 2]] * 3}
+            for a in ("roll", "yaw", "altitude")}
+    assert parse_map({"phases": [["yaw"], ["roll"]], "axes": axes}).phases == (("yaw",), ("roll",))
+    for bad, words in (([["roll"], ["roll"]], "one phase only"), ([["altitude"]], "attitude axes"),
+                       ([["pitch"]], "attitude axes"), ([[]], "non-empty"), ("roll", "non-empty")):
+        with pytest.raises(MapError, match=words):
+            parse_map({"phases": bad, "axes": axes})
+
+
 def test_the_px4_map_says_what_it_tunes_and_how():
     px4 = load_map("px4_rate")
     assert (px4.autopilot, px4.excitation, px4.default_axes) == ("px4", "attitude", ("roll", "pitch", "yaw"))
