@@ -1,7 +1,9 @@
 #!/usr/bin/env python3
 """Issue 19's step measurement on a flying vehicle (PX4 or this autopilot), over MAVLink:
 ±6° OFFBOARD attitude square waves, one axis at a time, each set-point carrying the thrust of
-the ground-side altitude hold (PX4 flies an ignored thrust as zero); per axis the normalized
+the ground-side altitude hold (PX4 flies an ignored thrust as zero) and the roll/pitch trim of
+the tuner's horizontal hold (:mod:`autopilot.gcs.drift_hold`: frozen in a stepped axis's
+target, each step measured from where it was sent); per axis the normalized
 ISE of ATTITUDE against the target (the tuner's cost: 1 s windows, the tail extrapolated to
 10 s, :func:`autopilot.vehicle.autotune.predicted_step_cost`), the overshoot and the 10-90 %
 rise time, medians over the steps. Each step is placed where ATTITUDE_TARGET echoes it.
@@ -24,6 +26,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.gcs.client import GcsClient, euler_to_quaternion
+from autopilot.gcs.drift_hold import DriftHold
 from autopilot.gcs.thrust_hold import ThrustHold
 from autopilot.vehicle.autotune import predicted_step_cost
 from simlink.frames import quaternion_to_euler
@@ -42,6 +45,8 @@ class Flight:
         pos, att = client.state.local_position, client.state.attitude
         self.altitude_m, self.yaw = -pos.z, att.yaw
         self.target = [0.0, 0.0, self.yaw]
+        self.drift = DriftHold()                 # the tuner's horizontal hold, as a trim
+        self.measuring: int | None = None        # the axis whose target is frozen (its step)
         self.tilt = (0.0, 0.0)
         self.attitude: list[tuple[int, tuple[float, float, float]]] = []
         self.echoes: list[tuple[int, tuple[float, float, float]]] = []
@@ -55,14 +60,23 @@ class Flight:
             self.attitude.append((msg.time_boot_ms, (msg.roll, msg.pitch, msg.yaw)))
         elif kind == "LOCAL_POSITION_NED":
             self.hold.update(msg.time_boot_ms * 1e-3, -msg.z, -msg.vz, self.altitude_m)
+            self.drift.update(msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.vx, msg.vy, self.target[2])
         else:
             self.echoes.append((msg.time_boot_ms, quaternion_to_euler(*msg.q)))
+
+    def trimmed(self, index: int) -> float:
+        """An axis's target with the horizontal hold's trim (roll, pitch): live, but frozen in
+        the target of the axis being stepped (its step is measured from where it was sent)."""
+        if index == 2 or index == self.measuring:
+            return self.target[index]
+        return self.target[index] + self.drift.trim[index]
 
     def send(self) -> None:
         c = self.client
         c.send(c.conn.mav.set_attitude_target_encode(
             c.time_boot_ms(), c.target_system, c.target_component, 0b0000_0111,
-            euler_to_quaternion(*self.target), 0.0, 0.0, 0.0, self.hold.thrust(*self.tilt)))
+            euler_to_quaternion(*(self.trimmed(i) for i in range(3))), 0.0, 0.0, 0.0,
+            self.hold.thrust(*self.tilt)))
 
     def fly(self, seconds: float) -> None:
         """``seconds`` of vehicle time (ATTITUDE's clock)."""
@@ -76,9 +90,10 @@ def measure_axis(flight: Flight, axis: str) -> dict:
     index = AXES.index(axis)
     base = flight.target[index]
     costs, overshoots, rises = [], [], []
-    previous = base
+    previous = flight.trimmed(index)
+    flight.measuring = index
     for k, step_deg in enumerate(PATTERN_DEG):
-        goal = base + math.radians(step_deg)
+        goal = base + math.radians(step_deg) + (flight.drift.trim[index] if index < 2 else 0.0)
         flight.target[index] = goal
         sent = len(flight.echoes)
         flight.fly(WINDOW_S)
@@ -102,6 +117,7 @@ def measure_axis(flight: Flight, axis: str) -> dict:
             rises.append(t90 - t10)
         previous = goal
     flight.target[index] = base
+    flight.measuring = None
     flight.fly(1.0)
     return {"ise": statistics.median(costs), "overshoot_pct": statistics.median(overshoots),
             "rise_ms": statistics.median(rises) if rises else None, "steps": len(costs)}

@@ -58,9 +58,10 @@ class VehicleProfile:
     name: str                       # "px4" | "native"
     echo_stamp: str                 # ATTITUDE_TARGET time: "receipt" (PX4) | "sample"
     hover_param: str | None = None  # where the hover thrust is, if the vehicle has one
+    drift_hold: bool = False        # a ground-side horizontal hold under attitude set-points
 
 
-PX4 = VehicleProfile("px4", "receipt", HOVER_THRUST_PARAM)
+PX4 = VehicleProfile("px4", "receipt", HOVER_THRUST_PARAM, drift_hold=True)
 NATIVE = VehicleProfile("native", "sample")
 
 

@@ -285,6 +285,7 @@ class GroundSession:
         self._last_echo_ms: int | None = None
         self._changed = False
         self._attitude = (base.roll_rad, base.pitch_rad, base.yaw_rad)   # last measured
+        self._trim: dict[str, float] = {}                   # set_trim()
         roll_window_ms = round(config.window_s["roll"] * 1000)
         base_values = {"roll": base.roll_rad, "pitch": base.pitch_rad, "yaw": base.yaw_rad,
                        "altitude": base.altitude_m}
@@ -316,7 +317,9 @@ class GroundSession:
 
         def value(axis: str, base: float) -> float:
             state = self._axes.get(axis)
-            return base if state is None or state.half_first else state.commanded
+            if state is None:
+                return base + self._trim.get(axis, 0.0)
+            return base if state.half_first else state.commanded
 
         return Target(value("roll", self.base.roll_rad), value("pitch", self.base.pitch_rad),
                       wrap_pi(value("yaw", self.base.yaw_rad)),
@@ -334,6 +337,11 @@ class GroundSession:
             else:
                 out.append(LEVEL_GAIN_S * wrap_pi(base - angle))
         return Rates(*out)
+
+    def set_trim(self, roll_rad: float, pitch_rad: float) -> None:
+        """A roll and pitch added to the base (a ground-side horizontal hold): at once on an
+        axis not tuned here, from the next step on a tuned one (its window keeps its target)."""
+        self._trim = {"roll": roll_rad, "pitch": pitch_rad}
 
     def target_changed(self) -> bool:
         """True once after a step (the set-point must go out now, not at the next period)."""
@@ -492,7 +500,7 @@ class GroundSession:
         elif state.name == "yaw":
             state.commanded = wrap_pi(state.base + sign * state.amplitude)
         else:
-            state.commanded = state.base + sign * state.amplitude
+            state.commanded = state.base + self._trim.get(state.name, 0.0) + sign * state.amplitude
         state.sent_ms = self.now_ms
         self._changed = True
         if state.name == "altitude" or state.half_first:

@@ -42,6 +42,7 @@ from typing import TextIO
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.gcs.client import PX4_MAIN_MODE_OFFBOARD, GcsClient, GcsError, GcsTimeout, Param, ParamRejected
+from autopilot.gcs.drift_hold import DriftHold
 from autopilot.gcs.thrust_hold import ThrustHold
 from autopilot.tuning.ground_link import (
     NATIVE,
@@ -137,6 +138,9 @@ class GroundTuner:
         self._last_progress = 0.0
         self._streaming = False
         self._attitude = (0.0, 0.0)
+        self._yaw = 0.0
+        self.drift = DriftHold() if profile.drift_hold else None
+        self.drift_range = {"max_trim_deg": 0.0, "max_distance_m": 0.0}
         self._echo_since: dict[tuple[str, int], float] = {}
         self.rates_hz: dict[str, float] = {}
         self.altitude_range_m = [math.inf, -math.inf]    # flown while set-points streamed
@@ -165,7 +169,7 @@ class GroundTuner:
         count[2] = t_ms
         session = self.session
         if kind == "ATTITUDE":
-            self._attitude = (msg.roll, msg.pitch)
+            self._attitude, self._yaw = (msg.roll, msg.pitch), msg.yaw
             if session is not None:
                 session.on_attitude(t_ms, msg.roll, msg.pitch, msg.yaw,
                                     (msg.rollspeed, msg.pitchspeed, msg.yawspeed))
@@ -176,6 +180,7 @@ class GroundTuner:
             if self.hold is not None and self._base is not None:
                 self.hold.update(t_ms * 1e-3, -msg.z, -msg.vz, self._base.altitude_m)
             if session is not None:
+                self._hold_drift(session, msg)
                 session.on_position(t_ms, -msg.z)
         else:
             if self._hover_samples is not None:
@@ -184,6 +189,18 @@ class GroundTuner:
                 roll, pitch, yaw = quaternion_to_euler(*msg.q)
                 session.on_attitude_target(t_ms, roll, pitch, yaw, msg.thrust)
         self._stream()
+
+    def _hold_drift(self, session: GroundSession, msg) -> None:
+        """The horizontal hold's trim (:mod:`autopilot.gcs.drift_hold`) into the attitude
+        set-points (not the altitude phase's position ones, nor body-rate steps)."""
+        if self.drift is None or "altitude" in session.config.axes or session.config.rate_steps:
+            return
+        roll, pitch = self.drift.update(msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.vx, msg.vy, self._yaw)
+        session.set_trim(roll, pitch)
+        north0, east0 = self.drift.origin
+        r = self.drift_range
+        r["max_trim_deg"] = max(r["max_trim_deg"], math.degrees(math.hypot(roll, pitch)))
+        r["max_distance_m"] = max(r["max_distance_m"], math.hypot(msg.x - north0, msg.y - east0))
 
     def _altitude_phase(self) -> bool:
         """Position set-points: in the altitude phase, and before a session that starts with
@@ -500,6 +517,8 @@ class GroundTuner:
                                                  for k, v in STREAM_RATES_HZ.items()},
                                    "measured": self.rates_hz},
             "hover_thrust": self.hover,
+            "drift_hold": (self.drift_range | {"origin_ne_m": list(self.drift.origin or ())}
+                           if self.drift is not None else None),
             "altitude_m": {"start": self._start_altitude_m,      # (LOCAL_POSITION_NED, up)
                            **{k: v if math.isfinite(v) else None
                               for k, v in zip(("min", "max"), self.altitude_range_m)}},
