@@ -37,6 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from simlink import plant_codegen
 from simlink.airframe import QuadrotorParams
 
 STATE_SIZE = 16
@@ -150,6 +151,15 @@ def rk4_step(state, rotor_cmd, const: PlantConstants, dt_s: float,
     Works on a list of 16 floats (``xp=math``) or a (16, N) array (``xp=numpy``), returning
     the same kind.
     """
+    new = _rk4_components(state, rotor_cmd, const, dt_s, wrench, xp)
+    if xp is math:
+        return new
+    return np.stack(new)
+
+
+def _rk4_components(state, rotor_cmd, const, dt_s, wrench, xp):
+    """:func:`rk4_step`'s arithmetic: the next state as a list of its 16 components (also what
+    :mod:`simlink.plant_codegen` traces into :class:`ScalarRk4`)."""
     half = 0.5 * dt_s
     k1 = state_derivative(state, rotor_cmd, const, wrench, xp)
     s2 = [s + half * k for s, k in zip(state, k1)]
@@ -159,68 +169,43 @@ def rk4_step(state, rotor_cmd, const: PlantConstants, dt_s: float,
     s4 = [s + dt_s * k for s, k in zip(state, k3)]
     k4 = state_derivative(s4, rotor_cmd, const, wrench, xp)
     sixth = dt_s / 6.0
-    new = [s + sixth * (a + 2.0 * bb + 2.0 * c + dd)
-           for s, a, bb, c, dd in zip(state, k1, k2, k3, k4)]
-    if xp is math:
-        return new
-    return np.stack(new)
+    return [s + sixth * (a + 2.0 * bb + 2.0 * c + dd)
+            for s, a, bb, c, dd in zip(state, k1, k2, k3, k4)]
+
+
+#: names of the 16 state components in the generated kernels
+STATE_NAMES = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "dphi", "dtheta", "dpsi",
+               "w1", "w2", "w3", "w4")
+#: :func:`rk4_step` for one vehicle, generated from it (``python -m simlink.plant_codegen``)
+SCALAR_RK4_SOURCE = plant_codegen.scalar_rk4_source(_rk4_components, PlantConstants._fields,
+                                                    STATE_NAMES)
+_build_scalar_rk4 = plant_codegen.compile_source(SCALAR_RK4_SOURCE, "simlink.dynamics.ScalarRk4")["build"]
 
 
 class ScalarRk4:
-    """:func:`rk4_step` for one vehicle (``xp=math``), bit-identical and about twice as fast.
+    """:func:`rk4_step` for one vehicle (``xp=math``), generated from it, bit-identical and
+    about twice as fast.
 
     The lockstep SITL steps a single vehicle through Python floats, where the generic code
     pays for attribute look-ups, tuples and list comprehensions more than for arithmetic.
-    This is the same arithmetic in the same order (so the same IEEE-754 results, checked
-    by the tests against :func:`rk4_step`), with the constants bound once per plant phase
-    and the four stages unrolled. Only products the generic code also forms first are
-    precomputed (``l * b``, ``Iy - Iz``, ``1 / tau``...): floating-point operations are not
-    associative, so nothing else is folded.
+    :mod:`simlink.plant_codegen` traces :func:`rk4_step` of :func:`state_derivative` into one
+    straight-line function (the same operations on the same operands, so the same IEEE-754
+    results; tested against :func:`rk4_step`), with the products of constants only (``l * b``,
+    ``Iy - Iz``, ``1 / tau``) computed once per plant phase. A change to the plant is an edit
+    of :func:`state_derivative` alone.
+
+    ``first_stage(state, wrench)``: the part of the step that needs neither the rotor command
+    nor dt (RK4's first-stage accelerations): the simulator computes it while it waits for the
+    command, then passes it to ``step(state, rotor_cmd, dt_s, wrench, first_stage=None)``,
+    which returns the next state as a list.
     """
 
-    __slots__ = ("_consts", "_inv_tau", "_rotor", "accelerations", "const")
+    __slots__ = ("_rotor", "const", "first_stage", "step")
 
     def __init__(self, const: PlantConstants):
         self.const = const
         self._rotor = (const.omega_max, const.eff1, const.eff2, const.eff3, const.eff4)
-        self._inv_tau = 1.0 / const.tau_m
-        b, lb, d, m, g = const.b, const.l * const.b, const.d, const.m, const.g
-        ixx, iyy, izz, jr = const.ixx, const.iyy, const.izz, const.jr
-        iyy_izz, izz_ixx, ixx_iyy = iyy - izz, izz - ixx, ixx - iyy
-
-        def accelerations(vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi, w1, w2, w3, w4,
-                          wrench, _sin=math.sin, _cos=math.cos):
-            """The six acceleration rows of state_derivative, term for term (they do not
-            depend on the rotor command: only the rotor-lag rows do)."""
-            f0, f1, f2, f3 = wrench
-            w1s, w2s, w3s, w4s = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-            u1 = b * (w1s + w2s + w3s + w4s) + f0
-            roll_torque = lb * (w4s - w2s) + f1
-            pitch_torque = lb * (w1s - w3s) + f2
-            yaw_torque = d * (-w1s + w2s - w3s + w4s) + f3
-            omega_r = -w1 + w2 - w3 + w4
-            sphi, cphi = _sin(phi), _cos(phi)
-            sth, cth = _sin(theta), _cos(theta)
-            spsi, cpsi = _sin(psi), _cos(psi)
-            thrust_acc = u1 / m
-            return (-(cphi * sth * cpsi + sphi * spsi) * thrust_acc,
-                    -(cphi * sth * spsi - sphi * cpsi) * thrust_acc,
-                    g - cphi * cth * thrust_acc,
-                    (iyy_izz * dtheta * dpsi + jr * dtheta * omega_r + roll_torque) / ixx,
-                    (izz_ixx * dphi * dpsi - jr * dphi * omega_r + pitch_torque) / iyy,
-                    (ixx_iyy * dphi * dtheta + yaw_torque) / izz)
-
-        self.accelerations = accelerations
-        # the closure's constants, for step(), which writes the three later stages out
-        self._consts = (b, lb, d, m, g, ixx, iyy, izz, jr, iyy_izz, izz_ixx, ixx_iyy)
-
-    def first_stage(self, state, wrench=(0.0, 0.0, 0.0, 0.0)) -> tuple[float, ...]:
-        """The accelerations of RK4's first stage (at ``state`` itself), which do not depend
-        on the rotor command: the simulator computes them while it waits for the command,
-        then passes them to :meth:`step`."""
-        _x, _y, _z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4 = state
-        return self.accelerations(vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4,
-                                  wrench)
+        self.first_stage, self.step = _build_scalar_rk4(const)
 
     def rotor_command(self, motor_cmd, _sqrt=math.sqrt) -> tuple[float, float, float, float]:
         """:func:`rotor_speed_command` for floats (the same saturation and expressions)."""
@@ -232,105 +217,6 @@ class ScalarRk4:
         u3 = 0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)
         u4 = 0.0 if u4 < 0.0 else (1.0 if u4 > 1.0 else u4)
         return w * _sqrt(e1 * u1), w * _sqrt(e2 * u2), w * _sqrt(e3 * u3), w * _sqrt(e4 * u4)
-
-    def step(self, state, rotor_cmd, dt_s: float, wrench=(0.0, 0.0, 0.0, 0.0),
-             first_stage=None, _sin=math.sin, _cos=math.cos) -> list[float]:
-        """One RK4 step; ``first_stage``: :meth:`first_stage` of this state and wrench, if
-        already computed.
-
-        The lockstep's critical path: stages 2 to 4 are :meth:`accelerations` written out
-        (the same expressions in the same order; no call, no tuple per stage)."""
-        b, lb, d, m, g, ixx, iyy, izz, jr, iyy_izz, izz_ixx, ixx_iyy = self._consts
-        inv_tau = self._inv_tau
-        f0, f1, f2, f3 = wrench
-        c1, c2, c3, c4 = rotor_cmd
-        x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4 = state
-        h = 0.5 * dt_s
-        # k1 (the kinematic rows' derivatives are the state's own rates)
-        a10, a11, a12, a13, a14, a15 = first_stage if first_stage is not None else \
-            self.accelerations(vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4, wrench)
-        r11, r12, r13, r14 = (c1 - w1) * inv_tau, (c2 - w2) * inv_tau, \
-            (c3 - w3) * inv_tau, (c4 - w4) * inv_tau
-        # stage 2 at s + h k1
-        vx2, vy2, vz2 = vx + h * a10, vy + h * a11, vz + h * a12
-        dphi2, dth2, dpsi2 = dphi + h * a13, dth + h * a14, dpsi + h * a15
-        w12, w22, w32, w42 = w1 + h * r11, w2 + h * r12, w3 + h * r13, w4 + h * r14
-        w1s, w2s, w3s, w4s = w12 * w12, w22 * w22, w32 * w32, w42 * w42
-        omega_r = -w12 + w22 - w32 + w42
-        ang = phi + h * dphi
-        sphi, cphi = _sin(ang), _cos(ang)
-        ang = th + h * dth
-        sth, cth = _sin(ang), _cos(ang)
-        ang = psi + h * dpsi
-        spsi, cpsi = _sin(ang), _cos(ang)
-        thrust_acc = (b * (w1s + w2s + w3s + w4s) + f0) / m
-        a20 = -(cphi * sth * cpsi + sphi * spsi) * thrust_acc
-        a21 = -(cphi * sth * spsi - sphi * cpsi) * thrust_acc
-        a22 = g - cphi * cth * thrust_acc
-        a23 = (iyy_izz * dth2 * dpsi2 + jr * dth2 * omega_r + (lb * (w4s - w2s) + f1)) / ixx
-        a24 = (izz_ixx * dphi2 * dpsi2 - jr * dphi2 * omega_r + (lb * (w1s - w3s) + f2)) / iyy
-        a25 = (ixx_iyy * dphi2 * dth2 + (d * (-w1s + w2s - w3s + w4s) + f3)) / izz
-        r21, r22, r23, r24 = (c1 - w12) * inv_tau, (c2 - w22) * inv_tau, \
-            (c3 - w32) * inv_tau, (c4 - w42) * inv_tau
-        # stage 3 at s + h k2
-        vx3, vy3, vz3 = vx + h * a20, vy + h * a21, vz + h * a22
-        dphi3, dth3, dpsi3 = dphi + h * a23, dth + h * a24, dpsi + h * a25
-        w13, w23, w33, w43 = w1 + h * r21, w2 + h * r22, w3 + h * r23, w4 + h * r24
-        w1s, w2s, w3s, w4s = w13 * w13, w23 * w23, w33 * w33, w43 * w43
-        omega_r = -w13 + w23 - w33 + w43
-        ang = phi + h * dphi2
-        sphi, cphi = _sin(ang), _cos(ang)
-        ang = th + h * dth2
-        sth, cth = _sin(ang), _cos(ang)
-        ang = psi + h * dpsi2
-        spsi, cpsi = _sin(ang), _cos(ang)
-        thrust_acc = (b * (w1s + w2s + w3s + w4s) + f0) / m
-        a30 = -(cphi * sth * cpsi + sphi * spsi) * thrust_acc
-        a31 = -(cphi * sth * spsi - sphi * cpsi) * thrust_acc
-        a32 = g - cphi * cth * thrust_acc
-        a33 = (iyy_izz * dth3 * dpsi3 + jr * dth3 * omega_r + (lb * (w4s - w2s) + f1)) / ixx
-        a34 = (izz_ixx * dphi3 * dpsi3 - jr * dphi3 * omega_r + (lb * (w1s - w3s) + f2)) / iyy
-        a35 = (ixx_iyy * dphi3 * dth3 + (d * (-w1s + w2s - w3s + w4s) + f3)) / izz
-        r31, r32, r33, r34 = (c1 - w13) * inv_tau, (c2 - w23) * inv_tau, \
-            (c3 - w33) * inv_tau, (c4 - w43) * inv_tau
-        # stage 4 at s + dt k3
-        vx4, vy4, vz4 = vx + dt_s * a30, vy + dt_s * a31, vz + dt_s * a32
-        dphi4, dth4, dpsi4 = dphi + dt_s * a33, dth + dt_s * a34, dpsi + dt_s * a35
-        w14, w24, w34, w44 = w1 + dt_s * r31, w2 + dt_s * r32, w3 + dt_s * r33, w4 + dt_s * r34
-        w1s, w2s, w3s, w4s = w14 * w14, w24 * w24, w34 * w34, w44 * w44
-        omega_r = -w14 + w24 - w34 + w44
-        ang = phi + dt_s * dphi3
-        sphi, cphi = _sin(ang), _cos(ang)
-        ang = th + dt_s * dth3
-        sth, cth = _sin(ang), _cos(ang)
-        ang = psi + dt_s * dpsi3
-        spsi, cpsi = _sin(ang), _cos(ang)
-        thrust_acc = (b * (w1s + w2s + w3s + w4s) + f0) / m
-        a40 = -(cphi * sth * cpsi + sphi * spsi) * thrust_acc
-        a41 = -(cphi * sth * spsi - sphi * cpsi) * thrust_acc
-        a42 = g - cphi * cth * thrust_acc
-        a43 = (iyy_izz * dth4 * dpsi4 + jr * dth4 * omega_r + (lb * (w4s - w2s) + f1)) / ixx
-        a44 = (izz_ixx * dphi4 * dpsi4 - jr * dphi4 * omega_r + (lb * (w1s - w3s) + f2)) / iyy
-        a45 = (ixx_iyy * dphi4 * dth4 + (d * (-w1s + w2s - w3s + w4s) + f3)) / izz
-        r41, r42, r43, r44 = (c1 - w14) * inv_tau, (c2 - w24) * inv_tau, \
-            (c3 - w34) * inv_tau, (c4 - w44) * inv_tau
-        k = dt_s / 6.0
-        return [x + k * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4),
-                y + k * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
-                z + k * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4),
-                vx + k * (a10 + 2.0 * a20 + 2.0 * a30 + a40),
-                vy + k * (a11 + 2.0 * a21 + 2.0 * a31 + a41),
-                vz + k * (a12 + 2.0 * a22 + 2.0 * a32 + a42),
-                phi + k * (dphi + 2.0 * dphi2 + 2.0 * dphi3 + dphi4),
-                th + k * (dth + 2.0 * dth2 + 2.0 * dth3 + dth4),
-                psi + k * (dpsi + 2.0 * dpsi2 + 2.0 * dpsi3 + dpsi4),
-                dphi + k * (a13 + 2.0 * a23 + 2.0 * a33 + a43),
-                dth + k * (a14 + 2.0 * a24 + 2.0 * a34 + a44),
-                dpsi + k * (a15 + 2.0 * a25 + 2.0 * a35 + a45),
-                w1 + k * (r11 + 2.0 * r21 + 2.0 * r31 + r41),
-                w2 + k * (r12 + 2.0 * r22 + 2.0 * r32 + r42),
-                w3 + k * (r13 + 2.0 * r23 + 2.0 * r33 + r43),
-                w4 + k * (r14 + 2.0 * r24 + 2.0 * r34 + r44)]
 
 
 def apply_ground_contact(state: list) -> bool:

@@ -39,13 +39,16 @@ from simlink.poller import Poller
 from simlink.scenario import load_scenario
 
 
-def lockstep(duration_s: float, runs: int) -> dict:
+def lockstep(duration_s: float, runs: int, ceiling_steps: int) -> dict:
     """``quad-sitl`` as users run it (SMESC tuning flight, then the tuned flight), ``runs``
-    times; the median real-time factor of each flight and of the in-process runner."""
+    times, each run right after a bare UDP ping-pong of ``ceiling_steps`` (busy-polling, the
+    ceiling) so the two see the same load; the median real-time factor of each flight, of the
+    ceiling and of the in-process runner, and the per-run ratio to the ceiling."""
     import statistics
 
-    tuning, fixed, breakdown, ap_answer = [], [], [], []
+    tuning, fixed, breakdown, ap_answer, ceilings = [], [], [], [], []
     for _ in range(runs):
+        ceilings.append(udp_ceiling(ceiling_steps, busy_poll=True))
         out = Path(tempfile.mkdtemp(prefix="bench-sitl-"))
         subprocess.run([sys.executable, "-m", "autopilot.sitl", "--tune-duration", str(duration_s),
                         "--duration", str(duration_s), "--out", str(out), "--sim-port", "0",
@@ -65,6 +68,8 @@ def lockstep(duration_s: float, runs: int) -> dict:
     wait_us = statistics.median(b["waiting_for_autopilot"] for b in breakdown)
     ap_us = statistics.median(ap_answer)
     return {"smesc_on": statistics.median(tuning), "smesc_on_runs": tuning,
+            "ceiling": statistics.median(ceilings), "ceiling_runs": ceilings,
+            "ratio_runs": [t / c for t, c in zip(tuning, ceilings)],
             "fixed": statistics.median(fixed), "inprocess": rtf_inproc,
             "sim_us": sim_us, "autopilot_us": ap_us, "link_us": wait_us - ap_us}
 
@@ -337,6 +342,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="smoke run: tiny sizes")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="only the lockstep row beside the UDP ceiling (and their ratio)")
+    parser.add_argument("--runs", type=int, default=None,
+                        help="quad-sitl runs of the lockstep row (default 3, --quick 1)")
     args = parser.parse_args(argv)
     q = args.quick
     rows = []
@@ -345,17 +354,25 @@ def main(argv: list[str] | None = None) -> int:
         rows.append({"benchmark": name, "figure": figure, "unit": unit, "target": target,
                      "met": met, "comparison": comparison})
 
-    ls = lockstep(1.0 if q else 10.0, 1 if q else 3)
-    ceiling = udp_ceiling(1000 if q else 10000, busy_poll=True)
+    runs = args.runs or (1 if q else 3)
+    ls = lockstep(1.0 if q else 10.0, runs, 1000 if q else 10000)
+    ceiling = ls["ceiling"]
     ceiling_select = udp_ceiling(1000 if q else 10000, busy_poll=False)
+    ratio = ls["smesc_on"] / ceiling
     row("lockstep SITL, dt 1 ms, 2 processes, SMESC on", round(ls["smesc_on"], 1), "x real time",
-        ">= 20", ls["smesc_on"] >= 20,
-        f"median of {len(ls['smesc_on_runs'])} quad-sitl runs "
-        f"({', '.join(f'{v:.1f}' for v in ls['smesc_on_runs'])}); per step: simulator "
+        ">= 0.25 of the UDP ceiling", ratio >= 0.25,
+        f"{ratio:.3f} of the raw UDP ping-pong ceiling (per run: "
+        f"{', '.join(f'{v:.3f}' for v in ls['ratio_runs'])}); median of "
+        f"{len(ls['smesc_on_runs'])} quad-sitl runs "
+        f"({', '.join(f'{v:.1f}' for v in ls['smesc_on_runs'])}), each right after a ceiling run "
+        f"({', '.join(f'{v:.1f}' for v in ls['ceiling_runs'])}); per step: simulator "
         f"{ls['sim_us']:.1f} us, autopilot {ls['autopilot_us']:.1f} us, link {ls['link_us']:.1f} us; "
-        f"same run, tuned gains fixed: {ls['fixed']:.1f}x; in-process, same code: "
-        f"{ls['inprocess']:.1f}x; raw UDP ping-pong of the same sizes, no work (the ceiling "
-        f"here): {ceiling:.1f}x busy-polling, {ceiling_select:.1f}x with select")
+        f"same run, tuned gains fixed: {ls['fixed']:.1f}x ({ls['fixed'] / ceiling:.3f} of the "
+        f"ceiling); in-process, same code: {ls['inprocess']:.1f}x; raw UDP ping-pong of the same "
+        f"sizes, no work (the ceiling here): {ceiling:.1f}x busy-polling, {ceiling_select:.1f}x "
+        "with select")
+    if args.lockstep:
+        return _print(rows, args.json, q)
     lss = lockstep_sensors(1.0 if q else 10.0, 1 if q else 3)
     fraction = lss["sensors"] / ceiling
     row("lockstep SITL on the sensors, dt 1 ms, 2 processes, gains fixed", round(lss["sensors"], 1),
@@ -394,7 +411,12 @@ def main(argv: list[str] | None = None) -> int:
     rss = peak_rss(2.0 if q else 10.0)
     row("peak RSS during a flight", f"sim {rss['sim']}, autopilot {rss['autopilot']}", "MB",
         "< 150 each", max(rss.values()) < 150, "")
-    if args.json:
+    return _print(rows, args.json, q)
+
+
+def _print(rows: list[dict], as_json: bool, quick: bool) -> int:
+    """The rows as a Markdown table (or JSON)."""
+    if as_json:
         print(json.dumps(rows, indent=2))
     else:
         print("| benchmark | figure | unit | target | met | measured beside it |")
@@ -403,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
             met = "—" if r["met"] is None else ("yes" if r["met"] else "NO")
             print(f"| {r['benchmark']} | {r['figure']} | {r['unit']} | {r['target']} | {met} "
                   f"| {r['comparison']} |")
-        if q:
+        if quick:
             print("\n(--quick: smoke sizes; the figures are not the benchmark)")
     return 0
 
