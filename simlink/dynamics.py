@@ -157,17 +157,19 @@ def rk4_step(state, rotor_cmd, const: PlantConstants, dt_s: float,
     return np.stack(new)
 
 
-def _rk4_components(state, rotor_cmd, const, dt_s, wrench, xp):
+def _rk4_components(state, rotor_cmd, const, dt_s, wrench, xp, derivative=None):
     """:func:`rk4_step`'s arithmetic: the next state as a list of its 16 components (also what
-    :mod:`simlink.plant_codegen` traces into :class:`ScalarRk4`)."""
+    :mod:`simlink.plant_codegen` traces into :class:`ScalarRk4`); ``derivative``: the right-hand
+    side, :func:`state_derivative` unless given."""
+    f = state_derivative if derivative is None else derivative
     half = 0.5 * dt_s
-    k1 = state_derivative(state, rotor_cmd, const, wrench, xp)
+    k1 = f(state, rotor_cmd, const, wrench, xp)
     s2 = [s + half * k for s, k in zip(state, k1)]
-    k2 = state_derivative(s2, rotor_cmd, const, wrench, xp)
+    k2 = f(s2, rotor_cmd, const, wrench, xp)
     s3 = [s + half * k for s, k in zip(state, k2)]
-    k3 = state_derivative(s3, rotor_cmd, const, wrench, xp)
+    k3 = f(s3, rotor_cmd, const, wrench, xp)
     s4 = [s + dt_s * k for s, k in zip(state, k3)]
-    k4 = state_derivative(s4, rotor_cmd, const, wrench, xp)
+    k4 = f(s4, rotor_cmd, const, wrench, xp)
     sixth = dt_s / 6.0
     return [s + sixth * (a + 2.0 * bb + 2.0 * c + dd)
             for s, a, bb, c, dd in zip(state, k1, k2, k3, k4)]
@@ -282,38 +284,41 @@ def _full(value, shape) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=float), shape))
 
 
+#: :func:`state_derivative` on the fused rows, generated from it (``python -m simlink.plant_codegen``):
+#: with the disturbance inputs, and without them (a step with no wrench adds nothing)
+FUSED_DERIVATIVE_SOURCE, _FUSED_SCRATCH = plant_codegen.batch_derivative_source(
+    state_derivative, PlantConstants._fields, STATE_NAMES, FUSED_ROWS, wrench=True)
+_FUSED_FREE_SOURCE, _FUSED_FREE_SCRATCH = plant_codegen.batch_derivative_source(
+    state_derivative, PlantConstants._fields, STATE_NAMES, FUSED_ROWS, wrench=False)
+_build_fused = plant_codegen.compile_source(FUSED_DERIVATIVE_SOURCE, "simlink.dynamics.FusedRk4")["build"]
+_build_fused_free = plant_codegen.compile_source(_FUSED_FREE_SOURCE,
+                                                 "simlink.dynamics.FusedRk4 (no wrench)")["build"]
+
+
 class FusedPlant:
-    """Constants of one plant phase, as full-shape (N,) arrays for :class:`FusedRk4`."""
+    """Constants of one plant phase, as full-shape (N,) arrays for :class:`FusedRk4` (same-shape
+    operands are numpy's fastest path), with the generated derivative bound to them."""
 
     def __init__(self, const: PlantConstants, n: int):
-        def row(v, rows=None):
-            return _full(v, (n,) if rows is None else (rows, n))
         self.const = const
-        ixx, iyy, izz, jr = const.ixx, const.iyy, const.izz, const.jr
-        self.b = row(const.b)
-        self.lb2 = row(const.l * const.b, 2)
-        self.d = row(const.d)
-        self.m = row(const.m)
-        self.g = row(const.g)
-        self.coupling = np.stack([row(iyy - izz), row(izz - ixx)])   # eqs. (5), (6)
-        self.gyro = np.stack([row(jr), -row(jr)])
-        self.inertia_rp = np.stack([row(ixx), row(iyy)])
-        self.ixx_minus_iyy = row(ixx - iyy)
-        self.yaw_coupling = bool(np.any(self.ixx_minus_iyy != 0.0))
-        self.izz = row(izz)
-        self.inv_tau = row(1.0 / const.tau_m, 4)
-        self.omega_max = row(const.omega_max, 4)
-        self.efficiency = np.stack([row(const.eff1), row(const.eff2), row(const.eff3),
-                                    row(const.eff4)])
+        for name, value in zip(PlantConstants._fields, const):
+            setattr(self, name, _full(value, (n,)))
+        # the generated kernels also store their constants-only products here (h0, h1...)
+        self.derivative, self.derivative_free = _build_fused(self), _build_fused_free(self)
+        # for the rotor command (rotor_speed_command), on the (4, N) motor commands
+        self.omega_max = _full(const.omega_max, (4, n))
+        self.efficiency = np.stack([self.eff1, self.eff2, self.eff3, self.eff4])
 
 
 class FusedRk4:
     """The batch twin of :class:`ScalarRk4`: :func:`rk4_step` of :func:`state_derivative` on the
     12 fused rows (:data:`FUSED_ROWS`), in place, for the batched closed loop.
 
-    Every expression is the reference's, in the reference's operation order, so the result
-    is bit-identical to ``rk4_step(..., xp=numpy)`` on these rows (tested); the
-    buffers and views are allocated once (a 10 s flight is 10 000 steps).
+    The derivative is generated from :func:`state_derivative` (:mod:`simlink.plant_codegen`:
+    one numpy call per operation of the readable source, on the rows the fused state keeps);
+    the RK4 combinations are :func:`rk4_step`'s on whole (12, N) arrays. The result is
+    bit-identical to ``rk4_step(..., xp=numpy)`` on these rows (tested); the buffers and views
+    are allocated once (a 10 s flight is 10 000 steps).
     """
 
     def __init__(self, x: np.ndarray, dt_s: float):
@@ -322,114 +327,35 @@ class FusedRk4:
         self.x = x
         self._s = np.empty(shape)
         self._k = [np.empty(shape) for _ in range(4)]
+        self._k_rows = [tuple(k) for k in self._k]
         self._acc, self._tmp = np.empty(shape), np.empty(shape)
         self._half = _full(0.5 * dt_s, shape)
         self._dt = _full(dt_s, shape)
         self._two = _full(2.0, shape)
         self._sixth = _full(dt_s / 6.0, shape)
-        self._xv, self._sv = self._state_views(x), self._state_views(self._s)
-        self._kv = [self._k_views(k) for k in self._k]
-        self._ws = np.empty((4, n))                      # Ω²
-        self._ws_rows = tuple(self._ws)
-        self._u1, self._yaw_torque, self._omega_r, self._t1, self._t2, self._t3 = (
-            np.empty(n) for _ in range(6))
-        self._torque_rp, self._rates_swapped, self._a2, self._b2, self._cos = (
-            np.empty((2, n)) for _ in range(5))
-        self._a2_rows, self._b2_rows = tuple(self._a2), tuple(self._b2)
-        self._torque_rows = tuple(self._torque_rp)
-        self._w4 = np.empty((4, n))
-
-    @staticmethod
-    def _state_views(a):
-        return a[8:12], tuple(a[8:12]), a[1:3], a[F_DPHI], a[F_DTHETA], a[F_DPSI], a[4:8]
-
-    @staticmethod
-    def _k_views(a):
-        return a[0:4], a[F_VZ], a[5:7], a[F_DPSI], a[8:12]
-
-    def _derivative(self, sv, kv, rotor_cmd, plant: FusedPlant, wrench, cos):
-        # Contiguous 1-D operands where a 2-D one would be strided or broadcast: numpy's
-        # per-call cost then dominates less at small N.
-        mul, add, sub, div, neg = np.multiply, np.add, np.subtract, np.divide, np.negative
-        w, (w1, w2, w3, w4), angles, dphi, dtheta, dpsi, velocities = sv
-        k_pos, k_vz, k_rp, k_dpsi, k_w = kv
-        ws = self._ws
-        ws1, ws2, ws3, ws4 = self._ws_rows
-        mul(w, w, ws)
-        u1 = self._u1
-        add(ws1, ws2, u1)
-        add(u1, ws3, u1)
-        add(u1, ws4, u1)
-        mul(plant.b, u1, u1)                                    # U1 = b ΣΩ², eq. (8)
-        torque_rp = self._torque_rp
-        roll_torque, pitch_torque = self._torque_rows
-        sub(ws4, ws2, roll_torque)
-        sub(ws1, ws3, pitch_torque)
-        mul(plant.lb2, torque_rp, torque_rp)                    # l·U2, l·U3, eqs. (9)-(10)
-        yaw_torque = self._yaw_torque
-        neg(ws1, yaw_torque)
-        add(yaw_torque, ws2, yaw_torque)
-        sub(yaw_torque, ws3, yaw_torque)
-        add(yaw_torque, ws4, yaw_torque)
-        mul(plant.d, yaw_torque, yaw_torque)                    # U4, eq. (11)
-        omega_r = self._omega_r
-        neg(w1, omega_r)
-        add(omega_r, w2, omega_r)
-        sub(omega_r, w3, omega_r)
-        add(omega_r, w4, omega_r)                               # Ω_r, eq. (12), speeds
-        if wrench is not None:                                  # paper §4.3 disturbances
-            add(u1, wrench[0], u1)
-            add(roll_torque, wrench[1], roll_torque)
-            add(pitch_torque, wrench[2], pitch_torque)
-            add(yaw_torque, wrench[3], yaw_torque)
-        if cos is None:
-            cos = np.cos(angles, self._cos)
-        t1, t2 = self._t1, self._t2
-        mul(cos[0], cos[1], t1)
-        div(u1, plant.m, t2)
-        mul(t1, t2, t1)
-        sub(plant.g, t1, k_vz)                                  # eq. (4)
-        rates_swapped = self._rates_swapped                     # (dθ, dφ)
-        rates_swapped[0] = dtheta
-        rates_swapped[1] = dphi
-        a2, b2 = self._a2, self._b2
-        a_roll, a_pitch = self._a2_rows
-        b_roll, b_pitch = self._b2_rows
-        mul(plant.coupling, rates_swapped, a2)                  # (Iy − Iz) dθ, (Iz − Ix) dφ
-        mul(a_roll, dpsi, a_roll)
-        mul(a_pitch, dpsi, a_pitch)
-        mul(plant.gyro, rates_swapped, b2)                      # Jr dθ, −Jr dφ
-        mul(b_roll, omega_r, b_roll)
-        mul(b_pitch, omega_r, b_pitch)
-        add(a2, b2, a2)
-        add(a2, torque_rp, a2)
-        div(a2, plant.inertia_rp, k_rp)                         # eqs. (5)-(6), FRD
-        if plant.yaw_coupling:
-            t3 = self._t3
-            mul(plant.ixx_minus_iyy, dphi, t3)
-            mul(t3, dtheta, t3)
-            add(t3, yaw_torque, yaw_torque)
-        # else (Ix = Iy) the coupling term is an exact zero: skipping it changes no value
-        div(yaw_torque, plant.izz, k_dpsi)                      # eq. (7)
-        sub(rotor_cmd, w, self._w4)
-        mul(self._w4, plant.inv_tau, k_w)                       # motor lag
-        k_pos[...] = velocities
+        self._x_rows, self._s_rows = tuple(x), tuple(self._s)
+        self._scratch = tuple(np.empty((max(_FUSED_SCRATCH, _FUSED_FREE_SCRATCH), n)))
+        self._cos = np.empty((2, n))
 
     def step(self, rotor_cmd, plant: FusedPlant, wrench, cos_angles=None) -> np.ndarray:
         """Advance ``x`` by one step in place; ``cos_angles``: cos(φ, θ) of ``x`` if known."""
         x, s, tmp, acc = self.x, self._s, self._tmp, self._acc
         k1, k2, k3, k4 = self._k
+        kr1, kr2, kr3, kr4 = self._k_rows
+        xr, sr, t, cos_out = self._x_rows, self._s_rows, self._scratch, self._cos
+        cmd = tuple(rotor_cmd)
+        derivative = plant.derivative_free if wrench is None else plant.derivative
         mul, add = np.multiply, np.add
-        self._derivative(self._xv, self._kv[0], rotor_cmd, plant, wrench, cos_angles)
+        derivative(x, xr, kr1, cmd, wrench, t, cos_angles, cos_out)
         mul(k1, self._half, tmp)
         add(x, tmp, s)
-        self._derivative(self._sv, self._kv[1], rotor_cmd, plant, wrench, None)
+        derivative(s, sr, kr2, cmd, wrench, t, None, cos_out)
         mul(k2, self._half, tmp)
         add(x, tmp, s)
-        self._derivative(self._sv, self._kv[2], rotor_cmd, plant, wrench, None)
+        derivative(s, sr, kr3, cmd, wrench, t, None, cos_out)
         mul(k3, self._dt, tmp)
         add(x, tmp, s)
-        self._derivative(self._sv, self._kv[3], rotor_cmd, plant, wrench, None)
+        derivative(s, sr, kr4, cmd, wrench, t, None, cos_out)
         mul(k2, self._two, acc)                       # x + dt/6 (k1 + 2 k2 + 2 k3 + k4)
         add(k1, acc, acc)
         mul(k3, self._two, tmp)

@@ -240,18 +240,18 @@ def scalar_rk4_source(rk4: Callable, const_fields: Sequence[str], state_names: S
     emit = _ScalarEmitter(g, names)
     emit.count_uses(computed, handed + hoisted, outputs)
     state_args = ", ".join(state_names)
-    handed_args = ", ".join(names[i] for i in handed)
     src = ["def build(consts, _sin=math.sin, _cos=math.cos, _sqrt=math.sqrt):",
-           f"    {', '.join(const_fields)} = consts"]
+           f"    ({', '.join(const_fields)}{',' if const_fields else ''}) = consts"]
     src += emit.lines(hoisted, "    ")
     src += ["", "    def first_stage(state, wrench=(0.0, 0.0, 0.0, 0.0)):",
             f"        {state_args} = state", "        f0, f1, f2, f3 = wrench"]
     src += emit.lines(ahead, "        ")
-    src += [f"        return ({emit.returned(handed)},)", "",
+    src += [f"        return ({emit.returned(handed)}{',' if handed else ''})", "",
             "    def step(state, rotor_cmd, dt_s, wrench=(0.0, 0.0, 0.0, 0.0), ahead=None):",
             f"        {state_args} = state", "        c1, c2, c3, c4 = rotor_cmd",
             "        f0, f1, f2, f3 = wrench",
-            f"        {handed_args}, = first_stage(state, wrench) if ahead is None else ahead"]
+            f"        ({''.join(names[i] + ', ' for i in handed)}) = first_stage(state, wrench) "
+            "if ahead is None else ahead"]
     src += emit.lines(rest, "        ")
     src += [f"        return [{emit.returned(outputs)}]", "",
             "    return first_stage, step", ""]
