@@ -37,6 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from simlink import plant_codegen
 from simlink.contract.airframe import QuadrotorParams
 
 STATE_SIZE = 16
@@ -150,77 +151,63 @@ def rk4_step(state, rotor_cmd, const: PlantConstants, dt_s: float,
     Works on a list of 16 floats (``xp=math``) or a (16, N) array (``xp=numpy``), returning
     the same kind.
     """
-    half = 0.5 * dt_s
-    k1 = state_derivative(state, rotor_cmd, const, wrench, xp)
-    s2 = [s + half * k for s, k in zip(state, k1)]
-    k2 = state_derivative(s2, rotor_cmd, const, wrench, xp)
-    s3 = [s + half * k for s, k in zip(state, k2)]
-    k3 = state_derivative(s3, rotor_cmd, const, wrench, xp)
-    s4 = [s + dt_s * k for s, k in zip(state, k3)]
-    k4 = state_derivative(s4, rotor_cmd, const, wrench, xp)
-    sixth = dt_s / 6.0
-    new = [s + sixth * (a + 2.0 * bb + 2.0 * c + dd)
-           for s, a, bb, c, dd in zip(state, k1, k2, k3, k4)]
+    new = _rk4_components(state, rotor_cmd, const, dt_s, wrench, xp)
     if xp is math:
         return new
     return np.stack(new)
 
 
+def _rk4_components(state, rotor_cmd, const, dt_s, wrench, xp, derivative=None):
+    """:func:`rk4_step`'s arithmetic: the next state as a list of its 16 components (also what
+    :mod:`simlink.plant_codegen` traces into :class:`ScalarRk4`); ``derivative``: the right-hand
+    side, :func:`state_derivative` unless given."""
+    f = state_derivative if derivative is None else derivative
+    half = 0.5 * dt_s
+    k1 = f(state, rotor_cmd, const, wrench, xp)
+    s2 = [s + half * k for s, k in zip(state, k1)]
+    k2 = f(s2, rotor_cmd, const, wrench, xp)
+    s3 = [s + half * k for s, k in zip(state, k2)]
+    k3 = f(s3, rotor_cmd, const, wrench, xp)
+    s4 = [s + dt_s * k for s, k in zip(state, k3)]
+    k4 = f(s4, rotor_cmd, const, wrench, xp)
+    sixth = dt_s / 6.0
+    return [s + sixth * (a + 2.0 * bb + 2.0 * c + dd)
+            for s, a, bb, c, dd in zip(state, k1, k2, k3, k4)]
+
+
+#: names of the 16 state components in the generated kernels
+STATE_NAMES = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "dphi", "dtheta", "dpsi",
+               "w1", "w2", "w3", "w4")
+#: :func:`rk4_step` for one vehicle, generated from it (``python -m simlink.plant_codegen``)
+SCALAR_RK4_SOURCE = plant_codegen.scalar_rk4_source(_rk4_components, PlantConstants._fields,
+                                                    STATE_NAMES)
+_build_scalar_rk4 = plant_codegen.compile_source(SCALAR_RK4_SOURCE, "simlink.dynamics.ScalarRk4")["build"]
+
+
 class ScalarRk4:
-    """:func:`rk4_step` for one vehicle (``xp=math``), bit-identical and about twice as fast.
+    """:func:`rk4_step` for one vehicle (``xp=math``), generated from it, bit-identical and
+    about twice as fast.
 
     The lockstep SITL steps a single vehicle through Python floats, where the generic code
     pays for attribute look-ups, tuples and list comprehensions more than for arithmetic.
-    This is the same arithmetic in the same order (so the same IEEE-754 results, checked
-    by the tests against :func:`rk4_step`), with the constants bound once per plant phase
-    and the four stages unrolled. Only products the generic code also forms first are
-    precomputed (``l * b``, ``Iy - Iz``, ``1 / tau``...): floating-point operations are not
-    associative, so nothing else is folded.
+    :mod:`simlink.plant_codegen` traces :func:`rk4_step` of :func:`state_derivative` into one
+    straight-line function (the same operations on the same operands, so the same IEEE-754
+    results; tested against :func:`rk4_step`), with the products of constants only (``l * b``,
+    ``Iy - Iz``, ``1 / tau``) computed once per plant phase. A change to the plant is an edit
+    of :func:`state_derivative` alone.
+
+    ``first_stage(state, wrench)``: the part of the step that needs neither the rotor command
+    nor dt (RK4's first-stage accelerations): the simulator computes it while it waits for the
+    command, then passes it to ``step(state, rotor_cmd, dt_s, wrench, first_stage=None)``,
+    which returns the next state as a list.
     """
 
-    __slots__ = ("_consts", "_inv_tau", "_rotor", "accelerations", "const")
+    __slots__ = ("_rotor", "const", "first_stage", "step")
 
     def __init__(self, const: PlantConstants):
         self.const = const
         self._rotor = (const.omega_max, const.eff1, const.eff2, const.eff3, const.eff4)
-        self._inv_tau = 1.0 / const.tau_m
-        b, lb, d, m, g = const.b, const.l * const.b, const.d, const.m, const.g
-        ixx, iyy, izz, jr = const.ixx, const.iyy, const.izz, const.jr
-        iyy_izz, izz_ixx, ixx_iyy = iyy - izz, izz - ixx, ixx - iyy
-
-        def accelerations(vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi, w1, w2, w3, w4,
-                          wrench, _sin=math.sin, _cos=math.cos):
-            """The six acceleration rows of state_derivative, term for term (they do not
-            depend on the rotor command: only the rotor-lag rows do)."""
-            f0, f1, f2, f3 = wrench
-            w1s, w2s, w3s, w4s = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-            u1 = b * (w1s + w2s + w3s + w4s) + f0
-            roll_torque = lb * (w4s - w2s) + f1
-            pitch_torque = lb * (w1s - w3s) + f2
-            yaw_torque = d * (-w1s + w2s - w3s + w4s) + f3
-            omega_r = -w1 + w2 - w3 + w4
-            sphi, cphi = _sin(phi), _cos(phi)
-            sth, cth = _sin(theta), _cos(theta)
-            spsi, cpsi = _sin(psi), _cos(psi)
-            thrust_acc = u1 / m
-            return (-(cphi * sth * cpsi + sphi * spsi) * thrust_acc,
-                    -(cphi * sth * spsi - sphi * cpsi) * thrust_acc,
-                    g - cphi * cth * thrust_acc,
-                    (iyy_izz * dtheta * dpsi + jr * dtheta * omega_r + roll_torque) / ixx,
-                    (izz_ixx * dphi * dpsi - jr * dphi * omega_r + pitch_torque) / iyy,
-                    (ixx_iyy * dphi * dtheta + yaw_torque) / izz)
-
-        self.accelerations = accelerations
-        # the closure's constants, for step(), which writes the three later stages out
-        self._consts = (b, lb, d, m, g, ixx, iyy, izz, jr, iyy_izz, izz_ixx, ixx_iyy)
-
-    def first_stage(self, state, wrench=(0.0, 0.0, 0.0, 0.0)) -> tuple[float, ...]:
-        """The accelerations of RK4's first stage (at ``state`` itself), which do not depend
-        on the rotor command: the simulator computes them while it waits for the command,
-        then passes them to :meth:`step`."""
-        _x, _y, _z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4 = state
-        return self.accelerations(vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4,
-                                  wrench)
+        self.first_stage, self.step = _build_scalar_rk4(const)
 
     def rotor_command(self, motor_cmd, _sqrt=math.sqrt) -> tuple[float, float, float, float]:
         """:func:`rotor_speed_command` for floats (the same saturation and expressions)."""
@@ -232,105 +219,6 @@ class ScalarRk4:
         u3 = 0.0 if u3 < 0.0 else (1.0 if u3 > 1.0 else u3)
         u4 = 0.0 if u4 < 0.0 else (1.0 if u4 > 1.0 else u4)
         return w * _sqrt(e1 * u1), w * _sqrt(e2 * u2), w * _sqrt(e3 * u3), w * _sqrt(e4 * u4)
-
-    def step(self, state, rotor_cmd, dt_s: float, wrench=(0.0, 0.0, 0.0, 0.0),
-             first_stage=None, _sin=math.sin, _cos=math.cos) -> list[float]:
-        """One RK4 step; ``first_stage``: :meth:`first_stage` of this state and wrench, if
-        already computed.
-
-        The lockstep's critical path: stages 2 to 4 are :meth:`accelerations` written out
-        (the same expressions in the same order; no call, no tuple per stage)."""
-        b, lb, d, m, g, ixx, iyy, izz, jr, iyy_izz, izz_ixx, ixx_iyy = self._consts
-        inv_tau = self._inv_tau
-        f0, f1, f2, f3 = wrench
-        c1, c2, c3, c4 = rotor_cmd
-        x, y, z, vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4 = state
-        h = 0.5 * dt_s
-        # k1 (the kinematic rows' derivatives are the state's own rates)
-        a10, a11, a12, a13, a14, a15 = first_stage if first_stage is not None else \
-            self.accelerations(vx, vy, vz, phi, th, psi, dphi, dth, dpsi, w1, w2, w3, w4, wrench)
-        r11, r12, r13, r14 = (c1 - w1) * inv_tau, (c2 - w2) * inv_tau, \
-            (c3 - w3) * inv_tau, (c4 - w4) * inv_tau
-        # stage 2 at s + h k1
-        vx2, vy2, vz2 = vx + h * a10, vy + h * a11, vz + h * a12
-        dphi2, dth2, dpsi2 = dphi + h * a13, dth + h * a14, dpsi + h * a15
-        w12, w22, w32, w42 = w1 + h * r11, w2 + h * r12, w3 + h * r13, w4 + h * r14
-        w1s, w2s, w3s, w4s = w12 * w12, w22 * w22, w32 * w32, w42 * w42
-        omega_r = -w12 + w22 - w32 + w42
-        ang = phi + h * dphi
-        sphi, cphi = _sin(ang), _cos(ang)
-        ang = th + h * dth
-        sth, cth = _sin(ang), _cos(ang)
-        ang = psi + h * dpsi
-        spsi, cpsi = _sin(ang), _cos(ang)
-        thrust_acc = (b * (w1s + w2s + w3s + w4s) + f0) / m
-        a20 = -(cphi * sth * cpsi + sphi * spsi) * thrust_acc
-        a21 = -(cphi * sth * spsi - sphi * cpsi) * thrust_acc
-        a22 = g - cphi * cth * thrust_acc
-        a23 = (iyy_izz * dth2 * dpsi2 + jr * dth2 * omega_r + (lb * (w4s - w2s) + f1)) / ixx
-        a24 = (izz_ixx * dphi2 * dpsi2 - jr * dphi2 * omega_r + (lb * (w1s - w3s) + f2)) / iyy
-        a25 = (ixx_iyy * dphi2 * dth2 + (d * (-w1s + w2s - w3s + w4s) + f3)) / izz
-        r21, r22, r23, r24 = (c1 - w12) * inv_tau, (c2 - w22) * inv_tau, \
-            (c3 - w32) * inv_tau, (c4 - w42) * inv_tau
-        # stage 3 at s + h k2
-        vx3, vy3, vz3 = vx + h * a20, vy + h * a21, vz + h * a22
-        dphi3, dth3, dpsi3 = dphi + h * a23, dth + h * a24, dpsi + h * a25
-        w13, w23, w33, w43 = w1 + h * r21, w2 + h * r22, w3 + h * r23, w4 + h * r24
-        w1s, w2s, w3s, w4s = w13 * w13, w23 * w23, w33 * w33, w43 * w43
-        omega_r = -w13 + w23 - w33 + w43
-        ang = phi + h * dphi2
-        sphi, cphi = _sin(ang), _cos(ang)
-        ang = th + h * dth2
-        sth, cth = _sin(ang), _cos(ang)
-        ang = psi + h * dpsi2
-        spsi, cpsi = _sin(ang), _cos(ang)
-        thrust_acc = (b * (w1s + w2s + w3s + w4s) + f0) / m
-        a30 = -(cphi * sth * cpsi + sphi * spsi) * thrust_acc
-        a31 = -(cphi * sth * spsi - sphi * cpsi) * thrust_acc
-        a32 = g - cphi * cth * thrust_acc
-        a33 = (iyy_izz * dth3 * dpsi3 + jr * dth3 * omega_r + (lb * (w4s - w2s) + f1)) / ixx
-        a34 = (izz_ixx * dphi3 * dpsi3 - jr * dphi3 * omega_r + (lb * (w1s - w3s) + f2)) / iyy
-        a35 = (ixx_iyy * dphi3 * dth3 + (d * (-w1s + w2s - w3s + w4s) + f3)) / izz
-        r31, r32, r33, r34 = (c1 - w13) * inv_tau, (c2 - w23) * inv_tau, \
-            (c3 - w33) * inv_tau, (c4 - w43) * inv_tau
-        # stage 4 at s + dt k3
-        vx4, vy4, vz4 = vx + dt_s * a30, vy + dt_s * a31, vz + dt_s * a32
-        dphi4, dth4, dpsi4 = dphi + dt_s * a33, dth + dt_s * a34, dpsi + dt_s * a35
-        w14, w24, w34, w44 = w1 + dt_s * r31, w2 + dt_s * r32, w3 + dt_s * r33, w4 + dt_s * r34
-        w1s, w2s, w3s, w4s = w14 * w14, w24 * w24, w34 * w34, w44 * w44
-        omega_r = -w14 + w24 - w34 + w44
-        ang = phi + dt_s * dphi3
-        sphi, cphi = _sin(ang), _cos(ang)
-        ang = th + dt_s * dth3
-        sth, cth = _sin(ang), _cos(ang)
-        ang = psi + dt_s * dpsi3
-        spsi, cpsi = _sin(ang), _cos(ang)
-        thrust_acc = (b * (w1s + w2s + w3s + w4s) + f0) / m
-        a40 = -(cphi * sth * cpsi + sphi * spsi) * thrust_acc
-        a41 = -(cphi * sth * spsi - sphi * cpsi) * thrust_acc
-        a42 = g - cphi * cth * thrust_acc
-        a43 = (iyy_izz * dth4 * dpsi4 + jr * dth4 * omega_r + (lb * (w4s - w2s) + f1)) / ixx
-        a44 = (izz_ixx * dphi4 * dpsi4 - jr * dphi4 * omega_r + (lb * (w1s - w3s) + f2)) / iyy
-        a45 = (ixx_iyy * dphi4 * dth4 + (d * (-w1s + w2s - w3s + w4s) + f3)) / izz
-        r41, r42, r43, r44 = (c1 - w14) * inv_tau, (c2 - w24) * inv_tau, \
-            (c3 - w34) * inv_tau, (c4 - w44) * inv_tau
-        k = dt_s / 6.0
-        return [x + k * (vx + 2.0 * vx2 + 2.0 * vx3 + vx4),
-                y + k * (vy + 2.0 * vy2 + 2.0 * vy3 + vy4),
-                z + k * (vz + 2.0 * vz2 + 2.0 * vz3 + vz4),
-                vx + k * (a10 + 2.0 * a20 + 2.0 * a30 + a40),
-                vy + k * (a11 + 2.0 * a21 + 2.0 * a31 + a41),
-                vz + k * (a12 + 2.0 * a22 + 2.0 * a32 + a42),
-                phi + k * (dphi + 2.0 * dphi2 + 2.0 * dphi3 + dphi4),
-                th + k * (dth + 2.0 * dth2 + 2.0 * dth3 + dth4),
-                psi + k * (dpsi + 2.0 * dpsi2 + 2.0 * dpsi3 + dpsi4),
-                dphi + k * (a13 + 2.0 * a23 + 2.0 * a33 + a43),
-                dth + k * (a14 + 2.0 * a24 + 2.0 * a34 + a44),
-                dpsi + k * (a15 + 2.0 * a25 + 2.0 * a35 + a45),
-                w1 + k * (r11 + 2.0 * r21 + 2.0 * r31 + r41),
-                w2 + k * (r12 + 2.0 * r22 + 2.0 * r32 + r42),
-                w3 + k * (r13 + 2.0 * r23 + 2.0 * r33 + r43),
-                w4 + k * (r14 + 2.0 * r24 + 2.0 * r34 + r44)]
 
 
 def apply_ground_contact(state: list) -> bool:
@@ -396,38 +284,41 @@ def _full(value, shape) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=float), shape))
 
 
+#: :func:`state_derivative` on the fused rows, generated from it (``python -m simlink.plant_codegen``):
+#: with the disturbance inputs, and without them (a step with no wrench adds nothing)
+FUSED_DERIVATIVE_SOURCE, _FUSED_SCRATCH = plant_codegen.batch_derivative_source(
+    state_derivative, PlantConstants._fields, STATE_NAMES, FUSED_ROWS, wrench=True)
+_FUSED_FREE_SOURCE, _FUSED_FREE_SCRATCH = plant_codegen.batch_derivative_source(
+    state_derivative, PlantConstants._fields, STATE_NAMES, FUSED_ROWS, wrench=False)
+_build_fused = plant_codegen.compile_source(FUSED_DERIVATIVE_SOURCE, "simlink.dynamics.FusedRk4")["build"]
+_build_fused_free = plant_codegen.compile_source(_FUSED_FREE_SOURCE,
+                                                 "simlink.dynamics.FusedRk4 (no wrench)")["build"]
+
+
 class FusedPlant:
-    """Constants of one plant phase, as full-shape (N,) arrays for :class:`FusedRk4`."""
+    """Constants of one plant phase, as full-shape (N,) arrays for :class:`FusedRk4` (same-shape
+    operands are numpy's fastest path), with the generated derivative bound to them."""
 
     def __init__(self, const: PlantConstants, n: int):
-        def row(v, rows=None):
-            return _full(v, (n,) if rows is None else (rows, n))
         self.const = const
-        ixx, iyy, izz, jr = const.ixx, const.iyy, const.izz, const.jr
-        self.b = row(const.b)
-        self.lb2 = row(const.l * const.b, 2)
-        self.d = row(const.d)
-        self.m = row(const.m)
-        self.g = row(const.g)
-        self.coupling = np.stack([row(iyy - izz), row(izz - ixx)])   # eqs. (5), (6)
-        self.gyro = np.stack([row(jr), -row(jr)])
-        self.inertia_rp = np.stack([row(ixx), row(iyy)])
-        self.ixx_minus_iyy = row(ixx - iyy)
-        self.yaw_coupling = bool(np.any(self.ixx_minus_iyy != 0.0))
-        self.izz = row(izz)
-        self.inv_tau = row(1.0 / const.tau_m, 4)
-        self.omega_max = row(const.omega_max, 4)
-        self.efficiency = np.stack([row(const.eff1), row(const.eff2), row(const.eff3),
-                                    row(const.eff4)])
+        for name, value in zip(PlantConstants._fields, const):
+            setattr(self, name, _full(value, (n,)))
+        # the generated kernels also store their constants-only products here (h0, h1...)
+        self.derivative, self.derivative_free = _build_fused(self), _build_fused_free(self)
+        # for the rotor command (rotor_speed_command), on the (4, N) motor commands
+        self.omega_max = _full(const.omega_max, (4, n))
+        self.efficiency = np.stack([self.eff1, self.eff2, self.eff3, self.eff4])
 
 
 class FusedRk4:
     """The batch twin of :class:`ScalarRk4`: :func:`rk4_step` of :func:`state_derivative` on the
     12 fused rows (:data:`FUSED_ROWS`), in place, for the batched closed loop.
 
-    Every expression is the reference's, in the reference's operation order, so the result
-    is bit-identical to ``rk4_step(..., xp=numpy)`` on these rows (tested); the
-    buffers and views are allocated once (a 10 s flight is 10 000 steps).
+    The derivative is generated from :func:`state_derivative` (:mod:`simlink.plant_codegen`:
+    one numpy call per operation of the readable source, on the rows the fused state keeps);
+    the RK4 combinations are :func:`rk4_step`'s on whole (12, N) arrays. The result is
+    bit-identical to ``rk4_step(..., xp=numpy)`` on these rows (tested); the buffers and views
+    are allocated once (a 10 s flight is 10 000 steps).
     """
 
     def __init__(self, x: np.ndarray, dt_s: float):
@@ -436,114 +327,35 @@ class FusedRk4:
         self.x = x
         self._s = np.empty(shape)
         self._k = [np.empty(shape) for _ in range(4)]
+        self._k_rows = [tuple(k) for k in self._k]
         self._acc, self._tmp = np.empty(shape), np.empty(shape)
         self._half = _full(0.5 * dt_s, shape)
         self._dt = _full(dt_s, shape)
         self._two = _full(2.0, shape)
         self._sixth = _full(dt_s / 6.0, shape)
-        self._xv, self._sv = self._state_views(x), self._state_views(self._s)
-        self._kv = [self._k_views(k) for k in self._k]
-        self._ws = np.empty((4, n))                      # Ω²
-        self._ws_rows = tuple(self._ws)
-        self._u1, self._yaw_torque, self._omega_r, self._t1, self._t2, self._t3 = (
-            np.empty(n) for _ in range(6))
-        self._torque_rp, self._rates_swapped, self._a2, self._b2, self._cos = (
-            np.empty((2, n)) for _ in range(5))
-        self._a2_rows, self._b2_rows = tuple(self._a2), tuple(self._b2)
-        self._torque_rows = tuple(self._torque_rp)
-        self._w4 = np.empty((4, n))
-
-    @staticmethod
-    def _state_views(a):
-        return a[8:12], tuple(a[8:12]), a[1:3], a[F_DPHI], a[F_DTHETA], a[F_DPSI], a[4:8]
-
-    @staticmethod
-    def _k_views(a):
-        return a[0:4], a[F_VZ], a[5:7], a[F_DPSI], a[8:12]
-
-    def _derivative(self, sv, kv, rotor_cmd, plant: FusedPlant, wrench, cos):
-        # Contiguous 1-D operands where a 2-D one would be strided or broadcast: numpy's
-        # per-call cost then dominates less at small N.
-        mul, add, sub, div, neg = np.multiply, np.add, np.subtract, np.divide, np.negative
-        w, (w1, w2, w3, w4), angles, dphi, dtheta, dpsi, velocities = sv
-        k_pos, k_vz, k_rp, k_dpsi, k_w = kv
-        ws = self._ws
-        ws1, ws2, ws3, ws4 = self._ws_rows
-        mul(w, w, ws)
-        u1 = self._u1
-        add(ws1, ws2, u1)
-        add(u1, ws3, u1)
-        add(u1, ws4, u1)
-        mul(plant.b, u1, u1)                                    # U1 = b ΣΩ², eq. (8)
-        torque_rp = self._torque_rp
-        roll_torque, pitch_torque = self._torque_rows
-        sub(ws4, ws2, roll_torque)
-        sub(ws1, ws3, pitch_torque)
-        mul(plant.lb2, torque_rp, torque_rp)                    # l·U2, l·U3, eqs. (9)-(10)
-        yaw_torque = self._yaw_torque
-        neg(ws1, yaw_torque)
-        add(yaw_torque, ws2, yaw_torque)
-        sub(yaw_torque, ws3, yaw_torque)
-        add(yaw_torque, ws4, yaw_torque)
-        mul(plant.d, yaw_torque, yaw_torque)                    # U4, eq. (11)
-        omega_r = self._omega_r
-        neg(w1, omega_r)
-        add(omega_r, w2, omega_r)
-        sub(omega_r, w3, omega_r)
-        add(omega_r, w4, omega_r)                               # Ω_r, eq. (12), speeds
-        if wrench is not None:                                  # paper §4.3 disturbances
-            add(u1, wrench[0], u1)
-            add(roll_torque, wrench[1], roll_torque)
-            add(pitch_torque, wrench[2], pitch_torque)
-            add(yaw_torque, wrench[3], yaw_torque)
-        if cos is None:
-            cos = np.cos(angles, self._cos)
-        t1, t2 = self._t1, self._t2
-        mul(cos[0], cos[1], t1)
-        div(u1, plant.m, t2)
-        mul(t1, t2, t1)
-        sub(plant.g, t1, k_vz)                                  # eq. (4)
-        rates_swapped = self._rates_swapped                     # (dθ, dφ)
-        rates_swapped[0] = dtheta
-        rates_swapped[1] = dphi
-        a2, b2 = self._a2, self._b2
-        a_roll, a_pitch = self._a2_rows
-        b_roll, b_pitch = self._b2_rows
-        mul(plant.coupling, rates_swapped, a2)                  # (Iy − Iz) dθ, (Iz − Ix) dφ
-        mul(a_roll, dpsi, a_roll)
-        mul(a_pitch, dpsi, a_pitch)
-        mul(plant.gyro, rates_swapped, b2)                      # Jr dθ, −Jr dφ
-        mul(b_roll, omega_r, b_roll)
-        mul(b_pitch, omega_r, b_pitch)
-        add(a2, b2, a2)
-        add(a2, torque_rp, a2)
-        div(a2, plant.inertia_rp, k_rp)                         # eqs. (5)-(6), FRD
-        if plant.yaw_coupling:
-            t3 = self._t3
-            mul(plant.ixx_minus_iyy, dphi, t3)
-            mul(t3, dtheta, t3)
-            add(t3, yaw_torque, yaw_torque)
-        # else (Ix = Iy) the coupling term is an exact zero: skipping it changes no value
-        div(yaw_torque, plant.izz, k_dpsi)                      # eq. (7)
-        sub(rotor_cmd, w, self._w4)
-        mul(self._w4, plant.inv_tau, k_w)                       # motor lag
-        k_pos[...] = velocities
+        self._x_rows, self._s_rows = tuple(x), tuple(self._s)
+        self._scratch = tuple(np.empty((max(_FUSED_SCRATCH, _FUSED_FREE_SCRATCH), n)))
+        self._cos = np.empty((2, n))
 
     def step(self, rotor_cmd, plant: FusedPlant, wrench, cos_angles=None) -> np.ndarray:
         """Advance ``x`` by one step in place; ``cos_angles``: cos(φ, θ) of ``x`` if known."""
         x, s, tmp, acc = self.x, self._s, self._tmp, self._acc
         k1, k2, k3, k4 = self._k
+        kr1, kr2, kr3, kr4 = self._k_rows
+        xr, sr, t, cos_out = self._x_rows, self._s_rows, self._scratch, self._cos
+        cmd = tuple(rotor_cmd)
+        derivative = plant.derivative_free if wrench is None else plant.derivative
         mul, add = np.multiply, np.add
-        self._derivative(self._xv, self._kv[0], rotor_cmd, plant, wrench, cos_angles)
+        derivative(x, xr, kr1, cmd, wrench, t, cos_angles, cos_out)
         mul(k1, self._half, tmp)
         add(x, tmp, s)
-        self._derivative(self._sv, self._kv[1], rotor_cmd, plant, wrench, None)
+        derivative(s, sr, kr2, cmd, wrench, t, None, cos_out)
         mul(k2, self._half, tmp)
         add(x, tmp, s)
-        self._derivative(self._sv, self._kv[2], rotor_cmd, plant, wrench, None)
+        derivative(s, sr, kr3, cmd, wrench, t, None, cos_out)
         mul(k3, self._dt, tmp)
         add(x, tmp, s)
-        self._derivative(self._sv, self._kv[3], rotor_cmd, plant, wrench, None)
+        derivative(s, sr, kr4, cmd, wrench, t, None, cos_out)
         mul(k2, self._two, acc)                       # x + dt/6 (k1 + 2 k2 + 2 k3 + k4)
         add(k1, acc, acc)
         mul(k3, self._two, tmp)
