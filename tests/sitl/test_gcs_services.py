@@ -209,6 +209,9 @@ def test_new_streams_vfr_hud_battery_altitude_system_time_mission_current(procs,
     vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     vehicle.param_set("SIM_BAT_DRAIN", 20.0)
     assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "SIM_BAT_DRAIN") is not None
+    # past the estimator's start (its first barometer sample is the altitude until the filter
+    # has averaged it: up to 0.3 m for the first 0.5 s, docs/estimation.md), in simulated time
+    assert vehicle.recv("ATTITUDE", 10, lambda m: m.time_boot_ms >= 1000) is not None
     got = {}
     for kind in ("VFR_HUD", "BATTERY_STATUS", "ALTITUDE", "SYSTEM_TIME", "MISSION_CURRENT",
                  "SYS_STATUS"):

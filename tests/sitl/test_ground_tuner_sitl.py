@@ -154,25 +154,28 @@ def test_unknown_param_and_rejected_param_set_leave_verified_original_gains(proc
                                          extra=["--map", str(unknown), "--axes", "roll"])
         assert rc == EXIT_REFUSED and "ATT_ROLL_KX" in stderr and "no such parameter" in stderr
 
-        # a map whose Kd bound exceeds the vehicle's own max (0.6), from Kd = 0.58: the first
-        # update raises Ki and Kd by e^K (K = 0.15), Ki = 0.232 is accepted, Kd = 0.674 is
-        # refused (VALUE_OUT_OF_RANGE) -- and Ki must go back too
-        kd = monitor.param_set("ATT_ROLL_KD", 0.58).value
+        # a map whose Ki bound exceeds the vehicle's own max (0.5), from Ki = 0.45: the first
+        # update moves each gain by e^(+-K) (K = 0.15), Ki = 0.523 is refused
+        # (VALUE_OUT_OF_RANGE) -- and the gains it set before must go back too. (Not Kd near its
+        # max: on the sensors, behind IMU_DGYRO_CUTOFF's 20 Hz filter, roll Kd >= 0.45 is a rate
+        # oscillation and 0.58 loses the vehicle, docs/estimation.md)
+        ki = monitor.param_set("ATT_ROLL_KI", 0.45).value
         wide = tmp_path / "wide.yaml"
         wide.write_text("axes:\n  roll:\n    params: [ATT_ROLL_KP, ATT_ROLL_KI, ATT_ROLL_KD]\n"
-                        "    bounds: [[0.05, 5.0], [0.01, 0.5], [0.01, 2.0]]\n")
+                        "    bounds: [[0.05, 5.0], [0.01, 2.0], [0.01, 0.6]]\n")
         rc, stdout, stderr = tune_from_ground(vehicle.url, tmp_path / "rejected", 30.0,
                                               extra=["--map", str(wide), "--axes", "roll"])
         assert rc == EXIT_ABORTED, stdout + stderr
         assert "VALUE_OUT_OF_RANGE" in stderr
         assert monitor.param_get("ATT_ROLL_KP").value == pytest.approx(default("ATT_ROLL_KP"))
-        assert monitor.param_get("ATT_ROLL_KI").value == pytest.approx(default("ATT_ROLL_KI"))
-        assert monitor.param_get("ATT_ROLL_KD").value == kd
+        assert monitor.param_get("ATT_ROLL_KI").value == ki
+        assert monitor.param_get("ATT_ROLL_KD").value == pytest.approx(default("ATT_ROLL_KD"))
         monitor.poll(1.5)
         assert monitor.mode == "hold"
     end = json.loads((tmp_path / "rejected" / "smesc.json").read_text())["end"]
     assert end["reason"].startswith("rejected PARAM_SET") and end["verified"]
-    assert end["readback"]["ATT_ROLL_KI"]["vehicle"] == pytest.approx(default("ATT_ROLL_KI"))
+    assert end["readback"]["ATT_ROLL_KI"]["vehicle"] == pytest.approx(ki)
+    assert end["readback"]["ATT_ROLL_KP"]["vehicle"] == pytest.approx(default("ATT_ROLL_KP"))
 
 
 def test_signing_key_needed_and_ctrl_c_restores_the_original_gains(procs, tmp_path):

@@ -47,7 +47,9 @@ def test_posctl_altctl_and_stabilized_fly_the_sticks(procs, tmp_path):
     fly_sticks(vehicle, 0, 0, 500, 0, 0.5)
     select(vehicle, POSCTL)
     start, end = fly_sticks(vehicle, 1000, 0, 500, 0, 4.0)
-    assert end.x - start.x >= 2.0 and abs(end.y - start.y) < 1.0
+    # north, within 6 degrees (the stick is in the body frame: the heading estimate's error
+    # on the sensors turns the track; at MPC_VEL_MANUAL's pace 4 s can cover 30 m)
+    assert end.x - start.x >= 2.0 and abs(end.y - start.y) < max(1.0, 0.1 * (end.x - start.x))
     assert abs(end.z - start.z) < 0.5                           # centred throttle: altitude held
     _, stopped = fly_sticks(vehicle, 0, 0, 500, 0, 4.0)          # centred: it stops and holds
     assert math.hypot(stopped.vx, stopped.vy) < 0.5

@@ -49,8 +49,10 @@ def test_keep_running_waits_on_the_ground_for_a_gcs(procs, tmp_path):
     try:
         hb = recv(conn, "HEARTBEAT", 10)
         assert hb is not None and not hb.base_mode & MAV.MAV_MODE_FLAG_SAFETY_ARMED
-        pos = recv(conn, "LOCAL_POSITION_NED", 10)
-        assert pos is not None and abs(pos.z) < 0.05             # on the ground
+        # on the ground, past the estimator's start in simulated time (its first barometer
+        # sample is the altitude until the filter has averaged it: up to 0.3 m for 0.5 s)
+        pos = recv(conn, "LOCAL_POSITION_NED", 10, lambda m: m.time_boot_ms >= 1000)
+        assert pos is not None and abs(pos.z) < 0.1
         assert command(conn, MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED
         assert command(conn, MAV.MAV_CMD_NAV_TAKEOFF, *([math.nan] * 7)).result == MAV.MAV_RESULT_ACCEPTED
         assert recv(conn, "LOCAL_POSITION_NED", 20, lambda m: -m.z > 2.3) is not None
