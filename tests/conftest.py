@@ -14,3 +14,10 @@ settings.load_profile("suite")
 # spinning process would take the core its own peer, or another test's, needs. Subprocesses
 # (quad-experiment, the tools) inherit it. tests/unit/test_launcher_options.py tests the option.
 os.environ.setdefault("QUAD_SITL_BUSY_POLL_MS", "0")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``heavy`` (the suite's longest, see pyproject's markers) run first: under
+    ``pytest -n`` (``--dist load`` deals the tests out in order) each worker starts on one
+    of them, and the short tests fill the end instead of a long one running alone at the end."""
+    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)

@@ -123,6 +123,7 @@ def test_home_commands(procs, tmp_path):
     assert home is not None and abs(home.y) < 0.1
 
 
+@pytest.mark.heavy
 def test_takeoff_reposition_and_change_speed_by_command_int(procs, tmp_path):
     vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     assert vehicle.command(MAV.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == MAV.MAV_RESULT_ACCEPTED

@@ -34,6 +34,7 @@ def local_of(lat_deg: float, lon_deg: float) -> tuple[float, float]:
     return north, east
 
 
+@pytest.mark.heavy
 def test_mavsdk_mission_goto_offboard_battery_and_return(procs, tmp_path):
     sdk = pytest.importorskip("mavsdk.asyncio",
                               reason="MAVSDK-Python 4.x (mavsdk.asyncio) is not installed")

@@ -235,6 +235,7 @@ def test_timeout_with_nobody_listening_exits_3_quickly():
 
 # -- commands -------------------------------------------------------------------------------
 
+@pytest.mark.heavy
 def test_arm_takeoff_attitude_land(procs, tmp_path):
     vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)
     proc = gcs(vehicle.gcs_port, "takeoff", "2")

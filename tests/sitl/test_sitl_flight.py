@@ -77,6 +77,7 @@ def test_run_sitl_api_flies_what_the_cli_flies(procs, tmp_path):
     assert doc["seed"] == 3 and doc["tuner"] == "fixed"
 
 
+@pytest.mark.heavy
 def test_tuner_pso_tunes_offline_then_flies_the_tuned_gains(procs, tmp_path):
     out = tmp_path / "pso"
     rc, stdout, stderr = procs.run_sitl(["--tuner", "pso", "--pso-swarm", "4", "--pso-iters", "2",
@@ -96,6 +97,7 @@ def test_tuner_pso_tunes_offline_then_flies_the_tuned_gains(procs, tmp_path):
     assert metrics["tuner"] == "pso"
 
 
+@pytest.mark.heavy
 def test_same_seed_same_trajectory_other_seed_differs(procs, tmp_path):
     """Same seed, same trajectory, whether the processes spin for their peer's datagram
     (quad-sitl's own default for a scripted flight) or sleep for it (the suite's mode)."""
