@@ -34,18 +34,15 @@ from __future__ import annotations
 import math
 import os
 import select
-import signal
 import socket
 import struct
 import sys
 import time
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from simlink.contract.atomic_io import write_json_atomic
 from simlink.contract.ports import SIM_PORT_BASE
 from simlink.contract.wire import (
     MAV_MODE_FLAG_SAFETY_ARMED,
@@ -59,6 +56,7 @@ from simlink.contract.wire import (
 from simlink.mavlink_stream import StreamFramer
 from simlink.px4_vehicle import HIL_PERIOD_US, Px4Vehicle
 from simlink.sensors import GpsFix
+from simlink.sim_process import announce_ready, write_outputs
 from simlink.simulator import RECORD_COLUMNS
 
 PEER_TIMEOUT_S = 10.0            # wall seconds of silence after which a client is dropped
@@ -110,10 +108,7 @@ class Px4LinkEncoder:
         return self.fast.encode_hil_state_quaternion(msg)
 
     def _pack(self, message) -> bytes:
-        self.mav.seq = self.fast.seq
-        data = message.pack(self.mav)
-        self.fast.seq = (self.fast.seq + 1) & 0xFF
-        return data
+        return self.fast.pack_pymavlink(message, self.mav)
 
     def hil_gps(self, fix: GpsFix) -> bytes:
         return self._pack(self.mav.hil_gps_encode(*fix))
@@ -561,12 +556,7 @@ def main_px4(args, scenario, home, airframe) -> int:
         print(f"quad-sim: cannot listen on TCP {args.host}:{port}: {exc}", file=sys.stderr)
         return 1
 
-    def request_stop(_signum, _frame):
-        server.stop_requested = True
-
-    signal.signal(signal.SIGTERM, request_stop)
-    signal.signal(signal.SIGINT, request_stop)
-    print(f"READY {server.address[0]} {server.address[1]}", flush=True)
+    announce_ready(server)
     pace = "free-running" if speed == 0.0 else f"paced at {speed:g}x real time"
     until = f"{args.duration:g} s" if args.duration is not None else "until stopped"
     server.log(f"PX4 simulator link on TCP {server.address[0]}:{server.address[1]}, scenario {scenario.name}, "
@@ -581,11 +571,7 @@ def main_px4(args, scenario, home, airframe) -> int:
         code = 1
     finally:
         server.close()
-        if args.out:
-            out = Path(args.out)
-            out.mkdir(parents=True, exist_ok=True)
-            np.savez(out / "trajectory.npz", record=vehicle.record, columns=np.array(RECORD_COLUMNS))
-            write_json_atomic(out / "sim_result.json", server.result())
+        write_outputs(args.out, vehicle.record, server.result())
     c = server.counters
     server.log(f"done: t = {vehicle.sim_time_s:.3f} s, {c.lockstep_steps} lockstep steps, {c.connections} "
                f"connections, {c.refused_clients} refused, {c.stale_answers} stale answers")

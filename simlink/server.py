@@ -26,17 +26,12 @@ from __future__ import annotations
 
 import argparse
 import functools
-import signal
 import socket
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
-
-import numpy as np
 
 from simlink.contract.airframe import AIRFRAMES
-from simlink.contract.atomic_io import write_json_atomic
 from simlink.contract.geodesy import Home
 from simlink.contract.poller import Poller
 from simlink.contract.ports import SIM_PORT_BASE
@@ -50,7 +45,8 @@ from simlink.contract.wire import (
 )
 from simlink.hil_sensors import SensorFrames
 from simlink.px4_server import PEER_TIMEOUT_S, main_px4
-from simlink.simulator import RECORD_COLUMNS, Simulator
+from simlink.sim_process import announce_ready, write_outputs
+from simlink.simulator import Simulator
 
 RESEND_TIMEOUT_S = 0.05
 RESEND_TIMEOUT_MAX_S = 1.0   # back off while no autopilot answers at all
@@ -355,13 +351,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"quad-sim: cannot bind {args.host}:{port}: {exc}", file=sys.stderr)
         return 1
 
-    def request_stop(_signum, _frame):
-        server.stop_requested = True
-
-    signal.signal(signal.SIGTERM, request_stop)
-    signal.signal(signal.SIGINT, request_stop)
-    # machine-readable for supervisors (quad-sitl) that asked for an ephemeral port
-    print(f"READY {server.address[0]} {server.address[1]}", flush=True)
+    announce_ready(server)
     server.log(f"listening on {server.address[0]}:{server.address[1]}, scenario "
                f"{scenario.name}, seed {scenario.seed}, {duration:g} s at dt {scenario.dt_s:g} s, "
                f"{'sensor' if server.sensor_frames is not None else 'state'} mode")
@@ -369,12 +359,7 @@ def main(argv: list[str] | None = None) -> int:
         server.run()
     finally:
         server.close()
-        if args.out:
-            out = Path(args.out)
-            out.mkdir(parents=True, exist_ok=True)
-            result = server.result()
-            np.savez(out / "trajectory.npz", record=sim.record, columns=np.array(RECORD_COLUMNS))
-            write_json_atomic(out / "sim_result.json", result)
+        write_outputs(args.out, sim.record, server.result())
     c = server.counters
     server.log(f"done: {sim.step_index} steps, {c.resends} re-sends, {c.stale_replies} stale "
                f"replies, {c.foreign_datagrams} foreign datagrams ignored")

@@ -30,12 +30,13 @@ from dataclasses import replace
 from pathlib import Path
 
 from autopilot.sitl.inprocess import fly_in_process
+from autopilot.testing.procs import loopback_udp_pair
 from autopilot.tuning import batch_eval
 from params.schema import ParamSchema
 from params.store import ParamStore
 from simlink.contract.poller import Poller
 from simlink.contract.scenario import load_scenario
-from tools import bench_codec
+from tools import bench_codec, bench_params
 
 
 def lockstep(duration_s: float, runs: int, ceiling_steps: int) -> dict:
@@ -194,14 +195,8 @@ def udp_ceiling(steps: int, busy_poll: bool) -> float:
     did no work at all would reach on this machine."""
     import os
     import select
-    import socket
 
-    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    a.bind(("127.0.0.1", 0))
-    b.bind(("127.0.0.1", 0))
-    a.setblocking(False)
-    b.setblocking(False)
+    a, b = loopback_udp_pair()
 
     def waiter(sock):
         if not busy_poll:
@@ -301,25 +296,8 @@ def params(sets: int, lists: int) -> dict:
     registry = Supervisor()
     try:
         vehicle = LiveVehicle(registry, Path(tempfile.mkdtemp(prefix="bench-params-")))
-        set_times, list_times = [], []
-        for i in range(sets):
-            value = 0.25 + 0.001 * (i % 10 + 1)
-            t0 = time.perf_counter()
-            vehicle.param_set("ATT_ROLL_KP", value)
-            vehicle.recv("PARAM_VALUE", 2, lambda m, v=value: m.param_id == "ATT_ROLL_KP"
-                         and abs(m.param_value - v) < 1e-6, heartbeat=False)
-            set_times.append(time.perf_counter() - t0)
-        for _ in range(lists):
-            vehicle.drain()
-            t0 = time.perf_counter()
-            vehicle.gcs.mav.param_request_list_send(1, 1)
-            seen = set()
-            while len(seen) < count:
-                msg = vehicle.recv("PARAM_VALUE", 2, heartbeat=False)
-                if msg is None:
-                    break
-                seen.add(msg.param_index)
-            list_times.append(time.perf_counter() - t0)
+        set_times = bench_params.param_set_times(vehicle, sets)
+        list_times = bench_params.param_list_times(vehicle, lists, count)
         return {"set_ms": statistics.median(set_times) * 1e3,
                 "list_ms": statistics.median(list_times) * 1e3, "count": count}
     finally:

@@ -27,12 +27,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import socket
 import statistics
 import subprocess
 import sys
 from pathlib import Path
 
+from autopilot.testing.procs import free_udp_port
 from autopilot.testing.px4_gcs_peer import Px4Peer, load_px4_params
 from autopilot.testing.px4_peer_model import FlightModel, Setpoint
 from autopilot.vehicle.autotune import predicted_step_cost
@@ -44,14 +44,6 @@ AXES = ("roll", "pitch", "yaw")
 PREFIX = {"roll": "MC_ROLLRATE", "pitch": "MC_PITCHRATE", "yaw": "MC_YAWRATE"}
 STEP_DEG = 6.0
 RATE_STEP_DEG_S = 20.0
-
-
-def _free_port() -> int:
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    port = sock.getsockname()[1]
-    sock.close()
-    return port
 
 
 def _window_cost(errors: list[float], dt: float) -> float:
@@ -118,7 +110,7 @@ def tune(excitation: str, seed: int, duration_s: float, out: Path, speed: float)
     source = (ROOT / "params" / "maps" / "px4_rate.yaml").read_text()
     map_file = out / f"px4_rate_{excitation}.yaml"
     map_file.write_text(source.replace("excitation: attitude", f"excitation: {excitation}"))
-    with Px4Peer(_free_port(), speed_factor=speed, seed=seed) as peer:
+    with Px4Peer(free_udp_port(), speed_factor=speed, seed=seed) as peer:
         peer.mark()
         start = peer.altitude_m
         argv = [sys.executable, "-m", "autopilot.tuning.cli", "smesc", "--connect",

@@ -62,6 +62,7 @@ from params.mavlink_codec import (
     raw_param_value,
     unpack_param_value,
 )
+from simlink.contract.frames import euler_to_quaternion  # noqa: F401 (the GCS API's, re-exported)
 from simlink.contract.px4 import MODES, mode_from_px4
 
 DEFAULT_HOST = "127.0.0.1"
@@ -112,15 +113,6 @@ def resolve_mode(name: str) -> str:
     if key not in MODES:
         raise ValueError(f"unknown mode {name!r} (choose from {', '.join(MODES)})")
     return key
-
-
-def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    """(w, x, y, z), ZYX Euler angles in radians, FRD body to NED (MAVLink's convention)."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 # ---------------------------------------------------------------------------

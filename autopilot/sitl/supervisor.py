@@ -30,6 +30,17 @@ def kill_pid(pid: int) -> None:
         pass
 
 
+def pid_alive(pid: int) -> bool:
+    """Whether a process of that PID exists (signal 0)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 class Child(subprocess.Popen):
     """A supervised process: a :class:`subprocess.Popen` (text mode, its own session) with a
     name, stderr (and stdout unless piped) in ``log_path``, and a stop that always ends it."""

@@ -41,6 +41,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.testing.px4_peer_model import CONTROL_DT_S, FlightModel, Setpoint
+from simlink.contract.frames import euler_to_quaternion, quaternion_to_euler
 
 PARAMS_FILE = Path(__file__).with_name("px4_sih_params.json")
 REAL32, INT32 = mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32
@@ -245,7 +246,7 @@ class Px4Peer:
         self.record.altitude_max_m = max(self.record.altitude_max_m, altitude)
         if self.mode != MODE_OFFBOARD and self.t_us % HOLD_SETPOINT_PERIOD_US < step_us:
             # its own controllers publish the attitude set-point (125 Hz)
-            self.attitude_sp = {"t_us": self.t_us, "q": _quaternion(0.0, 0.0, self.hold_yaw_rad),
+            self.attitude_sp = {"t_us": self.t_us, "q": euler_to_quaternion(0.0, 0.0, self.hold_yaw_rad),
                                 "thrust": self.model.air.thrust_command}
         self._streams()
 
@@ -437,7 +438,7 @@ class Px4Peer:
         self.record.setpoints[kind] = self.record.setpoints.get(kind, 0) + 1
         self.control = ControlMode(kind, self.t_us)
         if attitude:
-            self.pending = {"kind": "attitude", "attitude": _euler(msg.q), "thrust": thrust}
+            self.pending = {"kind": "attitude", "attitude": quaternion_to_euler(*msg.q), "thrust": thrust}
         else:
             self.pending = {"kind": "rates", "thrust": thrust,
                             "rates": (msg.body_roll_rate, msg.body_pitch_rate,
@@ -473,7 +474,7 @@ class Px4Peer:
         self.offboard = sp
         if sp["kind"] == "attitude":
             roll, pitch, yaw = sp["attitude"]
-            self.attitude_sp = {"t_us": self.t_us, "q": _quaternion(roll, pitch, yaw),
+            self.attitude_sp = {"t_us": self.t_us, "q": euler_to_quaternion(roll, pitch, yaw),
                                 "thrust": sp["thrust"]}
         elif sp["kind"] == "rates":
             self.rates_sp = {"t_us": self.t_us, "rates": sp["rates"]}
@@ -488,19 +489,3 @@ class _Values(dict):
 
     def __getitem__(self, name: str) -> float:
         return self._params[name][1]
-
-
-def _euler(q) -> tuple[float, float, float]:
-    w, x, y, z = q
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def _quaternion(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)

@@ -83,10 +83,7 @@ class Px4Peer:
 
     # -- sending -----------------------------------------------------------------------
     def _pymavlink(self, message) -> bytes:
-        self.mav.seq = self.encoder.seq
-        data = message.pack(self.mav)
-        self.encoder.seq = (self.encoder.seq + 1) & 0xFF
-        return data
+        return self.encoder.pack_pymavlink(message, self.mav)
 
     def send(self, data: bytes) -> None:
         self.sock.sendall(data)

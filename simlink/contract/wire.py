@@ -246,6 +246,15 @@ class ParsedFrame(NamedTuple):
 
 _tnew = tuple.__new__
 
+
+def _hsq_payload(msg: HilStateQuaternion, _pack=_S_HSQ.pack) -> bytes:
+    """HIL_STATE_QUATERNION's MAVLink 2 payload (trailing zeros cut)."""
+    t, q, rs, ps, ys, lat, lon, alt, vx, vy, vz, ias, tas, xa, ya, za = msg
+    q0, q1, q2, q3 = q
+    return _pack(
+        t, q0, q1, q2, q3, rs, ps, ys, lat, lon, alt, vx, vy, vz, ias, tas, xa, ya, za
+    ).rstrip(b"\x00") or b"\x00"
+
 # --------------------------------------------------------------------------- encoder
 
 
@@ -278,55 +287,46 @@ class Mavlink2Encoder:
         entry = cache[key] = (hdr, _mcrf4xx(hdr[1:], 0xFFFF))
         return entry
 
-    def encode_hil_state_quaternion(
-        self,
-        msg: HilStateQuaternion,
-        _pack=_S_HSQ.pack,
-        _crc=_mcrf4xx,
-        _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_STATE_QUATERNION]],
-        _crcpack=_CRC_PACK,
+    def pack_pymavlink(self, message, mav) -> bytes:
+        """A pymavlink ``message`` packed by ``mav`` in this encoder's sequence: a link that
+        sends both kinds keeps one sequence number stream."""
+        mav.seq = self.seq
+        data = message.pack(mav)
+        self.seq = (self.seq + 1) & 0xFF
+        return data
+
+    def _frame(
+        self, cache: dict, msg_id: int, tab, payload: bytes, _crc=_mcrf4xx, _crcpack=_CRC_PACK,
     ) -> bytes:
-        t, q, rs, ps, ys, lat, lon, alt, vx, vy, vz, ias, tas, xa, ya, za = msg
-        q0, q1, q2, q3 = q
-        payload = _pack(
-            t, q0, q1, q2, q3, rs, ps, ys, lat, lon, alt, vx, vy, vz, ias, tas, xa, ya, za
-        ).rstrip(b"\x00") or b"\x00"
+        """One frame of ``payload`` (trailing zeros cut): the header cached per (length,
+        seq), then the CRC; consumes one sequence number."""
         seq = self.seq
         self.seq = (seq + 1) & 0xFF
         key = len(payload) << 8 | seq
         try:
-            hdr, crc = self._hc_hsq[key]
+            hdr, crc = cache[key]
         except KeyError:
-            hdr, crc = self._header(self._hc_hsq, MSG_ID_HIL_STATE_QUATERNION, key)
+            hdr, crc = self._header(cache, msg_id, key)
         crc = _crc(payload, crc)
-        return hdr + payload + _crcpack((crc >> 8) ^ _tab[crc & 0xFF])
+        return hdr + payload + _crcpack((crc >> 8) ^ tab[crc & 0xFF])
+
+    def encode_hil_state_quaternion(
+        self, msg: HilStateQuaternion, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_STATE_QUATERNION]],
+    ) -> bytes:
+        return self._frame(self._hc_hsq, MSG_ID_HIL_STATE_QUATERNION, _tab, _hsq_payload(msg))
 
     def encode_hil_sensor(
-        self,
-        msg: HilSensor,
-        _pack=_S_SENS.pack,
-        _crc=_mcrf4xx,
+        self, msg: HilSensor, _pack=_S_SENS.pack,
         _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]],
-        _crcpack=_CRC_PACK,
     ) -> bytes:
         payload = _pack(*msg[:]).rstrip(b"\x00") or b"\x00"  # msg[:] -> exact tuple: faster *-call
-        seq = self.seq
-        self.seq = (seq + 1) & 0xFF
-        key = len(payload) << 8 | seq
-        try:
-            hdr, crc = self._hc_sens[key]
-        except KeyError:
-            hdr, crc = self._header(self._hc_sens, MSG_ID_HIL_SENSOR, key)
-        crc = _crc(payload, crc)
-        return hdr + payload + _crcpack((crc >> 8) ^ _tab[crc & 0xFF])
+        return self._frame(self._hc_sens, MSG_ID_HIL_SENSOR, _tab, payload)
 
     def encode_hil_actuator_controls(
         self,
         msg: HilActuatorControls,
         _pack=_S_ACT.pack,
-        _crc=_mcrf4xx,
         _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]],
-        _crcpack=_CRC_PACK,
     ) -> bytes:
         t, c, mode, flags = msg
         c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12, c13, c14, c15 = c
@@ -334,57 +334,27 @@ class Mavlink2Encoder:
             t, flags, c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12, c13, c14, c15,
             mode,
         ).rstrip(b"\x00") or b"\x00"
-        seq = self.seq
-        self.seq = (seq + 1) & 0xFF
-        key = len(payload) << 8 | seq
-        try:
-            hdr, crc = self._hc_act[key]
-        except KeyError:
-            hdr, crc = self._header(self._hc_act, MSG_ID_HIL_ACTUATOR_CONTROLS, key)
-        crc = _crc(payload, crc)
-        return hdr + payload + _crcpack((crc >> 8) ^ _tab[crc & 0xFF])
+        return self._frame(self._hc_act, MSG_ID_HIL_ACTUATOR_CONTROLS, _tab, payload)
 
     def encode_sim_datagram(
         self,
         state: HilStateQuaternion,
         sensor: HilSensor,
-        _pack_hsq=_S_HSQ.pack,
         _pack_sens=_S_SENS.pack,
-        _crc=_mcrf4xx,
         _tab_hsq=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_STATE_QUATERNION]],
         _tab_sens=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]],
-        _crcpack=_CRC_PACK,
-        _join=b"".join,
     ) -> bytes:
         """The per-step sim datagram: HIL_STATE_QUATERNION then HIL_SENSOR.
 
         Identical to ``encode_hil_state_quaternion(state) + encode_hil_sensor(sensor)``
         (consumes two sequence numbers), just with less call overhead.
         """
-        t, q, rs, ps, ys, lat, lon, alt, vx, vy, vz, ias, tas, xa, ya, za = state
-        q0, q1, q2, q3 = q
-        p1 = _pack_hsq(
-            t, q0, q1, q2, q3, rs, ps, ys, lat, lon, alt, vx, vy, vz, ias, tas, xa, ya, za
-        ).rstrip(b"\x00") or b"\x00"
-        p2 = _pack_sens(*sensor[:]).rstrip(b"\x00") or b"\x00"
-        seq = self.seq
-        self.seq = (seq + 2) & 0xFF
-        key = len(p1) << 8 | seq
-        try:
-            h1, c1 = self._hc_hsq[key]
-        except KeyError:
-            h1, c1 = self._header(self._hc_hsq, MSG_ID_HIL_STATE_QUATERNION, key)
-        key = len(p2) << 8 | ((seq + 1) & 0xFF)
-        try:
-            h2, c2 = self._hc_sens[key]
-        except KeyError:
-            h2, c2 = self._header(self._hc_sens, MSG_ID_HIL_SENSOR, key)
-        c1 = _crc(p1, c1)
-        c2 = _crc(p2, c2)
-        return _join((
-            h1, p1, _crcpack((c1 >> 8) ^ _tab_hsq[c1 & 0xFF]),
-            h2, p2, _crcpack((c2 >> 8) ^ _tab_sens[c2 & 0xFF]),
-        ))
+        frame = self._frame
+        return (
+            frame(self._hc_hsq, MSG_ID_HIL_STATE_QUATERNION, _tab_hsq, _hsq_payload(state))
+            + frame(self._hc_sens, MSG_ID_HIL_SENSOR, _tab_sens,
+                    _pack_sens(*sensor[:]).rstrip(b"\x00") or b"\x00")
+        )
 
 
 # --------------------------------------------------------------------------- parser
@@ -423,6 +393,22 @@ def _decode_hil_actuator_controls(d: bytes, start: int, end: int) -> HilActuator
     t = (_ACT_UNPACK(d[start:end].ljust(81, b"\x00")) if end - start < 81
          else _ACT_UNPACK_FROM(d, start))
     return _tnew(HilActuatorControls, (t[0], t[2:18], t[18], t[1]))
+
+
+def _plain_frame_crc_at(d: bytes, s: int, n: int, msg_id: int, tab, last: bool,
+                        _crc=_mcrf4xx) -> int | None:
+    """The lockstep fast paths' frame check: an unsigned MAVLink 2 frame of ``msg_id``
+    (< 256) with a valid CRC starting at ``d[s]`` (and, if ``last``, ending at ``n``):
+    the offset of its CRC; else None."""
+    if n < s + 12 or d[s] != 0xFD or d[s + 2] or d[s + 7] != msg_id or d[s + 8] or d[s + 9]:
+        return None
+    c = s + 10 + d[s + 1]
+    if (c + 2 != n) if last else (c + 2 > n):
+        return None
+    crc = _crc(d[s + 1:c], 0xFFFF)
+    if (crc >> 8) ^ tab[crc & 0xFF] != d[c] | d[c + 1] << 8:
+        return None
+    return c
 
 
 class FrameParser:
@@ -486,8 +472,7 @@ class FrameParser:
                     end = cend + 2
                     if iflags:
                         if iflags != MAVLINK_IFLAG_SIGNED:
-                            self.bad_incompat_flags += 1
-                            self.bytes_skipped += 1
+                            self._reject("bad_incompat_flags")
                             pos += 1
                             continue
                         end += SIGNATURE_LEN
@@ -533,7 +518,6 @@ class FrameParser:
     def parse_sim_frame(
         self,
         d: bytes,
-        _crc=_mcrf4xx,
         _tab_hsq=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_STATE_QUATERNION]],
         _tab_sens=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]],
         _bytes=bytes,
@@ -543,70 +527,41 @@ class FrameParser:
         if type(d) is not _bytes:
             return None
         n = len(d)
-        # frame 1: FD len iflags=0 cflags seq sys comp id=115 (3 bytes)
-        if n < 24 or d[0] != 0xFD or d[2] or d[7] != 115 or d[8] or d[9]:
+        if n < 24:
             return None
-        c1 = 10 + d[1]
-        s2 = c1 + 2
-        if n < s2 + 12 or d[s2] != 0xFD or d[s2 + 2] or d[s2 + 7] != 107 or d[s2 + 8] \
-                or d[s2 + 9]:
+        c1 = _plain_frame_crc_at(d, 0, n, 115, _tab_hsq, False)
+        if c1 is None:
             return None
-        c2 = s2 + 10 + d[s2 + 1]
-        if c2 + 2 != n:
-            return None
-        crc = _crc(d[1:c1], 0xFFFF)
-        if (crc >> 8) ^ _tab_hsq[crc & 0xFF] != d[c1] | d[c1 + 1] << 8:
-            return None
-        crc = _crc(d[s2 + 1:c2], 0xFFFF)
-        if (crc >> 8) ^ _tab_sens[crc & 0xFF] != d[c2] | d[c2 + 1] << 8:
+        c2 = _plain_frame_crc_at(d, c1 + 2, n, 107, _tab_sens, True)
+        if c2 is None:
             return None
         hsq = _decode_hil_state_quaternion(d, 10, c1)
-        sensor = _decode_hil_sensor(d, s2 + 10, c2)
+        sensor = _decode_hil_sensor(d, c1 + 12, c2)
         self.frames_ok += 2
         return hsq, sensor
 
     def parse_sensor_frame(
-        self,
-        d: bytes,
-        _crc=_mcrf4xx,
-        _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]],
-        _bytes=bytes,
+        self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]], _bytes=bytes,
     ) -> HilSensor | None:
         """A datagram of exactly one unsigned, valid HIL_SENSOR (the sensor mode's usual
         frame): the message; anything else: None."""
         if type(d) is not _bytes:
             return None
-        n = len(d)
-        if n < 12 or d[0] != 0xFD or d[2] or d[7] != 107 or d[8] or d[9]:
-            return None
-        c = 10 + d[1]
-        if c + 2 != n:
-            return None
-        crc = _crc(d[1:c], 0xFFFF)
-        if (crc >> 8) ^ _tab[crc & 0xFF] != d[c] | d[c + 1] << 8:
+        c = _plain_frame_crc_at(d, 0, len(d), 107, _tab, True)
+        if c is None:
             return None
         self.frames_ok += 1
         return _decode_hil_sensor(d, 10, c)
 
     def parse_actuator_controls(
-        self,
-        d: bytes,
-        _crc=_mcrf4xx,
-        _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]],
-        _bytes=bytes,
+        self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]], _bytes=bytes,
     ) -> HilActuatorControls | None:
         """A datagram of exactly one unsigned, valid HIL_ACTUATOR_CONTROLS: the message;
         anything else: None."""
         if type(d) is not _bytes:
             return None
-        n = len(d)
-        if n < 12 or d[0] != 0xFD or d[2] or d[7] != 93 or d[8] or d[9]:
-            return None
-        c = 10 + d[1]
-        if c + 2 != n:
-            return None
-        crc = _crc(d[1:c], 0xFFFF)
-        if (crc >> 8) ^ _tab[crc & 0xFF] != d[c] | d[c + 1] << 8:
+        c = _plain_frame_crc_at(d, 0, len(d), 93, _tab, True)
+        if c is None:
             return None
         self.frames_ok += 1
         return _decode_hil_actuator_controls(d, 10, c)
@@ -625,26 +580,22 @@ class FrameParser:
         if b0 == 0xFE:
             # ---------------------------------------------------------- MAVLink 1
             if n - pos < 8:
-                self.truncated_frames += 1
-                self.bytes_skipped += 1
+                self._reject("truncated_frames")
                 return pos + 1
             plen = d[pos + 1]
             cend = pos + 6 + plen
             end = cend + 2
             if end > n:
-                self.truncated_frames += 1
-                self.bytes_skipped += 1
+                self._reject("truncated_frames")
                 return pos + 1
             msg_id = d[pos + 5]
             tab = _ALL_EXTRA_TABLES.get(msg_id)
             if tab is None:
-                self.unknown_msg_ids += 1
-                self.bytes_skipped += 1
+                self._reject("unknown_msg_ids")
                 return pos + 1
             crc = _mcrf4xx(d[pos + 1:cend], 0xFFFF)
             if (crc >> 8) ^ tab[crc & 0xFF] != d[cend] | d[cend + 1] << 8:
-                self.crc_errors += 1
-                self.bytes_skipped += 1
+                self._reject("crc_errors")
                 return pos + 1
             out.append(_tnew(ParsedFrame, (
                 msg_id, d[pos + 3], d[pos + 4], d[pos + 2], None, d[pos:end],
@@ -653,8 +604,7 @@ class FrameParser:
             return end
         if b0 == 0xFD:
             # MAVLink 2 start byte with fewer than 12 bytes left: cannot be a frame
-            self.truncated_frames += 1
-            self.bytes_skipped += 1
+            self._reject("truncated_frames")
             return pos + 1
         # garbage: jump to the next start marker of either version (the regex stops
         # at the nearest one, so scanning stays linear in the datagram length)

@@ -10,7 +10,6 @@ import contextlib
 import math
 import os
 import re
-import socket
 import subprocess
 import sys
 import threading
@@ -21,6 +20,7 @@ import pytest
 from pymavlink import mavutil
 
 from autopilot.testing.live_vehicle import LiveVehicle
+from autopilot.testing.procs import free_udp_port
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema, ParamType
 from params.store import ParamStore
@@ -47,6 +47,16 @@ async def mavsdk_autopilot(sdk, port: int):
         system = await mavsdk.first_autopilot(timeout_s=10.0)
         assert system is not None, "MAVSDK discovered no autopilot"
         yield system
+
+
+def mavsdk_vehicle(procs, path, **options):
+    """MAVSDK-Python 4.x (the test is skipped without it) and a LiveVehicle whose API link
+    streams to a fresh port, as PX4 SITL's streams to the port MAVSDK listens on (udpin,
+    14540 + N): (the ``mavsdk.asyncio`` module, the port, the vehicle)."""
+    sdk = pytest.importorskip("mavsdk.asyncio",
+                              reason="MAVSDK-Python 4.x (mavsdk.asyncio) is not installed")
+    port = free_udp_port()
+    return sdk, port, LiveVehicle(procs, path, api_remote_port=port, **options)
 
 
 async def first(generator, condition, timeout_s: float, what: str):
@@ -87,12 +97,6 @@ def assert_steady_hover(vehicle: LiveVehicle, altitude_m: float, seconds: float 
         if (att.time_boot_ms - start) * 1e-3 >= seconds:
             break
     assert abs(latest_altitude(vehicle) - altitude_m) < 0.75
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 # -- MAVProxy ------------------------------------------------------------------------------
@@ -223,16 +227,12 @@ def test_mavproxy_params_gain_and_flight(procs, tmp_path):
 # -- MAVSDK-Python -------------------------------------------------------------------------
 
 def test_mavsdk_params_gain_and_flight(procs, tmp_path):
-    sdk = pytest.importorskip("mavsdk.asyncio",
-                              reason="MAVSDK-Python 4.x (mavsdk.asyncio) is not installed")
+    sdk, port, vehicle = mavsdk_vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR)
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.param import ParamAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
     from mavsdk.plugins.telemetry import FlightMode, LandedState
 
-    # as PX4 SITL: the API link streams to the port MAVSDK listens on (udpin, PX4's 14540 + N)
-    port = free_udp_port()
-    vehicle = LiveVehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR, api_remote_port=port)
     target_alt = 2.0
 
     async def harness(fn, *args):

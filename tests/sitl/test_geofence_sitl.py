@@ -8,7 +8,7 @@ import math
 
 import pytest
 from pymavlink import mavutil
-from test_clients import first, free_udp_port, mavsdk_autopilot
+from test_clients import first, mavsdk_autopilot, mavsdk_vehicle
 from test_gcs_services import command_int, global_of
 from test_mission_protocol import download, item, upload
 from test_return_to_launch import set_params
@@ -133,16 +133,12 @@ def test_a_malformed_fence_is_refused_and_the_old_one_kept(procs, tmp_path):
 
 
 def test_mavsdk_geofence_upload_refuses_arming_outside(procs, tmp_path):
-    sdk = pytest.importorskip("mavsdk.asyncio",
-                              reason="MAVSDK-Python 4.x (mavsdk.asyncio) is not installed")
+    sdk, port, vehicle = mavsdk_vehicle(procs, tmp_path / "v")
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.geofence import GeofenceAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
     from mavsdk.plugins.action import ActionError
     from mavsdk.plugins.geofence import Circle, FenceType, GeofenceData, Point, Polygon
-
-    port = free_udp_port()
-    vehicle = LiveVehicle(procs, tmp_path / "v", api_remote_port=port)
 
     def point(north, east):
         lat, lon = global_of(north, east)

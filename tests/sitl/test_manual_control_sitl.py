@@ -6,9 +6,8 @@ from __future__ import annotations
 import asyncio
 import math
 
-import pytest
 from pymavlink import mavutil
-from test_clients import free_udp_port, mavsdk_autopilot
+from test_clients import mavsdk_autopilot, mavsdk_vehicle
 from test_return_to_launch import set_params
 
 from autopilot.testing.live_vehicle import LiveVehicle
@@ -85,14 +84,11 @@ def test_a_loss_of_sticks_returns(procs, tmp_path):
 
 
 def test_mavsdk_manual_control(procs, tmp_path):
-    sdk = pytest.importorskip("mavsdk.asyncio",
-                              reason="MAVSDK-Python 4.x (mavsdk.asyncio) is not installed")
+    sdk, port, vehicle = mavsdk_vehicle(procs, tmp_path / "v", speed_factor=2.0)
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.manual_control import ManualControlAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    port = free_udp_port()
-    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=2.0, api_remote_port=port)
     set_params(vehicle, COM_RC_LOSS_T=3.0)
 
     async def run():

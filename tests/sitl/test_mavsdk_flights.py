@@ -10,7 +10,7 @@ import time
 
 import pytest
 from pymavlink import mavutil
-from test_clients import first, free_udp_port, mavsdk_autopilot
+from test_clients import first, mavsdk_autopilot, mavsdk_vehicle
 
 from autopilot.testing.live_vehicle import LiveVehicle
 from simlink.contract.geodesy import Home, geodetic_e7_to_ned, ned_to_geodetic_e7
@@ -35,8 +35,7 @@ def local_of(lat_deg: float, lon_deg: float) -> tuple[float, float]:
 
 
 def test_mavsdk_mission_goto_offboard_battery_and_return(procs, tmp_path):
-    sdk = pytest.importorskip("mavsdk.asyncio",
-                              reason="MAVSDK-Python 4.x (mavsdk.asyncio) is not installed")
+    sdk, port, vehicle = mavsdk_vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR)
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.mission import MissionAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync
@@ -44,9 +43,6 @@ def test_mavsdk_mission_goto_offboard_battery_and_return(procs, tmp_path):
     from mavsdk.plugins.mission import MissionItem, MissionPlan
     from mavsdk.plugins.offboard import VelocityNedYaw
 
-    port = free_udp_port()
-    vehicle = LiveVehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR,
-                      api_remote_port=port)
     for name, value in (("RTL_RETURN_ALT", 5.0), ("RTL_DESCEND_ALT", 3.0),
                         ("SIM_BAT_DRAIN", 120.0), ("MPC_XY_CRUISE", 4.0)):
         set_param(vehicle, name, value)
@@ -142,16 +138,13 @@ def test_mavsdk_failsafe_landing_then_manual_disarm_then_a_clean_flight(procs, t
     """Issue 13, unsafe bug 2, as MAVSDK users meet it: an offboard app dies mid-flight (its
     set-point stream stops) → hold → land; on touchdown the user disarms with MAVSDK before
     COM_DISARM_LAND; then arms and takes off again: the vehicle holds, with no failsafe."""
-    sdk = pytest.importorskip("mavsdk.asyncio",
-                              reason="MAVSDK-Python 4.x (mavsdk.asyncio) is not installed")
+    sdk, port, vehicle = mavsdk_vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR)
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
     from mavsdk.plugins.offboard import PositionNedYaw
     from mavsdk.plugins.telemetry import FlightMode, LandedState
 
-    port = free_udp_port()
-    vehicle = LiveVehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR, api_remote_port=port)
     for name, value in (("COM_FS_HOLD_T", 1.0), ("COM_DISARM_LAND", 15.0)):
         set_param(vehicle, name, value)
 

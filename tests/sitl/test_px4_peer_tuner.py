@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -26,6 +25,7 @@ from pathlib import Path
 import pytest
 
 from autopilot.gcs.client import GcsClient
+from autopilot.testing.procs import free_udp_port
 from autopilot.testing.px4_gcs_peer import MODE_LOITER, Px4Peer
 
 SPEED = 4.0
@@ -34,14 +34,6 @@ RATE_GAINS = {"roll": ("MC_ROLLRATE_P", "MC_ROLLRATE_I", "MC_ROLLRATE_D"),
               "pitch": ("MC_PITCHRATE_P", "MC_PITCHRATE_I", "MC_PITCHRATE_D"),
               "yaw": ("MC_YAWRATE_P", "MC_YAWRATE_I", "MC_YAWRATE_D"),
               "altitude": ("MPC_Z_VEL_P_ACC", "MPC_Z_VEL_I_ACC", "MPC_Z_VEL_D_ACC")}
-
-
-def free_udp_port() -> int:
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    port = sock.getsockname()[1]
-    sock.close()
-    return port
 
 
 @pytest.fixture

@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -23,20 +22,13 @@ from pathlib import Path
 import pytest
 
 from autopilot.gcs.client import CommandRejected, GcsClient
+from autopilot.testing.procs import free_udp_port
 
 BUILD = os.environ.get("PX4_BUILD")
 INSTANCE = int(os.environ.get("PX4_INSTANCE", "7"))
 GCS_LINE = "mavlink start -x -u $udp_gcs_port_local -r 4000000 -f"
 
 pytestmark = pytest.mark.skipif(not BUILD, reason="PX4_BUILD is not set (no PX4 SITL build here)")
-
-
-def free_udp_port() -> int:
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    port = sock.getsockname()[1]
-    sock.close()
-    return port
 
 
 def start_px4(procs, run: Path, gcs_port: int):

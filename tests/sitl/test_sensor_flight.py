@@ -7,25 +7,18 @@ import json
 import math
 from dataclasses import replace
 
-import numpy as np
 import pytest
 import yaml
 from pymavlink import mavutil
 
 from autopilot.sitl.inprocess import fly_in_process, on_the_state_loop
+from autopilot.testing.procs import flight_outputs
 from params.schema import ParamSchema
 from params.store import ParamStore
 from simlink.contract.scenario import load_scenario
 from simlink.simulator import RECORD_COLUMNS
 
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
-
-
-def outputs(out):
-    metrics = json.loads((out / "metrics.json").read_text())
-    with np.load(out / "timeseries.npz") as data:
-        truth = data["truth"]
-    return metrics, truth
 
 
 def test_sensor_flight_is_the_in_process_one_and_reports_its_estimator(procs, tmp_path):
@@ -36,7 +29,7 @@ def test_sensor_flight_is_the_in_process_one_and_reports_its_estimator(procs, tm
     rc, stdout, stderr = procs.run_sitl(["--tuner", "fixed", "--sensors", "--scenario", "takeoff-hold",
                                          "--duration", "1.5"], out)
     assert rc == 0, stderr
-    metrics, truth = outputs(out)
+    metrics, truth = flight_outputs(out)
     scenario = replace(load_scenario("takeoff-hold"), duration_s=1.5)
     store = ParamStore(ParamSchema.load())
     store.set("SYS_EST_SRC", 1)
@@ -82,7 +75,7 @@ def test_state_flag_flies_the_papers_measured_state_model(procs, tmp_path):
     out = tmp_path / "run"
     rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--state", "--duration", "1.5"], out)
     assert rc == 0, stderr
-    metrics, _ = outputs(out)
+    metrics, _ = flight_outputs(out)
     store = ParamStore(ParamSchema.load())
     scenario = on_the_state_loop(replace(load_scenario("paper-step"), duration_s=1.5), store)
     sim, _ = fly_in_process(scenario, store)
@@ -106,7 +99,7 @@ def test_gps_loss_through_the_link_lands_level(procs, tmp_path):
     out = tmp_path / "run"
     rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--scenario", str(path)], out)
     assert rc == 0, stderr
-    metrics, truth = outputs(out)
+    metrics, truth = flight_outputs(out)
     log = (out / "quad-autopilot.stderr.log").read_text()
     assert "GPS lost: position estimate invalid" in log and "Failsafe: gps lost, landing" in log
     assert metrics["estimator"]["faults"] == ["gps"] and metrics["steps"] == 2600

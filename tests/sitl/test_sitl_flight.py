@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 import math
 
-import numpy as np
 import pytest
 
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.sitl.launcher import SitlConfig, build_arg_parser, run_sitl
+from autopilot.testing.procs import flight_outputs
 from params.names import GAIN_PARAMS
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
@@ -21,19 +21,12 @@ from simlink.simulator import RECORD_COLUMNS, trajectory_sha256
 COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
 
 
-def load_outputs(out):
-    metrics = json.loads((out / "metrics.json").read_text())
-    with np.load(out / "timeseries.npz") as data:
-        truth = data["truth"]
-    return metrics, truth
-
-
 def test_paper_step_tracks_and_reports(procs, tmp_path):
     """The default job: paper-step for 10 s, Table 3 printed, every output written."""
     out = tmp_path / "run"
     rc, stdout, stderr = procs.run_sitl(["--tuner", "fixed"], out)
     assert rc == 0, stderr
-    metrics, truth = load_outputs(out)
+    metrics, truth = flight_outputs(out)
     assert metrics["scenario"] == "paper-step" and metrics["tuner"] == "fixed"
     assert metrics["duration_s"] == 10.0 and metrics["dt_s"] == 0.001
     assert len(truth) == 10_000 and metrics["steps"] == 10_000
@@ -72,7 +65,7 @@ def test_run_sitl_api_flies_what_the_cli_flies(procs, tmp_path):
                               sim_port=0, gcs_port=0, api_port=0))
     rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", "3", "--duration", "1"], tmp_path / "cli")
     assert rc == 0, stderr
-    metrics, _ = load_outputs(tmp_path / "cli")
+    metrics, _ = flight_outputs(tmp_path / "cli")
     assert doc["flight_sha256"] == metrics["flight_sha256"]
     assert doc["seed"] == 3 and doc["tuner"] == "fixed"
 
@@ -92,7 +85,7 @@ def test_tuner_pso_tunes_offline_then_flies_the_tuned_gains(procs, tmp_path):
     flown = ParamStore(ParamSchema.load())
     import_qgc(flown, out / "params.params")
     assert all(flown.get(n) == tuned.get(n) for n in names)
-    metrics, _ = load_outputs(out)
+    metrics, _ = flight_outputs(out)
     assert metrics["tuner"] == "pso"
 
 
@@ -106,7 +99,7 @@ def test_same_seed_same_trajectory_other_seed_differs(procs, tmp_path):
         rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", str(seed), "--duration", "1",
                                        "--busy-poll-ms", busy_poll_ms], out)
         assert rc == 0, stderr
-        metrics, truth = load_outputs(out)
+        metrics, truth = flight_outputs(out)
         assert json.loads((out / "sim_result.json").read_text())["busy_poll_ms"] == float(busy_poll_ms)
         assert metrics["seed"] == seed
         assert metrics["flight_sha256"] == trajectory_sha256(truth)
@@ -121,7 +114,7 @@ def test_two_process_flight_is_bit_identical_to_in_process(procs, tmp_path):
     rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--scenario", "takeoff-hold",
                                     "--duration", "2"], out)
     assert rc == 0, stderr
-    metrics, truth = load_outputs(out)
+    metrics, truth = flight_outputs(out)
     scenario = load_scenario("takeoff-hold")
     from dataclasses import replace
     scenario = replace(scenario, duration_s=2.0)

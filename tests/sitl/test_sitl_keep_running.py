@@ -12,7 +12,7 @@ import time
 
 from pymavlink import mavutil
 
-from autopilot.sitl.supervisor import kill_pid
+from autopilot.sitl.supervisor import kill_pid, pid_alive
 
 MAV = mavutil.mavlink
 
@@ -62,15 +62,10 @@ def test_keep_running_waits_on_the_ground_for_a_gcs(procs, tmp_path):
     # Ctrl-C: quad-sitl stops both children by PID and exits 0
     os.kill(sitl.pid, signal.SIGINT)
     assert sitl.wait(20) == 0
-    for pid in (sim_pid, ap_pid):
-        try:
-            os.kill(pid, 0)
-            alive = True
-        except ProcessLookupError:
-            alive = False
-        if alive:
-            kill_pid(pid)
-        assert not alive, f"child {pid} survived quad-sitl"
+    survivors = [pid for pid in (sim_pid, ap_pid) if pid_alive(pid)]
+    for pid in survivors:
+        kill_pid(pid)
+    assert not survivors, f"children {survivors} survived quad-sitl"
 
 
 def test_ctrl_c_stops_a_long_flight_with_its_outputs(procs, tmp_path):
@@ -88,12 +83,7 @@ def test_ctrl_c_stops_a_long_flight_with_its_outputs(procs, tmp_path):
     assert sitl.wait(timeout=60) == 130
     text = log.read_text()
     assert "interrupted: the processes stopped" in text and "Traceback" not in text
-    for pid in (sim_pid, ap_pid):
-        try:
-            os.kill(pid, 0)
-            alive = True
-        except ProcessLookupError:
-            alive = False
-        assert not alive, f"pid {pid} still running"
+    still = [pid for pid in (sim_pid, ap_pid) if pid_alive(pid)]
+    assert not still, f"pids {still} still running"
     assert (out / "trajectory.npz").is_file() and (out / "flight.tlog").is_file()
     assert not (out / "metrics.json").exists()

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 from pymavlink import mavutil
-from test_clients import free_udp_port, mavsdk_autopilot
+from test_clients import mavsdk_autopilot, mavsdk_vehicle
 
 from autopilot.logger import topics
 from autopilot.testing.live_vehicle import LiveVehicle
@@ -114,14 +114,10 @@ def test_a_flight_log_downloads_over_mavlink_and_parses(procs, tmp_path):
 
 
 def test_mavsdk_log_files_lists_downloads_and_erases(procs, tmp_path):
-    sdk = pytest.importorskip("mavsdk.asyncio",
-                              reason="MAVSDK-Python 4.x (mavsdk.asyncio) is not installed")
+    sdk, port, vehicle = mavsdk_vehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR)
     from mavsdk.asyncio.plugins.log_files import LogFilesAsync
     from mavsdk.plugins.log_files import LogFilesResult
 
-    port = free_udp_port()
-    vehicle = LiveVehicle(procs, tmp_path / "vehicle", speed_factor=SPEED_FACTOR,
-                      api_remote_port=port)
     assert vehicle.recv("ATTITUDE", 10, lambda m: m.time_boot_ms >= 1000) is not None
     vehicle.stop_autopilot()
     vehicle.start_autopilot()            # the first run's log is now an earlier flight's

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import select
-import socket
 import time
 
 import pytest
 
+from autopilot.testing.procs import loopback_udp_pair
 from simlink.contract import poller
 from simlink.contract.poller import Poller
 
@@ -23,12 +23,7 @@ def backend(request, monkeypatch):
 
 @pytest.fixture
 def pair():
-    a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    a.bind(("127.0.0.1", 0))
-    b.bind(("127.0.0.1", 0))
-    a.setblocking(False)
-    b.setblocking(False)
+    a, b = loopback_udp_pair()
     yield a, b
     a.close()
     b.close()

@@ -602,43 +602,35 @@ def test_parse_sim_frame_equals_the_generic_parse(state, sensor, seq, mutation):
     assert fast.counters() == generic.counters()
 
 
+# the one-frame fast paths: (messages, component id, encoder, fast parser, message id, type)
+_ONE_FRAME_PATHS = {
+    "actuator_controls": (act_msgs, 1, "encode_hil_actuator_controls", "parse_actuator_controls",
+                          wire.MSG_ID_HIL_ACTUATOR_CONTROLS, HilActuatorControls),
+    # the sensor mode's usual datagram (one HIL_SENSOR) by its direct decoder (issue 21)
+    "sensor_frame": (sensor_msgs, 0, "encode_hil_sensor", "parse_sensor_frame",
+                     wire.MSG_ID_HIL_SENSOR, HilSensor),
+}
+
+
+@pytest.mark.parametrize("path", sorted(_ONE_FRAME_PATHS))
 @PROP
-@given(msg=act_msgs, seq=st.integers(0, 255), mutation=_mutation)
-def test_parse_actuator_controls_equals_the_generic_parse(msg, seq, mutation):
-    enc = Mavlink2Encoder(1, 1)
+@given(data=st.data(), seq=st.integers(0, 255), mutation=_mutation)
+def test_one_frame_fast_path_equals_the_generic_parse(path, data, seq, mutation):
+    msgs, component, encode, parse_fast, msg_id, msg_type = _ONE_FRAME_PATHS[path]
+    enc = Mavlink2Encoder(1, component)
     enc.seq = seq
-    data = _mutate(enc.encode_hil_actuator_controls(msg), mutation)
+    datagram = _mutate(getattr(enc, encode)(data.draw(msgs)), mutation)
     fast, generic = FrameParser(), FrameParser()
-    got = fast.parse_actuator_controls(data)
+    got = getattr(fast, parse_fast)(datagram)
     if mutation is None:
         assert got is not None
     if got is None:
         assert fast.counters() == FrameParser().counters()
         return
-    (frame,) = generic.parse(data)
-    assert frame.msg_id == wire.MSG_ID_HIL_ACTUATOR_CONTROLS and len(frame.raw) == len(data)
-    assert _same_value(tuple(got), tuple(frame.message)) and type(got) is HilActuatorControls
-    assert type(got.controls) is tuple
-    assert fast.counters() == generic.counters()
-
-
-@PROP
-@given(sensor=sensor_msgs, seq=st.integers(0, 255), mutation=_mutation)
-def test_parse_sensor_frame_equals_the_generic_parse(sensor, seq, mutation):
-    """The sensor mode's usual datagram (one HIL_SENSOR) by its direct decoder (issue 21)."""
-    enc = Mavlink2Encoder(1, 0)
-    enc.seq = seq
-    data = _mutate(enc.encode_hil_sensor(sensor), mutation)
-    fast, generic = FrameParser(), FrameParser()
-    got = fast.parse_sensor_frame(data)
-    if mutation is None:
-        assert got is not None
-    if got is None:
-        assert fast.counters() == FrameParser().counters()
-        return
-    (frame,) = generic.parse(data)
-    assert frame.msg_id == wire.MSG_ID_HIL_SENSOR and len(frame.raw) == len(data)
-    assert _same_value(tuple(got), tuple(frame.message)) and type(got) is HilSensor
+    (frame,) = generic.parse(datagram)
+    assert frame.msg_id == msg_id and len(frame.raw) == len(datagram)
+    assert _same_value(tuple(got), tuple(frame.message)) and type(got) is msg_type
+    assert all(type(v) in (int, float, tuple) for v in got)   # controls: a tuple, not a list
     assert fast.counters() == generic.counters()
 
 
