@@ -39,6 +39,18 @@ from simlink.contract.scenario import load_scenario
 from tools import bench_codec, bench_params
 
 
+def run_sitl(args: list[str], out: Path, timeout_s: float = 3600.0) -> dict:
+    """``quad-sitl ARGS`` on ephemeral ports to completion through the one supervisor (its
+    processes stopped by PID whatever happens); its ``metrics.json``."""
+    from autopilot.sitl.supervisor import Supervisor
+
+    with Supervisor() as supervisor:
+        code, _, stderr = supervisor.run_sitl(args, out, timeout_s)
+    if code != 0:
+        raise RuntimeError(f"quad-sitl {' '.join(args)} exited with {code}: {stderr[-2000:]}")
+    return json.loads((out / "metrics.json").read_text())
+
+
 def lockstep(duration_s: float, runs: int, ceiling_steps: int) -> dict:
     """``quad-sitl`` as users run it (SMESC tuning flight, then the tuned flight), ``runs``
     times, each run right after a bare UDP ping-pong of ``ceiling_steps`` (busy-polling, the
@@ -50,10 +62,7 @@ def lockstep(duration_s: float, runs: int, ceiling_steps: int) -> dict:
     for _ in range(runs):
         ceilings.append(udp_ceiling(ceiling_steps, busy_poll=True))
         out = Path(tempfile.mkdtemp(prefix="bench-sitl-"))
-        subprocess.run([sys.executable, "-m", "autopilot.sitl", "--tune-duration", str(duration_s),
-                        "--duration", str(duration_s), "--out", str(out), "--sim-port", "0",
-                        "--gcs-port", "0", "--api-port", "0"], check=True, capture_output=True)
-        metrics = json.loads((out / "metrics.json").read_text())
+        metrics = run_sitl(["--tune-duration", str(duration_s), "--duration", str(duration_s)], out)
         tuning.append(metrics["smesc_tuning"]["real_time_factor"])
         fixed.append(metrics["real_time_factor"])
         sim_result = json.loads((out / "smesc-tune" / "sim_result.json").read_text())
@@ -82,10 +91,7 @@ def lockstep_sensors(duration_s: float, runs: int) -> dict:
 
     def fly(extra):
         out = Path(tempfile.mkdtemp(prefix="bench-sensors-"))
-        subprocess.run([sys.executable, "-m", "autopilot.sitl", "--tuner", "fixed", "--duration",
-                        str(duration_s), "--out", str(out), "--sim-port", "0", "--gcs-port", "0",
-                        "--api-port", "0", *extra], check=True, capture_output=True)
-        return json.loads((out / "metrics.json").read_text())["real_time_factor"]
+        return run_sitl(["--tuner", "fixed", "--duration", str(duration_s), *extra], out)["real_time_factor"]
 
     sensors, state = [], []
     for _ in range(runs):
@@ -230,33 +236,27 @@ def udp_ceiling(steps: int, busy_poll: bool) -> float:
 
 def peak_rss(duration_s: float) -> dict:
     """VmHWM of both processes, read from /proc just before the flight ends."""
+    from autopilot.sitl.supervisor import Supervisor
+
     out = Path(tempfile.mkdtemp(prefix="bench-rss-"))
-    sim = subprocess.Popen([sys.executable, "-m", "simlink.server", "--port", "0", "--duration",
-                            str(duration_s), "--out", str(out)], stdout=subprocess.PIPE,
-                           stderr=subprocess.DEVNULL, text=True)
-    try:
-        port = int(sim.stdout.readline().split()[2])
-        ap = subprocess.Popen([sys.executable, "-m", "autopilot.main", "--scenario", "paper-step",
+    with Supervisor() as supervisor:
+        sim = supervisor.start([sys.executable, "-m", "simlink.server", "--port", "0", "--duration",
+                                str(duration_s), "--out", str(out)], out / "quad-sim.log", name="quad-sim",
+                               stdout=subprocess.PIPE)
+        port = int(sim.ready(30.0)[1])
+        ap = supervisor.start([sys.executable, "-m", "autopilot.main", "--scenario", "paper-step",
                                "--sim-port", str(port), "--gcs-port", "0", "--api-port", "0"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              out / "quad-autopilot.log", name="quad-autopilot", stdout=subprocess.DEVNULL)
         peaks = {"sim": 0, "autopilot": 0}
-        try:
-            while sim.poll() is None:
-                for name, proc in (("sim", sim), ("autopilot", ap)):
-                    try:
-                        for line in Path(f"/proc/{proc.pid}/status").read_text().splitlines():
-                            if line.startswith("VmHWM:"):
-                                peaks[name] = max(peaks[name], int(line.split()[1]) // 1024)
-                    except OSError:
-                        pass
-                time.sleep(0.05)
-        finally:
-            ap.terminate()
-            ap.wait(10)
-    finally:
-        if sim.poll() is None:
-            sim.kill()
-        sim.wait()
+        while sim.poll() is None:
+            for name, proc in (("sim", sim), ("autopilot", ap)):
+                try:
+                    for line in Path(f"/proc/{proc.pid}/status").read_text().splitlines():
+                        if line.startswith("VmHWM:"):
+                            peaks[name] = max(peaks[name], int(line.split()[1]) // 1024)
+                except OSError:
+                    pass
+            time.sleep(0.05)
     return peaks
 
 

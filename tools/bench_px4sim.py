@@ -34,40 +34,39 @@ import tempfile
 import time
 from pathlib import Path
 
+from autopilot.sitl.supervisor import Child, Supervisor
 from autopilot.testing.px4_sim_client import Px4Peer
 from simlink.contract.airframe import IRIS
-from simlink.contract.ready_line import read_ready
 
 HOVER = 1.0 / IRIS.thrust_to_weight
 
 
-def start_server(out: Path, duration_s: float, port: str | None, instance: int, scenario: str,
-                 dt_s: float | None = None) -> subprocess.Popen:
+def start_server(supervisor: Supervisor, out: Path, duration_s: float, port: str | None, instance: int,
+                 scenario: str, dt_s: float | None = None) -> Child:
+    """``quad-sim --px4`` free-running, through the one supervisor (its log in ``out``)."""
     argv = [sys.executable, "-m", "simlink.server", "--px4", "--speed-factor", "0", "-i", str(instance),
             "--scenario", scenario, "--duration", f"{duration_s:g}", "--out", str(out)]
     if port is not None:
         argv += ["--port", port]
     if dt_s is not None:
         argv += ["--dt", f"{dt_s:g}"]
-    return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    return supervisor.start(argv, out / "quad-sim.log", name="quad-sim", stdout=subprocess.PIPE)
 
 
-def finish(proc: subprocess.Popen, out: Path, timeout_s: float) -> dict:
+def finish(proc: Child, out: Path, timeout_s: float) -> dict:
     try:
         proc.wait(timeout_s)
     except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+        proc.stop()
         raise SystemExit(f"quad-sim did not finish in {timeout_s:g} s") from None
     return json.loads((out / "sim_result.json").read_text())
 
 
 def scripted_run(steps: int, scenario: str, dt_s: float | None = None) -> dict:
     out = Path(tempfile.mkdtemp(prefix="bench-px4sim-"))
-    proc = start_server(out, steps * 0.004, "0", 0, scenario, dt_s)
-    try:
-        host, port = read_ready(proc, 30.0)
+    with Supervisor() as supervisor:
+        proc = start_server(supervisor, out, steps * 0.004, "0", 0, scenario, dt_s)
+        host, port = proc.ready(30.0)
         peer = Px4Peer(host, int(port))
         peer.hello()
         t0 = time.perf_counter()
@@ -75,9 +74,6 @@ def scripted_run(steps: int, scenario: str, dt_s: float | None = None) -> dict:
         wall = time.perf_counter() - t0
         peer.close()
         result = finish(proc, out, 60.0)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     return {"client_real_time_factor": len(flown) * 0.004 / wall,
             "server_real_time_factor": result["real_time_factor"], "lockstep_steps": len(flown),
             "server_cpu_us_per_step": result["cpu_us_per_lockstep_step"]}
@@ -85,15 +81,12 @@ def scripted_run(steps: int, scenario: str, dt_s: float | None = None) -> dict:
 
 def real_px4_run(instance: int, duration_s: float, scenario: str, dt_s: float | None = None) -> dict:
     out = Path(tempfile.mkdtemp(prefix="bench-px4sim-real-"))
-    proc = start_server(out, duration_s, None, instance, scenario, dt_s)
-    try:
-        host, port = read_ready(proc, 30.0)
+    with Supervisor() as supervisor:
+        proc = start_server(supervisor, out, duration_s, None, instance, scenario, dt_s)
+        host, port = proc.ready(30.0)
         print(f"quad-sim --px4 listens on TCP {host}:{port}: start PX4 SITL (airframe 10016 none_iris, "
               f"instance {instance}) now; it runs {duration_s:g} simulated seconds", file=sys.stderr)
         result = finish(proc, out, 3600.0)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     return {"server_real_time_factor": result["real_time_factor"],
             "lockstep_steps": result["px4_link"]["lockstep_steps"],
             "server_cpu_us_per_step": result["cpu_us_per_lockstep_step"], "out": str(out)}
