@@ -277,11 +277,11 @@ def main(argv: list[str] | None = None) -> int:
                 save_atomic(store, out / "tuned.params", system_id, 1)
             write_json_atomic(out / "autopilot_result.json", {
                 "steps": stack.steps, "repeated_frames_answered": stack.duplicates,
-                "restarts": stack.restarts, "sim_link": vars(sim_link.counters),
+                "restarts": stack.restarts, "sim_link": sim_link.counters.as_dict(),
                 # the autopilot's share of a lockstep step: frame received -> answer sent
                 "answer_wall_us": 1e6 * sim_link.answer_s / max(sim_link.counters.replies, 1),
                 "signing": links.signing_rejections(),
-                "links": {e.name: vars(e.counters) for e in links.endpoints},
+                "links": {e.name: e.counters.as_dict() for e in links.endpoints},
                 "parser": sim_link.parser.counters(),
                 "ulog": None if flight_log is None else {
                     "logs_started": flight_log.logs_started, "bytes": flight_log.flush(),

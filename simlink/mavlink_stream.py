@@ -13,8 +13,7 @@ ends the data read after it (a garbage start byte must not hold back the frame b
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
+from simlink.contract.counters import Counters
 from simlink.contract.wire import (
     HEADER_LEN_V1,
     HEADER_LEN_V2,
@@ -29,12 +28,11 @@ from simlink.contract.wire import (
 _MARKERS = (MAVLINK2_STX, MAVLINK1_STX)
 
 
-@dataclass
-class StreamCounters:
-    frames: int = 0
-    bytes_discarded: int = 0       # garbage and the start bytes of rejected candidates
-    bad_candidates: int = 0        # complete-looking frames that failed the CRC or the id check
-    mavlink1_frames: int = 0
+class StreamCounters(Counters):
+    """``bytes_discarded``: garbage and the start bytes of rejected candidates; ``bad_candidates``:
+    complete-looking frames that failed the CRC or the id check."""
+
+    __slots__ = ("frames", "bytes_discarded", "bad_candidates", "mavlink1_frames")
 
 
 class StreamFramer:

@@ -94,29 +94,23 @@ class Sym:
     def __radd__(self, other):
         return self if other is ABSENT else self.graph.apply("add", other, self)
 
-    def __sub__(self, other):
-        return self.graph.apply("sub", self, other)
-
-    def __rsub__(self, other):
-        return self.graph.apply("sub", other, self)
-
-    def __mul__(self, other):
-        return self.graph.apply("mul", self, other)
-
-    def __rmul__(self, other):
-        return self.graph.apply("mul", other, self)
-
-    def __truediv__(self, other):
-        return self.graph.apply("div", self, other)
-
-    def __rtruediv__(self, other):
-        return self.graph.apply("div", other, self)
-
     def __neg__(self):
         return self.graph.apply("neg", self)
 
     def __bool__(self):
         raise TypeError("a traced function may not branch on a traced value")
+
+
+def _binary(op: str, reflected: bool):
+    if reflected:
+        return lambda self, other: self.graph.apply(op, other, self)
+    return lambda self, other: self.graph.apply(op, self, other)
+
+
+for _name, _op in (("sub", "sub"), ("mul", "mul"), ("truediv", "div")):
+    setattr(Sym, f"__{_name}__", _binary(_op, False))
+    setattr(Sym, f"__r{_name}__", _binary(_op, True))
+del _name, _op
 
 
 class SymbolicMath:

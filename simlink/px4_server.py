@@ -38,11 +38,12 @@ import socket
 import struct
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from simlink.contract.counters import Counters
 from simlink.contract.ports import SIM_PORT_BASE
 from simlink.contract.wire import (
     MAV_MODE_FLAG_SAFETY_ARMED,
@@ -76,21 +77,16 @@ class Disconnected(Exception):
     """The client closed the connection, reset it, or went silent."""
 
 
-@dataclass
-class Px4LinkCounters:
-    connections: int = 0
-    refused_clients: int = 0
-    disconnects: int = 0
-    silent_drops: int = 0
-    hil_sensor_sent: int = 0
-    hil_gps_sent: int = 0
-    ground_truth_sent: int = 0
-    heartbeats_sent: int = 0
-    answers: int = 0
-    stale_answers: int = 0
-    warmup_steps: int = 0            # steps before PX4's first answer (motors off)
-    lockstep_steps: int = 0
-    ignored_frames: dict[str, int] = field(default_factory=dict)
+class Px4LinkCounters(Counters):
+    """``warmup_steps``: steps before PX4's first answer (motors off); ``ignored_frames``: the
+    frames of each other message type PX4 sent, by name."""
+
+    __slots__ = ("connections", "refused_clients", "disconnects", "silent_drops", "hil_sensor_sent",
+                 "hil_gps_sent", "ground_truth_sent", "heartbeats_sent", "answers", "stale_answers",
+                 "warmup_steps", "lockstep_steps", "ignored_frames")
+
+    def __init__(self, **counts) -> None:
+        super().__init__(**{"ignored_frames": {}, **counts})
 
 
 class Px4LinkEncoder:
@@ -502,7 +498,7 @@ class Px4SimServer:
                                          if self.counters.lockstep_steps else None),
             "flight_sha256": v.flight_sha256(),
             "truth": truth_summary(record, v.sim.dt_s),
-            "px4_link": vars(self.counters) | {"stream": vars(self.framer.counters)},
+            "px4_link": self.counters.as_dict() | {"stream": self.framer.counters.as_dict()},
         }
 
 

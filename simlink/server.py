@@ -29,9 +29,9 @@ import functools
 import socket
 import sys
 import time
-from dataclasses import dataclass
 
 from simlink.contract.airframe import AIRFRAMES
+from simlink.contract.counters import Counters
 from simlink.contract.geodesy import Home
 from simlink.contract.poller import Poller
 from simlink.contract.ports import SIM_PORT_BASE
@@ -54,16 +54,12 @@ SIM_COMPONENT_ID = 0         # PX4's simulator_mavlink talks to component 0 of i
 PEER_SWITCH_SILENCE_S = 0.5  # a HEARTBEAT from elsewhere takes over only after this much silence
 
 
-@dataclass
-class LockstepCounters:
-    datagrams_sent: int = 0
-    resends: int = 0
-    stale_replies: int = 0
-    foreign_frames: int = 0
-    bad_datagrams: int = 0
-    peer_changes: int = 0
-    foreign_datagrams: int = 0   # from an address other than the peer: ignored
-    refused_peer_claims: int = 0  # HEARTBEATs from elsewhere while the peer was live
+class LockstepCounters(Counters):
+    """``foreign_datagrams``: from an address other than the peer (ignored);
+    ``refused_peer_claims``: HEARTBEATs from elsewhere while the peer was live."""
+
+    __slots__ = ("datagrams_sent", "resends", "stale_replies", "foreign_frames", "bad_datagrams",
+                 "peer_changes", "foreign_datagrams", "refused_peer_claims")
 
 
 class SimLinkServer:
@@ -242,7 +238,7 @@ class SimLinkServer:
                 "simulator": 1e6 * (wall - self.wait_s) / max(self.sim.step_index, 1),
                 "waiting_for_autopilot": 1e6 * self.wait_s / max(self.sim.step_index, 1)},
             "flight_sha256": self.sim.flight_sha256(),
-            "link": vars(self.counters) | {"parser": self.parser.counters()},
+            "link": self.counters.as_dict() | {"parser": self.parser.counters()},
             "sensors": self._sensor_report(),
         }
 

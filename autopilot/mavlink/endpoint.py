@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mavlink import signing
+from simlink.contract.counters import Counters
 
 PEER_TIMEOUT_S = 5.0        # a peer silent this long (5 missed 1 Hz heartbeats) is dropped
 
@@ -24,13 +25,11 @@ class Peer:
     last_seen_wall: float
 
 
-@dataclass
-class EndpointCounters:
-    received: int = 0
-    sent: int = 0
-    bad_datagrams: int = 0       # datagrams holding no valid MAVLink message: dropped
-    rejected_signature: int = 0
-    failed_messages: int = 0     # valid messages whose handler raised (dropped, reported)
+class EndpointCounters(Counters):
+    """``bad_datagrams``: datagrams holding no valid MAVLink message (dropped);
+    ``failed_messages``: valid messages whose handler raised (dropped, reported)."""
+
+    __slots__ = ("received", "sent", "bad_datagrams", "rejected_signature", "failed_messages")
 
 
 class MavlinkEndpoint:

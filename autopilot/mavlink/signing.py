@@ -18,12 +18,12 @@ import hashlib
 import struct
 import time
 import types
-from dataclasses import dataclass
 from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from simlink.contract.atomic_io import write_atomic
+from simlink.contract.counters import Counters
 from simlink.contract.px4 import SEV_NOTICE, SEV_WARNING
 
 KEY_BYTES = 32
@@ -60,12 +60,8 @@ def now_timestamp() -> int:
     return int((time.time() - MAVLINK_EPOCH_UNIX_S) * 100_000)
 
 
-@dataclass
-class SigningCounters:
-    accepted: int = 0
-    unsigned_rejected: int = 0
-    bad_signature: int = 0
-    replayed: int = 0
+class SigningCounters(Counters):
+    __slots__ = ("accepted", "unsigned_rejected", "bad_signature", "replayed")
 
     @property
     def rejected(self) -> int:

@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import socket
 import time
-from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.core.sensor_estimator import GpsReading
 from autopilot.vehicle.flight_stack import FlightStack
+from simlink.contract.counters import Counters
 from simlink.contract.px4 import SEV_INFO, SEV_WARNING
 from simlink.contract.wire import MSG_ID_HIL_SENSOR, MSG_ID_HIL_STATE_QUATERNION, FrameParser, Mavlink2Encoder
 
@@ -36,15 +36,11 @@ STALL_TIMEOUT_S = 2.0
 MAX_DATAGRAMS_PER_WAKEUP = 64   # a flood on this socket cannot starve the GCS links
 
 
-@dataclass
-class SimLinkCounters:
-    frames: int = 0
-    replies: int = 0
-    incomplete: int = 0
-    foreign: int = 0
-    stalls: int = 0
-    foreign_source: int = 0   # datagrams from an address other than the simulator's
-    late: int = 0             # frames older than the last step while the link was live
+class SimLinkCounters(Counters):
+    """``foreign_source``: datagrams from an address other than the simulator's; ``late``: frames
+    older than the last step while the link was live."""
+
+    __slots__ = ("frames", "replies", "incomplete", "foreign", "stalls", "foreign_source", "late")
 
     @property
     def dropped_datagrams(self) -> int:

@@ -22,6 +22,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from simlink.contract.counters import Counters
+
 REORDER_HOLD_S = 0.2
 
 
@@ -37,13 +39,8 @@ class FaultPlan:
     seed: int = 0
 
 
-@dataclass
-class DirectionStats:
-    seen: int = 0
-    dropped: int = 0
-    duplicated: int = 0
-    reordered: int = 0
-    delayed: int = 0
+class DirectionStats(Counters):
+    __slots__ = ("seen", "dropped", "duplicated", "reordered", "delayed")
 
 
 @dataclass

@@ -262,17 +262,10 @@ class Commander(Navigator, SetpointSources, Failsafes, LandDetector):
             self.report(SEV_CRITICAL, f"Takeoff denied: altitude {rel:.1f} m above home out of range")
             return DENIED
         self._takeoff_alt_m = rel
-        self._user_choice("takeoff")
-        self._enter("takeoff")
-        return ACCEPTED
+        return self._select("takeoff")
 
     def land(self) -> int:
-        if not self.armed:
-            self.report(SEV_WARNING, "Land rejected: not armed")
-            return TEMPORARILY_REJECTED
-        self._user_choice("land")
-        self._enter("land")
-        return ACCEPTED
+        return self.set_mode("land")
 
     def return_to_launch(self) -> int:
         """MAV_CMD_NAV_RETURN_TO_LAUNCH, or AUTO.RTL selected: PX4's multicopter Return."""
@@ -282,9 +275,7 @@ class Commander(Navigator, SetpointSources, Failsafes, LandDetector):
         if self.landed():
             self.report(SEV_WARNING, "Return rejected: landed")
             return TEMPORARILY_REJECTED
-        self._user_choice("rtl")
-        self._enter("rtl")
-        return ACCEPTED
+        return self._select("rtl")
 
     def set_mode(self, mode: str) -> int:
         """A mode the user chose (SET_MODE, MAV_CMD_DO_SET_MODE)."""
@@ -311,6 +302,10 @@ class Commander(Navigator, SetpointSources, Failsafes, LandDetector):
         if mode == "land" and not self.armed:
             self.report(SEV_WARNING, "Land rejected: not armed")
             return TEMPORARILY_REJECTED
+        return self._select(mode)
+
+    def _select(self, mode: str) -> int:
+        """The user chose ``mode`` and it is accepted: enter it."""
         self._user_choice(mode)
         self._enter(mode)
         return ACCEPTED

@@ -136,7 +136,7 @@ def test_only_the_offline_layers_reach_past_the_simlink_contract():
     assert beyond == OFFLINE
     assert {m for m in _sources() if m.startswith("simlink.contract.")} == {
         f"simlink.contract.{m}" for m in ("wire", "ports", "frames", "px4", "airframe", "geodesy", "scenario",
-                                          "ready_line", "poller", "atomic_io")}
+                                          "ready_line", "poller", "atomic_io", "counters")}
 
 
 def test_the_contract_loads_nothing_of_the_simulator():
