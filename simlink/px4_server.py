@@ -57,7 +57,7 @@ from simlink.contract.wire import (
 from simlink.mavlink_stream import StreamFramer
 from simlink.px4_vehicle import HIL_PERIOD_US, Px4Vehicle
 from simlink.sensors import GpsFix
-from simlink.sim_process import announce_ready, write_outputs
+from simlink.sim_process import announce_ready, close_and_write
 from simlink.simulator import RECORD_COLUMNS
 
 PEER_TIMEOUT_S = 10.0            # wall seconds of silence after which a client is dropped
@@ -566,8 +566,7 @@ def main_px4(args, scenario, home, airframe) -> int:
                    f"can carry ({type(exc).__name__}: {exc})")
         code = 1
     finally:
-        server.close()
-        write_outputs(args.out, vehicle.record, server.result())
+        close_and_write(server, args.out, vehicle.record)
     c = server.counters
     server.log(f"done: t = {vehicle.sim_time_s:.3f} s, {c.lockstep_steps} lockstep steps, {c.connections} "
                f"connections, {c.refused_clients} refused, {c.stale_answers} stale answers")

@@ -45,7 +45,7 @@ from simlink.contract.wire import (
 )
 from simlink.hil_sensors import SensorFrames
 from simlink.px4_server import PEER_TIMEOUT_S, main_px4
-from simlink.sim_process import announce_ready, write_outputs
+from simlink.sim_process import announce_ready, close_and_write
 from simlink.simulator import Simulator
 
 RESEND_TIMEOUT_S = 0.05
@@ -354,8 +354,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server.run()
     finally:
-        server.close()
-        write_outputs(args.out, sim.record, server.result())
+        close_and_write(server, args.out, sim.record)
     c = server.counters
     server.log(f"done: {sim.step_index} steps, {c.resends} re-sends, {c.stale_replies} stale "
                f"replies, {c.foreign_datagrams} foreign datagrams ignored")

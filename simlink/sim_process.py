@@ -25,10 +25,13 @@ def announce_ready(server) -> None:
     print(f"READY {server.address[0]} {server.address[1]}", flush=True)
 
 
-def write_outputs(out: str | None, record: np.ndarray, result: dict) -> None:
-    """``OUT/trajectory.npz`` (the truth record) and ``OUT/sim_result.json``; nothing without OUT."""
+def close_and_write(server, out: str | None, record: np.ndarray) -> None:
+    """Close the server's sockets, then write ``OUT/trajectory.npz`` (the truth record) and
+    ``OUT/sim_result.json`` (``server.result()``); nothing without OUT."""
+    server.close()
     if not out:
         return
+    result = server.result()
     path = Path(out)
     path.mkdir(parents=True, exist_ok=True)
     np.savez(path / "trajectory.npz", record=record, columns=np.array(RECORD_COLUMNS))

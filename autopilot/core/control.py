@@ -27,6 +27,7 @@ from autopilot.core.mixer import BatchMixer, MixerScales, MixerStatus, QuadMixer
 from autopilot.core.pid import BatchPid, Pid, PidGains, PidStatus, reference_pid_step
 from params.names import ALT_ACC_MAX, ATT_TILT_MAX, GAIN_PARAMS, POS_GAIN_PARAMS
 from simlink.contract.airframe import QuadrotorParams
+from simlink.contract.scenario import Reference
 
 POSITION_LOOP_PERIOD_US = 20_000   # 50 Hz outer loop (paper §4.1)
 #: the tuned axes, in the order every table, gain vector and report uses (defined here only)
@@ -48,16 +49,11 @@ class VehicleEstimate(NamedTuple):
 
 
 @dataclass(frozen=True)
-class FlightSetpoint:
-    """A reference for the cascade (same meaning as :class:`simlink.contract.scenario.Setpoint`)."""
+class FlightSetpoint(Reference):
+    """A reference for the cascade: a :class:`simlink.contract.scenario.Reference` (mode
+    "attitude" or "position", angles, altitude, north/east) and what the vehicle's own modes add.
+    """
 
-    mode: str = "attitude"          # "attitude" | "position"
-    roll_rad: float = 0.0
-    pitch_rad: float = 0.0
-    yaw_rad: float = 0.0
-    altitude_m: float = 0.0
-    north_m: float = 0.0
-    east_m: float = 0.0
     thrust_n: float | None = None   # offboard attitude + thrust: bypasses the altitude loop
     # velocity feed-forward (offboard velocity set-points): D acts on v_sp − v
     north_m_s: float = 0.0

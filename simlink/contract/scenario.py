@@ -34,15 +34,14 @@ class ScenarioError(ValueError):
 
 
 @dataclass(frozen=True)
-class Setpoint:
-    """A piecewise-constant reference, active from ``t_s`` until the next one.
+class Reference:
+    """What the cascade is asked to hold (a scenario's set-point, the vehicle's own).
 
     ``attitude`` mode: roll/pitch/yaw angles and altitude are commanded directly (the x/y
     loops are off, as in the paper's step experiments). ``position`` mode: north/east and
     altitude are held by the outer loops, which produce the roll/pitch set-points.
     """
 
-    t_s: float
     mode: str = "attitude"
     roll_rad: float = 0.0
     pitch_rad: float = 0.0
@@ -50,6 +49,13 @@ class Setpoint:
     altitude_m: float = 0.0
     north_m: float = 0.0
     east_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class Setpoint(Reference):
+    """A piecewise-constant :class:`Reference`, active from ``t_s`` until the next one."""
+
+    t_s: float = 0.0
 
 
 @dataclass(frozen=True)

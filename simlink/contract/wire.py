@@ -541,30 +541,27 @@ class FrameParser:
         return hsq, sensor
 
     def parse_sensor_frame(
-        self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]], _bytes=bytes,
+        self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]],
     ) -> HilSensor | None:
         """A datagram of exactly one unsigned, valid HIL_SENSOR (the sensor mode's usual
         frame): the message; anything else: None."""
-        if type(d) is not _bytes:
-            return None
-        c = _plain_frame_crc_at(d, 0, len(d), 107, _tab, True)
-        if c is None:
-            return None
-        self.frames_ok += 1
-        return _decode_hil_sensor(d, 10, c)
+        return self._one_frame(d, MSG_ID_HIL_SENSOR, _tab, _decode_hil_sensor)
 
     def parse_actuator_controls(
-        self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]], _bytes=bytes,
+        self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]],
     ) -> HilActuatorControls | None:
         """A datagram of exactly one unsigned, valid HIL_ACTUATOR_CONTROLS: the message;
         anything else: None."""
+        return self._one_frame(d, MSG_ID_HIL_ACTUATOR_CONTROLS, _tab, _decode_hil_actuator_controls)
+
+    def _one_frame(self, d: bytes, msg_id: int, tab, decode, _bytes=bytes):
         if type(d) is not _bytes:
             return None
-        c = _plain_frame_crc_at(d, 0, len(d), 93, _tab, True)
+        c = _plain_frame_crc_at(d, 0, len(d), msg_id, tab, True)
         if c is None:
             return None
         self.frames_ok += 1
-        return _decode_hil_actuator_controls(d, 10, c)
+        return decode(d, 10, c)
 
     def _reject(self, counter: str) -> None:
         setattr(self, counter, getattr(self, counter) + 1)

@@ -185,42 +185,44 @@ def test_margin_used_only_as_far_as_yaw_needs():
     assert mixer.status == MixerStatus()
 
 
-def test_margin_stops_at_the_balance_point():
-    # c = 0.45, r = 0.4, p = 0.2, y = 0.5: room up 1 - 0.85 = 0.15, down 0.45 - 0.2 = 0.25;
-    # lowering c past (0.25 - 0.15) / 2 = 0.05 would take more room down than it gives up:
-    # c = 0.4, y = 0.2, u = (0.4, 0.2, 0.0, 1.0)
-    mixer = QuadMixer(NOMINAL)
-    motors = mixer.mix(*physical(0.45, 0.4, 0.2, 0.5))
-    assert motors == pytest.approx((0.4, 0.2, 0.0, 1.0), abs=1e-12)
-    assert normalized(motors) == pytest.approx((0.4, 0.4, 0.2, 0.2), abs=1e-12)
-    assert mixer.status == MixerStatus(yaw_limited=True, thrust_limited_high=True)
-
-
-def test_full_throttle_full_roll_still_yaws():
-    # c = 1 with r = 0.5: roll puts c at 0.5 (u4 = 1, u2 = 0). Without the margin yaw had
-    # no room at all; the collective now gives 0.1 and yaw 0.1 passes exactly.
-    mixer = QuadMixer(NOMINAL)
-    motors = mixer.mix(*physical(1.0, 0.5, 0.0, 0.1))
-    assert normalized(motors) == pytest.approx((0.4, 0.5, 0.0, 0.1), abs=1e-12)
-    assert mixer.status == MixerStatus(thrust_limited_high=True)
+# One mix each, normalized command (c, r, p, y) -> the motors and/or the normalized output, and
+# the status. The arithmetic per case:
+SATURATION_CASES = {
+    # room up 1 - 0.85 = 0.15, down 0.45 - 0.2 = 0.25; lowering c past (0.25 - 0.15) / 2 = 0.05
+    # would take more room down than it gives up: c = 0.4, y = 0.2, u = (0.4, 0.2, 0.0, 1.0)
+    "the margin stops at the balance point": (
+        (0.45, 0.4, 0.2, 0.5), (0.4, 0.2, 0.0, 1.0), (0.4, 0.4, 0.2, 0.2),
+        MixerStatus(yaw_limited=True, thrust_limited_high=True)),
+    # c = 1 with r = 0.5: roll puts c at 0.5 (u4 = 1, u2 = 0). Without the margin yaw had no
+    # room at all; the collective now gives 0.1 and yaw 0.1 passes exactly
+    "full throttle full roll still yaws": (
+        (1.0, 0.5, 0.0, 0.1), None, (0.4, 0.5, 0.0, 0.1), MixerStatus(thrust_limited_high=True)),
     # more yaw than the margin allows: cut at 0.15, the collective at 0.35
-    motors = mixer.mix(*physical(1.0, 0.5, 0.0, 0.3))
-    assert normalized(motors) == pytest.approx((0.35, 0.5, 0.0, 0.15), abs=1e-12)
-    assert mixer.status == MixerStatus(yaw_limited=True, thrust_limited_high=True)
+    "full throttle full roll, yaw cut at the margin": (
+        (1.0, 0.5, 0.0, 0.3), None, (0.35, 0.5, 0.0, 0.15),
+        MixerStatus(yaw_limited=True, thrust_limited_high=True)),
+    # c = 0.1, y = 0.3: u1/u3 would go below 0. The collective is never raised for yaw (PX4
+    # reduces thrust only): y is cut to 0.1 and c stays 0.1
+    "yaw is cut at the bottom": (
+        (0.1, 0.0, 0.0, 0.3), (0.0, 0.2, 0.0, 0.2), None, MixerStatus(yaw_limited=True)),
+    # raised for roll (c = 0 -> 0.3 with r = 0.3): yaw still cannot raise it further; room down
+    # is 0.3 - 0 = 0.3, up 1 - 0.6 = 0.4: y = 0.3, c = 0.3
+    "yaw is cut at the bottom after roll raised the collective": (
+        (0.0, 0.3, 0.0, 0.5), None, (0.3, 0.3, 0.0, 0.3),
+        MixerStatus(yaw_limited=True, thrust_limited_low=True)),
+}
 
 
-def test_yaw_is_cut_at_the_bottom():
-    # c = 0.1, y = 0.3: u1/u3 would go below 0. The collective is never raised for yaw
-    # (PX4 reduces thrust only): y is cut to 0.1 and c stays 0.1.
+@pytest.mark.parametrize("case", list(SATURATION_CASES))
+def test_saturation(case):
+    command, motors_expected, normalized_expected, status = SATURATION_CASES[case]
     mixer = QuadMixer(NOMINAL)
-    motors = mixer.mix(*physical(0.1, 0.0, 0.0, 0.3))
-    assert motors == pytest.approx((0.0, 0.2, 0.0, 0.2), abs=1e-12)
-    assert mixer.status == MixerStatus(yaw_limited=True)
-    # raised for roll (c = 0 -> 0.3 with r = 0.3): yaw still cannot raise it further;
-    # room down is 0.3 - 0 = 0.3, up 1 - 0.6 = 0.4: y = 0.3, c = 0.3
-    motors = mixer.mix(*physical(0.0, 0.3, 0.0, 0.5))
-    assert normalized(motors) == pytest.approx((0.3, 0.3, 0.0, 0.3), abs=1e-12)
-    assert mixer.status == MixerStatus(yaw_limited=True, thrust_limited_low=True)
+    motors = mixer.mix(*physical(*command))
+    if motors_expected is not None:
+        assert motors == pytest.approx(motors_expected, abs=1e-12)
+    if normalized_expected is not None:
+        assert normalized(motors) == pytest.approx(normalized_expected, abs=1e-12)
+    assert mixer.status == status
 
 
 def test_roll_pitch_scaled_together_preserving_ratio():
