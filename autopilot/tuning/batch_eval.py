@@ -264,7 +264,8 @@ def evaluate(scenario: Scenario, gains: Mapping[str, np.ndarray] | None = None,
              seeds: int | Sequence[int] | np.ndarray | None = None,
              plant: PlantVariation | None = None, *, airframe: QuadrotorParams = NOMINAL,
              record: bool = False, record_every: int = 1, integrator: str = "fused",
-             workers: int = 1, executor=None, quantize: bool = False) -> BatchResult:
+             workers: int = 1, executor=None, quantize: bool = False,
+             sensors: bool | None = False) -> BatchResult:
     """Fly N vehicles through ``scenario`` and score each with the normalized ISE (eq. 15).
 
     Parameters
@@ -294,6 +295,13 @@ def evaluate(scenario: Scenario, gains: Mapping[str, np.ndarray] | None = None,
         Put each measurement and motor command through the MAVLink field types as the SITL
         does (:func:`simlink.simulator.quantize_batch`, float32 motor commands): a batch of
         one is then the in-process flight itself (tested bit for bit). Slow: for validation.
+        (The sensor loop always applies the wire's types: they cost little there.)
+    sensors : bool, optional
+        Fly the sensor loop (:mod:`autopilot.tuning.batch_sensors`: the sensor models, the
+        vehicle's estimator and filters, as ``quad-sitl`` flies by default) or the paper's
+        measured-state model (False, the default: the loop PSO's published figures and the
+        campaigns fly); None: the scenario's own ``sensors`` (true unless it says otherwise). The
+        sensor loop refuses ``sensor_faults`` and ignores ``integrator`` and ``quantize``.
 
     Returns
     -------
@@ -337,6 +345,10 @@ def evaluate(scenario: Scenario, gains: Mapping[str, np.ndarray] | None = None,
     if integrator not in ("fused", "reference"):
         raise ValueError(f"integrator must be 'fused' or 'reference', got {integrator!r}")
     _check_scenario(scenario)
+    sensors = bool(scenario.sensors if sensors is None else sensors)
+    if sensors and scenario.sensor_faults:
+        raise ValueError(f"{scenario.name}: the batch sensor loop does not model sensor_faults "
+                         "(fly them with fly_in_process or quad-sitl, or evaluate(sensors=False))")
     if record_every < 1:
         raise ValueError("record_every must be >= 1")
     record_bytes = 4 * (-(-scenario.step_count // record_every)) * n * 8 if record else 0
@@ -349,7 +361,7 @@ def evaluate(scenario: Scenario, gains: Mapping[str, np.ndarray] | None = None,
         parts = np.array_split(np.arange(n), min(max(workers, 1), n))
         jobs = [(scenario, {a: full_gains[a][p] for a in AXES}, base, seed_vec[p],
                  None if plant is None else plant.take(p), airframe, record, record_every,
-                 integrator, quantize) for p in parts]
+                 integrator, quantize, sensors) for p in parts]
         if executor is not None:        # a local pool or a Dask cluster (autopilot.tuning.executors)
             results = list(executor.map(_evaluate_job, jobs))
         else:
@@ -358,7 +370,7 @@ def evaluate(scenario: Scenario, gains: Mapping[str, np.ndarray] | None = None,
         result = _concatenate(results)
     else:
         result = _simulate(scenario, full_gains, base, seed_vec, plant, airframe, record,
-                           record_every, integrator, quantize)
+                           record_every, integrator, quantize, sensors)
     result.wall_time_s = time.perf_counter() - started
     return result
 
@@ -445,7 +457,11 @@ class _NoiseSource:
 def _simulate(scenario: Scenario, gains: dict[str, np.ndarray], base: Mapping[str, float],
               seeds: np.ndarray, plant: PlantVariation | None, airframe: QuadrotorParams,
               record: bool, record_every: int, integrator: str,
-              quantized: bool = False) -> BatchResult:
+              quantized: bool = False, sensors: bool = False) -> BatchResult:
+    if sensors:
+        from autopilot.tuning.batch_sensors import simulate_sensor_loop
+        return simulate_sensor_loop(scenario, gains, base, seeds, plant, airframe, record,
+                                    record_every)
     started = time.perf_counter()
     n = len(seeds)
     steps = scenario.step_count
@@ -480,27 +496,9 @@ def _simulate(scenario: Scenario, gains: dict[str, np.ndarray], base: Mapping[st
             previous = sp
 
     # --- metrics window and weights (autopilot.tuning.report.axis_metrics) -------------------
-    time_s = np.arange(steps) * dt_s
-    t_step, _, t_end = flight_windows(scenario, float(time_s[-1]) + dt_s)
-    window = np.nonzero((time_s >= t_step) & (time_s < t_end))[0]
-    reference = _metric_reference(scenario)                     # rows as x[0:4]
-    step_size = reference - x0[0:4]                             # (4, N): truth at the step
-    step_axes = _scored_axes(scenario, x0)
-    weights = np.zeros(steps)
-    duration = 0.0
-    if step_axes:
-        t_rel = time_s[window] - t_step
-        panel = np.diff(t_rel)
-        weights[window[:-1]] += 0.5 * panel                   # trapezoid rule
-        weights[window[1:]] += 0.5 * panel
-        duration = float(t_rel[-1] - t_rel[0])
-    ise_sum = np.zeros((4, n))
-    weight_list = weights.tolist()
-
-    rec_index = np.arange(0, steps, record_every) if record else None
-    responses = None
-    if record:
-        responses = np.empty((len(rec_index), 4, n))
+    score = _Scoring(scenario, x0, n, record, record_every)
+    time_s, reference, step_axes = score.time_s, score.reference, score.step_axes
+    ise_sum, weight_list, responses = score.ise_sum, score.weight_list, score.responses
 
     noise_scale = np.array([scenario.noise.position_m] * 3 + [scenario.noise.attitude_rad] * 3
                            + [scenario.noise.velocity_m_s] * 3 + [scenario.noise.rate_rad_s] * 3
@@ -573,26 +571,59 @@ def _simulate(scenario: Scenario, gains: dict[str, np.ndarray], base: Mapping[st
                     x[:, bad] = x0[:, bad]                  # park it: no NaN, no overflow
                     cascade.reset(bad)
 
-    ise = {}
-    for axis in AXES:
-        row = _METRIC_ROW[axis]
-        if axis not in step_axes:
-            ise[axis] = np.full(n, np.nan)
-            continue
-        value = ise_sum[row] / (step_size[row] ** 2) / duration      # eq. (15)
-        value[diverged] = np.inf
-        ise[axis] = value
-    result_responses = None
-    if record:
-        result_responses = {}
-        dead = diverged_at[None, :] <= time_s[rec_index][:, None]
+    return score.result(diverged, diverged_at, seeds, gains, started)
+
+
+class _Scoring:
+    """The metrics of :func:`autopilot.tuning.report.axis_metrics` for the batch loops: the
+    flight window, the trapezoid weights per step, the (4, N) ISE sums on the truth rows
+    x[0:4] (down, roll, pitch, yaw), the recorded responses; :meth:`result` the BatchResult."""
+
+    def __init__(self, scenario: Scenario, x0: np.ndarray, n: int, record: bool, record_every: int):
+        steps, dt_s = scenario.step_count, scenario.dt_s
+        self.steps, self.dt_s, self.record, self.record_every = steps, dt_s, record, record_every
+        self.time_s = time_s = np.arange(steps) * dt_s
+        t_step, _, t_end = flight_windows(scenario, float(time_s[-1]) + dt_s)
+        window = np.nonzero((time_s >= t_step) & (time_s < t_end))[0]
+        self.reference = _metric_reference(scenario)                 # rows as x[0:4]
+        self.step_size = self.reference - x0[0:4]                    # (4, N): truth at the step
+        self.step_axes = _scored_axes(scenario, x0)
+        weights = np.zeros(steps)
+        self.duration = 0.0
+        if self.step_axes:
+            t_rel = time_s[window] - t_step
+            panel = np.diff(t_rel)
+            weights[window[:-1]] += 0.5 * panel                   # trapezoid rule
+            weights[window[1:]] += 0.5 * panel
+            self.duration = float(t_rel[-1] - t_rel[0])
+        self.ise_sum = np.zeros((4, n))
+        self.weight_list = weights.tolist()
+        self.rec_index = np.arange(0, steps, record_every) if record else None
+        self.responses = np.empty((len(self.rec_index), 4, n)) if record else None
+
+    def result(self, diverged, diverged_at, seeds, gains, started) -> BatchResult:
+        n = len(seeds)
+        ise = {}
         for axis in AXES:
-            r = responses[:, _METRIC_ROW[axis], :]
-            r = -r if axis == "altitude" else r.copy()
-            r[dead] = np.nan
-            result_responses[axis] = r
-    return BatchResult(ise=ise, diverged=diverged, diverged_at_s=diverged_at, seeds=seeds,
-                       gains=gains, step_axes=step_axes, duration_s=steps * dt_s,
-                       wall_time_s=time.perf_counter() - started,
-                       time_s=time_s[rec_index] if record else None,
-                       responses=result_responses)
+            row = _METRIC_ROW[axis]
+            if axis not in self.step_axes:
+                ise[axis] = np.full(n, np.nan)
+                continue
+            value = self.ise_sum[row] / (self.step_size[row] ** 2) / self.duration      # eq. (15)
+            value[diverged] = np.inf
+            ise[axis] = value
+        result_responses = None
+        time_s, rec_index = self.time_s, self.rec_index
+        if self.record:
+            result_responses = {}
+            dead = diverged_at[None, :] <= time_s[rec_index][:, None]
+            for axis in AXES:
+                r = self.responses[:, _METRIC_ROW[axis], :]
+                r = -r if axis == "altitude" else r.copy()
+                r[dead] = np.nan
+                result_responses[axis] = r
+        return BatchResult(ise=ise, diverged=diverged, diverged_at_s=diverged_at, seeds=seeds,
+                           gains=gains, step_axes=self.step_axes, duration_s=self.steps * self.dt_s,
+                           wall_time_s=time.perf_counter() - started,
+                           time_s=time_s[rec_index] if self.record else None,
+                           responses=result_responses)
