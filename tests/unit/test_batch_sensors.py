@@ -1,0 +1,85 @@
+"""The batch evaluator's sensor loop (autopilot.tuning.batch_sensors) against the vehicle's.
+
+A batch of one on the sensor loop is the in-process sensor flight (fly_in_process, the
+sensor mode: simlink.hil_sensors, the SensorEstimator, the IMU_GYRO_CUTOFF/IMU_DGYRO_CUTOFF
+filters) bit for bit: the same truth at every step. Every numpy operation of the twin is the
+scalar code's on the same operands (numpy's sin, cos, atan2, asin and pow give libm's results
+on this platform, a Python ``x ** 2`` is taken as ``np.power`` with an array exponent, not
+``x * x``, and the covariance's stacked matmul calls the same BLAS kernel per slice).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from autopilot.sitl.inprocess import fly_in_process
+from autopilot.tuning import batch_eval as be
+from autopilot.tuning.report import axis_metrics
+from params.schema import ParamSchema
+from params.store import ParamStore
+from simlink.contract.scenario import load_scenario, parse_scenario
+from simlink.simulator import RECORD_COLUMNS
+
+PARAMS = ParamStore(ParamSchema.load()).values()
+# the step, the first GPS fusions and covariance steps, the first gust (at 2 s)
+PAPER = replace(load_scenario("paper-step"), duration_s=2.2)
+# a take-off from the ground with a gust and a mid-flight plant change (the IMU on the ground)
+TAKEOFF = parse_scenario({
+    "name": "takeoff-attitude", "duration_s": 1.5, "seed": 5, "ground": True, "airborne": False,
+    "setpoints": [{"t_s": 0.0, "mode": "attitude", "altitude_m": 2.0, "roll_deg": 3.0,
+                   "pitch_deg": -2.0, "yaw_deg": 10.0}],
+    "disturbances": [{"t_s": 0.8, "duration_s": 0.1, "thrust_n": -0.8, "roll_nm": 0.05,
+                      "yaw_nm": -0.02}],
+    "vehicle": {"mass_scale": 1.1},
+    "vehicle_changes": [{"t_s": 1.0, "mass_scale": 1.3, "motor_efficiency": [0.9, 1.0, 1.0, 1.0]}],
+})
+AXES_RECORD = (("roll", "roll_rad", 1.0), ("pitch", "pitch_rad", 1.0), ("yaw", "yaw_rad", 1.0),
+               ("altitude", "down_m", -1.0))
+
+
+@pytest.mark.parametrize("scenario", [PAPER, TAKEOFF], ids=lambda s: s.name)
+def test_a_batch_of_one_on_the_sensor_loop_is_the_in_process_sensor_flight(scenario):
+    """Bit for bit: the truth of every step (the ISE then to the summation order's last bits)."""
+    assert scenario.sensors                       # the scenario's own loop is the sensors'
+    store = ParamStore(ParamSchema.load())
+    sim, stack = fly_in_process(scenario, store)
+    assert stack.estimate_source == "sensors"
+    batch = be.evaluate(scenario, base_params=PARAMS, record=True, sensors=None)
+    record = sim.record
+    column = {name: i for i, name in enumerate(RECORD_COLUMNS)}
+    for axis, name, sign in AXES_RECORD:
+        assert np.array_equal(batch.responses[axis][:, 0], sign * record[:, column[name]]), axis
+    sitl = {axis: m["ise"] for axis, m in axis_metrics(record, scenario).items()}
+    for axis in batch.step_axes:
+        assert batch.ise[axis][0] == pytest.approx(sitl[axis], rel=1e-13, abs=0.0), axis
+    # and it is another loop than the state model's
+    state = be.evaluate(scenario, base_params=PARAMS, record=True, sensors=False)
+    assert not np.array_equal(state.responses["roll"], batch.responses["roll"])
+
+
+def test_member_k_of_a_batch_is_the_batch_of_one_with_its_gains_and_seed():
+    """No column feeds another: the shared timing and draws, per-column masks for the gates."""
+    scenario = replace(PAPER, duration_s=1.3)
+    rng = np.random.default_rng(3)
+    defaults = be.default_gains(PARAMS)
+    gains = {axis: defaults[axis] * rng.uniform(0.6, 1.6, size=(4, 3)) for axis in ("roll", "yaw")}
+    seeds = np.array([1, 7, 1, 2])               # shared seeds share the draws
+    batch = be.evaluate(scenario, gains, base_params=PARAMS, seeds=seeds, record=True, sensors=True)
+    for k in (0, 1, 3):
+        one = be.evaluate(scenario, {a: g[k] for a, g in gains.items()}, base_params=PARAMS,
+                          seeds=int(seeds[k]), record=True, sensors=True)
+        for axis in be.AXES:
+            assert np.array_equal(batch.responses[axis][:, k], one.responses[axis][:, 0]), (k, axis)
+            assert np.array_equal(batch.ise[axis][k], one.ise[axis][0], equal_nan=True)
+
+
+def test_the_sensor_loop_refuses_sensor_faults():
+    faulted = replace(PAPER, sensor_faults=parse_scenario({
+        "name": "f", "duration_s": 1.0, "setpoints": [{"t_s": 0.0, "mode": "attitude"}],
+        "sensor_faults": [{"t_s": 0.5, "sensor": "gps", "kind": "loss"}]}).sensor_faults)
+    with pytest.raises(ValueError, match="sensor_faults"):
+        be.evaluate(faulted, base_params=PARAMS, sensors=True)
+    be.evaluate(replace(faulted, duration_s=0.05), base_params=PARAMS, sensors=False)   # the state loop flies it
