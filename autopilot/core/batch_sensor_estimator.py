@@ -162,7 +162,7 @@ class BatchSensorEstimator:
         self._imu_good_us = np.full(n, float(t_us))
         self._last_accel = imu[0:3].copy()
         self._last_rates = np.zeros((3, n))
-        self._lpf = tuple(lpf)
+        self._lpf = (lpf[0::2][0:3], lpf[1::2][0:3], lpf[0::2][3:6], lpf[1::2][3:6])
 
     # -- the step --------------------------------------------------------------------------
     def update(self, t_us: int, imu: np.ndarray, fields: int, mag: np.ndarray,
@@ -181,7 +181,8 @@ class BatchSensorEstimator:
         ax, ay, az, gx, gy, gz = imu
         good = ((gx * gx + gy * gy + gz * gz < se.GYRO_RANGE_RAD_S ** 2)
                 & (ax * ax + ay * ay + az * az < se.ACCEL_RANGE_M_S2 ** 2))
-        if good.all():
+        good_all = bool(good.all())
+        if good_all:
             self._last_accel = imu[0:3].copy()
             self._imu_good_us[:] = t_us
         else:
@@ -207,8 +208,10 @@ class BatchSensorEstimator:
         self.q = qw, qx, qy, qz = (
             qw - h * (qx * wx + qy * wy + qz * wz), qx + h * (qw * wx + qy * wz - qz * wy),
             qy + h * (qw * wy + qz * wx - qx * wz), qz + h * (qw * wz + qx * wy - qy * wx))
-        s = self._acc_sum
-        self._acc_sum = np.stack((s[0] + ax * dt, s[1] + ay * dt, s[2] + az * dt))
+        if good_all:
+            self._acc_sum = self._acc_sum + imu[0:3] * dt
+        else:
+            self._acc_sum = self._acc_sum + np.stack((ax, ay, az)) * dt
         if fields & 0x1FC0:
             self._aux = (fields, pressure_alt.copy())
             if fields & 0x1C0:
@@ -218,28 +221,23 @@ class BatchSensorEstimator:
             self._navigate(t_us, ax, ay, az, gps)
             qw, qx, qy, qz = self.q
 
+        # the two filters on the three axes at once (rows of (3, N): the same operations)
         b0, a1, a2, d0, e1, e2 = self._filters
-        f0, f1, f2, f3, f4, f5, f6, f7, f8, f9, f10, f11 = self._lpf
+        f0, f1, f2, f3 = self._lpf                     # delay lines d1, d2 of each filter
+        rate = np.stack((p, qr, r))
         if b0:
-            k0 = p - a1 * f0 - a2 * f1
-            k1 = qr - a1 * f2 - a2 * f3
-            k2 = r - a1 * f4 - a2 * f5
-            p = b0 * (k0 + f0 + f0 + f1)
-            qr = b0 * (k1 + f2 + f2 + f3)
-            r = b0 * (k2 + f4 + f4 + f5)
+            k = rate - a1 * f0 - a2 * f1
+            rate = b0 * (k + f0 + f0 + f1)
         else:
-            k0, k1, k2 = f0, f2, f4
+            k = f0
         if d0:
-            j0 = p - e1 * f6 - e2 * f7
-            j1 = qr - e1 * f8 - e2 * f9
-            j2 = r - e1 * f10 - e2 * f11
-            p = d0 * (j0 + f6 + f6 + f7)
-            qr = d0 * (j1 + f8 + f8 + f9)
-            r = d0 * (j2 + f10 + f10 + f11)
+            j = rate - e1 * f2 - e2 * f3
+            rate = d0 * (j + f2 + f2 + f3)
         else:
-            j0, j1, j2 = f6, f8, f10
-        self._lpf = (k0, f0, k1, f2, k2, f4, j0, f6, j1, f8, j2, f10)
-        self._last_rates = np.stack((p, qr, r))
+            j = f2
+        self._lpf = (k, f0, j, f2)
+        self._last_rates = rate
+        p, qr, r = rate
         xx, yy = qx * qx, qy * qy
         r20 = 2.0 * (qx * qz - qw * qy)
         r21 = 2.0 * (qy * qz + qw * qx)

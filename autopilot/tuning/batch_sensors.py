@@ -104,6 +104,7 @@ class BatchSensorModels:
         unique, inverse = np.unique(seeds, return_inverse=True)
         self._inv = inverse.reshape(-1)
         self.n, u = len(seeds), len(unique)
+        self._one_seed = u == 1
         self.home, self.params, self.dt_us = home, params, dt_us
         gens = [sensor_generators(int(s)) for s in unique]
         self._imu_rng, self._mag_rng, self._baro_rng, self._gps_rng = (
@@ -138,6 +139,11 @@ class BatchSensorModels:
         self.imu = np.empty((6, self.n))
         self.mag, self.pressure_alt = np.empty((3, self.n)), np.empty(self.n)
         self._mag_baro_read = False
+        self._two = np.full((4, self.n), 2.0)     # an array exponent: numpy squares a scalar 2
+
+    def _broadcast(self, per_seed: np.ndarray) -> np.ndarray:
+        """(rows, U) values per seed as (rows, N) operands: broadcast if one seed, else taken."""
+        return per_seed if self._one_seed else per_seed[:, self._inv]
 
     def _normals(self, rngs, width: int) -> np.ndarray:
         return np.array([r.standard_normal(width) for r in rngs]).T        # (width, U)
@@ -151,8 +157,7 @@ class BatchSensorModels:
         # -- the true specific force and body rates (Simulator.true_imu)
         phi, theta = x[1], x[2]
         sphi, cphi, sth, cth = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
-        two = np.full_like(x[8:12], 2.0)
-        w2 = np.power(x[8:12], two)                 # Python's ** (libm pow), not x * x
+        w2 = np.power(x[8:12], self._two)           # Python's ** (libm pow), not x * x
         thrust = plant.b * (w2[0] + w2[1] + w2[2] + w2[3]) + last_thrust_n
         fx, fy, fz = np.zeros(self.n), np.zeros(self.n), -thrust / plant.m
         if contact is not None and contact.any():
@@ -173,13 +178,17 @@ class BatchSensorModels:
         gb, ab = self._gb, self._ab
         gb[...] = self._gphi * gb + self._gwalk * nrm[0:3]
         ab[...] = self._aphi * ab + self._awalk * nrm[3:6]
-        a_noise, g_noise = (self._as * nrm[6:9])[:, inv], (self._gs * nrm[9:12])[:, inv]
-        gbn, abn = gb[:, inv], ab[:, inv]
+        bc = self._broadcast
         imu = self.imu
-        for i, f in enumerate((fx, fy, fz)):
-            imu[i] = f + self._a0[i] + abn[i] + a_noise[i]
-        for i, w in enumerate(true_gyro):
-            imu[3 + i] = w + self._g0[i] + gbn[i] + g_noise[i]
+        imu[0], imu[1], imu[2] = fx, fy, fz
+        imu[3], imu[4], imu[5] = true_gyro
+        a, g = imu[0:3], imu[3:6]
+        a += self._a0                   # truth + turn-on + walk + white noise, in that order
+        a += bc(ab)
+        a += bc(self._as * nrm[6:9])
+        g += self._g0
+        g += bc(gb)
+        g += bc(self._gs * nrm[9:12])
         imu[...] = imu.astype(np.float32)
         fields = IMU_FIELDS
         # -- magnetometer and barometer every MAG_BARO_PERIOD_US (MagModel, BaroModel)
