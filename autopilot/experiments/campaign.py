@@ -102,8 +102,11 @@ def run_pso(vehicle: str, swarm: int, iters: int, workers: int) -> dict:
     base = ParamStore(schema).values()
     scenario = _on_vehicle(load_scenario(PSO_SCENARIO, seed=PSO_SEED), vehicle)
     bounds = gain_bounds(schema)
+    # the state loop: the campaign flies SMESC there too (on_the_state_loop) until it is
+    # regenerated on the sensors (docs/estimation.md)
     result = tune_gains(scenario, base, bounds, PsoConfig(swarm_size=swarm, iterations=iters,
-                                                          seed=PSO_SEED), workers=workers)
+                                                          seed=PSO_SEED), workers=workers,
+                        sensors=False)
     on_bound = {}
     for axis in result.axes:
         lo, hi = bounds[axis]

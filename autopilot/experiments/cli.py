@@ -95,7 +95,9 @@ def _run_pso(out: Path, scenario: str, seed: int, swarm: int, iters: int, durati
     if duration is not None:
         flown = replace(flown, duration_s=duration)
     config = PsoConfig(swarm_size=swarm, iterations=iters, seed=seed)
-    result = tune_params_file(flown, None, target, config, progress=ProgressBar(sys.stderr, AXES))
+    # the paper's measured-state model (its §4.1), as every flight of quad-experiment paper
+    result = tune_params_file(flown, None, target, config, progress=ProgressBar(sys.stderr, AXES),
+                              sensors=False)
     (out / "pso.txt").write_text(pso_report(result, flown, config, None, target) + "\n")
     return target
 

@@ -205,8 +205,10 @@ def run_sitl(config: SitlConfig) -> dict:
         pso_scenario = load_scenario(scenario_path)
         config = PsoConfig(swarm_size=args.pso_swarm, iterations=args.pso_iters,
                            seed=scenario.seed + 1000)
+        # on the loop the flight flies: the sensors unless --state (or the scenario says so)
         result = tune_params_file(pso_scenario, args.params, target, config,
-                                  progress=ProgressBar(sys.stderr, AXES))
+                                  progress=ProgressBar(sys.stderr, AXES),
+                                  sensors=bool(args.sensors or (pso_scenario.sensors and not args.state)))
         print(pso_report(result, pso_scenario, config, args.params, target))
         params = target
     # 2. the flight itself, with the gains the tuner produced (fixed: as loaded)

@@ -497,7 +497,7 @@ def _simulate(scenario: Scenario, gains: dict[str, np.ndarray], base: Mapping[st
 
     # --- metrics window and weights (autopilot.tuning.report.axis_metrics) -------------------
     score = _Scoring(scenario, x0, n, record, record_every)
-    time_s, reference, step_axes = score.time_s, score.reference, score.step_axes
+    reference = score.reference
     ise_sum, weight_list, responses = score.ise_sum, score.weight_list, score.responses
 
     noise_scale = np.array([scenario.noise.position_m] * 3 + [scenario.noise.attitude_rad] * 3

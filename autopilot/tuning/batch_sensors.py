@@ -153,7 +153,6 @@ class BatchSensorModels:
         """The step's HIL_SENSOR (``imu``, ``mag``, ``pressure_alt``: float32 values; the
         returned ``fields``) and HIL_GPS (a dict of its integer fields as float64, or None)."""
         t_us = k * self.dt_us
-        inv = self._inv
         # -- the true specific force and body rates (Simulator.true_imu)
         phi, theta = x[1], x[2]
         sphi, cphi, sth, cth = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)

@@ -101,6 +101,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     pso.add_argument("--json", default=None, metavar="FILE",
                      help="also write the result (gains, ISE, history) as JSON")
     pso.add_argument("--quiet", action="store_true", help="no progress bar")
+    pso.add_argument("--state", action="store_true",
+                     help="tune on the paper's measured-state model (its §4.1) instead of the "
+                          "scenario's loop (the sensors, as the vehicle flies, unless it says "
+                          "sensors: false)")
     smesc = sub.add_parser("smesc", help="SMESC on a flying MAVLink vehicle's gains, from the ground",
                            description="Tune a running vehicle's PID gains by SMESC over "
                                        "standard MAVLink (offboard steps, telemetry, PARAM_SET); "
@@ -138,14 +142,15 @@ def base_store(base_params: str | Path | None) -> ParamStore:
 def tune_params_file(scenario: Scenario, base_params: str | Path | None, out: str | Path,
                      config: PsoConfig, axes: tuple[str, ...] = AXES,
                      bounds_overrides: dict[str, tuple[float, float]] | None = None,
-                     workers: int = 1, executor=None, progress=None) -> TuneResult:
+                     workers: int = 1, executor=None, progress=None,
+                     sensors: bool | None = None) -> TuneResult:
     """PSO on ``scenario`` from the base params; the base params with the tuned gains are
     written to ``out`` (QGroundControl format, every param). The library call behind
     ``quad-tune pso``, ``quad-sitl --tuner pso`` and the experiments."""
     store = base_store(base_params)
     bounds = gain_bounds(store.schema, bounds_overrides, axes)
     result = tune_gains(scenario, store.values(), bounds, config, axes, workers, progress,
-                        executor=executor)
+                        executor=executor, sensors=sensors)
     apply_gains(store, result.gains)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -183,19 +188,21 @@ def run_pso(args, stderr: TextIO, stdout: TextIO) -> int:
         scenario = replace(scenario, duration_s=args.duration)
     overrides = None if args.bounds_from == "params" else _load_bounds_file(args.bounds_from)
     config = PsoConfig(swarm_size=args.swarm, iterations=args.iters, seed=args.seed)
+    sensors = False if args.state else None
     progress = None if args.quiet else ProgressBar(stderr, axes)
     if progress is not None:
         stderr.write(f"quad-tune pso: {scenario.name} ({scenario.duration_s:g} s), swarm "
                      f"{config.swarm_size} x {config.iterations} iterations, axes "
-                     f"{', '.join(axes)}\n")
+                     f"{', '.join(axes)}, on the "
+                     f"{'sensor' if scenario.sensors and not args.state else 'state'} loop\n")
     out = Path(args.out)
     if args.executor is None:
         result = tune_params_file(scenario, args.params, out, config, axes, overrides,
-                                  args.workers, progress=progress)
+                                  args.workers, progress=progress, sensors=sensors)
     else:
         with open_executor(args.executor, max(args.workers, 1)) as executor:
             result = tune_params_file(scenario, args.params, out, config, axes, overrides,
-                                      max(args.workers, 1), executor, progress)
+                                      max(args.workers, 1), executor, progress, sensors)
     print(pso_report(result, scenario, config, args.params, out), file=stdout)
     if args.json:
         doc = {

@@ -262,14 +262,18 @@ def tune_gains(scenario: Scenario, base_params: Mapping[str, float],
                bounds: Mapping[str, tuple[np.ndarray, np.ndarray]],
                config: PsoConfig = PsoConfig(), axes: Sequence[str] | None = None,
                workers: int = 1, progress: ProgressFn | None = None,
-               executor=None) -> TuneResult:
+               executor=None, sensors: bool | None = None) -> TuneResult:
     """PSO of the PID gains of ``axes`` (default: the axes ``bounds`` covers) on ``scenario``.
 
     ``base_params`` holds every other param and the starting gains (particle 0 of each
     swarm); the result's gains are what a ``.params`` file should carry. ``executor`` (a
     ``concurrent.futures`` executor from :func:`autopilot.tuning.executors.open_executor`) runs each
     iteration's batch split in ``workers`` parts on a local pool or a Dask cluster.
+    ``sensors``: the loop the particles fly (:func:`autopilot.tuning.batch_eval.evaluate`):
+    None, the scenario's own (the sensors unless it says ``sensors: false``), as the vehicle
+    flies it; False the paper's measured-state model.
     """
+    sensors = bool(scenario.sensors if sensors is None else sensors)
     started = time.perf_counter()
     axes = tuple(bounds) if axes is None else tuple(axes)
     if not axes or any(a not in AXES for a in axes):
@@ -285,14 +289,15 @@ def tune_gains(scenario: Scenario, base_params: Mapping[str, float],
 
     def objective(log_gains: np.ndarray, iteration: int, seed: int) -> np.ndarray:
         flown = {axis: np.exp(log_gains[j]) for j, axis in enumerate(axes)}
-        result = evaluate(scenario, flown, base, seeds=seed, workers=workers, executor=executor)
+        result = evaluate(scenario, flown, base, seeds=seed, workers=workers, executor=executor,
+                          sensors=sensors)
         return np.stack([result.ise[axis] for axis in axes])
 
     found = minimize(objective, log_lo, log_hi, config, initial=initial, progress=progress)
     tuned = {axis: _float32(np.exp(found.best_position[j]), *bounds[axis])
              for j, axis in enumerate(axes)}
     final = evaluate(scenario, {a: np.stack([tuned.get(a, start[a]), start[a]]) for a in AXES},
-                     base, seeds=scenario.seed)
+                     base, seeds=scenario.seed, sensors=sensors)
     return TuneResult(
         axes=axes, gains=tuned,
         best_ise={axis: float(found.best_cost[j]) for j, axis in enumerate(axes)},
@@ -302,7 +307,8 @@ def tune_gains(scenario: Scenario, base_params: Mapping[str, float],
         history={axis: found.history[:, j].copy() for j, axis in enumerate(axes)},
         config=config, flights=found.evaluations + 2,
         wall_time_s=time.perf_counter() - started,
-        extra={"iteration_seeds": found.iteration_seeds.tolist()})
+        extra={"iteration_seeds": found.iteration_seeds.tolist(),
+               "loop": "sensors" if sensors else "state"})
 
 
 def apply_gains(store, gains: Mapping[str, np.ndarray]) -> None:

@@ -83,3 +83,20 @@ def test_the_sensor_loop_refuses_sensor_faults():
     with pytest.raises(ValueError, match="sensor_faults"):
         be.evaluate(faulted, base_params=PARAMS, sensors=True)
     be.evaluate(replace(faulted, duration_s=0.05), base_params=PARAMS, sensors=False)   # the state loop flies it
+
+
+def test_pso_tunes_on_the_scenarios_loop():
+    """tune_gains flies the scenario's own loop (the sensors by default), or the state model
+    when asked: its report is the tuned gains flown on that loop."""
+    from autopilot.tuning import pso
+
+    scenario = replace(PAPER, duration_s=0.8)
+    schema = ParamSchema.load()
+    bounds = pso.gain_bounds(schema, axes=("roll",))
+    config = pso.PsoConfig(swarm_size=3, iterations=1, seed=2)
+    for sensors, loop in ((None, "sensors"), (False, "state")):
+        result = pso.tune_gains(scenario, PARAMS, bounds, config, sensors=sensors)
+        assert result.extra["loop"] == loop
+        flown = be.evaluate(scenario, {"roll": result.gains["roll"]}, PARAMS, seeds=scenario.seed,
+                            sensors=loop == "sensors")
+        assert result.validation_ise["roll"] == flown.ise["roll"][0]
