@@ -49,6 +49,7 @@ from simlink.sensors import (
     ISA_EXPONENT,
     ISA_K_PER_M,
     ISA_SEA_LEVEL_PRESSURE_PA,
+    NORMAL_BLOCK_ROWS,
     SensorParams,
     gauss_markov,
     sensor_generators,
@@ -139,6 +140,7 @@ class BatchSensorModels:
         self.imu = np.empty((6, self.n))
         self.mag, self.pressure_alt = np.empty((3, self.n)), np.empty(self.n)
         self._mag_baro_read = False
+        self._blocks: dict[int, tuple] = {}
         self._two = np.full((4, self.n), 2.0)     # an array exponent: numpy squares a scalar 2
 
     def _broadcast(self, per_seed: np.ndarray) -> np.ndarray:
@@ -146,7 +148,15 @@ class BatchSensorModels:
         return per_seed if self._one_seed else per_seed[:, self._inv]
 
     def _normals(self, rngs, width: int) -> np.ndarray:
-        return np.array([r.standard_normal(width) for r in rngs]).T        # (width, U)
+        """The next row of ``width`` normals of every generator, (width, U): drawn
+        ``NORMAL_BLOCK_ROWS`` rows at a time (the stream does not depend on the block)."""
+        key = id(rngs)
+        block, row = self._blocks.get(key, (None, NORMAL_BLOCK_ROWS))
+        if row >= NORMAL_BLOCK_ROWS:
+            block = np.stack([r.standard_normal((NORMAL_BLOCK_ROWS, width)) for r in rngs], axis=-1)
+            row = 0
+        self._blocks[key] = (block, row + 1)
+        return block[row]
 
     def read(self, k: int, x: np.ndarray, plant: SensorPlant, last_thrust_n: float,
              contact: np.ndarray | None):
@@ -212,7 +222,6 @@ class BatchSensorModels:
         return fields, fix
 
     def _read_mag(self, x: np.ndarray) -> None:
-        inv = self._inv
         q = euler_to_quaternion(x[1], x[2], x[3], xp=np)
         w, qx, qy, qz = q
         vx, vy, vz = self._field
@@ -222,28 +231,28 @@ class BatchSensorModels:
         nrm = self._normals(self._mag_rng, 6)
         b = self._mb
         b[...] = self._mphi * b + self._mwalk * nrm[0:3]
-        noise = (self._msigma * nrm[3:6])[:, inv]
-        bn = b[:, inv]
+        noise = self._broadcast(self._msigma * nrm[3:6])
+        bn = self._broadcast(b)
         for i in range(3):
             self.mag[i] = true[i] + self._m0[i] + bn[i] + noise[i]
         self.mag[...] = self.mag.astype(np.float32)
 
     def _read_baro(self, x: np.ndarray) -> None:
-        inv = self._inv
         nrm = self._normals(self._baro_rng, 3)
         self._drift = self._drift + self._drift_step * nrm[0]
         alt = self.home.altitude_amsl_m - x[0]
         base = np.maximum(1.0 - ISA_K_PER_M * alt, 0.0)
         isa = ISA_SEA_LEVEL_PRESSURE_PA * np.power(base, np.full_like(base, ISA_EXPONENT))
-        pressure = np.maximum(isa + self._drift[inv] + (self.params.baro.pressure_noise_pa * nrm[1])[inv], 0.0)
+        bc = self._broadcast
+        pressure = np.maximum(isa + bc(self._drift[None])[0]
+                              + bc(self.params.baro.pressure_noise_pa * nrm[1:2])[0], 0.0)
         ratio = np.maximum(pressure, 0.0) / ISA_SEA_LEVEL_PRESSURE_PA
         p_alt = (1.0 - np.power(ratio, np.full_like(ratio, 1.0 / ISA_EXPONENT))) / ISA_K_PER_M
         self.pressure_alt[...] = p_alt.astype(np.float32)
 
     def _gps_fix(self, truth: np.ndarray) -> dict:
-        inv = self._inv
         p = self.params.gps
-        nrm = self._normals(self._gps_rng, 6)[:, inv]
+        nrm = self._broadcast(self._normals(self._gps_rng, 6))
         north = truth[0] + p.horizontal_noise_m * nrm[0]
         east = truth[1] + p.horizontal_noise_m * nrm[1]
         down = truth[2] + p.vertical_noise_m * nrm[2]
