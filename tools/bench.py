@@ -29,6 +29,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning import batch_eval
 from params.schema import ParamSchema
@@ -280,10 +282,24 @@ def batch(n: int, scalar_runs: int, duration_s: float) -> dict:
     return {"batch": batch_rate / scale, "scalar": scalar_rate / scale, "two_workers": two_rate / scale}
 
 
-def pso(swarm: int, iters: int, duration_s: float | None) -> float:
+def batch_sensors(n: int, duration_s: float) -> dict:
+    """The sensor loop's batch twin (autopilot.tuning.batch_sensors), as :func:`batch`: N
+    independent seeds, and N vehicles on one seed (PSO's common random numbers)."""
+    scenario = replace(load_scenario("paper-step"), duration_s=duration_s)
+    scale = 10.0 / duration_s
+    independent = batch_eval.evaluate(scenario, seeds=batch_eval.independent_seeds(1, n), sensors=True)
+    gains = {axis: np.tile(g, (n, 1)) for axis, g in
+             batch_eval.default_gains(batch_eval._param_defaults()).items()}
+    shared = batch_eval.evaluate(scenario, gains, seeds=1, sensors=True)
+    state_shared = batch_eval.evaluate(scenario, gains, seeds=1)
+    return {"independent": n / independent.wall_time_s / scale, "shared": n / shared.wall_time_s / scale,
+            "state_shared": n / state_shared.wall_time_s / scale}
+
+
+def pso(swarm: int, iters: int, duration_s: float | None, state: bool = False) -> float:
     target = Path(tempfile.mkdtemp(prefix="bench-pso-")) / "pso.params"
     argv = [sys.executable, "-m", "autopilot.tuning.cli", "pso", "--swarm", str(swarm), "--iters",
-            str(iters), "--out", str(target), "--quiet"]
+            str(iters), "--out", str(target), "--quiet"] + (["--state"] if state else [])
     if duration_s is not None:
         argv += ["--duration", str(duration_s)]
     t0 = time.perf_counter()
@@ -400,9 +416,16 @@ def main(argv: list[str] | None = None) -> int:
     row("batch closed-loop 10 s runs", round(b["batch"], 1), "runs/s", ">= 100", b["batch"] >= 100,
         f"one at a time: {b['scalar']:.1f} runs/s ({b['batch'] / b['scalar']:.0f}x; target >= 20x); "
         f"2 workers: {b['two_workers']:.1f} runs/s")
+    bs = batch_sensors(64 if q else 1000, 1.0 if q else 10.0)
+    row("batch closed-loop 10 s runs on the sensor loop", round(bs["independent"], 1), "runs/s", "(lever)",
+        None, f"independent seeds, as the row above ({bs['independent'] / b['batch']:.2f} of the state "
+        f"loop's {b['batch']:.1f}); one seed for all (PSO): {bs['shared']:.1f} runs/s, the state loop "
+        f"{bs['state_shared']:.1f} ({bs['shared'] / bs['state_shared']:.2f})")
     t_pso = pso(6 if q else 30, 2 if q else 50, 1.0 if q else None)
+    t_pso_state = pso(6 if q else 30, 2 if q else 50, 1.0 if q else None, state=True)
     row(f"PSO {'6 x 2 (1 s flights)' if q else '30 x 50'} on paper-step", round(t_pso, 1), "s",
-        "< 60", t_pso < 60, "")
+        "< 60", t_pso < 60, f"on the sensor loop (quad-tune pso's default since the batch twin); "
+        f"on the state loop (--state): {t_pso_state:.1f} s")
     pr = params(5 if q else 50, 2 if q else 5)
     row(f"param list download ({pr['count']} params)", round(pr["list_ms"], 1), "ms", "< 100",
         pr["list_ms"] < 100, "")
