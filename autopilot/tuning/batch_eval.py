@@ -39,6 +39,13 @@ reference, scalar and batch to the same numbers, bit for bit):
   scenario has one. The controller always assumes the nominal ``airframe`` (as the SITL's
   flight stack does).
 
+The sensor loop. ``sensors=True`` (or None on a scenario that flies its sensors, the
+default scenario's choice) flies instead the loop the vehicle flies by default: the sensor
+models, the vehicle's estimator and its filters, all 16 states (:mod:`autopilot.tuning.batch_sensors`,
+:mod:`autopilot.core.batch_sensor_estimator`); a batch of one is the in-process sensor
+flight bit for bit (``tests/unit/test_batch_sensors.py``). The default stays the state loop
+(the campaigns' and the published figures' loop); PSO passes the scenario's.
+
 Noise streams. Vehicle i draws its noise from ``np.random.Generator(PCG64(seeds[i]))`` in
 exactly the simulator's order and scaling (15 channels per step), so a batch row sees the
 very noise samples the SITL would see with ``--seed seeds[i]``. ``seeds`` may be one int

@@ -53,7 +53,7 @@ TAKEOFF = parse_scenario({
 
 def state_loop_flight(scenario):
     """The in-process flight of the loop the batch twins: the paper's measured state
-    (SYS_EST_SRC 0; the default flies the sensors, which the batch does not model yet)."""
+    (SYS_EST_SRC 0; the default flies the sensors: tests/unit/test_batch_sensors.py)."""
     store = ParamStore(ParamSchema.load())
     return fly_in_process(on_the_state_loop(scenario, store), store)
 
