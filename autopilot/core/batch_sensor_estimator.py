@@ -99,6 +99,15 @@ class BatchInsFilter:
         return dx
 
 
+# the quaternion's propagation as stacks: rows w, x, y, z of q ⊗ (0, ω) are a + b ± c with
+# a = q[_QA]·ω[_WA], b = q[_QB]·ω[_WB], c = q[_QC]·ω[_WC]
+_QA, _WA = np.array([1, 0, 0, 0]), np.array([0, 0, 1, 2])
+_QB, _WB = np.array([2, 2, 3, 1]), np.array([1, 2, 0, 1])
+_QC, _WC = np.array([3, 3, 1, 2]), np.array([2, 1, 2, 0])
+_SIGN_C = np.array([1.0, -1.0, -1.0, -1.0])[:, None]
+_SIGN_Q = np.array([-1.0, 1.0, 1.0, 1.0])[:, None]
+
+
 def _wrap(angle):
     return np.remainder(angle + math.pi, 2.0 * math.pi) - math.pi
 
@@ -154,7 +163,7 @@ class BatchSensorEstimator:
                 raise ValueError("batch sensor estimator: an unusable first IMU sample")
             q[:, i], pos[i], lpf[:, i] = one.q, one.position[2], one._lpf
             self._filters = one._filters
-        self.q = tuple(q)
+        self.q = q                                     # (4, N): w, x, y, z, body to NED
         self.position[2] = pos
         self._position_out = self.position.copy()
         self._velocity_out = np.zeros((3, n))
@@ -194,20 +203,19 @@ class BatchSensorEstimator:
             ax, ay, az = (np.where(bad, la[i], a) for i, a in enumerate((ax, ay, az)))
             self._last_accel = np.where(bad, la, imu[0:3])
             self._imu_good_us[good] = t_us
-        self.faulted |= t_us - self._imu_good_us > se.IMU_TIMEOUT_US
+            self.faulted |= t_us - self._imu_good_us > se.IMU_TIMEOUT_US
 
-        qw, qx, qy, qz = self.q
-        bgx, bgy, bgz = self.gyro_bias
-        p, qr, r = gx - bgx, gy - bgy, gz - bgz
-        if self._aligning:
-            c = self._corr
-            wx, wy, wz = p + c[0], qr + c[1], r + c[2]
-        else:
-            wx, wy, wz = p, qr, r
-        h = 0.5 * dt
-        self.q = qw, qx, qy, qz = (
-            qw - h * (qx * wx + qy * wy + qz * wz), qx + h * (qw * wx + qy * wz - qz * wy),
-            qy + h * (qw * wy + qz * wx - qx * wz), qz + h * (qw * wz + qx * wy - qy * wx))
+        rate = (imu[3:6] if good_all else np.stack((gx, gy, gz))) - self.gyro_bias
+        w = rate + self._corr if self._aligning else rate
+        # q ← q ⊗ (1, ω dt/2), the scalar's four sums of three products on (4, N) stacks:
+        # (a + b) ± c with the sign as an exact factor, q ± h·sum likewise
+        q = self.q
+        total = q[_QA] * w[_WA]
+        total += q[_QB] * w[_WB]
+        total += _SIGN_C * (q[_QC] * w[_WC])
+        total *= 0.5 * dt
+        total *= _SIGN_Q
+        self.q = q = q + total
         if good_all:
             self._acc_sum = self._acc_sum + imu[0:3] * dt
         else:
@@ -219,12 +227,12 @@ class BatchSensorEstimator:
                 self._mag_count += 1
         if gps is not None or t_us - self._nav_us >= se.NAV_PERIOD_US or self._aligning:
             self._navigate(t_us, ax, ay, az, gps)
-            qw, qx, qy, qz = self.q
+            q = self.q
+        qw, qx, qy, qz = q
 
         # the two filters on the three axes at once (rows of (3, N): the same operations)
         b0, a1, a2, d0, e1, e2 = self._filters
         f0, f1, f2, f3 = self._lpf                     # delay lines d1, d2 of each filter
-        rate = np.stack((p, qr, r))
         if b0:
             k = rate - a1 * f0 - a2 * f1
             rate = b0 * (k + f0 + f0 + f1)
@@ -262,7 +270,8 @@ class BatchSensorEstimator:
         fields = aux[0] if aux is not None else 0
         qw, qx, qy, qz = self.q
         nq = 1.0 / np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        self.q = qw, qx, qy, qz = qw * nq, qx * nq, qy * nq, qz * nq
+        self.q = self.q * nq
+        qw, qx, qy, qz = self.q
         xx, yy, zz = qx * qx, qy * qy, qz * qz
         xy, xz, yz, wx2, wy2, wz2 = qx * qy, qx * qz, qy * qz, qw * qx, qw * qy, qw * qz
         r00, r01, r02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz2), 2.0 * (xz + wy2)
@@ -435,14 +444,14 @@ class BatchSensorEstimator:
         qw, qx, qy, qz = (qw - dn * qx - de * qy - dd * qz, qx + dn * qw + de * qz - dd * qy,
                           qy - dn * qz + de * qw + dd * qx, qz + dn * qy - de * qx + dd * qw)
         nq = 1.0 / np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-        self.q = (qw * nq, qx * nq, qy * nq, qz * nq)
+        self.q = np.stack((qw, qx, qy, qz)) * nq
         self._shift_horizontal(dx[PN], dx[PN + 1], dx[VN], dx[VN + 1])
         gmax, amax = se.GYRO_BIAS_MAX_RAD_S, se.ACCEL_BIAS_MAX_M_S2
         self.gyro_bias = np.clip(self.gyro_bias + dx[BG:BG + 3], -gmax, gmax)
         self.accel_bias = np.clip(self.accel_bias + dx[BA:BA + 2], -amax, amax)
         if mask is not None:
             q0, pos, vel, off, bg, ba = keep
-            self.q = tuple(np.where(mask, a, b) for a, b in zip(self.q, q0))
+            self.q = np.where(mask, self.q, q0)
             for now, was in zip((self.position, self.velocity, self._offset), (pos, vel, off)):
                 now[...] = np.where(mask, now, was)
             self.gyro_bias = np.where(mask, self.gyro_bias, bg)

@@ -59,6 +59,8 @@ from simlink.sensors import (
 SENSOR_ROWS = dynamics.FUSED_ROWS + (0, 1, 3, 4)
 S_NORTH, S_EAST, S_VN, S_VE = 12, 13, 14, 15
 IMU_CHUNK_STEPS = 256
+_WALK_ROWS = np.array([3, 4, 5, 0, 1, 2])       # ImuModel's row: gyro walk, accel walk, accel, gyro
+_GPS_TRUTH_ROWS = np.array([S_NORTH, S_EAST, 0, S_VN, S_VE, 4])
 _INT32 = (-2.0 ** 31, 2.0 ** 31 - 1)
 
 _SOURCE, _SCRATCH = plant_codegen.batch_derivative_source(
@@ -114,7 +116,8 @@ class BatchSensorModels:
         turn_on = np.array([r.standard_normal(6) for r in self._imu_rng]).T      # (6, U)
         self._g0 = (turn_on[:3] * imu.gyro_bias_turn_on_sigma_rad_s)[:, self._inv]
         self._a0 = (turn_on[3:] * imu.accel_bias_turn_on_sigma_m_s2)[:, self._inv]
-        self._gb, self._ab = np.zeros((3, u)), np.zeros((3, u))
+        self._turn_on6 = np.concatenate((self._a0, self._g0))
+        self._walk6 = np.zeros((6, u))                   # accel then gyro bias walks, per seed
         root_dt = math.sqrt(dt_s)
         self._gs = imu.gyro_noise_density_rad_s_rt_hz / root_dt
         self._as = imu.accel_noise_density_m_s2_rt_hz / root_dt
@@ -122,6 +125,9 @@ class BatchSensorModels:
                                                imu.gyro_bias_correlation_time_s, dt_s)
         self._aphi, self._awalk = gauss_markov(imu.accel_bias_random_walk_m_s3_rt_hz,
                                                imu.accel_bias_correlation_time_s, dt_s)
+        self._phi6 = np.array([self._aphi] * 3 + [self._gphi] * 3)[:, None]
+        self._walk_sigma6 = np.array([self._awalk] * 3 + [self._gwalk] * 3)[:, None]
+        self._sigma6 = np.array([self._as] * 3 + [self._gs] * 3)[:, None]
         self._imu_block, self._imu_row = None, IMU_CHUNK_STEPS
         period_s = MAG_BARO_PERIOD_US * 1e-6
         self._field = mag.field_ned_gauss
@@ -168,7 +174,8 @@ class BatchSensorModels:
         sphi, cphi, sth, cth = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
         w2 = np.power(x[8:12], self._two)           # Python's ** (libm pow), not x * x
         thrust = plant.b * (w2[0] + w2[1] + w2[2] + w2[3]) + last_thrust_n
-        fx, fy, fz = np.zeros(self.n), np.zeros(self.n), -thrust / plant.m
+        fx = fy = 0.0
+        fz = -thrust / plant.m
         if contact is not None and contact.any():
             g = plant.g
             fx = np.where(contact, sth * g, fx)
@@ -184,20 +191,17 @@ class BatchSensorModels:
             self._imu_row = 0
         nrm = self._imu_block[self._imu_row]
         self._imu_row += 1
-        gb, ab = self._gb, self._ab
-        gb[...] = self._gphi * gb + self._gwalk * nrm[0:3]
-        ab[...] = self._aphi * ab + self._awalk * nrm[3:6]
+        # the walks (rows: accel then gyro, as the readings; each row's own φ and σ_d: the
+        # same products as the scalar's per axis), then truth + turn-on + walk + white noise
+        walk = self._walk6
+        walk[...] = self._phi6 * walk + self._walk_sigma6 * nrm[_WALK_ROWS]
         bc = self._broadcast
         imu = self.imu
         imu[0], imu[1], imu[2] = fx, fy, fz
         imu[3], imu[4], imu[5] = true_gyro
-        a, g = imu[0:3], imu[3:6]
-        a += self._a0                   # truth + turn-on + walk + white noise, in that order
-        a += bc(ab)
-        a += bc(self._as * nrm[6:9])
-        g += self._g0
-        g += bc(gb)
-        g += bc(self._gs * nrm[9:12])
+        imu += self._turn_on6
+        imu += bc(walk)
+        imu += bc(self._sigma6 * nrm[6:12])
         imu[...] = imu.astype(np.float32)
         fields = IMU_FIELDS
         # -- magnetometer and barometer every MAG_BARO_PERIOD_US (MagModel, BaroModel)
@@ -209,8 +213,7 @@ class BatchSensorModels:
         # -- GPS: the truth of delay earlier, every period (GpsModel)
         hist = self._history
         slot = k % len(hist)
-        hist[slot, 0], hist[slot, 1], hist[slot, 2] = x[S_NORTH], x[S_EAST], x[0]
-        hist[slot, 3], hist[slot, 4], hist[slot, 5] = x[S_VN], x[S_VE], x[4]
+        np.take(x, _GPS_TRUTH_ROWS, axis=0, out=hist[slot])   # north, east, down, vn, ve, vd
         fix = None
         if self._next_due_us is None:
             self._next_due_us = -(-t_us // self._gps_period_us) * self._gps_period_us
