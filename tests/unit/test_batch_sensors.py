@@ -100,3 +100,59 @@ def test_pso_tunes_on_the_scenarios_loop():
         flown = be.evaluate(scenario, {"roll": result.gains["roll"]}, PARAMS, seeds=scenario.seed,
                             sensors=loop == "sensors")
         assert result.validation_ise["roll"] == flown.ise["roll"][0]
+
+
+def test_the_batch_estimator_is_the_scalar_one_on_bad_samples_glitches_and_baro_steps():
+    """Column by column, the estimates of the scalar estimator fed each column's readings, bit
+    for bit, where the columns' own decisions differ: a saturated IMU bridged for 20 ms
+    (column 1), a GPS fix 5 m off (rejected: a glitch) and a barometer step outside the gate
+    for 0.2 s (rejected, then taken again) in column 2."""
+    import math
+
+    from autopilot.core.batch_sensor_estimator import BatchSensorEstimator
+    from autopilot.core.sensor_estimator import SensorEstimator
+    from autopilot.vehicle.flight_stack import FlightStack
+    from simlink.contract.geodesy import EARTH_RADIUS_M
+
+    scenario = replace(PAPER, duration_s=1.2)
+    store = ParamStore(ParamSchema.load())
+    stack = FlightStack(store, scenario, log_steps=0)
+    inputs, update = [], stack.estimator.update
+
+    def recording(sensor, gps=None):
+        inputs.append((sensor, gps))
+        return update(sensor, gps)
+    stack.estimator.update = recording
+    fly_in_process(scenario, store, stack=stack)
+    config = stack.estimator.config
+    glitch_lat = round(5.0 / EARTH_RADIUS_M * 180.0 / math.pi * 1e7)
+
+    def column(c, k, sensor, gps):
+        if c == 1 and 300 <= k < 320:
+            sensor = sensor._replace(xgyro=40.0)                    # beyond ±2000 °/s
+        if c == 2 and 500 <= k < 700:
+            sensor = sensor._replace(pressure_alt=sensor.pressure_alt + 3.0)
+        if c == 2 and gps is not None and gps.time_usec == 800_000:
+            gps = gps._replace(lat=gps.lat + glitch_lat)
+        return sensor, gps
+    scalars = [SensorEstimator(config) for _ in range(3)]
+    batch = BatchSensorEstimator(config, 3)
+    for k, (sensor, gps) in enumerate(inputs):
+        cols = [column(c, k, sensor, gps) for c in range(3)]
+        ests = [est.update(s, g) for est, (s, g) in zip(scalars, cols)]
+        sensors = [s for s, _ in cols]
+        imu = np.array([[s.xacc, s.yacc, s.zacc, s.xgyro, s.ygyro, s.zgyro] for s in sensors]).T
+        mag = np.array([[s.xmag, s.ymag, s.zmag] for s in sensors]).T
+        fix = None
+        if gps is not None:
+            fix = {name: np.array([float(getattr(g, name)) for _, g in cols])
+                   for name in ("lat", "lon", "alt", "vn", "ve")}
+        batch.update(sensor.time_usec, imu, sensor.fields_updated, mag,
+                     np.array([s.pressure_alt for s in sensors]), fix)
+        for c, est in enumerate(ests):
+            expected = (est.position_ned_m[2], *est.euler_rad, est.velocity_ned_m_s[2], *est.euler_rate_rad_s)
+            got = (*batch.measured[:, c], *batch.rates[:, c])
+            assert got == expected, (k, c)
+    assert [s.imu_rejected for s in scalars] == [0, 20, 0] == batch.imu_rejected.tolist()
+    assert [s.gps_glitches for s in scalars] == [0, 0, 1] == batch.gps_glitches.tolist()
+    assert not any(s.faults for s in scalars) and not batch.faulted.any()
