@@ -10,7 +10,9 @@
 (:mod:`autopilot.tuning.ground_tuner`); the rest of this docstring is about ``pso``.
 
 Runs the Clerc–Kennedy PSO of :mod:`autopilot.tuning.pso` (one swarm per axis, all particles
-flown together by :mod:`autopilot.tuning.batch_eval`), shows a progress bar on stderr, prints the
+flown together by :mod:`autopilot.tuning.batch_eval`, on the scenario's loop: the sensors, as the
+vehicle flies, unless the scenario says ``sensors: false`` or ``--state`` asks for the paper's
+measured-state model), shows a progress bar on stderr, prints the
 per-axis best ISE and gains, and writes a QGroundControl ``.params`` file holding every
 param -- the base values (declared defaults, or ``--params``) with the tuned gains -- that
 ``quad-autopilot --params FILE`` and ``quad-sitl --tuner fixed --params FILE`` load.
