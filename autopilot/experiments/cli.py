@@ -206,8 +206,11 @@ def _plot_overlay(runs: dict[str, Path], path: Path, title: str, efforts: bool =
 def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     flights = out / "flights"
-    tune = {"tune_duration": 12.0} if quick else {}
-    eval_duration = {"duration": 4.0} if quick else {}
+    # --quick: a smoke run of every output, not results. 6 s of tuning measures a few windows of
+    # every attitude axis (1 s / 1.5 s windows; altitude's 6 s window is not reached); 2.5 s
+    # evaluation flights hold the steps and paper-step's first gust (at 2 s)
+    tune = {"tune_duration": 6.0} if quick else {}
+    eval_duration = {"duration": 2.5} if quick else {}
     results: dict = {}
 
     def fly(name, **options):
@@ -219,9 +222,9 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
     nodist = {"scenario": "paper-step-nodist", "seed": seed, **eval_duration}
     fly("default", tuner="fixed", **nodist)
     fly("smesc", tuner="smesc", **nodist, **tune)
-    pso_params = _run_pso(out, "paper-step", seed + 1000, swarm, iters, 4.0 if quick else None)
+    pso_params = _run_pso(out, "paper-step", seed + 1000, swarm, iters, 2.5 if quick else None)
     fly("pso", tuner="fixed", params=pso_params, **nodist)
-    fly("smesc_long", tuner="smesc", tune_duration=24.0 if quick else 300.0, **nodist)
+    fly("smesc_long", tuner="smesc", tune_duration=9.0 if quick else 300.0, **nodist)
     eq20 = _params_file(out / "eq20.params", SMESC_LAW=1)
     fly("smesc_eq20", tuner="smesc", params=eq20, **nodist, **tune)
     # disturbance rejection (Fig. 9)
@@ -232,7 +235,7 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
                                   scenario="paper-step", seed=seed, **eval_duration)
     # robustness: changed vehicles, with the paper's disturbances
     robustness = {}
-    variants = dict(list(VARIANTS.items())[:2]) if quick else VARIANTS
+    variants = dict(list(VARIANTS.items())[:1]) if quick else VARIANTS
     for index, (variant, change) in enumerate(variants.items()):
         tag = f"v{index}"
         step = _variant_scenario("paper-step", change, out / "scenarios", tag)

@@ -1,5 +1,6 @@
 """`quad-experiment paper` produces every file it promises (a quick smoke run through the
-real SITL: short flights, a tiny PSO — the figures are not the results, the plumbing is)."""
+real SITL: 2.5 s evaluation flights after 6-9 s tuning flights, one changed vehicle, a tiny PSO —
+the figures are not the results, the plumbing is)."""
 
 from __future__ import annotations
 
@@ -31,6 +32,8 @@ def test_quick_paper_experiment_writes_every_output(tmp_path):
     for flight in ("default", "smesc", "pso"):
         assert set(results[flight]) == {"roll", "pitch", "yaw", "altitude"}
         assert results[flight]["roll"]["ise"] > 0
-    assert len(results["robustness"]) == 2
+    # --quick flies the first changed vehicle only (its default, PSO and re-tuned SMESC flights)
+    assert list(results["robustness"]) == ["mass +30 %"]
+    assert set(results["robustness"]["mass +30 %"]) == {"default", "pso", "smesc"}
     assert "| Roll φ | SMESC |" in (out / "table4.md").read_text()
     assert "Table 3" in stdout
