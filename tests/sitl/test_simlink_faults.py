@@ -5,9 +5,16 @@ fault proxy. Lockstep means the simulator never steps without the answer for the
 so faults can only cost wall time: the trajectory must be bit-identical to the fault-free run
 and the steady state within the issue's bounds (SSE < 0.05 m altitude, < 0.01 rad per angle).
 
+The fault-free reference is the same flight in-process (the SITL's code and bytes without
+sockets: bit-identical to the two-process flight, tests/sitl/test_sitl_flight.py; that a clean
+proxied link loses nothing and re-sends nothing is tests/sitl/test_lockstep_faults.py's claim),
+so only the faulty flights pay for processes. The steady state needs the whole 10 s (the 5 m
+climb: altitude SSE 0.40 m at 6 s, 0.029 m at 10 s); the faulty flights' SSE is the reference's,
+their trajectories being bit-identical, and is checked on them too.
+
 The faulty flights run the simulator with a 5 ms re-send timeout (``--resend-timeout``) so
-~1000 losses cost seconds, not the 50 s they would at the default 50 ms (the clean flight keeps
-the default: at 5 ms, a slow step now and then is re-sent needlessly, which is harmless).
+~1000 losses cost seconds, not the 50 s they would at the default 50 ms (at 5 ms, a slow step
+now and then is re-sent needlessly, which is harmless).
 
 Delay is the interesting fault: a datagram held longer than the re-send timeout arrives after
 the simulator has re-sent it, been answered and moved on, so the autopilot sees a frame older
@@ -20,8 +27,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from autopilot.sitl.inprocess import fly_in_process
 from autopilot.testing.fault_proxy import FaultPlan, fly_through_proxy
 from autopilot.tuning.report import axis_metrics
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.contract.scenario import load_scenario
 
 DURATION_S = 10.0
@@ -51,13 +61,14 @@ def check(result, ap_result, axes, clean_sha):
 
 
 def test_random_faults_are_invisible_to_the_flight(procs, tmp_path):
-    clean, clean_ap, clean_axes, _ = fly(procs, tmp_path, "clean", FaultPlan(), FaultPlan(),
-                                         resend_timeout_s=0.05)
-    # nothing is lost on a clean link: a re-send happens only when a step's answer takes
-    # longer than the 50 ms timeout (a stall of this shared machine), and then that late
-    # answer arrives too, as a stale reply
-    assert clean["link"]["resends"] == clean["link"]["stale_replies"] <= 3
-    check(clean, clean_ap, clean_axes, clean["flight_sha256"])
+    # the fault-free flight: paper-step, seed 1, the default params and sensors, as the
+    # processes below fly it, in-process
+    sim, _ = fly_in_process(load_scenario("paper-step", seed=1), ParamStore(ParamSchema.load()))
+    clean_sha = sim.flight_sha256()
+    clean_axes = axis_metrics(sim.record, load_scenario("paper-step"))
+    assert len(sim.record) == int(DURATION_S * 1000)
+    for axis, bound in BOUNDS.items():
+        assert clean_axes[axis]["sse"] < bound, (axis, clean_axes[axis])
 
     # 5 % loss each way (seeded): ~1000 re-sends, the same flight
     lossy, lossy_ap, lossy_axes, stats = fly(procs, tmp_path, "loss5",
@@ -65,7 +76,7 @@ def test_random_faults_are_invisible_to_the_flight(procs, tmp_path):
                                              FaultPlan(loss=0.05, seed=12))
     assert stats.to_sim.dropped > 300 and stats.to_autopilot.dropped > 300
     assert lossy["link"]["resends"] >= stats.to_sim.dropped + stats.to_autopilot.dropped - 1
-    check(lossy, lossy_ap, lossy_axes, clean["flight_sha256"])
+    check(lossy, lossy_ap, lossy_axes, clean_sha)
 
     # everything at once: loss, duplicates, reordering, and delays of up to 6x the re-send
     # timeout (late frames: older than the autopilot's last step when they arrive)
@@ -77,4 +88,4 @@ def test_random_faults_are_invisible_to_the_flight(procs, tmp_path):
         assert direction.reordered > 100 and direction.delayed > 100
     assert mixed_ap["sim_link"]["late"] > 0           # delayed frames did arrive late
     assert mixed["link"]["stale_replies"] > 0         # and duplicated / delayed replies too
-    check(mixed, mixed_ap, mixed_axes, clean["flight_sha256"])
+    check(mixed, mixed_ap, mixed_axes, clean_sha)
