@@ -46,10 +46,12 @@ WINDOW_S = 1.0                          # SMESC_WIN_T
 STEP_RAD = math.radians(5.0)            # SMESC_EXC_ATT
 
 
-def motor_loss(gains: np.ndarray, loss: float, seed: int = 11) -> tuple[np.ndarray, np.ndarray]:
+def motor_loss(gains: np.ndarray, loss: float, seed: int = 11,
+               flight_s: float = FLIGHT_S) -> tuple[np.ndarray, np.ndarray]:
     """(worst tilt in deg, lowest altitude in m) over the four motors, per gain set (roll and
-    pitch both flying the set); inf / -inf where the vehicle was lost."""
-    base = replace(load_scenario("smesc-tune", seed=seed), duration_s=FLIGHT_S)
+    pitch both flying the set), the motor losing ``loss`` at 2 s of a ``flight_s`` flight;
+    inf / -inf where the vehicle was lost."""
+    base = replace(load_scenario("smesc-tune", seed=seed), duration_s=flight_s)
     tilt = np.zeros(len(gains))
     low = np.full(len(gains), np.inf)
     for motor in range(4):
