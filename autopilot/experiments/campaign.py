@@ -188,24 +188,26 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
     else:
         sessions = [run_tuning(job) for job in jobs]
 
-    # evaluation: every gain set of a vehicle in one batch, on the evaluation seed
+    # evaluation: every gain set of a vehicle in one batch, on the evaluation seed (the sessions'
+    # gains, the references, and each session's axes alone; a row does not depend on the others)
     by_vehicle: dict[str, list] = {}
     for session in sessions:
         by_vehicle.setdefault(session["vehicle"], []).append(session)
     references: dict[str, dict] = {}
     for vehicle, group in by_vehicle.items():
         sets = [s["gains"] for s in group] + [defaults, pso[vehicle]["gains"], pso["nominal"]["gains"]]
-        scores = evaluate_gains(vehicle, sets)
+        # the others on PSO's nominal gains: on a changed vehicle those are reference (a)
+        alone = _alone_sets(group, pso["nominal"]["gains"])
+        scores = evaluate_gains(vehicle, sets + alone)
+        scores, alone_scores = scores[:len(sets)], scores[len(sets):]
         for session, score in zip(group, scores):
             session["ise"] = score
         references[vehicle] = {"defaults": scores[-3], "pso": scores[-2], "pso_nominal": scores[-1]}
+        _axis_alone(group, alone_scores, references[vehicle]["pso_nominal"])
     for session in sessions:
         ref = references[session["vehicle"]]
         session["ratio"] = {a: session["ise"][a] / ref["pso"][a] for a in AXES}
         session["worse_than_defaults"] = [a for a in AXES if session["ise"][a] > ref["defaults"][a]]
-    for vehicle, group in by_vehicle.items():
-        # the others on PSO's nominal gains: on a changed vehicle those are reference (a)
-        _axis_alone(vehicle, group, pso["nominal"]["gains"], references[vehicle]["pso_nominal"])
 
     doc = {"settings": {"seeds": tune_seeds, "durations_s": list(durations),
                         "vehicles": list(vehicles), "eval_scenario": EVAL_SCENARIO,
@@ -224,17 +226,21 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
     return doc
 
 
-def _axis_alone(vehicle: str, sessions: list[dict], pso_gains: dict, pso_ise: dict) -> None:
-    """Each session's gains on one axis, PSO's nominal gains on the other three: the ISE of
-    that axis on the session's vehicle.
+def _alone_sets(sessions: list[dict], pso_gains: dict) -> list[dict]:
+    """Each session's gains on one axis, PSO's nominal gains on the other three (session-major,
+    axes in ``AXES`` order): what :func:`_axis_alone` scores."""
+    return [{**pso_gains, axis: s["gains"][axis]} for s in sessions for axis in AXES]
+
+
+def _axis_alone(sessions: list[dict], scores: list[dict], pso_ise: dict) -> None:
+    """Each session's gains on one axis, PSO's nominal gains on the other three (``scores``: the
+    ISE of :func:`_alone_sets` on the session's vehicle): the ISE of that axis.
 
     paper-step-nodist steps roll, pitch, yaw and the 5 m climb at once, so an axis's ISE
     there depends on the other axes' gains too (the climb and the roll/pitch step take the
     motor headroom yaw needs). ``ise_alone[a] / PSO's ISE[a]`` is what axis a's own gains
     are worth, with the coupling held at PSO's; ``ratio`` is the full, coupled comparison.
     """
-    sets = [{**pso_gains, axis: s["gains"][axis]} for s in sessions for axis in AXES]
-    scores = evaluate_gains(vehicle, sets)
     for i, session in enumerate(sessions):
         session["ise_alone"] = {a: scores[i * len(AXES) + j][a] for j, a in enumerate(AXES)}
         session["ratio_alone"] = {a: session["ise_alone"][a] / pso_ise[a] for a in AXES}

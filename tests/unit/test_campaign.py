@@ -10,9 +10,11 @@ from autopilot.experiments.campaign import AXES, EVAL_SEED, TUNE_SEED_BASE, eval
 
 def test_small_campaign_writes_tables_with_ratios_to_pso(tmp_path):
     out = tmp_path / "camp"
+    # PSO's smallest search (4 particles, the initial swarm only: the references' plumbing, not
+    # an optimum); each 10 s evaluation flight is most of this test's time
     rc = experiment.main(["smesc-campaign", "--out", str(out), "--seeds", "2", "--durations", "6",
                           "--vehicles", "nominal,mass+30", "--workers", "1", "--swarm", "4",
-                          "--iters", "2"])
+                          "--iters", "1"])
     assert rc == 0
     doc = json.loads((out / "campaign.json").read_text())
     md = (out / "campaign.md").read_text()
@@ -44,7 +46,7 @@ def test_small_campaign_writes_tables_with_ratios_to_pso(tmp_path):
     (tmp_path / "again").mkdir()
     (tmp_path / "again" / "pso-nominal.json").write_bytes((out / "pso-nominal.json").read_bytes())
     rc = experiment.main(["smesc-campaign", "--out", str(tmp_path / "again"), "--seeds", "2",
-                          "--durations", "6", "--workers", "2", "--swarm", "4", "--iters", "2"])
+                          "--durations", "6", "--workers", "2", "--swarm", "4", "--iters", "1"])
     again = json.loads((tmp_path / "again" / "campaign.json").read_text())
     assert rc == 0
     assert [s["gains"] for s in again["sessions"]] == [s["gains"] for s in nominal]
