@@ -63,7 +63,7 @@ def _sitl(out: Path, **options) -> dict:
     """One ``quad-sitl --state`` run on ephemeral ports (``options``: :class:`SitlConfig`
     fields): the paper's experiments fly its measured-state model (§4.1: truth plus noise,
     SYS_EST_SRC 0), not the vehicle's sensors, and PSO's batch evaluation flies the same loop."""
-    shown = " ".join(f"{k}={v}" for k, v in options.items())
+    shown = " ".join(f"{k}={v}" for k, v in options.items() if k != "plots")
     print(f"quad-experiment: flying (the paper's measured-state model) {shown}", file=sys.stderr, flush=True)
     return run_sitl(SitlConfig(out=out, sim_port=0, gcs_port=0, api_port=0, state=True, **options))
 
@@ -213,8 +213,12 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
     eval_duration = {"duration": 2.5} if quick else {}
     results: dict = {}
 
+    # --quick: no per-flight responses.png / smesc_cost.png (a second of CPU each; the
+    # experiment's own figures come from the flights' timeseries.npz and smesc.json)
+    plots = {"plots": False} if quick else {}
+
     def fly(name, **options):
-        doc = _sitl(flights / name, **options)
+        doc = _sitl(flights / name, **options, **plots)
         results[name] = doc
         return doc
 
@@ -232,7 +236,7 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
     for name, params in (("default", None), ("smesc", flights / "smesc" / "tuned.params"),
                          ("pso", pso_params)):
         disturbance[name] = _sitl(flights / f"disturbance-{name}", tuner="fixed", params=params,
-                                  scenario="paper-step", seed=seed, **eval_duration)
+                                  scenario="paper-step", seed=seed, **eval_duration, **plots)
     # robustness: changed vehicles, with the paper's disturbances
     robustness = {}
     variants = dict(list(VARIANTS.items())[:1]) if quick else VARIANTS
@@ -241,7 +245,7 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
         step = _variant_scenario("paper-step", change, out / "scenarios", tag)
         tune_scn = _variant_scenario("smesc-tune", change, out / "scenarios", tag)
         entry = {}
-        flight = {"scenario": str(step), "seed": seed, **eval_duration}
+        flight = {"scenario": str(step), "seed": seed, **eval_duration, **plots}
         entry["default"] = _sitl(flights / f"{tag}-default", tuner="fixed", **flight)
         entry["pso"] = _sitl(flights / f"{tag}-pso", tuner="fixed", params=pso_params, **flight)
         entry["smesc"] = _sitl(flights / f"{tag}-smesc", tuner="smesc", tune_scenario=str(tune_scn),

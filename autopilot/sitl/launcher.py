@@ -84,6 +84,7 @@ class SitlConfig:
     sensors: bool = False          # force the sensor mode (the default unless the scenario says not)
     state: bool = False            # force the paper's measured-state model (quad-sim --state, SYS_EST_SRC 0)
     busy_poll_ms: float | None = None
+    plots: bool = True             # responses.png (and smesc_cost.png); --no-plots: none
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> SitlConfig:
@@ -157,6 +158,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
                         help="how long each process polls for its peer's datagram before sleeping in "
                              "epoll (default: $QUAD_SITL_BUSY_POLL_MS, else 1 for an unpaced scripted "
                              "flight and 0 otherwise; 0 = always sleep, best when flights share the cores)")
+    parser.add_argument("--no-plots", dest="plots", action="store_false",
+                        help="write no responses.png / smesc_cost.png (rendering them costs about a "
+                             "second of CPU per flight; metrics.json and timeseries.npz as usual)")
     return parser
 
 
@@ -195,7 +199,8 @@ def run_sitl(config: SitlConfig) -> dict:
         smesc_doc = json.loads((tune_out / "smesc.json").read_text())
         shutil.copyfile(tune_out / "tuned.params", out / "tuned.params")
         params = out / "tuned.params"
-        plot_smesc_costs(smesc_doc, out / "smesc_cost.png")
+        if args.plots:
+            plot_smesc_costs(smesc_doc, out / "smesc_cost.png")
     elif args.tuner == "pso":
         # offline PSO on the batched dynamics, same scenario and cost; seeds disjoint from
         # the evaluation flight's
@@ -212,7 +217,7 @@ def run_sitl(config: SitlConfig) -> dict:
     # 2. the flight itself, with the gains the tuner produced (fixed: as loaded)
     speed = args.speed_factor if args.speed_factor is not None else (1.0 if args.keep_running else 0.0)
     _fly(args, scenario_path, scenario, duration, out, params, [], args.keep_running, speed)
-    doc = write_report(out, scenario, duration, args.tuner)
+    doc = write_report(out, scenario, duration, args.tuner, plots=args.plots)
     if smesc_doc is not None:
         doc["smesc"] = smesc_doc
         tune_result = json.loads((tune_out / "sim_result.json").read_text())
@@ -340,8 +345,8 @@ class Interrupted(SitlError):
     """Ctrl-C (SIGINT) or SIGTERM during a flight."""
 
 
-def write_report(out: Path, scenario, duration: float, tuner: str) -> dict:
-    """metrics.json, timeseries.npz and responses.png from the processes' outputs."""
+def write_report(out: Path, scenario, duration: float, tuner: str, plots: bool = True) -> dict:
+    """metrics.json, timeseries.npz and (``plots``) responses.png from the processes' outputs."""
     result_path = out / "sim_result.json"
     if not result_path.is_file():
         raise SitlError(f"the simulator wrote no result in {out}")
@@ -386,7 +391,7 @@ def write_report(out: Path, scenario, duration: float, tuner: str) -> dict:
                         autopilot=ap_log, autopilot_columns=np.array(ap_columns),
                         estimate=est_log, estimate_columns=np.array(est_columns))
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-    if len(record) > 1:
+    if plots and len(record) > 1:
         plot_responses(record, scenario, out / "responses.png")
     return doc
 
@@ -423,7 +428,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"estimator ({est['source']}): attitude RMS {est['attitude_rms_deg']:.3f}° (tilt "
               f"{est['tilt_rms_deg']:.3f}°), altitude RMS {est['altitude_rms_m']:.3f} m, position RMS "
               f"{est['position_rms_m']:.3f} m, against the truth")
-    print(f"results in {Path(args.out).resolve()}/ (metrics.json, timeseries.npz, responses.png)")
+    print(f"results in {Path(args.out).resolve()}/ (metrics.json, timeseries.npz"
+          f"{', responses.png' if args.plots else ''})")
     return 0
 
 
