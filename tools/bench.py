@@ -42,7 +42,9 @@ def lockstep(duration_s: float, runs: int, ceiling_steps: int) -> dict:
     """``quad-sitl`` as users run it (SMESC tuning flight, then the tuned flight), ``runs``
     times, each run right after a bare UDP ping-pong of ``ceiling_steps`` (busy-polling, the
     ceiling) so the two see the same load; the median real-time factor of each flight, of the
-    ceiling and of the in-process runner, and the per-run ratio to the ceiling."""
+    ceiling and of the in-process runner, and the per-run ratio to the ceiling. (``--no-plots``:
+    the PNGs are rendered after the flights, outside what is timed; skipping them only saves
+    the bench's time.)"""
     import statistics
 
     tuning, fixed, breakdown, ap_answer, ceilings = [], [], [], [], []
@@ -51,7 +53,7 @@ def lockstep(duration_s: float, runs: int, ceiling_steps: int) -> dict:
         out = Path(tempfile.mkdtemp(prefix="bench-sitl-"))
         subprocess.run([sys.executable, "-m", "autopilot.sitl", "--tune-duration", str(duration_s),
                         "--duration", str(duration_s), "--out", str(out), "--sim-port", "0",
-                        "--gcs-port", "0", "--api-port", "0"], check=True, capture_output=True)
+                        "--gcs-port", "0", "--api-port", "0", "--no-plots"], check=True, capture_output=True)
         metrics = json.loads((out / "metrics.json").read_text())
         tuning.append(metrics["smesc_tuning"]["real_time_factor"])
         fixed.append(metrics["real_time_factor"])
@@ -83,7 +85,7 @@ def lockstep_sensors(duration_s: float, runs: int) -> dict:
         out = Path(tempfile.mkdtemp(prefix="bench-sensors-"))
         subprocess.run([sys.executable, "-m", "autopilot.sitl", "--tuner", "fixed", "--duration",
                         str(duration_s), "--out", str(out), "--sim-port", "0", "--gcs-port", "0",
-                        "--api-port", "0", *extra], check=True, capture_output=True)
+                        "--api-port", "0", "--no-plots", *extra], check=True, capture_output=True)
         return json.loads((out / "metrics.json").read_text())["real_time_factor"]
 
     sensors, state = [], []
