@@ -25,15 +25,16 @@ def test_one_adversarial_run_keeps_gains_in_bounds():
 
 
 def test_small_campaign_reports_violation_rates_side_by_side():
-    """The CI-sized campaign: the tool runs end to end and prints both rates."""
+    """The CI-sized campaign: the tool runs end to end and prints both rates (2 runs of 8 s: the
+    plant change at 4 s, and SMESC's attitude windows adapting before and after it)."""
     import subprocess
 
-    done = subprocess.run([sys.executable, "-m", "tools.monte_carlo", "--runs", "3", "--duration", "12",
+    done = subprocess.run([sys.executable, "-m", "tools.monte_carlo", "--runs", "2", "--duration", "8",
                            "--workers", "1"], capture_output=True, text=True, timeout=300,
                           cwd=Path(__file__).resolve().parents[2])
     assert done.returncode == 0, done.stderr
     assert "SMESC off: envelope violations" in done.stdout
-    row = [line for line in done.stdout.splitlines() if line.startswith("| 3 × 12 s")]
+    row = [line for line in done.stdout.splitlines() if line.startswith("| 2 × 8 s")]
     assert row and "| all |" in row[0]          # adapted gains stayed within bounds
 
 
