@@ -3,13 +3,12 @@ results of the local executor for the same seeds (docs/performance.md)."""
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from autopilot.experiments import monte_carlo
 from autopilot.tuning import batch_eval
 from autopilot.tuning.executors import ExecutorError, open_executor, parse_spec
 from autopilot.tuning.pso import PsoConfig, gain_bounds, tune_gains
@@ -68,15 +67,13 @@ def test_small_pso_campaign_on_dask_equals_local(dask_address):
         assert local.best_ise[axis] == remote.best_ise[axis]
 
 
-def test_monte_carlo_tool_runs_on_dask(dask_address):
-    import subprocess
-
+def test_monte_carlo_tool_runs_on_dask(dask_address, capsys):
+    # the tool's main in this process (its `python -m tools.monte_carlo` entry runs in
+    # test_monte_carlo_tool.py): the runs fly in the local pool's or the cluster's processes
     outputs = []
     for executor in ("local", dask_address):
-        done = subprocess.run([sys.executable, "-m", "tools.monte_carlo", "--runs", "2", "--duration", "6",
-                               "--executor", executor], capture_output=True, text=True,
-                              timeout=300, cwd=Path(__file__).resolve().parents[2])
-        assert done.returncode == 0, done.stderr[-2000:]
-        outputs.append([line for line in done.stdout.splitlines() if line.startswith("| 2 ×")][0])
+        assert monte_carlo.main(["--runs", "2", "--duration", "6", "--executor", executor]) == 0
+        stdout = capsys.readouterr().out
+        outputs.append([line for line in stdout.splitlines() if line.startswith("| 2 ×")][0])
     strip_wall = [row.rsplit("|", 2)[0] for row in outputs]     # the wall time differs
     assert strip_wall[0] == strip_wall[1]
