@@ -12,9 +12,11 @@ so only the faulty flights pay for processes. The steady state needs the whole 1
 climb: altitude SSE 0.40 m at 6 s, 0.029 m at 10 s); the faulty flights' SSE is the reference's,
 their trajectories being bit-identical, and is checked on them too.
 
-The faulty flights run the simulator with a 5 ms re-send timeout (``--resend-timeout``) so
-~1000 losses cost seconds, not the 50 s they would at the default 50 ms (at 5 ms, a slow step
-now and then is re-sent needlessly, which is harmless).
+The faulty flights run the simulator with a 2 ms re-send timeout (``--resend-timeout``) so
+the ~1100 re-sends of each cost about 2 s of waiting, not the 55 s they would at the default
+50 ms (5.5 s at 5 ms: half of such a flight's wall time). At 2 ms a slow step of a loaded
+machine is re-sent needlessly now and then, which is harmless: the autopilot answers a
+repeated frame without stepping, and the simulator drops the stale reply.
 
 Delay is the interesting fault: a datagram held longer than the re-send timeout arrives after
 the simulator has re-sent it, been answered and moved on, so the autopilot sees a frame older
@@ -38,7 +40,7 @@ DURATION_S = 10.0
 BOUNDS = {"altitude": 0.05, "roll": 0.01, "pitch": 0.01, "yaw": 0.01}
 
 
-def fly(procs, tmp_path, name, to_sim: FaultPlan, to_ap: FaultPlan, resend_timeout_s=0.005):
+def fly(procs, tmp_path, name, to_sim: FaultPlan, to_ap: FaultPlan, resend_timeout_s=0.002):
     out = tmp_path / name
     sim_result, ap_result, stats = fly_through_proxy(procs, out, to_sim, to_ap, DURATION_S, seed=1,
                                                      resend_timeout_s=resend_timeout_s)
@@ -78,7 +80,7 @@ def test_random_faults_are_invisible_to_the_flight(procs, tmp_path):
     assert lossy["link"]["resends"] >= stats.to_sim.dropped + stats.to_autopilot.dropped - 1
     check(lossy, lossy_ap, lossy_axes, clean_sha)
 
-    # everything at once: loss, duplicates, reordering, and delays of up to 6x the re-send
+    # everything at once: loss, duplicates, reordering, and delays of up to 15x the re-send
     # timeout (late frames: older than the autopilot's last step when they arrive)
     plan = dict(loss=0.02, duplicate=0.03, reorder=0.03, delay=0.02, delay_s=(0.001, 0.03))
     mixed, mixed_ap, mixed_axes, stats = fly(procs, tmp_path, "mixed",
