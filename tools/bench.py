@@ -47,7 +47,8 @@ def run_sitl(args: list[str], out: Path, timeout_s: float = 3600.0) -> dict:
     from autopilot.sitl.supervisor import Supervisor
 
     with Supervisor() as supervisor:
-        code, _, stderr = supervisor.run_sitl(args, out, timeout_s)
+        # (no PNGs: they are rendered after the timed flights and cost only the bench's time)
+        code, _, stderr = supervisor.run_sitl([*args, "--no-plots"], out, timeout_s)
     if code != 0:
         raise RuntimeError(f"quad-sitl {' '.join(args)} exited with {code}: {stderr[-2000:]}")
     return json.loads((out / "metrics.json").read_text())
@@ -57,7 +58,9 @@ def lockstep(duration_s: float, runs: int, ceiling_steps: int) -> dict:
     """``quad-sitl`` as users run it (SMESC tuning flight, then the tuned flight), ``runs``
     times, each run right after a bare UDP ping-pong of ``ceiling_steps`` (busy-polling, the
     ceiling) so the two see the same load; the median real-time factor of each flight, of the
-    ceiling and of the in-process runner, and the per-run ratio to the ceiling."""
+    ceiling and of the in-process runner, and the per-run ratio to the ceiling. (``--no-plots``:
+    the PNGs are rendered after the flights, outside what is timed; skipping them only saves
+    the bench's time.)"""
     import statistics
 
     tuning, fixed, breakdown, ap_answer, ceilings = [], [], [], [], []
@@ -86,9 +89,9 @@ def lockstep(duration_s: float, runs: int, ceiling_steps: int) -> dict:
 
 
 def lockstep_sensors(duration_s: float, runs: int) -> dict:
-    """``quad-sitl --sensors --tuner fixed`` (paper-step: HIL_SENSOR/HIL_GPS and the estimator),
-    ``runs`` times, beside the same flight on the state source, alternating so both see the
-    same load; the median real-time factors."""
+    """``quad-sitl --tuner fixed`` (paper-step on the sensors, the default: HIL_SENSOR/HIL_GPS
+    and the estimator), ``runs`` times, beside the same flight on the state source
+    (``--state``), alternating so both see the same load; the median real-time factors."""
     import statistics
 
     def fly(extra):
@@ -97,8 +100,8 @@ def lockstep_sensors(duration_s: float, runs: int) -> dict:
 
     sensors, state = [], []
     for _ in range(runs):
-        sensors.append(fly(["--sensors"]))
-        state.append(fly([]))
+        sensors.append(fly([]))
+        state.append(fly(["--state"]))
     return {"sensors": statistics.median(sensors), "sensors_runs": sensors,
             "state": statistics.median(state)}
 

@@ -63,7 +63,7 @@ def _sitl(out: Path, **options) -> dict:
     """One ``quad-sitl --state`` run on ephemeral ports (``options``: :class:`SitlConfig`
     fields): the paper's experiments fly its measured-state model (§4.1: truth plus noise,
     SYS_EST_SRC 0), not the vehicle's sensors, and PSO's batch evaluation flies the same loop."""
-    shown = " ".join(f"{k}={v}" for k, v in options.items())
+    shown = " ".join(f"{k}={v}" for k, v in options.items() if k != "plots")
     print(f"quad-experiment: flying (the paper's measured-state model) {shown}", file=sys.stderr, flush=True)
     return run_sitl(SitlConfig(out=out, sim_port=0, gcs_port=0, api_port=0, state=True, **options))
 
@@ -208,12 +208,19 @@ def _plot_overlay(runs: dict[str, Path], path: Path, title: str, efforts: bool =
 def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     flights = out / "flights"
-    tune = {"tune_duration": 12.0} if quick else {}
-    eval_duration = {"duration": 4.0} if quick else {}
+    # --quick: a smoke run of every output, not results. 6 s of tuning measures a few windows of
+    # every attitude axis (1 s / 1.5 s windows; altitude's 6 s window is not reached); 2.5 s
+    # evaluation flights hold the steps and paper-step's first gust (at 2 s)
+    tune = {"tune_duration": 6.0} if quick else {}
+    eval_duration = {"duration": 2.5} if quick else {}
     results: dict = {}
 
+    # --quick: no per-flight responses.png / smesc_cost.png (a second of CPU each; the
+    # experiment's own figures come from the flights' timeseries.npz and smesc.json)
+    plots = {"plots": False} if quick else {}
+
     def fly(name, **options):
-        doc = _sitl(flights / name, **options)
+        doc = _sitl(flights / name, **options, **plots)
         results[name] = doc
         return doc
 
@@ -221,9 +228,9 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
     nodist = {"scenario": "paper-step-nodist", "seed": seed, **eval_duration}
     fly("default", tuner="fixed", **nodist)
     fly("smesc", tuner="smesc", **nodist, **tune)
-    pso_params = _run_pso(out, "paper-step", seed + 1000, swarm, iters, 4.0 if quick else None)
+    pso_params = _run_pso(out, "paper-step", seed + 1000, swarm, iters, 2.5 if quick else None)
     fly("pso", tuner="fixed", params=pso_params, **nodist)
-    fly("smesc_long", tuner="smesc", tune_duration=24.0 if quick else 300.0, **nodist)
+    fly("smesc_long", tuner="smesc", tune_duration=9.0 if quick else 300.0, **nodist)
     eq20 = _params_file(out / "eq20.params", SMESC_LAW=1)
     fly("smesc_eq20", tuner="smesc", params=eq20, **nodist, **tune)
     # disturbance rejection (Fig. 9)
@@ -231,16 +238,16 @@ def run_paper(out: Path, seed: int, swarm: int, iters: int, quick: bool) -> dict
     for name, params in (("default", None), ("smesc", flights / "smesc" / "tuned.params"),
                          ("pso", pso_params)):
         disturbance[name] = _sitl(flights / f"disturbance-{name}", tuner="fixed", params=params,
-                                  scenario="paper-step", seed=seed, **eval_duration)
+                                  scenario="paper-step", seed=seed, **eval_duration, **plots)
     # robustness: changed vehicles, with the paper's disturbances
     robustness = {}
-    variants = dict(list(VARIANTS.items())[:2]) if quick else VARIANTS
+    variants = dict(list(VARIANTS.items())[:1]) if quick else VARIANTS
     for index, (variant, change) in enumerate(variants.items()):
         tag = f"v{index}"
         step = _variant_scenario("paper-step", change, out / "scenarios", tag)
         tune_scn = _variant_scenario("smesc-tune", change, out / "scenarios", tag)
         entry = {}
-        flight = {"scenario": str(step), "seed": seed, **eval_duration}
+        flight = {"scenario": str(step), "seed": seed, **eval_duration, **plots}
         entry["default"] = _sitl(flights / f"{tag}-default", tuner="fixed", **flight)
         entry["pso"] = _sitl(flights / f"{tag}-pso", tuner="fixed", params=pso_params, **flight)
         entry["smesc"] = _sitl(flights / f"{tag}-smesc", tuner="smesc", tune_scenario=str(tune_scn),

@@ -5,9 +5,18 @@ fault proxy. Lockstep means the simulator never steps without the answer for the
 so faults can only cost wall time: the trajectory must be bit-identical to the fault-free run
 and the steady state within the issue's bounds (SSE < 0.05 m altitude, < 0.01 rad per angle).
 
-The faulty flights run the simulator with a 5 ms re-send timeout (``--resend-timeout``) so
-~1000 losses cost seconds, not the 50 s they would at the default 50 ms (the clean flight keeps
-the default: at 5 ms, a slow step now and then is re-sent needlessly, which is harmless).
+The fault-free reference is the same flight in-process (the SITL's code and bytes without
+sockets: bit-identical to the two-process flight, tests/sitl/test_sitl_flight.py; that a clean
+proxied link loses nothing and re-sends nothing is tests/sitl/test_lockstep_faults.py's claim),
+so only the faulty flights pay for processes. The steady state needs the whole 10 s (the 5 m
+climb: altitude SSE 0.40 m at 6 s, 0.029 m at 10 s); the faulty flights' SSE is the reference's,
+their trajectories being bit-identical, and is checked on them too.
+
+The faulty flights run the simulator with a 2 ms re-send timeout (``--resend-timeout``) so
+the ~1100 re-sends of each cost about 2 s of waiting, not the 55 s they would at the default
+50 ms (5.5 s at 5 ms: half of such a flight's wall time). At 2 ms a slow step of a loaded
+machine is re-sent needlessly now and then, which is harmless: the autopilot answers a
+repeated frame without stepping, and the simulator drops the stale reply.
 
 Delay is the interesting fault: a datagram held longer than the re-send timeout arrives after
 the simulator has re-sent it, been answered and moved on, so the autopilot sees a frame older
@@ -20,15 +29,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from autopilot.sitl.inprocess import fly_in_process
 from autopilot.testing.fault_proxy import FaultPlan, fly_through_proxy
 from autopilot.tuning.report import axis_metrics
+from params.schema import ParamSchema
+from params.store import ParamStore
 from simlink.contract.scenario import load_scenario
 
 DURATION_S = 10.0
 BOUNDS = {"altitude": 0.05, "roll": 0.01, "pitch": 0.01, "yaw": 0.01}
 
 
-def fly(procs, tmp_path, name, to_sim: FaultPlan, to_ap: FaultPlan, resend_timeout_s=0.005):
+def fly(procs, tmp_path, name, to_sim: FaultPlan, to_ap: FaultPlan, resend_timeout_s=0.002):
     out = tmp_path / name
     sim_result, ap_result, stats = fly_through_proxy(procs, out, to_sim, to_ap, DURATION_S, seed=1,
                                                      resend_timeout_s=resend_timeout_s)
@@ -51,13 +63,14 @@ def check(result, ap_result, axes, clean_sha):
 
 
 def test_random_faults_are_invisible_to_the_flight(procs, tmp_path):
-    clean, clean_ap, clean_axes, _ = fly(procs, tmp_path, "clean", FaultPlan(), FaultPlan(),
-                                         resend_timeout_s=0.05)
-    # nothing is lost on a clean link: a re-send happens only when a step's answer takes
-    # longer than the 50 ms timeout (a stall of this shared machine), and then that late
-    # answer arrives too, as a stale reply
-    assert clean["link"]["resends"] == clean["link"]["stale_replies"] <= 3
-    check(clean, clean_ap, clean_axes, clean["flight_sha256"])
+    # the fault-free flight: paper-step, seed 1, the default params and sensors, as the
+    # processes below fly it, in-process
+    sim, _ = fly_in_process(load_scenario("paper-step", seed=1), ParamStore(ParamSchema.load()))
+    clean_sha = sim.flight_sha256()
+    clean_axes = axis_metrics(sim.record, load_scenario("paper-step"))
+    assert len(sim.record) == int(DURATION_S * 1000)
+    for axis, bound in BOUNDS.items():
+        assert clean_axes[axis]["sse"] < bound, (axis, clean_axes[axis])
 
     # 5 % loss each way (seeded): ~1000 re-sends, the same flight
     lossy, lossy_ap, lossy_axes, stats = fly(procs, tmp_path, "loss5",
@@ -65,9 +78,9 @@ def test_random_faults_are_invisible_to_the_flight(procs, tmp_path):
                                              FaultPlan(loss=0.05, seed=12))
     assert stats.to_sim.dropped > 300 and stats.to_autopilot.dropped > 300
     assert lossy["link"]["resends"] >= stats.to_sim.dropped + stats.to_autopilot.dropped - 1
-    check(lossy, lossy_ap, lossy_axes, clean["flight_sha256"])
+    check(lossy, lossy_ap, lossy_axes, clean_sha)
 
-    # everything at once: loss, duplicates, reordering, and delays of up to 6x the re-send
+    # everything at once: loss, duplicates, reordering, and delays of up to 15x the re-send
     # timeout (late frames: older than the autopilot's last step when they arrive)
     plan = dict(loss=0.02, duplicate=0.03, reorder=0.03, delay=0.02, delay_s=(0.001, 0.03))
     mixed, mixed_ap, mixed_axes, stats = fly(procs, tmp_path, "mixed",
@@ -77,4 +90,4 @@ def test_random_faults_are_invisible_to_the_flight(procs, tmp_path):
         assert direction.reordered > 100 and direction.delayed > 100
     assert mixed_ap["sim_link"]["late"] > 0           # delayed frames did arrive late
     assert mixed["link"]["stale_replies"] > 0         # and duplicated / delayed replies too
-    check(mixed, mixed_ap, mixed_axes, clean["flight_sha256"])
+    check(mixed, mixed_ap, mixed_axes, clean_sha)
