@@ -24,7 +24,7 @@ COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
 def test_paper_step_tracks_and_reports(procs, tmp_path):
     """The default job: paper-step for 10 s, Table 3 printed, every output written."""
     out = tmp_path / "run"
-    rc, stdout, stderr = procs.run_sitl(["--tuner", "fixed"], out)
+    rc, stdout, stderr = procs.run_sitl(["--tuner", "fixed"], out, plots=True)
     assert rc == 0, stderr
     metrics, truth = flight_outputs(out)
     assert metrics["scenario"] == "paper-step" and metrics["tuner"] == "fixed"
@@ -62,7 +62,7 @@ def test_run_sitl_api_flies_what_the_cli_flies(procs, tmp_path):
     options = {action.dest for action in build_arg_parser()._actions if action.dest != "help"}
     assert options == {f.name for f in SitlConfig.__dataclass_fields__.values()}
     doc = run_sitl(SitlConfig(tuner="fixed", seed=3, duration=1.0, out=tmp_path / "api",
-                              sim_port=0, gcs_port=0, api_port=0))
+                              sim_port=0, gcs_port=0, api_port=0, plots=False))
     rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", "3", "--duration", "1"], tmp_path / "cli")
     assert rc == 0, stderr
     metrics, _ = flight_outputs(tmp_path / "cli")
