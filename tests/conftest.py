@@ -17,7 +17,12 @@ os.environ.setdefault("QUAD_SITL_BUSY_POLL_MS", "0")
 
 
 def pytest_collection_modifyitems(config, items):
-    """Tests marked ``heavy`` (the suite's longest, see pyproject's markers) run first: under
+    """Tests marked ``heavy`` (the suite's longest, see pyproject's markers) run first, the
+    longest first (``heavy(SECONDS)``, their wall time here; 15 unless given): under
     ``pytest -n`` (``--dist load`` deals the tests out in order) each worker starts on one
     of them, and the short tests fill the end instead of a long one running alone at the end."""
-    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)
+    def seconds(item):
+        marker = item.get_closest_marker("heavy")
+        return 0.0 if marker is None else float(marker.args[0] if marker.args else 15.0)
+
+    items.sort(key=seconds, reverse=True)      # stable: the rest keep their order

@@ -8,9 +8,12 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from autopilot.sitl.supervisor import kill_pid
 
 
+@pytest.mark.heavy(30)
 def test_quick_paper_experiment_writes_every_output(tmp_path):
     out = tmp_path / "exp"
     proc = subprocess.Popen([sys.executable, "-m", "autopilot.experiments.cli", "paper", "--quick",

@@ -69,7 +69,7 @@ def first_update_seen(monitor: GcsClient, name: str = "ATT_ROLL_KI") -> bool:
     return param is not None and param.value != default(name)
 
 
-@pytest.mark.heavy
+@pytest.mark.heavy(50)
 def test_ground_session_beats_the_defaults_on_every_axis(procs, tmp_path):
     # paced at 3x, not 4x: a loaded machine delays the tuner's gain writes in wall time, and
     # a slower vehicle loses less of its time to them (fewer steps skipped for late gains).

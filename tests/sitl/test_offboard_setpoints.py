@@ -187,7 +187,7 @@ def test_unsupported_setpoints_are_refused_once_and_not_flown(procs, tmp_path):
     assert math.hypot(after.x - before.x, after.y - before.y) < 0.3
 
 
-@pytest.mark.heavy
+@pytest.mark.heavy(20)
 def test_offset_body_and_global_frames_as_px4_reads_them(procs, tmp_path):
     from test_gcs_services import global_of
     vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=4.0)

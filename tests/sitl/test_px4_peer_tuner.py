@@ -135,7 +135,7 @@ def test_the_session_never_free_falls_the_vehicle(procs, peer, tmp_path, excitat
     assert record.failsafes == 0 and peer.mode == MODE_LOITER
 
 
-@pytest.mark.heavy
+@pytest.mark.heavy(20)
 def test_yaw_apart_keeps_an_allocation_leak_out_of_the_roll_windows(procs, tmp_path):
     """PX4 none_iris flying in quad-sim: its allocation (CA_ROTOR*, front arms wider than the
     rear ones) turns yaw torque into roll torque on quad-sim's square X (-0.47 of roll's unit),

@@ -51,6 +51,7 @@ def test_sensor_flight_is_the_in_process_one_and_reports_its_estimator(procs, tm
 
 
 @pytest.mark.parametrize("scenario, attitude_target_deg", [("takeoff-hold", 0.3), ("paper-step", 1.0)])
+@pytest.mark.heavy
 def test_the_issue_targets_on_the_sensors(procs, tmp_path, scenario, attitude_target_deg):
     """Issue 21's targets, `quad-sitl --sensors --tuner fixed --seed 1` over the whole flight:
     attitude RMS ≤ 0.3° on takeoff-hold and ≤ 1.0° on paper-step, altitude RMS ≤ 0.15 m, against

@@ -28,6 +28,7 @@ disarmed in flight); the sim-link client now drops such late frames while the li
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.testing.fault_proxy import FaultPlan, fly_through_proxy
@@ -62,6 +63,7 @@ def check(result, ap_result, axes, clean_sha):
     assert result["flight_sha256"] == clean_sha
 
 
+@pytest.mark.heavy
 def test_random_faults_are_invisible_to_the_flight(procs, tmp_path):
     # the fault-free flight: paper-step, seed 1, the default params and sensors, as the
     # processes below fly it, in-process

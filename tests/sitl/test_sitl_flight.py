@@ -90,7 +90,7 @@ def test_tuner_pso_tunes_offline_then_flies_the_tuned_gains(procs, tmp_path):
     assert metrics["tuner"] == "pso"
 
 
-@pytest.mark.heavy
+@pytest.mark.heavy(20)
 def test_same_seed_same_trajectory_other_seed_differs(procs, tmp_path):
     """Same seed, same trajectory, whether the processes spin for their peer's datagram
     (quad-sitl's own default for a scripted flight) or sleep for it (the suite's mode)."""

@@ -20,7 +20,7 @@ from params.store import ParamStore
 MAV = mavutil.mavlink
 
 
-@pytest.mark.heavy
+@pytest.mark.heavy(60)
 def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
     """The main job: a 60 s SMESC tuning flight, then paper-step flown with the tuned gains.
     Flown again *fixed* on a seed neither flight used (99), they must give a lower ISE than

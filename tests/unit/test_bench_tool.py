@@ -8,9 +8,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.heavy
 def test_bench_quick_json_has_every_row():
     done = subprocess.run([sys.executable, "-m", "tools.bench", "--quick", "--json"], capture_output=True,
                           text=True, timeout=300, cwd=ROOT)

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from autopilot.experiments import cli as experiment
 from autopilot.experiments.campaign import AXES, EVAL_SEED, TUNE_SEED_BASE, evaluate_gains
 
 
+@pytest.mark.heavy(20)
 def test_small_campaign_writes_tables_with_ratios_to_pso(tmp_path):
     out = tmp_path / "camp"
     # PSO's smallest search (4 particles, the initial swarm only: the references' plumbing, not

@@ -37,6 +37,7 @@ def test_small_altitude_steps_prefer_less_damping_than_the_evaluation_climb():
     assert [sp.altitude_m for sp in scenario.setpoints] == [5.0, 7.0, 3.0, 7.0]
 
 
+@pytest.mark.heavy
 def test_yaw_windows_rank_like_the_evaluation_at_10_degrees_not_at_30():
     tool = altitude_step_size
     # the defaults, PSO's nominal yaw gains, a softer set
