@@ -15,8 +15,9 @@ Protocol, per physics step k (t_k = k·dt):
    datagram never deadlocks. The re-send timer is a wall-clock deadline, so a flood of
    foreign datagrams cannot postpone it.
 5. Datagrams from any other address are counted (``foreign_datagrams``) and ignored, except a
-   HEARTBEAT from a new address once the peer has been silent for ``PEER_SWITCH_SILENCE_S``
-   (an autopilot restart): that switches the peer. A live autopilot cannot be displaced.
+   HEARTBEAT from the vehicle's own autopilot (this system's id, component 1) at a new address
+   once the peer has been silent for ``PEER_SWITCH_SILENCE_S`` (an autopilot restart): that
+   switches the peer. A live autopilot cannot be displaced, nor a silent one by a stranger.
 
 Wall-clock time is used only for those timeouts and for optional real-time pacing
 (``--speed-factor``); the physics sees simulated time only.
@@ -51,6 +52,7 @@ from simlink.simulator import Simulator
 RESEND_TIMEOUT_S = 0.05
 RESEND_TIMEOUT_MAX_S = 1.0   # back off while no autopilot answers at all
 SIM_COMPONENT_ID = 0         # PX4's simulator_mavlink talks to component 0 of its system
+AUTOPILOT_COMPONENT_ID = 1   # MAV_COMP_ID_AUTOPILOT1: the only component that may claim the lockstep
 PEER_SWITCH_SILENCE_S = 0.5  # a HEARTBEAT from elsewhere takes over only after this much silence
 
 
@@ -76,6 +78,7 @@ class SimLinkServer:
         self.duration_steps = None if duration_s is None else int(round(duration_s / sim.dt_s))
         self.speed_factor = speed_factor
         self.resend_timeout_s = resend_timeout_s
+        self.system_id = system_id
         self.encoder = Mavlink2Encoder(system_id, SIM_COMPONENT_ID)
         self.parser = FrameParser()
         self.counters = LockstepCounters()
@@ -208,8 +211,12 @@ class SimLinkServer:
         self.wall_end = time.perf_counter()
 
     def _peer_claim(self, frames, addr, peer_heard: float) -> bool:
-        """A HEARTBEAT from ``addr`` while the peer is silent: a restarted autopilot, switch."""
-        if not any(f.msg_id == MSG_ID_HEARTBEAT for f in frames):
+        """A HEARTBEAT from ``addr`` while the peer is silent: a restarted autopilot, switch.
+        Only the vehicle's own autopilot may claim (this system's id, component 1): a ground
+        station's or a stranger's HEARTBEAT never takes the lockstep, however long the peer is
+        silent (a loaded machine can stall a live autopilot past the silence)."""
+        if not any(f.msg_id == MSG_ID_HEARTBEAT and f.system_id == self.system_id
+                   and f.component_id == AUTOPILOT_COMPONENT_ID for f in frames):
             return False
         if time.perf_counter() - peer_heard < PEER_SWITCH_SILENCE_S:
             self.counters.refused_peer_claims += 1
