@@ -421,14 +421,7 @@ class BatchSensorEstimator:
             dpn, dpe, dvn, dve = (np.where(mask, d, 0.0) for d in (dpn, dpe, dvn, dve))
             keep = (self.position.copy(), self.velocity.copy(), self._offset.copy())
         pos, vel, off = self.position, self.velocity, self._offset
-        pos[0] += dpn
-        pos[1] += dpe
-        vel[0] += dvn
-        vel[1] += dve
-        off[0] += dpn
-        off[1] += dpe
-        off[3] += dvn
-        off[4] += dve
+        se.shift_horizontal(pos, vel, off, dpn, dpe, dvn, dve)
         if mask is not None:           # (x + 0.0 is x but for the sign of a zero: keep it exact)
             for now, was in zip((pos, vel, off), keep):
                 now[...] = np.where(mask, now, was)

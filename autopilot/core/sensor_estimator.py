@@ -159,6 +159,20 @@ class Butterworth2:
         return out
 
 
+
+def shift_horizontal(pos, vel, off, dpn, dpe, dvn, dve) -> None:
+    """A horizontal position/velocity correction applied to the navigation state and to the
+    output predictor's offsets (north, east of position; north, east of velocity), in place:
+    lists of floats here, rows of (3, N) arrays in the batch twin (the same additions)."""
+    pos[0] += dpn
+    pos[1] += dpe
+    vel[0] += dvn
+    vel[1] += dve
+    off[0] += dpn
+    off[1] += dpe
+    off[3] += dvn
+    off[4] += dve
+
 class SensorEstimator:
     """One vehicle's estimator; :meth:`update` once per HIL_SENSOR (the lockstep step)."""
 
@@ -609,15 +623,7 @@ class SensorEstimator:
         return True
 
     def _shift_horizontal(self, dpn: float, dpe: float, dvn: float, dve: float) -> None:
-        pos, vel, off = self.position, self.velocity, self._offset
-        pos[0] += dpn
-        pos[1] += dpe
-        vel[0] += dvn
-        vel[1] += dve
-        off[0] += dpn
-        off[1] += dpe
-        off[3] += dvn
-        off[4] += dve
+        shift_horizontal(self.position, self.velocity, self._offset, dpn, dpe, dvn, dve)
 
     def _inject(self) -> None:
         """The filter's error estimate into the state: the attitude rotated by δθ (NED), the

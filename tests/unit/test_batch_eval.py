@@ -39,16 +39,23 @@ SHORT = replace(PAPER, duration_s=2.5)          # the step and the first gust (a
 PARAMS = ParamStore(ParamSchema.load()).values()
 DEFAULTS = be.default_gains(PARAMS)
 
-TAKEOFF = parse_scenario({
-    "name": "takeoff-attitude", "duration_s": 3.0, "seed": 5, "ground": True, "airborne": False,
-    "setpoints": [{"t_s": 0.0, "mode": "attitude", "altitude_m": 2.0, "roll_deg": 3.0,
-                   "pitch_deg": -2.0, "yaw_deg": 10.0}],
-    "disturbances": [{"t_s": 1.5, "duration_s": 0.1, "thrust_n": -0.8, "roll_nm": 0.05,
-                      "yaw_nm": -0.02}],
-    "vehicle": {"mass_scale": 1.1},
-    "vehicle_changes": [{"t_s": 2.0, "mass_scale": 1.3,
-                         "motor_efficiency": [0.9, 1.0, 1.0, 1.0]}],
-})
+def takeoff_scenario(duration_s: float = 3.0, gust_t_s: float = 1.5, change_t_s: float = 2.0):
+    """A take-off from the ground in attitude mode with a gust and a mid-flight plant change
+    (also tests/unit/test_batch_sensors.py's, shorter)."""
+    return parse_scenario({
+        "name": "takeoff-attitude", "duration_s": duration_s, "seed": 5, "ground": True,
+        "airborne": False,
+        "setpoints": [{"t_s": 0.0, "mode": "attitude", "altitude_m": 2.0, "roll_deg": 3.0,
+                       "pitch_deg": -2.0, "yaw_deg": 10.0}],
+        "disturbances": [{"t_s": gust_t_s, "duration_s": 0.1, "thrust_n": -0.8, "roll_nm": 0.05,
+                          "yaw_nm": -0.02}],
+        "vehicle": {"mass_scale": 1.1},
+        "vehicle_changes": [{"t_s": change_t_s, "mass_scale": 1.3,
+                             "motor_efficiency": [0.9, 1.0, 1.0, 1.0]}],
+    })
+
+
+TAKEOFF = takeoff_scenario()
 
 
 def state_loop_flight(scenario):

@@ -14,6 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from test_batch_eval import takeoff_scenario
 
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning import batch_eval as be
@@ -27,15 +28,7 @@ PARAMS = ParamStore(ParamSchema.load()).values()
 # the step, the first GPS fusions and covariance steps, the first gust (at 2 s)
 PAPER = replace(load_scenario("paper-step"), duration_s=2.2)
 # a take-off from the ground with a gust and a mid-flight plant change (the IMU on the ground)
-TAKEOFF = parse_scenario({
-    "name": "takeoff-attitude", "duration_s": 1.5, "seed": 5, "ground": True, "airborne": False,
-    "setpoints": [{"t_s": 0.0, "mode": "attitude", "altitude_m": 2.0, "roll_deg": 3.0,
-                   "pitch_deg": -2.0, "yaw_deg": 10.0}],
-    "disturbances": [{"t_s": 0.8, "duration_s": 0.1, "thrust_n": -0.8, "roll_nm": 0.05,
-                      "yaw_nm": -0.02}],
-    "vehicle": {"mass_scale": 1.1},
-    "vehicle_changes": [{"t_s": 1.0, "mass_scale": 1.3, "motor_efficiency": [0.9, 1.0, 1.0, 1.0]}],
-})
+TAKEOFF = takeoff_scenario(duration_s=1.5, gust_t_s=0.8, change_t_s=1.0)
 AXES_RECORD = (("roll", "roll_rad", 1.0), ("pitch", "pitch_rad", 1.0), ("yaw", "yaw_rad", 1.0),
                ("altitude", "down_m", -1.0))
 
