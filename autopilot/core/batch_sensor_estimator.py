@@ -272,11 +272,7 @@ class BatchSensorEstimator:
         nq = 1.0 / np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         self.q = self.q * nq
         qw, qx, qy, qz = self.q
-        xx, yy, zz = qx * qx, qy * qy, qz * qz
-        xy, xz, yz, wx2, wy2, wz2 = qx * qy, qx * qz, qy * qz, qw * qx, qw * qy, qw * qz
-        r00, r01, r02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz2), 2.0 * (xz + wy2)
-        r10, r11, r12 = 2.0 * (xy + wz2), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx2)
-        r20, r21, r22 = 2.0 * (xz - wy2), 2.0 * (yz + wx2), 1.0 - 2.0 * (xx + yy)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = se.rotation_body_to_ned(qw, qx, qy, qz)
         period_s = (t_us - self._nav_us) * 1e-6
         self._nav_us = t_us
         sx, sy, sz = self._acc_sum

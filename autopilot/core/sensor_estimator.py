@@ -160,6 +160,16 @@ class Butterworth2:
 
 
 
+def rotation_body_to_ned(qw, qx, qy, qz) -> tuple:
+    """The rotation matrix of the unit quaternion (w, x, y, z), row by row (r00, r01, .., r22):
+    floats here, (N,) arrays in the batch twin (the same products and sums)."""
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz, wx2, wy2, wz2 = qx * qy, qx * qz, qy * qz, qw * qx, qw * qy, qw * qz
+    return (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz2), 2.0 * (xz + wy2),
+            2.0 * (xy + wz2), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx2),
+            2.0 * (xz - wy2), 2.0 * (yz + wx2), 1.0 - 2.0 * (xx + yy))
+
+
 def shift_horizontal(pos, vel, off, dpn, dpe, dvn, dve) -> None:
     """A horizontal position/velocity correction applied to the navigation state and to the
     output predictor's offsets (north, east of position; north, east of velocity), in place:
@@ -355,11 +365,7 @@ class SensorEstimator:
         qw, qx, qy, qz = self.q
         n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         self.q = qw, qx, qy, qz = qw * n, qx * n, qy * n, qz * n
-        xx, yy, zz = qx * qx, qy * qy, qz * qz
-        xy, xz, yz, wx2, wy2, wz2 = qx * qy, qx * qz, qy * qz, qw * qx, qw * qy, qw * qz
-        r00, r01, r02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz2), 2.0 * (xz + wy2)
-        r10, r11, r12 = 2.0 * (xy + wz2), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx2)
-        r20, r21, r22 = 2.0 * (xz - wy2), 2.0 * (yz + wx2), 1.0 - 2.0 * (xx + yy)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = rotation_body_to_ned(qw, qx, qy, qz)
         period_s = (t_us - self._nav_us) * 1e-6
         self._nav_us = t_us
         sx, sy, sz = self._acc_sum
