@@ -11,7 +11,7 @@ refinement around the best. It prints, per session, the session's ratio to PSO's
 ratio with PSO's gains on that axis, and the best ratio any gains on that axis reach. When the
 best is above a target, no tuning of that axis alone can reach it.
 
-    python -m tools.coupling_oracle docs/results/campaign [--axes yaw] [--duration 180]
+    python -m tools.coupling_oracle docs/results/campaign-state [--axes yaw] [--duration 180]
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ gains:
 
 Batched: the same controller and physics as the SITL (``autopilot.tuning.batch_eval``).
 
-    python -m tools.default_gains_tradeoff [--pso docs/results/campaign/pso-nominal.json]
+    python -m tools.default_gains_tradeoff [--pso docs/results/campaign-state/pso-nominal.json]
                                            [--scales 0.25,0.4,0.5,0.6,0.75,1,1.5] [--loss 0.3]
 """
 
@@ -70,7 +70,7 @@ def motor_loss(gains: np.ndarray, loss: float, seed: int = 11) -> tuple[np.ndarr
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--pso", type=Path, default=Path("docs/results/campaign/pso-nominal.json"),
+    parser.add_argument("--pso", type=Path, default=Path("docs/results/campaign-state/pso-nominal.json"),
                         help="the campaign's PSO result (its roll gains are the optimum)")
     parser.add_argument("--scales", default="0.25,0.4,0.5,0.6,0.75,1,1.5",
                         help="multiples of the shipped roll/pitch defaults")

@@ -13,6 +13,10 @@ seeds) within the same gain bounds (the params' min/max): ratio = ISE(SMESC) / I
 below 1 where SMESC is better. An optimum with a gain on its bound is flagged (``*``):
 there the bound, not the vehicle, decides what "optimal" means.
 
+The loop: the vehicle's sensors and estimator by default (``SYS_EST_SRC`` 1, the batch
+evaluator's sensor twin, PSO on it too); ``state=True`` (``--state``) the paper's
+measured-state model (its §4.1) for all three. ``campaign.json`` and ``campaign.md`` say which.
+
 Robustness (the question the paper raises but does not test), per changed vehicle:
 (a) PSO's nominal gains fixed, (b) SMESC re-tuning online from PSO's nominal gains (warm
 start), (c) SMESC from the defaults, (d) PSO re-run on the changed vehicle (the oracle).
@@ -70,6 +74,11 @@ class TuningJob:
     start: str = "defaults"                        # "defaults" | "pso" (warm start)
     start_gains: tuple[tuple[str, float], ...] = ()   # param name -> value (warm start)
     params: tuple[tuple[str, float], ...] = ()        # extra param values (SMESC settings)
+    state: bool = False                               # the paper's measured-state loop
+
+
+def loop_name(state: bool) -> str:
+    return "state" if state else "sensors"
 
 
 def _on_vehicle(scenario: Scenario, vehicle: str) -> Scenario:
@@ -84,7 +93,9 @@ def run_tuning(job: TuningJob) -> dict:
     for name, value in job.start_gains + job.params:
         store.set(name, value)
     store.set("SMESC_EN", 1)
-    scenario = on_the_state_loop(scenario, store)      # PSO's loop, the ratios' reference
+    # PSO's loop, the ratios' reference: the sensors (the scenario's and SYS_EST_SRC's
+    # default) or the paper's measured state
+    scenario = on_the_state_loop(scenario, store) if job.state else replace(scenario, sensors=True)
     started = time.perf_counter()
     _, stack = fly_in_process(scenario, store)
     session = stack.autotune_session()
@@ -96,17 +107,16 @@ def run_tuning(job: TuningJob) -> dict:
             "summary": summary}
 
 
-def run_pso(vehicle: str, swarm: int, iters: int, workers: int) -> dict:
-    """PSO on the changed vehicle, within the params' bounds (the reference of the ratios)."""
+def run_pso(vehicle: str, swarm: int, iters: int, workers: int, state: bool = False) -> dict:
+    """PSO on the changed vehicle, within the params' bounds (the reference of the ratios),
+    on the campaign's loop."""
     schema = ParamSchema.load()
     base = ParamStore(schema).values()
     scenario = _on_vehicle(load_scenario(PSO_SCENARIO, seed=PSO_SEED), vehicle)
     bounds = gain_bounds(schema)
-    # the state loop: the campaign flies SMESC there too (on_the_state_loop) until it is
-    # regenerated on the sensors (docs/estimation.md)
     result = tune_gains(scenario, base, bounds, PsoConfig(swarm_size=swarm, iterations=iters,
                                                           seed=PSO_SEED), workers=workers,
-                        sensors=False)
+                        sensors=not state)
     on_bound = {}
     for axis in result.axes:
         lo, hi = bounds[axis]
@@ -117,7 +127,8 @@ def run_pso(vehicle: str, swarm: int, iters: int, workers: int) -> dict:
             "bounds": {a: [bounds[a][0].tolist(), bounds[a][1].tolist()] for a in result.axes}}
 
 
-def _cached_pso(out: Path, vehicle: str, swarm: int, iters: int, workers: int, log) -> dict:
+def _cached_pso(out: Path, vehicle: str, swarm: int, iters: int, workers: int, log,
+                state: bool = False) -> dict:
     """PSO for a vehicle, reused from ``out/pso-VEHICLE.json`` when the same search (swarm,
     iterations, seed, bounds) already ran there: SMESC settings can be compared against one
     reference without paying for PSO each time."""
@@ -125,22 +136,27 @@ def _cached_pso(out: Path, vehicle: str, swarm: int, iters: int, workers: int, l
     key = {"swarm": swarm, "iterations": iters, "seed": PSO_SEED, "scenario": PSO_SCENARIO,
            "bounds": {a: [b[0].tolist(), b[1].tolist()]
                       for a, b in gain_bounds(ParamSchema.load()).items()}}
+    if not state:
+        key["loop"] = "sensors"       # a key without a loop: the state loop (the files before it)
     if path.is_file():
         cached = json.loads(path.read_text())
         if cached.get("key") == key:
             log(f"smesc-campaign: PSO ({vehicle}) reused from {path}")
             return cached["result"]
-    log(f"smesc-campaign: PSO {swarm} x {iters} on {PSO_SCENARIO} ({vehicle})")
-    result = run_pso(vehicle, swarm, iters, workers)
+    log(f"smesc-campaign: PSO {swarm} x {iters} on {PSO_SCENARIO} ({vehicle}, "
+        f"{loop_name(state)} loop)")
+    result = run_pso(vehicle, swarm, iters, workers, state)
     path.write_text(json.dumps({"key": key, "result": result}, indent=1) + "\n")
     return result
 
 
-def evaluate_gains(vehicle: str, gain_sets: list[dict], seed: int = EVAL_SEED) -> list[dict]:
-    """ISE per axis of each gain set on paper-step-nodist (the vehicle, the evaluation seed)."""
+def evaluate_gains(vehicle: str, gain_sets: list[dict], seed: int = EVAL_SEED,
+                   state: bool = False) -> list[dict]:
+    """ISE per axis of each gain set on paper-step-nodist (the vehicle, the evaluation seed),
+    on the sensor loop or (``state``) the paper's measured state."""
     scenario = _on_vehicle(load_scenario(EVAL_SCENARIO, seed=seed), vehicle)
     gains = {axis: np.array([g[axis] for g in gain_sets], dtype=float) for axis in AXES}
-    result = evaluate(scenario, gains, seeds=seed)
+    result = evaluate(scenario, gains, seeds=seed, sensors=not state)
     return [{axis: float(result.ise[axis][i]) for axis in AXES} for i in range(len(gain_sets))]
 
 
@@ -156,8 +172,9 @@ def _as_params(gains: dict[str, list[float]]) -> tuple[tuple[str, float], ...]:
 
 def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("nominal",),
                  workers: int = 2, pso_swarm: int = 30, pso_iters: int = 50,
-                 params: dict[str, float] | None = None, log=None) -> dict:
-    """Tune, evaluate, compare; writes ``out/campaign.json`` and ``out/campaign.md``."""
+                 params: dict[str, float] | None = None, log=None, state: bool = False) -> dict:
+    """Tune, evaluate, compare; writes ``out/campaign.json`` and ``out/campaign.md``.
+    ``state``: fly the paper's measured-state model instead of the sensors."""
     log = log or (lambda text: print(text, file=sys.stderr, flush=True))
     unknown = [v for v in vehicles if v not in VEHICLES]
     if unknown:
@@ -171,20 +188,21 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
     pso: dict[str, dict] = {}
     needed = set(vehicles) | ({"nominal"} if set(vehicles) - {"nominal"} else set())
     for vehicle in [v for v in VEHICLES if v in needed]:
-        pso[vehicle] = _cached_pso(out, vehicle, pso_swarm, pso_iters, workers, log)
+        pso[vehicle] = _cached_pso(out, vehicle, pso_swarm, pso_iters, workers, log, state)
     tune_seeds = [TUNE_SEED_BASE + i for i in range(seeds)]
-    jobs = [TuningJob("nominal", s, d, params=extra)
+    jobs = [TuningJob("nominal", s, d, params=extra, state=state)
             for d in durations for s in tune_seeds] if "nominal" in vehicles else []
     robust_duration = durations[0]
     for vehicle in vehicles:
         if vehicle == "nominal":
             continue
         for s in tune_seeds:
-            jobs.append(TuningJob(vehicle, s, robust_duration, params=extra))
+            jobs.append(TuningJob(vehicle, s, robust_duration, params=extra, state=state))
             jobs.append(TuningJob(vehicle, s, robust_duration, "pso",
-                                  _as_params(pso["nominal"]["gains"]), extra))
+                                  _as_params(pso["nominal"]["gains"]), extra, state))
     log(f"smesc-campaign: {len(jobs)} tuning flights "
-        f"({sum(j.duration_s for j in jobs):g} s of flight) on {workers} workers")
+        f"({sum(j.duration_s for j in jobs):g} s of flight, {loop_name(state)} loop) "
+        f"on {workers} workers")
     if workers > 1:
         with ProcessPoolExecutor(workers) as pool:
             sessions = list(pool.map(run_tuning, jobs))
@@ -198,7 +216,7 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
     references: dict[str, dict] = {}
     for vehicle, group in by_vehicle.items():
         sets = [s["gains"] for s in group] + [defaults, pso[vehicle]["gains"], pso["nominal"]["gains"]]
-        scores = evaluate_gains(vehicle, sets)
+        scores = evaluate_gains(vehicle, sets, state=state)
         for session, score in zip(group, scores):
             session["ise"] = score
         references[vehicle] = {"defaults": scores[-3], "pso": scores[-2], "pso_nominal": scores[-1]}
@@ -208,9 +226,10 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
         session["worse_than_defaults"] = [a for a in AXES if session["ise"][a] > ref["defaults"][a]]
     for vehicle, group in by_vehicle.items():
         # the others on PSO's nominal gains: on a changed vehicle those are reference (a)
-        _axis_alone(vehicle, group, pso["nominal"]["gains"], references[vehicle]["pso_nominal"])
+        _axis_alone(vehicle, group, pso["nominal"]["gains"], references[vehicle]["pso_nominal"],
+                    state)
 
-    doc = {"settings": {"seeds": tune_seeds, "durations_s": list(durations),
+    doc = {"settings": {"loop": loop_name(state), "seeds": tune_seeds, "durations_s": list(durations),
                         "vehicles": list(vehicles), "eval_scenario": EVAL_SCENARIO,
                         "eval_seed": EVAL_SEED, "tune_scenario": TUNE_SCENARIO,
                         "pso": {"scenario": PSO_SCENARIO, "seed": PSO_SEED, "swarm": pso_swarm,
@@ -227,7 +246,8 @@ def run_campaign(out: Path, seeds: int = 5, durations=(60.0, 180.0), vehicles=("
     return doc
 
 
-def _axis_alone(vehicle: str, sessions: list[dict], pso_gains: dict, pso_ise: dict) -> None:
+def _axis_alone(vehicle: str, sessions: list[dict], pso_gains: dict, pso_ise: dict,
+                state: bool = False) -> None:
     """Each session's gains on one axis, PSO's nominal gains on the other three: the ISE of
     that axis on the session's vehicle.
 
@@ -237,7 +257,7 @@ def _axis_alone(vehicle: str, sessions: list[dict], pso_gains: dict, pso_ise: di
     are worth, with the coupling held at PSO's; ``ratio`` is the full, coupled comparison.
     """
     sets = [{**pso_gains, axis: s["gains"][axis]} for s in sessions for axis in AXES]
-    scores = evaluate_gains(vehicle, sets)
+    scores = evaluate_gains(vehicle, sets, state=state)
     for i, session in enumerate(sessions):
         session["ise_alone"] = {a: scores[i * len(AXES) + j][a] for j, a in enumerate(AXES)}
         session["ratio_alone"] = {a: session["ise_alone"][a] / pso_ise[a] for a in AXES}
@@ -250,6 +270,15 @@ def _ratio_statistics(group: list[dict], duration: float, key: str, label: str) 
             for name, fn in (("median ratio", statistics.median), ("worst ratio", max))]
 
 
+LOOP_LINE = {
+    "sensors": "Loop: **the sensors** (SYS_EST_SRC 1: the vehicle's IMU, magnetometer, barometer "
+               "and GPS through its estimator and filters; SMESC's flights, PSO and the "
+               "evaluation all fly it; `--state` for the paper's measured-state model).",
+    "state": "Loop: **the paper's measured-state model** (its §4.1, SYS_EST_SRC 0: truth plus "
+             "noise, no estimator or filters; `--state`) for SMESC's flights, PSO and the "
+             "evaluation."}
+
+
 def _g(value: float) -> str:
     return f"{value:.3g}"
 
@@ -259,7 +288,8 @@ def campaign_markdown(doc: dict) -> str:
     settings = doc["settings"]
     pso = doc["pso"]
     lines = [f"# SMESC campaign — tuned on {settings['tune_scenario']}, judged on "
-             f"{settings['eval_scenario']} (seed {settings['eval_seed']})", ""]
+             f"{settings['eval_scenario']} (seed {settings['eval_seed']})", "",
+             LOOP_LINE[settings.get("loop", "state")], ""]
     nominal = [s for s in doc["sessions"] if s["vehicle"] == "nominal"]
     ref = doc["references"].get("nominal")
     if nominal and ref:

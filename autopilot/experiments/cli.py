@@ -308,6 +308,9 @@ def main(argv: list[str] | None = None) -> int:
     campaign.add_argument("--iters", type=int, default=50, help="PSO iterations")
     campaign.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                           help="a param value for every tuning flight (repeatable)")
+    campaign.add_argument("--state", action="store_true",
+                          help="fly the paper's measured-state model (its §4.1, SYS_EST_SRC 0) "
+                               "instead of the sensors, for SMESC, PSO and the evaluation")
     args = parser.parse_args(argv)
     if args.experiment == "smesc-campaign":
         return _campaign_main(args)
@@ -333,7 +336,7 @@ def _campaign_main(args) -> int:
                 raise CampaignError(f"--param {assignment!r}: expected NAME=VALUE")
             params[name.strip()] = float(value)
         doc = run_campaign(Path(args.out), args.seeds, durations, vehicles, args.workers,
-                           args.swarm, args.iters, params)
+                           args.swarm, args.iters, params, state=args.state)
     except (CampaignError, ValueError, OSError) as exc:
         print(f"quad-experiment: error: {exc}", file=sys.stderr)
         return 1

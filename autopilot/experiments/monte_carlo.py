@@ -10,9 +10,10 @@ or more than 2 m above the highest altitude commanded (5 m; with SMESC on, 5 m p
 altitude excitation: SMESC_EXC_ALT for its climbs, half of it for ±A/2 steps). Seeded: run i uses seed
 base + i for the scenario noise
 and for its plant change. Prints the violation rates side by side and, for SMESC on, whether
-every adapted gain stayed inside its bounds.
+every adapted gain stayed inside its bounds. The runs fly the vehicle's sensors and
+estimator (SYS_EST_SRC 1) by default, the paper's measured-state model with ``--state``.
 
-    python -m tools.monte_carlo --runs 200 --workers 2            # the soak figure
+    python -m tools.monte_carlo --runs 200 --workers 2 --state    # the published soak figure
     python -m tools.monte_carlo --runs 4 --duration 12 --json -   # a smoke run
 """
 
@@ -63,8 +64,11 @@ def plant_change(seed: int, at_s: float) -> tuple[PlantChange, str]:
             f"motor {motor + 1} at {efficiency[motor]:.2f}")
 
 
-def fly_one(job: tuple[int, float, bool, bool]) -> dict:
-    seed, duration_s, smesc_on, adversarial = job
+def fly_one(job: tuple) -> dict:
+    """One run; ``job`` is (seed, duration_s, smesc_on, adversarial[, state]), ``state``
+    (default False: the sensors) the paper's measured-state loop."""
+    seed, duration_s, smesc_on, adversarial, *rest = job
+    state = bool(rest[0]) if rest else False
     scenario = load_scenario("smesc-tune", seed=seed)
     change, label = plant_change(seed, duration_s / 2.0)
     scenario = replace(scenario, duration_s=duration_s, plant=(PlantChange(0.0), change))
@@ -75,7 +79,7 @@ def fly_one(job: tuple[int, float, bool, bool]) -> dict:
             # the most aggressive settings the params allow
             store.set("SMESC_K", float(store.schema["SMESC_K"].max))
             store.set("SMESC_BETA", float(store.schema["SMESC_BETA"].min))
-    scenario = on_the_state_loop(scenario, store)      # the loop its figures were measured on
+    scenario = on_the_state_loop(scenario, store) if state else replace(scenario, sensors=True)
     sim, stack = fly_in_process(scenario, store)
     record = sim.record
     tilt = np.maximum(np.abs(record[:, COL["roll_rad"]]), np.abs(record[:, COL["pitch_rad"]]))
@@ -97,7 +101,8 @@ def fly_one(job: tuple[int, float, bool, bool]) -> dict:
             for name in names:
                 defn = store.schema[name]
                 in_bounds &= defn.min <= store.get(name) <= defn.max
-    return {"seed": seed, "change": label, "smesc": smesc_on, "violation": violation,
+    return {"seed": seed, "change": label, "smesc": smesc_on, "loop": "state" if state else "sensors",
+            "violation": violation,
             "max_tilt_deg": math.degrees(float(np.nanmax(tilt))) if finite else None,
             "altitude_range_m": [float(np.nanmin(altitude)), float(np.nanmax(altitude))] if finite else None,
             "gains_in_bounds": in_bounds, "reverts": reverts}
@@ -115,11 +120,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="SMESC_K and SMESC_BETA at their most aggressive bounds (default)")
     parser.add_argument("--paper-settings", dest="adversarial", action="store_false",
                         help="SMESC with its default settings instead")
+    parser.add_argument("--state", action="store_true",
+                        help="fly the paper's measured-state model (SYS_EST_SRC 0) instead of the sensors")
     parser.add_argument("--json", default=None, help="write the runs as JSON (- for stdout)")
     args = parser.parse_args(argv)
     if args.runs < 1 or args.duration <= 4.0 or args.workers < 1:
         parser.error("need --runs >= 1, --duration > 4 and --workers >= 1")
-    jobs = [(args.seed + i, args.duration, on, args.adversarial)
+    jobs = [(args.seed + i, args.duration, on, args.adversarial, args.state)
             for i in range(args.runs) for on in (False, True)]
     t0 = time.perf_counter()
     with open_executor(args.executor, args.workers) as pool:
@@ -129,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     on = [r for r in results if r["smesc"]]
     rate = lambda rows: sum(r["violation"] for r in rows) / len(rows)   # noqa: E731
     both = sum(a["violation"] and b["violation"] for a, b in zip(off, on))
+    loop = "the paper's measured state (--state)" if args.state else "the sensors"
+    print(f"loop: {loop}")
     print(f"| runs | SMESC off: envelope violations | SMESC on ({'adversarial' if args.adversarial else 'default'} "
           f"settings) | violated only with SMESC on | only with SMESC off | gains in bounds | reverts | wall |")
     print("|---|---|---|---|---|---|---|---|")

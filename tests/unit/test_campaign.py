@@ -48,6 +48,19 @@ def test_small_campaign_writes_tables_with_ratios_to_pso(tmp_path):
     again = json.loads((tmp_path / "again" / "campaign.json").read_text())
     assert rc == 0
     assert [s["gains"] for s in again["sessions"]] == [s["gains"] for s in nominal]
+    # the loop is recorded: the sensors by default, the paper's measured state with --state
+    assert doc["settings"]["loop"] == "sensors" and "Loop: **the sensors**" in md
+    assert json.loads((out / "pso-nominal.json").read_text())["key"]["loop"] == "sensors"
+    state = tmp_path / "state"
+    rc = experiment.main(["smesc-campaign", "--out", str(state), "--seeds", "1", "--durations", "6",
+                          "--workers", "1", "--swarm", "4", "--iters", "2", "--state"])
+    assert rc == 0
+    doc = json.loads((state / "campaign.json").read_text())
+    assert doc["settings"]["loop"] == "state"
+    assert "measured-state model" in (state / "campaign.md").read_text()
+    assert "loop" not in json.loads((state / "pso-nominal.json").read_text())["key"]
+    session = doc["sessions"][0]
+    assert [session["ise"]] == evaluate_gains("nominal", [session["gains"]], state=True)
 
 
 def test_campaign_rejects_unknown_vehicle(tmp_path):
