@@ -9,7 +9,8 @@ result, this tool keeps the session's gains on every other axis and searches the
 seed): seeded random search in log-gain space inside the params' bounds, then a local
 refinement around the best. It prints, per session, the session's ratio to PSO's ISE, the
 ratio with PSO's gains on that axis, and the best ratio any gains on that axis reach. When the
-best is above a target, no tuning of that axis alone can reach it.
+best is above a target, no tuning of that axis alone can reach it. It flies the campaign's
+loop (``settings.loop`` of campaign.json: the sensors, or the paper's measured state).
 
     python -m tools.coupling_oracle docs/results/campaign-state [--axes yaw] [--duration 180]
 """
@@ -41,9 +42,9 @@ def log_bounds(axis: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def best_for_axis(scenario, seed: int, others: dict, axis: str, samples: int,
-                  rng: np.random.Generator, start=()) -> tuple[float, np.ndarray]:
+                  rng: np.random.Generator, start=(), sensors: bool = False) -> tuple[float, np.ndarray]:
     """Lowest ISE on ``axis`` over its gains (``start``: gain sets tried first), the other
-    axes on ``others``."""
+    axes on ``others``; ``sensors``: on the sensor loop (else the paper's measured state)."""
     lo, hi = log_bounds(axis)
     fixed = {a: np.tile(np.asarray(others[a], dtype=float), (samples, 1)) for a in AXES if a != axis}
     candidates = np.exp(rng.uniform(lo, hi, size=(samples, 3)))
@@ -55,7 +56,7 @@ def best_for_axis(scenario, seed: int, others: dict, axis: str, samples: int,
             candidates = best * np.exp(rng.normal(0.0, spread, size=(samples, 3)))
             candidates = np.clip(candidates, np.exp(lo), np.exp(hi))
             candidates[0] = best
-        ise = evaluate(scenario, {**fixed, axis: candidates}, seeds=seed).ise[axis]
+        ise = evaluate(scenario, {**fixed, axis: candidates}, seeds=seed, sensors=sensors).ise[axis]
         k = int(np.nanargmin(ise))
         if ise[k] < best_ise:
             best_ise, best = float(ise[k]), candidates[k].copy()
@@ -76,6 +77,7 @@ def main(argv=None) -> int:
     doc = json.loads((args.campaign / "campaign.json").read_text())
     settings = doc["settings"]
     seed = int(settings["eval_seed"])
+    sensors = settings.get("loop", "state") == "sensors"      # the campaign's loop
     scenario = load_scenario(settings["eval_scenario"], seed=seed)
     pso = doc["pso"]["nominal"]["gains"]
     pso_ise = doc["references"]["nominal"]["pso"]
@@ -90,9 +92,9 @@ def main(argv=None) -> int:
         for axis in axes:
             (with_pso,) = [evaluate(scenario, {a: np.asarray([session["gains"][a] if a != axis else pso[a]],
                                                              dtype=float) for a in AXES},
-                                    seeds=seed).ise[axis]]
+                                    seeds=seed, sensors=sensors).ise[axis]]
             best_ise, best = best_for_axis(scenario, seed, session["gains"], axis, args.samples, rng,
-                                           start=(session["gains"][axis], pso[axis]))
+                                           start=(session["gains"][axis], pso[axis]), sensors=sensors)
             print(f"| {session['duration_s']:g} s | {session['seed']} | {axis} "
                   f"| {session['ise'][axis] / pso_ise[axis]:.2f}× | {float(with_pso[0]) / pso_ise[axis]:.2f}× "
                   f"| {best_ise / pso_ise[axis]:.2f}× | {', '.join(f'{v:.3g}' for v in best)} |")
