@@ -116,11 +116,14 @@ def test_home_commands(procs, tmp_path):
     # bad input changes nothing: NaN latitude in COMMAND_LONG without param1 = 1
     ack = vehicle.command(MAV.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, math.nan, math.nan, math.nan)
     assert ack.result == MAV.MAV_RESULT_DENIED
-    # param1 = 1: here
+    # param1 = 1: here, the vehicle's position estimate (on the sensors it wanders by the
+    # GPS's noise on the ground, 0.1-0.3 m in the first second: compare with the estimate)
     assert vehicle.command(MAV.MAV_CMD_DO_SET_HOME, 1).result == MAV.MAV_RESULT_ACCEPTED
+    here = vehicle.recv("LOCAL_POSITION_NED", 3)
     vehicle.command(MAV.MAV_CMD_GET_HOME_POSITION)
-    home = vehicle.recv("HOME_POSITION", 3, lambda m: abs(m.x) < 0.1)
-    assert home is not None and abs(home.y) < 0.1
+    home = vehicle.recv("HOME_POSITION", 3, lambda m: math.hypot(m.x - 20.0, m.y - 10.0) > 5.0)
+    assert home is not None and here is not None
+    assert abs(home.x - here.x) < 0.1 and abs(home.y - here.y) < 0.1
 
 
 @pytest.mark.heavy
