@@ -21,14 +21,12 @@ import math
 from dataclasses import replace
 
 import autopilot.core.ins_filter as ins_filter
-import autopilot.sitl.inprocess as inprocess
 from autopilot.sitl.inprocess import fly_in_process
 from autopilot.tuning.report import estimator_metrics
 from autopilot.vehicle.flight_stack import ESTIMATE_LOG_COLUMNS
 from params.schema import ParamSchema
 from params.store import ParamStore
 from simlink.contract.scenario import load_scenario
-from simlink.hil_sensors import SensorFrames
 from simlink.sensors import ImuParams, MagParams, SensorParams
 
 RAW = {"accel": 0.1, "mag": 5.0e-3, "gyro": 8.7e-3}
@@ -55,12 +53,7 @@ def fly(scenario_name: str, seed: int, sensors: SensorParams) -> dict:
     scenario = replace(load_scenario(scenario_name), seed=seed, sensors=True)
     store = ParamStore(ParamSchema.load())
     store.set("SYS_EST_SRC", 1)
-    served = inprocess.SensorFrames
-    inprocess.SensorFrames = lambda sim: SensorFrames(sim, sensors)
-    try:
-        sim, stack = fly_in_process(scenario, store)
-    finally:
-        inprocess.SensorFrames = served
+    sim, stack = fly_in_process(scenario, store, sensor_params=sensors)
     return estimator_metrics(sim.record, stack.estimate_log, list(ESTIMATE_LOG_COLUMNS))
 
 

@@ -25,6 +25,7 @@ from simlink.contract.wire import (
     Mavlink2Encoder,
 )
 from simlink.hil_sensors import SensorFrames
+from simlink.sensors import SensorParams
 from simlink.simulator import Simulator
 
 if TYPE_CHECKING:
@@ -42,15 +43,18 @@ def on_the_state_loop(scenario: Scenario, params: ParamStore) -> Scenario:
 def fly_in_process(scenario: Scenario, params: ParamStore, airframe: QuadrotorParams = NOMINAL,
                    home: Home = Home(), system_id: int = 1,
                    stack: FlightStack | None = None, sensors: bool | None = None,
-                   after_step: Callable[[int], None] | None = None
+                   after_step: Callable[[int], None] | None = None,
+                   sensor_params: SensorParams | None = None,
                    ) -> tuple[Simulator, FlightStack]:
     """Run ``scenario`` to its end; returns the simulator (truth record) and the stack.
     ``sensors`` (default: the scenario's, true unless it says ``sensors: false``) serves the
     simulator's sensor mode, as ``quad-sim`` does by default; the stack then needs SYS_EST_SRC
     1 (its default), the state mode SYS_EST_SRC 0 (:func:`on_the_state_loop`). ``after_step(time_usec)``
-    runs after each step, as the process's streams and logger do."""
+    runs after each step, as the process's streams and logger do. ``sensor_params`` replaces
+    the sensor models' magnitudes (default: :class:`SensorParams`, what quad-sim serves)."""
     sim = Simulator(scenario, airframe, home)
-    frames = SensorFrames(sim) if (scenario.sensors if sensors is None else sensors) else None
+    served = scenario.sensors if sensors is None else sensors
+    frames = SensorFrames(sim, sensor_params or SensorParams()) if served else None
     if stack is None:
         stack = FlightStack(params, scenario, airframe, home, log_steps=scenario.step_count)
     sim_encoder = Mavlink2Encoder(system_id, 0)       # PX4's simulator uses component 0
