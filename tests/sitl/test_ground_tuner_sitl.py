@@ -30,6 +30,7 @@ from autopilot.tuning.ground_tuner import (
     EXIT_REFUSED,
 )
 from autopilot.tuning.report import axis_metrics
+from params.qgc_file import import_qgc
 from params.schema import ParamSchema
 from params.store import ParamStore
 from simlink.contract.scenario import load_scenario
@@ -99,16 +100,15 @@ def test_ground_session_beats_the_defaults_on_every_axis(procs, tmp_path):
         assert rate >= 0.8 * doc["telemetry_rates_hz"]["requested"][name]
     assert all(entry["updates"] >= 5 for entry in doc["smesc"].values())
 
-    # the scripted step flight of the evaluation with the tuned gains, as a user flies it
-    out = tmp_path / "eval-tuned"
-    rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--scenario", "paper-step-nodist",
-                                    "--params", str(tmp_path / "tune" / "tuned.params")], out)
-    assert rc == 0, stderr
-    metrics = json.loads((out / "metrics.json").read_text())
-    tuned_ise = {axis: metrics["axes"][axis]["ise"] for axis in tuned}
-    # the same flight with the defaults, in-process: the SITL's exact code path without the
-    # sockets (bit-identical to the two-process flight, and 5x quicker on a loaded machine)
+    # the scripted step flight of the evaluation with the tuned gains and with the defaults,
+    # in-process: the SITL's exact code path without the sockets (bit-identical to the
+    # two-process flight, tests/sitl/test_sitl_flight.py, and 5x quicker on a loaded machine)
     scenario = load_scenario("paper-step-nodist")
+    tuned_params = ParamStore(SCHEMA)
+    import_qgc(tuned_params, tmp_path / "tune" / "tuned.params")
+    sim, _ = fly_in_process(scenario, tuned_params)
+    tuned_ise = {axis: m["ise"] for axis, m in axis_metrics(sim.record, scenario).items()
+                 if axis in tuned}
     sim, _ = fly_in_process(scenario, ParamStore(SCHEMA))
     defaults_ise = {axis: m["ise"] for axis, m in axis_metrics(sim.record, scenario).items()}
     print("paper-step-nodist ISE, tuned:", tuned_ise, "defaults:", defaults_ise)

@@ -12,10 +12,13 @@ import pytest
 from pymavlink import mavutil
 
 from autopilot.core.control import AXES
+from autopilot.sitl.inprocess import fly_in_process
 from autopilot.testing.live_vehicle import LiveVehicle
+from autopilot.tuning.report import axis_metrics
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
 from params.store import ParamStore
+from simlink.contract.scenario import load_scenario
 
 MAV = mavutil.mavlink
 
@@ -46,13 +49,17 @@ def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
     import_qgc(store, tuned)                                 # loadable, every value valid
     assert store.get("SMESC_EN") == 0
 
+    # the validation flights in-process: quad-sitl's exact code path without the sockets
+    # (bit-identical to the two-process flight, tests/sitl/test_sitl_flight.py), since the
+    # claim here is the tuned gains, and the processes flew the main job above
     ise = {}
-    for label, args in (("default", []), ("tuned", ["--params", str(tuned)])):
-        out = tmp_path / label
-        rc, _, stderr = procs.run_sitl(["--tuner", "fixed", "--seed", "99", *args], out)
-        assert rc == 0, stderr
-        axes = json.loads((out / "metrics.json").read_text())["axes"]
-        ise[label] = {axis: axes[axis]["ise"] for axis in AXES}
+    scenario = load_scenario("paper-step", seed=99)
+    for label, params_file in (("default", None), ("tuned", tuned)):
+        params = ParamStore(ParamSchema.load())
+        if params_file is not None:
+            import_qgc(params, params_file)
+        sim, _ = fly_in_process(scenario, params)
+        ise[label] = {axis: m["ise"] for axis, m in axis_metrics(sim.record, scenario).items()}
     better = [axis for axis in AXES if ise["tuned"][axis] < ise["default"][axis]]
     print("validation ISE (seed 99):", ise)
     assert len(better) >= 3 and {"roll", "pitch", "yaw"} <= set(better), ise
