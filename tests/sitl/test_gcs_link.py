@@ -11,6 +11,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
+from autopilot.sitl.supervisor import Supervisor
 from autopilot.testing.live_vehicle import LiveVehicle
 from params.qgc_file import import_qgc
 from params.schema import ParamSchema
@@ -25,7 +26,29 @@ def vehicle(procs, tmp_path):
     return LiveVehicle(procs, tmp_path / "vehicle")
 
 
-def test_heartbeat_declares_px4_quadrotor(vehicle):
+@pytest.fixture(scope="module")
+def _ground_vehicle(tmp_path_factory):
+    """One vehicle on the ground for the tests that only read it or are refused (a refused
+    PARAM_SET changes nothing, which those tests check): a process pair per worker for the
+    module, not one per test. Its PIDs are killed at the module's end, whatever the outcome."""
+    registry = Supervisor()
+    try:
+        # paced at real time: it idles between its tests, and a free-running lockstep would
+        # spend a core on that
+        yield LiveVehicle(registry, tmp_path_factory.mktemp("ground-vehicle"), speed_factor=1.0)
+    finally:
+        registry.cleanup()
+
+
+@pytest.fixture
+def ground_vehicle(_ground_vehicle):
+    """The module's ground vehicle, with what earlier tests left unread discarded."""
+    _ground_vehicle.drain()
+    return _ground_vehicle
+
+
+def test_heartbeat_declares_px4_quadrotor(ground_vehicle):
+    vehicle = ground_vehicle
     hb = vehicle.recv("HEARTBEAT", 5, lambda m: m.get_srcSystem() == 1)
     assert hb is not None
     assert hb.get_srcComponent() == 1
@@ -36,7 +59,8 @@ def test_heartbeat_declares_px4_quadrotor(vehicle):
     assert (hb.custom_mode >> 16) & 0xFF == 4 and (hb.custom_mode >> 24) & 0xFF == 3
 
 
-def test_param_list_is_complete_and_indexed(vehicle):
+def test_param_list_is_complete_and_indexed(ground_vehicle):
+    vehicle = ground_vehicle
     assert vehicle.recv("HEARTBEAT", 5) is not None
     t0 = time.perf_counter()
     vehicle.gcs.mav.param_request_list_send(1, 1)
@@ -52,7 +76,8 @@ def test_param_list_is_complete_and_indexed(vehicle):
     print(f"param list: {N_PARAMS} params in {elapsed * 1000:.1f} ms")
 
 
-def test_param_read_by_name_and_index_int_bytewise(vehicle):
+def test_param_read_by_name_and_index_int_bytewise(ground_vehicle):
+    vehicle = ground_vehicle
     vehicle.gcs.mav.param_request_read_send(1, 1, b"ALT_KP", -1)
     msg = vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "ALT_KP")
     assert msg is not None and msg.param_type == MAV.MAV_PARAM_TYPE_REAL32
@@ -85,7 +110,8 @@ def _value(vehicle, name):
     ("SYS_PARAM_VER", struct.unpack("<f", struct.pack("<i", 2))[0], 6, "READ_ONLY"),
     ("NAV_DLL_ACT", struct.unpack("<f", struct.pack("<i", 4))[0], 6, "VALUE_OUT_OF_RANGE"),
 ])
-def test_param_set_errors_change_nothing(vehicle, name, value, ptype, error):
+def test_param_set_errors_change_nothing(ground_vehicle, name, value, ptype, error):
+    vehicle = ground_vehicle
     before = None if name == "NO_SUCH_PARAM" else _value(vehicle, name)
     vehicle.param_set(name, value, ptype)
     err = vehicle.recv("PARAM_ERROR", 3, lambda m: m.param_id == name)
@@ -192,7 +218,8 @@ def test_message_interval_request_message_and_capabilities(vehicle):
     assert vehicle.command(MAV.MAV_CMD_SET_MESSAGE_INTERVAL, 99999, 1000).result == MAV.MAV_RESULT_UNSUPPORTED
 
 
-def test_ftp_is_answered_with_nak(vehicle):
+def test_ftp_is_answered_with_nak(ground_vehicle):
+    vehicle = ground_vehicle
     payload = bytearray(251)
     struct.pack_into("<HBBBBB", payload, 0, 7, 0, 15, 0, 0, 0)   # OpenFileRO
     vehicle.gcs.mav.file_transfer_protocol_send(0, 1, 1, payload)
