@@ -22,6 +22,12 @@ def read_autopilot_ports(proc: subprocess.Popen, timeout_s: float = 20.0) -> tup
     return int(words[1]), int(words[3]), int(words[5])
 
 
+#: the pace for a vehicle that mostly waits on the ground for a test's messages: a
+#: free-running lockstep (speed 0) spends a core stepping a vehicle nobody flies while the test
+#: waits for a reply, a subprocess or a timeout; at 2x real time that idling costs a fifth of it
+GROUND_PACE = 2.0
+
+
 class LiveVehicle:
     """quad-sim (keep running) + quad-autopilot on ephemeral ports; ``gcs`` is a mavutil link."""
 

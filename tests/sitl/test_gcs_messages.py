@@ -8,7 +8,7 @@ import time
 
 from pymavlink import mavutil
 
-from autopilot.testing.live_vehicle import LiveVehicle
+from autopilot.testing.live_vehicle import GROUND_PACE, LiveVehicle
 from simlink.contract.frames import euler_to_quaternion, quaternion_to_euler
 from simlink.contract.geodesy import Home
 
@@ -74,7 +74,8 @@ def test_setup_signing_rotates_the_key_only_over_an_authenticated_link(procs, tm
     key_file = tmp_path / "key"
     old_key, new_key = os.urandom(32), os.urandom(32)
     key_file.write_bytes(old_key)
-    vehicle = LiveVehicle(procs, tmp_path / "v", extra_ap_args=["--signing-key", str(key_file)])
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=GROUND_PACE,
+                          extra_ap_args=["--signing-key", str(key_file)])
     # unsigned SETUP_SIGNING (an attacker on the network): refused, key file untouched
     vehicle.gcs.mav.setup_signing_send(1, 1, list(new_key), 1)
     assert vehicle.recv("STATUSTEXT", 5, lambda m: "SETUP_SIGNING refused" in m.text

@@ -9,14 +9,14 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from autopilot.testing.live_vehicle import LiveVehicle
+from autopilot.testing.live_vehicle import GROUND_PACE, LiveVehicle
 from simlink.contract.geodesy import Home, ned_to_geodetic_e7
 
 MAV = mavutil.mavlink
 
 
 def test_timesync_request_is_answered_with_our_time_and_its_ts1(procs, tmp_path):
-    vehicle = LiveVehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=GROUND_PACE)
     att = vehicle.recv("ATTITUDE", 5)
     vehicle.gcs.mav.timesync_send(0, 123456789)
     reply = vehicle.recv("TIMESYNC", 5)
@@ -31,7 +31,7 @@ def test_timesync_request_is_answered_with_our_time_and_its_ts1(procs, tmp_path)
 
 
 def test_ping_request_is_echoed_to_the_sender(procs, tmp_path):
-    vehicle = LiveVehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=GROUND_PACE)
     vehicle.gcs.mav.ping_send(1_700_000_000_000_000, 77, 0, 0)
     reply = vehicle.recv("PING", 5)
     assert reply is not None
@@ -57,7 +57,7 @@ def global_of(north_m: float, east_m: float) -> tuple[int, int]:
 
 
 def test_command_int_goes_where_command_long_goes(procs, tmp_path):
-    vehicle = LiveVehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=GROUND_PACE)
     # the same answers as COMMAND_LONG for commands without a position
     vehicle.gcs.mav.command_int_send(1, 1, 0, MAV.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 0, 0,
                                      1, 0, 0, 0, 0, 0, 0)
@@ -180,7 +180,7 @@ def test_takeoff_reposition_and_change_speed_by_command_int(procs, tmp_path):
 
 
 def test_preflight_storage_and_reboot(procs, tmp_path):
-    vehicle = LiveVehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=GROUND_PACE)
     vehicle.param_set("MPC_XY_CRUISE", 7.0)
     assert vehicle.recv("PARAM_VALUE", 3, lambda m: m.param_id == "MPC_XY_CRUISE") is not None
     # write: already saved by the PARAM_SET; the file holds it

@@ -13,7 +13,7 @@ from test_gcs_services import command_int, global_of
 from test_mission_protocol import download, item, upload
 from test_return_to_launch import set_params
 
-from autopilot.testing.live_vehicle import LiveVehicle
+from autopilot.testing.live_vehicle import GROUND_PACE, LiveVehicle
 
 MAV = mavutil.mavlink
 FENCE = MAV.MAV_MISSION_TYPE_FENCE
@@ -119,7 +119,7 @@ def test_an_inclusion_circle_stops_reposition_and_offboard_flight(procs, tmp_pat
 
 
 def test_a_malformed_fence_is_refused_and_the_old_one_kept(procs, tmp_path):
-    vehicle = LiveVehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=GROUND_PACE)
     good = [circle(0, 0.0, 0.0, 30.0)]
     assert upload(vehicle, good, FENCE) == MAV.MAV_MISSION_ACCEPTED
     # a polygon of 2 vertices

@@ -11,7 +11,7 @@ import time
 from pymavlink import mavutil
 from test_gcs_services import global_of
 
-from autopilot.testing.live_vehicle import LiveVehicle
+from autopilot.testing.live_vehicle import GROUND_PACE, LiveVehicle
 
 MAV = mavutil.mavlink
 REL = MAV.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
@@ -69,7 +69,7 @@ def three_items():
 
 
 def test_upload_download_rejections_and_persistence(procs, tmp_path):
-    vehicle = LiveVehicle(procs, tmp_path / "v")
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=GROUND_PACE)
     # QGC asks for all three lists on connect: each is answered (empty for now)
     for mission_type in (0, 1, 2):
         assert download(vehicle, mission_type) == []

@@ -11,7 +11,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.generator.mavcrc import x25crc
 
-from autopilot.testing.live_vehicle import LiveVehicle
+from autopilot.testing.live_vehicle import GROUND_PACE, LiveVehicle
 
 MAV = mavutil.mavlink
 
@@ -52,7 +52,8 @@ def tampered(frame: bytes) -> bytes:
 
 def test_only_correctly_signed_fresh_messages_are_accepted(procs, tmp_path, key_file):
     key = bytes.fromhex(key_file.read_text())
-    vehicle = LiveVehicle(procs, tmp_path / "v", extra_ap_args=["--signing-key", str(key_file)])
+    vehicle = LiveVehicle(procs, tmp_path / "v", speed_factor=GROUND_PACE,
+                          extra_ap_args=["--signing-key", str(key_file)])
     right = signed_packer(key)
     vehicle.gcs.mav.param_request_read_send(1, 1, b"ATT_ROLL_KP", -1)     # unsigned: ignored
     assert vehicle.recv("PARAM_VALUE", 1.0) is None
