@@ -1,8 +1,18 @@
 """Settings for the whole suite."""
 
 import os
+import sys
 
 from hypothesis import settings
+
+# compiled bytecode is kept (in __pycache__, ignored by git) even where the environment says
+# not to (PYTHONDONTWRITEBYTECODE=1, as on these machines): without it every process the suite
+# starts (about 200 quad-sim, quad-autopilot, quad-sitl, quad-gcs, ...) compiled every module
+# it imports from source, 0.1 s of CPU each, and every pytest worker re-wrote and compiled every
+# test module (collection 9.6 s of CPU against 5.1 s). Set before the test modules are imported
+# (this is an initial conftest), and inherited by the workers and every subprocess.
+sys.dont_write_bytecode = False
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 
 # no wall-clock deadline on property tests: these shared 2-core machines are often loaded,
 # and a test's claim is never how fast one example runs (speed is tools/bench.py's job)
