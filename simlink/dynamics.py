@@ -196,10 +196,11 @@ class ScalarRk4:
     ``Iy - Iz``, ``1 / tau``) computed once per plant phase. A change to the plant is an edit
     of :func:`state_derivative` alone.
 
-    ``first_stage(state, wrench)``: the part of the step that needs neither the rotor command
-    nor dt (RK4's first-stage accelerations): the simulator computes it while it waits for the
-    command, then passes it to ``step(state, rotor_cmd, dt_s, wrench, first_stage=None)``,
-    which returns the next state as a list.
+    ``first_stage(state, dt_s, wrench)``: the part of the step that does not need the rotor
+    command (RK4's first-stage accelerations; the second and third stages' attitudes with their
+    sines and cosines): the simulator computes it while it waits for the command, then passes
+    it to ``step(state, rotor_cmd, dt_s, wrench, ahead=None)``, which returns the next state as
+    a list.
     """
 
     __slots__ = ("_rotor", "const", "first_stage", "step")

@@ -202,10 +202,12 @@ def scalar_rk4_source(rk4: Callable, const_fields: Sequence[str], state_names: S
     """Source of ``build(consts) -> (first_stage, step)`` for one vehicle, traced from ``rk4``.
 
     ``rk4(state, rotor_cmd, const, dt_s, wrench, xp)`` returns the next state as a list (the
-    readable RK4 of the readable derivative). ``first_stage(state, wrench)`` computes the part
-    of the step that needs neither the rotor command nor dt (the first stage's accelerations),
-    which the simulator evaluates while it waits for the command; ``step(state, rotor_cmd,
-    dt_s, wrench, first_stage=None)`` the rest.
+    readable RK4 of the readable derivative). ``first_stage(state, dt_s, wrench)`` computes
+    every node of the step that does not need the rotor command (the first stage's
+    accelerations, and the second and third stages' attitudes and their sines and cosines,
+    which follow from the first stage's rates and dt alone), which the simulator evaluates
+    while it waits for the command; ``step(state, rotor_cmd, dt_s, wrench, ahead=None)`` the
+    rest (``ahead``: ``first_stage``'s result for the same state, dt and wrench).
     """
     g = Graph()
     state = [g.input(n, "state") for n in state_names]
@@ -222,7 +224,8 @@ def scalar_rk4_source(rk4: Callable, const_fields: Sequence[str], state_names: S
     names = {i: op[1] for i, op in enumerate(g.ops) if op[0] == "in"}
     computed = [i for i, op in enumerate(g.ops) if need[i] and op[0] != "in"]
     hoisted = [i for i in computed if g.deps[i] <= {"const"}]
-    ahead = [i for i in computed if i not in hoisted and g.deps[i] <= {"const", "state", "wrench"}]
+    ahead = [i for i in computed if i not in hoisted
+             and g.deps[i] <= {"const", "state", "wrench", "dt"}]
     rest = [i for i in computed if i not in hoisted and i not in ahead]
     ahead_set = set(ahead)
     handed = sorted({a for i in rest for a in g.ops[i][1:] if a in ahead_set}
@@ -237,14 +240,14 @@ def scalar_rk4_source(rk4: Callable, const_fields: Sequence[str], state_names: S
     src = ["def build(consts, _sin=math.sin, _cos=math.cos, _sqrt=math.sqrt):",
            f"    ({', '.join(const_fields)}{',' if const_fields else ''}) = consts"]
     src += emit.lines(hoisted, "    ")
-    src += ["", "    def first_stage(state, wrench=(0.0, 0.0, 0.0, 0.0)):",
+    src += ["", "    def first_stage(state, dt_s, wrench=(0.0, 0.0, 0.0, 0.0)):",
             f"        {state_args} = state", "        f0, f1, f2, f3 = wrench"]
     src += emit.lines(ahead, "        ")
     src += [f"        return ({emit.returned(handed)}{',' if handed else ''})", "",
             "    def step(state, rotor_cmd, dt_s, wrench=(0.0, 0.0, 0.0, 0.0), ahead=None):",
             f"        {state_args} = state", "        c1, c2, c3, c4 = rotor_cmd",
             "        f0, f1, f2, f3 = wrench",
-            f"        ({''.join(names[i] + ', ' for i in handed)}) = first_stage(state, wrench) "
+            f"        ({''.join(names[i] + ', ' for i in handed)}) = first_stage(state, dt_s, wrench) "
             "if ahead is None else ahead"]
     src += emit.lines(rest, "        ")
     src += [f"        return [{emit.returned(outputs)}]", "",

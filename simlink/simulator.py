@@ -249,7 +249,7 @@ class Simulator:
         t_s = self.step_index * self.dt_s
         self._plant_for(t_s)
         wrench = self.scenario.wrench_at(t_s)
-        self._prepared = (self.step_index, wrench, self._rk4.first_stage(self.state, wrench))
+        self._prepared = (self.step_index, wrench, self._rk4.first_stage(self.state, self.dt_s, wrench))
 
     def step(self, motors: tuple[float, float, float, float], armed: bool) -> None:
         """Hold ``motors`` (normalized, [0, 1]) over [t_k, t_k + dt] and advance to t_k+1."""

@@ -70,7 +70,7 @@ def test_scalar_rk4_is_bit_identical_to_rk4_step(pos, att, rates, rotors, cmd, w
     assert got == expected            # float ==, element by element: bit-identical
     assert [math.copysign(1.0, v) for v in got] == [math.copysign(1.0, v) for v in expected]
     # with the first stage computed ahead (the simulator's background work)
-    ahead = rk4.step(state, tuple(cmd), dt, tuple(wrench), rk4.first_stage(state, tuple(wrench)))
+    ahead = rk4.step(state, tuple(cmd), dt, tuple(wrench), rk4.first_stage(state, dt, tuple(wrench)))
     assert [math.copysign(1.0, v) for v in ahead] == [math.copysign(1.0, v) for v in expected]
     assert ahead == expected
 

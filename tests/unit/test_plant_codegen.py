@@ -65,7 +65,7 @@ def test_an_edited_plant_gives_a_scalar_kernel_that_follows_the_edit_bit_for_bit
             wrench = tuple(float(v) for v in rng.normal(0.0, 0.2, 4))
             expected = rk4_with_drag(s, cmd, const, 1e-3, wrench, math)
             assert _bits(step(s, cmd, 1e-3, wrench)) == _bits(expected)
-            assert _bits(step(s, cmd, 1e-3, wrench, first_stage(s, wrench))) == _bits(expected)
+            assert _bits(step(s, cmd, 1e-3, wrench, first_stage(s, 1e-3, wrench))) == _bits(expected)
             # the edit reached the kernel: the nominal one differs where a velocity is non-zero
             assert _bits(nominal.step(s, cmd, 1e-3, wrench)[3:6]) != _bits(expected[3:6])
 
