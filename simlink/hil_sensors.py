@@ -67,6 +67,10 @@ class SensorFrames:
         self._gps_mav = None       # pymavlink's encoder for HIL_GPS
         self._stuck = None         # the IMU reading a stuck IMU repeats
         self.gps_fixes = 0
+        self._pushed_us = None     # the time of the last truth pushed to the GPS
+        self._ahead = False        # background() is in use
+        self._fix_ahead = None     # (time, fix) of the next step, read by background()
+        self._gps_frame_ahead = None   # (time, sequence number, HIL_GPS frame) of that fix
 
     def read(self) -> tuple[HilSensor, GpsFix | None]:
         """The sensors at the simulator's current time: HIL_SENSOR, and a HIL_GPS fix if one is
@@ -85,10 +89,20 @@ class SensorFrames:
         pressure_alt, pressure_hpa = baro.pressure_altitude_m, baro.abs_pressure_hpa
         s = sim.state
         gps = self.gps
-        gps.push(t_us, s[0:3], s[3:6])
-        fix = None
-        if gps.due(t_us):
-            fix = gps.read(t_us)
+        ahead = self._fix_ahead
+        if ahead is not None:
+            self._fix_ahead = None
+            if ahead[0] != t_us:
+                raise RuntimeError("background() must be followed by exactly one Simulator.step")
+            fix = ahead[1]
+        else:
+            # (with background() in use, it pushes this step's truth after the datagram is
+            # sent: a fix reads truth at least a step old)
+            if self._pushed_us != t_us and (self._pushed_us is None or not self._ahead
+                                            or gps.delay_us < sim.dt_us):
+                self._pushed_us = t_us
+                gps.push_ned(t_us, s[0], s[1], s[2], s[3], s[4], s[5])
+            fix = gps.read(t_us) if gps.due(t_us) else None
         faults = sim.scenario.sensor_faults
         if faults:
             t_s = sim.time_s
@@ -116,6 +130,44 @@ class SensorFrames:
                                    baro.diff_pressure_hpa, pressure_alt, baro.temperature_c, fields, 0))
         return sensor, fix
 
+    def background(self, encoder: Mavlink2Encoder | None = None) -> None:
+        """The next step's sensor work that needs no answer, done while the autopilot computes
+        (the sim-link server calls it after sending a step's datagram and before
+        :meth:`Simulator.step`): this step's truth into the GPS's delay line, the next IMU,
+        magnetometer and barometer readings' noise, and the next step's GPS fix when one is
+        due (its truth is ``delay`` old, so already pushed), packed as HIL_GPS for
+        ``encoder``'s next datagram. The readings are the same with or without it (the
+        models draw the same numbers in the same order); exactly one :meth:`Simulator.step`
+        must follow before the next :meth:`read`."""
+        self._ahead = True
+        sim = self.sim
+        t_us = sim.time_usec
+        gps = self.gps
+        if self._pushed_us != t_us:
+            self._pushed_us = t_us
+            s = sim.state
+            gps.push_ned(t_us, s[0], s[1], s[2], s[3], s[4], s[5])
+        self.imu.prepare()
+        next_us = t_us + sim.dt_us
+        if next_us % MAG_BARO_PERIOD_US == 0:
+            self.mag.prepare()
+            self.baro.prepare()
+        if self._fix_ahead is None and gps.delay_us >= sim.dt_us and gps.due(next_us):
+            fix = gps.read(next_us)
+            self._fix_ahead = (next_us, fix)
+            if encoder is not None:
+                seq = (encoder.seq + 1) & 0xFF          # after the next HIL_SENSOR's
+                self._gps_frame_ahead = (next_us, seq, self._pack_gps(fix, encoder, seq))
+
+    def _pack_gps(self, fix: GpsFix, encoder: Mavlink2Encoder, seq: int) -> bytes:
+        """HIL_GPS for ``fix``, by pymavlink's encoder, with sequence number ``seq``."""
+        mav = self._gps_mav
+        if mav is None or mav.srcSystem != encoder.system_id or mav.srcComponent != encoder.component_id:
+            mav = self._gps_mav = mavlink.MAVLink(None, srcSystem=encoder.system_id,
+                                                  srcComponent=encoder.component_id)
+        mav.seq = seq          # (pack() uses the number, send() would count it)
+        return mavlink.MAVLink_hil_gps_message(*fix).pack(mav)
+
     def datagram(self, encoder: Mavlink2Encoder) -> bytes:
         """The sensor mode's datagram for the current step (:meth:`read`): HIL_SENSOR, then
         HIL_GPS when a fix is due (pymavlink's encoder: ten times a second), one sequence
@@ -123,13 +175,16 @@ class SensorFrames:
         sensor, fix = self.read()
         datagram = encoder.encode_hil_sensor(sensor)
         if fix is not None:
-            mav = self._gps_mav
-            if mav is None or mav.srcSystem != encoder.system_id:
-                mav = self._gps_mav = mavlink.MAVLink(None, srcSystem=encoder.system_id,
-                                                      srcComponent=encoder.component_id)
-            mav.seq = encoder.seq
-            datagram += mavlink.MAVLink_hil_gps_message(*fix).pack(mav)
-            encoder.seq = (encoder.seq + 1) & 0xFF      # (pack() uses the number, send() would count it)
+            seq = encoder.seq
+            ahead = self._gps_frame_ahead
+            if (ahead is not None and ahead[0] == sensor.time_usec and ahead[1] == seq
+                    and self._gps_mav.srcSystem == encoder.system_id
+                    and self._gps_mav.srcComponent == encoder.component_id):
+                datagram += ahead[2]
+            else:
+                datagram += self._pack_gps(fix, encoder, seq)
+            encoder.seq = (seq + 1) & 0xFF
+        self._gps_frame_ahead = None
         return datagram
 
     def floors(self) -> dict:

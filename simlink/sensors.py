@@ -305,6 +305,7 @@ class ImuModel:
             params.accel_bias_random_walk_m_s3_rt_hz, params.accel_bias_correlation_time_s, sample_dt_s)
         self._sum = [0.0] * 6
         self._count = 0
+        self._ahead = None         # the next sample's noise, drawn by prepare()
 
     def add(self, accel_frd_m_s2, gyro_frd_rad_s) -> None:
         """One sample of the true specific force (m/s²) and body rates (rad/s), FRD."""
@@ -312,6 +313,8 @@ class ImuModel:
 
     def add_frd(self, ax: float, ay: float, az: float, gx: float, gy: float, gz: float) -> None:
         """:meth:`add` with the six components as floats (the per-physics-step path)."""
+        if self._ahead is not None:
+            raise ValueError("prepare() drew a sample() ahead: take it with sample()")
         n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self._normals.row()
         gb, ab = self.gyro_walk_frd_rad_s, self.accel_walk_frd_m_s2
         g0, a0 = self.gyro_turn_on_frd_rad_s, self.accel_turn_on_frd_m_s2
@@ -334,17 +337,35 @@ class ImuModel:
         sum of one sample is the sample), without the sums; nothing may be pending."""
         if self._count:
             raise ValueError("samples pending: read() them first")
-        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self._normals.row()
-        gb, ab = self.gyro_walk_frd_rad_s, self.accel_walk_frd_m_s2
+        ahead = self._ahead
+        if ahead is None:
+            ahead = self._draw()
+        self._ahead = None
+        gb0, gb1, gb2, ab0, ab1, ab2, na0, na1, na2, ng0, ng1, ng2 = ahead
+        self.gyro_walk_frd_rad_s[:] = gb0, gb1, gb2
+        self.accel_walk_frd_m_s2[:] = ab0, ab1, ab2
         g0, a0 = self.gyro_turn_on_frd_rad_s, self.accel_turn_on_frd_m_s2
-        gphi, gwalk, aphi, awalk = self._gyro_phi, self._gyro_walk, self._accel_phi, self._accel_walk
-        gs, acs = self._gyro_sigma, self._accel_sigma
-        gb[0], gb[1], gb[2] = gphi * gb[0] + gwalk * n0, gphi * gb[1] + gwalk * n1, gphi * gb[2] + gwalk * n2
-        ab[0], ab[1], ab[2] = aphi * ab[0] + awalk * n3, aphi * ab[1] + awalk * n4, aphi * ab[2] + awalk * n5
         ax, ay, az = accel_frd_m_s2
         gx, gy, gz = gyro_frd_rad_s
-        return (ax + a0[0] + ab[0] + acs * n6, ay + a0[1] + ab[1] + acs * n7, az + a0[2] + ab[2] + acs * n8,
-                gx + g0[0] + gb[0] + gs * n9, gy + g0[1] + gb[1] + gs * n10, gz + g0[2] + gb[2] + gs * n11)
+        return (ax + a0[0] + ab0 + na0, ay + a0[1] + ab1 + na1, az + a0[2] + ab2 + na2,
+                gx + g0[0] + gb0 + ng0, gy + g0[1] + gb1 + ng1, gz + g0[2] + gb2 + ng2)
+
+    def prepare(self) -> None:
+        """Draw the next :meth:`sample`'s noise now (the bias walk's next values and the white
+        noise, which need no truth): the sim-link server calls this while the autopilot
+        computes. The sample is the same either way; the walk becomes the sample's at it."""
+        if self._ahead is None:
+            self._ahead = self._draw()
+
+    def _draw(self) -> tuple:
+        """The next sample's bias walk (gyro, accel) and white noise (accel, gyro), uncommitted."""
+        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self._normals.row()
+        gb, ab = self.gyro_walk_frd_rad_s, self.accel_walk_frd_m_s2
+        gphi, gwalk, aphi, awalk = self._gyro_phi, self._gyro_walk, self._accel_phi, self._accel_walk
+        gs, acs = self._gyro_sigma, self._accel_sigma
+        return (gphi * gb[0] + gwalk * n0, gphi * gb[1] + gwalk * n1, gphi * gb[2] + gwalk * n2,
+                aphi * ab[0] + awalk * n3, aphi * ab[1] + awalk * n4, aphi * ab[2] + awalk * n5,
+                acs * n6, acs * n7, acs * n8, gs * n9, gs * n10, gs * n11)
 
     @property
     def gyro_bias_frd_rad_s(self) -> tuple[float, float, float]:
@@ -381,17 +402,31 @@ class MagModel:
         self._sigma = params.noise_density_gauss_rt_hz / math.sqrt(sample_dt_s)
         self._phi, self._walk = gauss_markov(params.bias_random_walk_gauss_s_rt_hz,
                                              params.bias_correlation_time_s, sample_dt_s)
+        self._ahead = None
 
     def read(self, q_wxyz) -> tuple[float, float, float]:
         """The field (gauss, FRD) for the true attitude ``q_wxyz`` (body to NED)."""
+        ahead = self._ahead
+        if ahead is None:
+            ahead = self._draw()
+        self._ahead = None
+        b0w, b1w, b2w, n0, n1, n2 = ahead
+        self.walk_frd_gauss[:] = b0w, b1w, b2w
+        t0, t1, t2 = rotate_ned_to_frd(q_wxyz, self.field_ned_gauss)
+        b0 = self.turn_on_frd_gauss
+        return t0 + b0[0] + b0w + n0, t1 + b0[1] + b1w + n1, t2 + b0[2] + b2w + n2
+
+    def prepare(self) -> None:
+        """Draw the next :meth:`read`'s noise now (the bias walk's next value and the white
+        noise, which need no attitude; see :meth:`ImuModel.prepare`)."""
+        if self._ahead is None:
+            self._ahead = self._draw()
+
+    def _draw(self) -> tuple:
         n = self._normals.row()
-        true = rotate_ned_to_frd(q_wxyz, self.field_ned_gauss)
-        b, b0, phi, walk, sigma = self.walk_frd_gauss, self.turn_on_frd_gauss, self._phi, self._walk, self._sigma
-        out = []
-        for i in range(3):
-            b[i] = phi * b[i] + walk * n[i]
-            out.append(true[i] + b0[i] + b[i] + sigma * n[3 + i])
-        return out[0], out[1], out[2]
+        b, phi, walk, sigma = self.walk_frd_gauss, self._phi, self._walk, self._sigma
+        return (phi * b[0] + walk * n[0], phi * b[1] + walk * n[1], phi * b[2] + walk * n[2],
+                sigma * n[3], sigma * n[4], sigma * n[5])
 
     @property
     def bias_frd_gauss(self) -> tuple[float, float, float]:
@@ -407,16 +442,29 @@ class BaroModel:
         self.drift_pa = 0.0
         self._normals = NormalStream(rng, 3)
         self._drift_step = params.drift_random_walk_pa_rt_s * math.sqrt(sample_dt_s)
+        self._ahead = None
 
     def read(self, altitude_amsl_m: float) -> BaroSample:
-        n = self._normals.row()
-        self.drift_pa += self._drift_step * n[0]
-        pressure_pa = max(isa_pressure_pa(altitude_amsl_m) + self.drift_pa + self.params.pressure_noise_pa * n[1],
-                          0.0)
-        return BaroSample(pressure_pa * 0.01, self.params.diff_pressure_noise_pa * n[2] * 0.01,
-                          isa_altitude_m(pressure_pa),
+        ahead = self._ahead
+        if ahead is None:
+            ahead = self._draw()
+        self._ahead = None
+        self.drift_pa, noise_pa, diff_hpa = ahead
+        pressure_pa = max(isa_pressure_pa(altitude_amsl_m) + self.drift_pa + noise_pa, 0.0)
+        return BaroSample(pressure_pa * 0.01, diff_hpa, isa_altitude_m(pressure_pa),
                           max(ISA_SEA_LEVEL_TEMPERATURE_C - ISA_LAPSE_RATE_K_M * altitude_amsl_m,
                               ISA_TROPOPAUSE_TEMPERATURE_C))
+
+    def prepare(self) -> None:
+        """Draw the next :meth:`read`'s noise now (the drift's next value, the white noise;
+        see :meth:`ImuModel.prepare`)."""
+        if self._ahead is None:
+            self._ahead = self._draw()
+
+    def _draw(self) -> tuple:
+        n = self._normals.row()
+        return (self.drift_pa + self._drift_step * n[0], self.params.pressure_noise_pa * n[1],
+                self.params.diff_pressure_noise_pa * n[2] * 0.01)
 
 
 def _int16(value: float) -> int:

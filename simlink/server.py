@@ -139,6 +139,11 @@ class SimLinkServer:
         sensor_datagram = None
         if self.sensor_frames is not None:
             sensor_datagram = functools.partial(self.sensor_frames.datagram, self.encoder)
+            sensor_background = functools.partial(self.sensor_frames.background, self.encoder)
+
+            def background(_sim=sim.background, _sensors=sensor_background):
+                _sim()
+                _sensors()
         self.wall_start = perf()
         peer_heard = self.wall_start     # wall time of the peer's last frame
         pacing = self.speed_factor > 0.0

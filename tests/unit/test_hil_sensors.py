@@ -144,6 +144,31 @@ def test_the_datagram_decodes_to_what_was_read():
     assert enc.seq == 101 + 2          # one sequence number per frame (HIL_GPS at 0 and 100 ms)
 
 
+@pytest.mark.parametrize("faults", [[], [{"t_s": 0.15, "duration_s": 0.1, "sensor": "gps", "kind": "loss"},
+                                      {"t_s": 0.05, "duration_s": 0.1, "sensor": "imu", "kind": "stuck"}]])
+def test_background_work_gives_the_same_datagrams(faults):
+    """The server's background() between a step's datagram and the step (the next readings'
+    noise, the GPS truth and the next fix, its HIL_GPS frame packed ahead) changes no byte of
+    any datagram, the reports after the flight included; a flight moving on its motors."""
+    def fly(ahead):
+        scenario = parse_scenario({"name": "climb", "sensors": True, "airborne": True,
+                                   "duration_s": 1.0, "sensor_faults": faults})
+        sim = Simulator(scenario)
+        frames, enc = SensorFrames(sim), Mavlink2Encoder(1, 0)
+        out = []
+        for k in range(450):
+            out.append(frames.datagram(enc))
+            if ahead:
+                frames.background(enc)
+                sim.background()
+            sim.step((0.6 + 0.001 * (k % 7), 0.62, 0.6, 0.61), True)
+        return out, frames.truth_biases(), frames.gps_fixes, sim.flight_sha256()
+    plain, ahead = fly(False), fly(True)
+    assert plain[0] == ahead[0]
+    assert plain[1:] == ahead[1:]
+    assert sum(len(d) > 100 for d in plain[0]) == 5 - bool(faults)     # HIL_GPS at 0..400 ms
+
+
 def test_sensor_flight_is_deterministic_and_the_state_flight_unchanged():
     """In process, 0.3 s of takeoff-hold on the sensors: the same seed flies the same
     trajectory, another seed another; the state source is untouched by the sensor mode."""
