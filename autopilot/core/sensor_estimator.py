@@ -41,6 +41,7 @@ from typing import NamedTuple
 import numpy as np
 
 from autopilot.core.control import VehicleEstimate
+from autopilot.core.filters import Butterworth2
 from autopilot.core.ins_filter import BA, BG, BM, PN, PREDICT_PERIOD_US, STATES, TH, VN, InsFilter
 from autopilot.core.ins_filter import GPS_POS_NOISE_M as _GPS_POS_NOISE_M
 from autopilot.core.ins_filter import GPS_VEL_NOISE_M_S as _GPS_VEL_NOISE_M_S
@@ -126,40 +127,6 @@ class EstimatorConfig:
     motor_time_constant_s: float = 0.02
 
 
-class Butterworth2:
-    """PX4's ``math::LowPassFilter2p``: a second-order Butterworth low-pass, direct form II,
-    its state set to the first sample's steady state (no start-up transient). ``cutoff_hz`` 0
-    (or at or above Nyquist) passes the input through (``b0`` = 0 says so)."""
-
-    def __init__(self, sample_hz: float, cutoff_hz: float):
-        self.enabled = 0.0 < cutoff_hz < 0.5 * sample_hz
-        if self.enabled:
-            ohm = math.tan(math.pi * cutoff_hz / sample_hz)
-            c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
-            self.b0 = ohm * ohm / c
-            self.a1 = 2.0 * (ohm * ohm - 1.0) / c
-            self.a2 = (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
-        else:
-            self.b0, self.a1, self.a2 = 0.0, 0.0, 0.0
-
-    def steady_state(self, sample: float) -> float:
-        """The delay-line value that outputs ``sample`` for a constant ``sample``."""
-        return sample / (4.0 * self.b0) if self.enabled else 0.0
-
-    def run(self, samples) -> list[float]:
-        """The filter applied to ``samples`` from their first's steady state (for tests)."""
-        if not self.enabled:
-            return list(samples)
-        d1 = d2 = self.steady_state(samples[0])
-        out = []
-        for x in samples:
-            d0 = x - self.a1 * d1 - self.a2 * d2
-            out.append(self.b0 * (d0 + 2.0 * d1 + d2))
-            d1, d2 = d0, d1
-        return out
-
-
-
 def rotation_body_to_ned(qw, qx, qy, qz) -> tuple:
     """The rotation matrix of the unit quaternion (w, x, y, z), row by row (r00, r01, .., r22):
     floats here, (N,) arrays in the batch twin (the same products and sums)."""
@@ -204,6 +171,7 @@ class SensorEstimator:
         self._acc_corr_d = 0.0               # vertical filter's integral state (m/s²)
         self._force_int = [0.0, 0.0, 0.0]    # ∫ R f dt (NED): the filter's mean specific force
         self._predicted = None               # (t_us, ∫ R f dt) at the last covariance step
+        self._covariance_due = None          # that step's InsFilter.predict arguments, not yet run
         self._offset = [0.0] * 5             # corrections since start: pn, pe, pd, vn, ve
         self._ring: list[tuple | None] = [None] * RING_STEPS
         self._ring_i = 0
@@ -406,9 +374,11 @@ class SensorEstimator:
                 self._predict(t_us, ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)))
             fused = False
             if gps is not None:
+                self.background()           # the covariance first
                 fused = self._fuse_gps(gps, t_us)
             if self._mag_count and (self._mag_fused_us is None
                                     or t_us - self._mag_fused_us >= MAG_PERIOD_US):
+                self.background()
                 self._fuse_mag(t_us, r00, r01, r02, r10, r11, r12, r20, r21, r22)
                 fused = True
             if fused:
@@ -530,13 +500,25 @@ class SensorEstimator:
 
     def _predict(self, t_us: int, rotation) -> None:
         """The filter's covariance over the time since its last step, with the mean specific
-        force of that time."""
+        force of that time: its arguments now, the propagation itself before the covariance
+        is next used (a fusion) or in :meth:`background`, whichever comes first. Nothing of
+        this step's estimate needs it, so the vehicle runs it after its answer is sent; the
+        filter sees the same operations in the same order either way."""
+        self.background()
         t0, f0 = self._predicted
         fi = self._force_int
         period_s = (t_us - t0) * 1e-6
-        self.ins.predict(rotation, ((fi[0] - f0[0]) / period_s, (fi[1] - f0[1]) / period_s,
-                                    (fi[2] - f0[2]) / period_s), period_s)
+        self._covariance_due = (rotation, ((fi[0] - f0[0]) / period_s, (fi[1] - f0[1]) / period_s,
+                                           (fi[2] - f0[2]) / period_s), period_s)
         self._predicted = (t_us, (fi[0], fi[1], fi[2]))
+
+    def background(self) -> None:
+        """The work of the last :meth:`update` that its estimate did not need (the covariance
+        propagation): the flight stack calls this after the step's answer is sent."""
+        due = self._covariance_due
+        if due is not None:
+            self._covariance_due = None
+            self.ins.predict(*due)
 
     def _mag_sample(self, sensor: HilSensor) -> None:
         mx, my, mz = sensor.xmag, sensor.ymag, sensor.zmag

@@ -356,11 +356,14 @@ class FlightStack:
         return reply
 
     def finish_step(self) -> None:
-        """The step's work off the critical path: the log row, SMESC's observation."""
+        """The step's work off the critical path: the estimator's (its covariance), the log
+        row, SMESC's observation."""
         pending = self._pending
         if pending is None:
             return
         self._pending = None
+        if self.estimator is not None:
+            self.estimator.background()
         t_us, dt_s, est, setpoint, out, motors = pending
         self.last_setpoint = setpoint
         est_log = self._estimate_log
