@@ -52,12 +52,12 @@ def decode_sim_datagram(parser: FrameParser, data: bytes, mav: mavlink.MAVLink):
     the usual shapes by the direct decoders, anything else by the general parser (HIL_GPS, 10
     times a second, by pymavlink). Messages a datagram lacks are None; a HIL_SENSOR or HIL_GPS
     of another time than the step's (its first message's) is dropped."""
+    sensor = parser.parse_sensor_frame(data)      # (the sensor mode's, the default, first)
+    if sensor is not None:
+        return None, sensor, None, 0
     pair = parser.parse_sim_frame(data)
     if pair is not None:
         return pair[0], pair[1], None, 0
-    sensor = parser.parse_sensor_frame(data)
-    if sensor is not None:
-        return None, sensor, None, 0
     state = sensor = gps = None
     other = 0
     for frame in parser.parse(data):
