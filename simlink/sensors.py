@@ -342,8 +342,8 @@ class ImuModel:
             ahead = self._draw()
         self._ahead = None
         gb0, gb1, gb2, ab0, ab1, ab2, na0, na1, na2, ng0, ng1, ng2 = ahead
-        self.gyro_walk_frd_rad_s[:] = gb0, gb1, gb2
-        self.accel_walk_frd_m_s2[:] = ab0, ab1, ab2
+        self.gyro_walk_frd_rad_s = [gb0, gb1, gb2]
+        self.accel_walk_frd_m_s2 = [ab0, ab1, ab2]
         g0, a0 = self.gyro_turn_on_frd_rad_s, self.accel_turn_on_frd_m_s2
         ax, ay, az = accel_frd_m_s2
         gx, gy, gz = gyro_frd_rad_s
@@ -411,7 +411,7 @@ class MagModel:
             ahead = self._draw()
         self._ahead = None
         b0w, b1w, b2w, n0, n1, n2 = ahead
-        self.walk_frd_gauss[:] = b0w, b1w, b2w
+        self.walk_frd_gauss = [b0w, b1w, b2w]
         t0, t1, t2 = rotate_ned_to_frd(q_wxyz, self.field_ned_gauss)
         b0 = self.turn_on_frd_gauss
         return t0 + b0[0] + b0w + n0, t1 + b0[1] + b1w + n1, t2 + b0[2] + b2w + n2

@@ -111,7 +111,8 @@ class Failsafes:
             return
         if self.failsafe is None:
             last_hb = self.gcs_heartbeat_us
-            dll_action = DLL_ACTIONS.get(int(self._param("NAV_DLL_ACT")))
+            # (the action is looked up only once a GCS has been heard: every step otherwise)
+            dll_action = None if last_hb is None else DLL_ACTIONS.get(int(self._param("NAV_DLL_ACT")))
             if (dll_action is not None and last_hb is not None
                     and t_us - last_hb > self._param("COM_DL_LOSS_T") * 1e6):
                 self._trigger("gcs link lost", dll_action, t_us)

@@ -282,7 +282,8 @@ class FlightStack:
         if last is None:
             dt_s = self.scenario.dt_s if self.scenario is not None else 0.001
         else:
-            dt_s = min(max((t_us - last) * 1e-6, DT_MIN_S), DT_MAX_S)
+            dt_s = (t_us - last) * 1e-6      # clamped to [DT_MIN_S, DT_MAX_S] (finite: ints)
+            dt_s = DT_MIN_S if dt_s < DT_MIN_S else (DT_MAX_S if dt_s > DT_MAX_S else dt_s)
         self.last_time_us = t_us
         self.steps += 1
         if self.params.version != self._applied_version:
