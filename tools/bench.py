@@ -150,54 +150,67 @@ def estimator_cost(duration_s: float, repeats: int) -> dict:
             "gps_fixes": sum(gps is not None for _, gps in inputs)}
 
 
-def critical_path(steps: int) -> dict:
+def critical_path(steps: int, repeats: int = 1) -> dict:
     """One process, no sockets: the Python work of a lockstep step split as the two processes
-    do it (SMESC on, smesc-tune): what must happen between receiving and sending on each side
-    (the lockstep's critical path) and what each side does while it waits for the other; the
-    autopilot's share includes the flight log (ULog at its rates, to a file), also shown alone."""
+    do it (SMESC on, smesc-tune, on the sensors as quad-sitl flies it): what must happen
+    between receiving and sending on each side (the lockstep's critical path) and what each
+    side does while it waits for the other; the autopilot's share includes the flight log
+    (ULog at its rates, to a file), also shown alone. With ``repeats`` > 1 the same flight is
+    flown that many times and each step's fastest time is kept (the code's cost, not the
+    machine's other work: the flights are identical)."""
+    from array import array
+
+    from pymavlink.dialects.v20 import common as mavlink
+
     from autopilot.logger.flight_log import FlightLogger
     from autopilot.logger.log_directory import LogDirectory
     from autopilot.main import log_info
+    from autopilot.mavlink.simlink_client import decode_sim_datagram
     from autopilot.vehicle.flight_stack import FlightStack
     from simlink.contract.wire import FrameParser, Mavlink2Encoder
+    from simlink.hil_sensors import SensorFrames
     from simlink.simulator import Simulator
 
     scenario = replace(load_scenario("smesc-tune"), duration_s=steps * 1e-3)
-    store = ParamStore(ParamSchema.load())
-    store.set("SMESC_EN", 1)
-    sim, stack = Simulator(scenario), FlightStack(store, scenario, log_steps=steps)
-    logger = FlightLogger(stack, store, LogDirectory(tempfile.mkdtemp(prefix="bench-ulog-")),
-                          log_info(1), 1)
-    sim_enc, ap_enc = Mavlink2Encoder(1, 0), Mavlink2Encoder(1, 1)
-    sim_parser, ap_parser = FrameParser(), FrameParser()
     perf = time.perf_counter
-    sim_crit = sim_bg = ap_crit = ap_bg = log_bg = 0.0
-    datagram = sim_enc.encode_sim_datagram(*sim.measure())
-    for _ in range(steps):
-        t0 = perf()
-        state, sensor = ap_parser.parse_sim_frame(datagram)
-        answer = ap_enc.encode_hil_actuator_controls(stack.control_step(state, sensor))
-        t1 = perf()
-        stack.finish_step()
-        t_log = perf()
-        logger.on_step(state.time_usec)
-        t2 = perf()
-        reply = sim_parser.parse_actuator_controls(answer)
-        sim.step(reply.controls[:4], bool(reply.mode & 128))
-        datagram = sim_enc.encode_sim_datagram(*sim.measure())
-        t3 = perf()
-        sim.background()
-        t4 = perf()
-        ap_crit += t1 - t0
-        ap_bg += t2 - t1
-        log_bg += t2 - t_log
-        sim_crit += t3 - t2
-        sim_bg += t4 - t3
-    logger.close()
+    best = None
+    for _ in range(repeats):
+        store = ParamStore(ParamSchema.load())
+        store.set("SMESC_EN", 1)
+        sim, stack = Simulator(scenario), FlightStack(store, scenario, log_steps=steps)
+        frames = SensorFrames(sim)
+        logger = FlightLogger(stack, store, LogDirectory(tempfile.mkdtemp(prefix="bench-ulog-")),
+                              log_info(1), 1)
+        sim_enc, ap_enc = Mavlink2Encoder(1, 0), Mavlink2Encoder(1, 1)
+        sim_parser, ap_parser = FrameParser(), FrameParser()
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        times = [array("d", bytes(8 * steps)) for _ in range(5)]
+        sim_crit, sim_bg, ap_crit, ap_bg, log_bg = times
+        datagram = frames.datagram(sim_enc)
+        for i in range(steps):
+            t0 = perf()
+            state, sensor, gps, _ = decode_sim_datagram(ap_parser, datagram, mav)
+            answer = ap_enc.encode_hil_actuator_controls(stack.control_step(state, sensor, gps))
+            t1 = perf()
+            stack.finish_step()
+            t_log = perf()
+            logger.on_step(sensor.time_usec)
+            t2 = perf()
+            reply = sim_parser.parse_actuator_controls(answer)
+            sim.step(reply.controls[:4], bool(reply.mode & 128))
+            datagram = frames.datagram(sim_enc)
+            t3 = perf()
+            sim.background()           # as quad-sim does after sending
+            frames.background(sim_enc)
+            t4 = perf()
+            ap_crit[i], ap_bg[i], log_bg[i] = t1 - t0, t2 - t1, t2 - t_log
+            sim_crit[i], sim_bg[i] = t3 - t2, t4 - t3
+        logger.close()
+        best = times if best is None else [array("d", map(min, a, b)) for a, b in zip(best, times)]
     scale = 1e6 / steps
-    return {"sim_us": sim_crit * scale, "sim_background_us": sim_bg * scale,
-            "autopilot_us": ap_crit * scale, "autopilot_background_us": ap_bg * scale,
-            "flight_log_us": log_bg * scale}
+    sim_crit, sim_bg, ap_crit, ap_bg, log_bg = (sum(t) * scale for t in best)
+    return {"sim_us": sim_crit, "sim_background_us": sim_bg, "autopilot_us": ap_crit,
+            "autopilot_background_us": ap_bg, "flight_log_us": log_bg}
 
 
 def udp_ceiling(steps: int, busy_poll: bool) -> float:
@@ -367,6 +380,15 @@ def main(argv: list[str] | None = None) -> int:
         f"ceiling); in-process, same code: {ls['inprocess']:.1f}x; raw UDP ping-pong of the same "
         f"sizes, no work (the ceiling here): {ceiling:.1f}x busy-polling, {ceiling_select:.1f}x "
         "with select")
+    cp = critical_path(1000 if q else 20000, 1 if q else 3)
+    row("lockstep step, Python work (in-process)", round(cp["sim_us"] + cp["autopilot_us"], 1),
+        "us per step", "(lever)", None,
+        f"smesc-tune on the sensors, SMESC on, each step's fastest of {1 if q else 3} identical "
+        f"flights; critical path: simulator {cp['sim_us']:.1f} us + autopilot "
+        f"{cp['autopilot_us']:.1f} us (parse, compute, encode); overlapped with the peer: "
+        f"simulator {cp['sim_background_us']:.1f} us, autopilot "
+        f"{cp['autopilot_background_us']:.1f} us (of which the flight log "
+        f"{cp['flight_log_us']:.2f} us)")
     if args.lockstep:
         return _print(rows, args.json, q)
     lss = lockstep_sensors(1.0 if q else 10.0, 1 if q else 3)
@@ -383,13 +405,6 @@ def main(argv: list[str] | None = None) -> int:
         f"fastest of the passes over a takeoff-hold flight's {ec['steps']} HIL_SENSOR and "
         f"{ec['gps_fixes']} HIL_GPS inputs (filter, GPS and magnetometer fusions included); the state "
         f"source's estimate: {ec['state_us']:.2f} us")
-    cp = critical_path(1000 if q else 20000)
-    row("lockstep step, Python work (in-process)", round(cp["sim_us"] + cp["autopilot_us"], 1),
-        "us per step", "(lever)", None,
-        f"critical path: simulator {cp['sim_us']:.1f} us + autopilot {cp['autopilot_us']:.1f} us "
-        f"(parse, compute, encode); overlapped with the peer: simulator "
-        f"{cp['sim_background_us']:.1f} us, autopilot {cp['autopilot_background_us']:.1f} us "
-        f"(of which the flight log {cp['flight_log_us']:.2f} us)")
     cd = codec(q)
     row("sim-link codec per step (enc+dec)", round(cd["fast_us"], 2), "us", "(lever)",
         None, f"pymavlink: {cd['pymavlink_us']:.1f} us ({cd['pymavlink_us'] / cd['fast_us']:.1f}x)")
