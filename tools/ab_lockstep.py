@@ -8,8 +8,9 @@ see the same machine load (on a shared VM a figure measured minutes apart means 
 
 Each revision is checked out in a temporary git worktree and run from it (PYTHONPATH), with
 the installed dependencies of this environment. Prints the median real-time factor and the
-runs of each. ``--inprocess`` flies paper-step (10 s, default gains) in one process with each
-revision's in-process runner instead, best of 3 per run, and prints microseconds per step:
+runs of each, and the median per-step split (simulator, autopilot, link). ``--inprocess``
+flies paper-step (10 s, default gains) in one process with each revision's in-process runner
+instead, best of 3 per run, and prints microseconds per step:
 the Python work of the simulator and the autopilot together, without the link and the
 scheduling noise of two processes.
 """
@@ -28,7 +29,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run_once(tree: Path, smesc: bool) -> float:
+def run_once(tree: Path, smesc: bool) -> tuple[float, tuple[float, float, float]]:
+    """One flight: its real-time factor and its per-step split (simulator, autopilot, link;
+    microseconds: ``sim_result.json["step_wall_us"]`` and the autopilot's ``answer_wall_us``)."""
     out = Path(tempfile.mkdtemp(prefix="ab-sitl-"))
     argv = [sys.executable, "-m", "autopilot.sitl", "--out", str(out), "--sim-port", "0",
             "--gcs-port", "0", "--api-port", "0"]
@@ -36,8 +39,12 @@ def run_once(tree: Path, smesc: bool) -> float:
     # cwd outside both trees: `python -m` puts the cwd first on sys.path
     subprocess.run(argv, env=dict(os.environ, PYTHONPATH=str(tree)), cwd=out, check=True,
                    capture_output=True)
-    result = out / "smesc-tune" / "sim_result.json" if smesc else out / "sim_result.json"
-    return json.loads(result.read_text())["real_time_factor"]
+    flight = out / "smesc-tune" if smesc else out
+    result = json.loads((flight / "sim_result.json").read_text())
+    split = result["step_wall_us"]
+    answer = json.loads((flight / "autopilot_result.json").read_text())["answer_wall_us"]
+    return result["real_time_factor"], (split["simulator"], answer,
+                                        split["waiting_for_autopilot"] - answer)
 
 
 # runs inside the revision's tree: the layout before the restructure (autopilot/inprocess.py,
@@ -87,10 +94,15 @@ def main(argv: list[str] | None = None) -> int:
             trees.append(tree)
         try:
             results: list[list[float]] = [[], []]
+            splits: list[list[tuple]] = [[], []]
             for _ in range(args.runs):
                 for i, tree in enumerate(trees):
-                    results[i].append(run_inprocess(tree) if args.inprocess
-                                      else run_once(tree, args.smesc))
+                    if args.inprocess:
+                        results[i].append(run_inprocess(tree))
+                        continue
+                    rtf, split = run_once(tree, args.smesc)
+                    results[i].append(rtf)
+                    splits[i].append(split)
         finally:
             for tree in trees:
                 subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force",
@@ -100,9 +112,13 @@ def main(argv: list[str] | None = None) -> int:
     else:
         flight = "SMESC tuning flight" if args.smesc else "quad-sitl --tuner fixed"
         unit = "x"
-    for rev, values in zip(args.revisions, results):
+    for rev, values, split in zip(args.revisions, results, splits):
+        per_step = ""
+        if split:
+            sim, ap, link = (statistics.median(s[j] for s in split) for j in range(3))
+            per_step = f"; per step (medians): simulator {sim:.1f} us, autopilot {ap:.1f} us, link {link:.1f} us"
         print(f"{rev}: {flight} median {statistics.median(values):.1f}{unit}  "
-              f"({', '.join(f'{v:.1f}' for v in values)})")
+              f"({', '.join(f'{v:.1f}' for v in values)}){per_step}")
     return 0
 
 
