@@ -136,7 +136,11 @@ class SimLinkClient:
             self._send_heartbeat(now)
 
     def on_readable(self) -> int:
-        """Drain the socket: answer every complete sim frame; returns how many were answered."""
+        """Read the socket up to the first complete sim frame and answer it (dropping what is
+        foreign, incomplete or late on the way, at most ``MAX_DATAGRAMS_PER_WAKEUP``); returns
+        how many were answered (0 or 1). One frame per wake-up: the lockstep never has two
+        waiting, and a re-sent one is read at the next wake-up, so the step's bookkeeping ends
+        without another read that would find the socket empty (an exception per step)."""
         before = self.counters.replies
         perf = time.perf_counter
         sock = self.sock
@@ -184,6 +188,7 @@ class SimLinkClient:
             stack.finish_step()
             if self.after_step is not None:
                 self.after_step(t_us)
+            break
         return self.counters.replies - before
 
     def active(self) -> bool:
