@@ -69,7 +69,7 @@ class SensorFrames:
         self.gps_fixes = 0
         self._pushed_us = None     # the time of the last truth pushed to the GPS
         self._ahead = False        # background() is in use
-        self._fix_ahead = None     # (time, fix) of the next step, read by background()
+        self._fix_ahead = None     # (time, fix or None) of the next step, by background()
         self._gps_frame_ahead = None   # (time, sequence number, HIL_GPS frame) of that fix
 
     def read(self) -> tuple[HilSensor, GpsFix | None]:
@@ -152,10 +152,11 @@ class SensorFrames:
         if next_us % MAG_BARO_PERIOD_US == 0:
             self.mag.prepare()
             self.baro.prepare()
-        if self._fix_ahead is None and gps.delay_us >= sim.dt_us and gps.due(next_us):
-            fix = gps.read(next_us)
+        if self._fix_ahead is None and gps.delay_us >= sim.dt_us:
+            # the next step's fix, or None when none is due (read() then asks no more)
+            fix = gps.read(next_us) if gps.due(next_us) else None
             self._fix_ahead = (next_us, fix)
-            if encoder is not None:
+            if encoder is not None and fix is not None:
                 seq = (encoder.seq + 1) & 0xFF          # after the next HIL_SENSOR's
                 self._gps_frame_ahead = (next_us, seq, self._pack_gps(fix, encoder, seq))
 
