@@ -5,6 +5,7 @@ see the same machine load (on a shared VM a figure measured minutes apart means 
     python -m tools.ab_lockstep 7d20e38 HEAD            # --tuner fixed, 4 runs each
     python -m tools.ab_lockstep 7d20e38 HEAD --smesc    # the SMESC-on tuning flight (10 s)
     python -m tools.ab_lockstep b5428a8 HEAD --inprocess  # per-step work, no sockets
+    python -m tools.ab_lockstep 3f160ce HEAD --split      # each side's critical path, no sockets
 
 Each revision is checked out in a temporary git worktree and run from it (PYTHONPATH), with
 the installed dependencies of this environment. Prints the median real-time factor and the
@@ -12,7 +13,8 @@ runs of each, and the median per-step split (simulator, autopilot, link). ``--in
 flies paper-step (10 s, default gains) in one process with each revision's in-process runner
 instead, best of 3 per run, and prints microseconds per step:
 the Python work of the simulator and the autopilot together, without the link and the
-scheduling noise of two processes.
+scheduling noise of two processes. ``--split`` splits that work as the two processes do
+(smesc-tune on the sensors, SMESC on): each side's critical path and background.
 """
 
 from __future__ import annotations
@@ -70,6 +72,69 @@ print(best / scenario.step_count * 1e6)
 """
 
 
+# runs inside the revision's tree: the critical-path split of tools/bench.py's
+# critical_path() without the flight log (smesc-tune on the sensors, SMESC on, each step's
+# fastest of 3 identical flights), for revisions with and without the simulator's sensor
+# background work
+SPLIT = """
+import sys, time, tempfile
+from array import array
+from dataclasses import replace
+from pymavlink.dialects.v20 import common as mavlink
+from autopilot.mavlink.simlink_client import decode_sim_datagram
+from autopilot.vehicle.flight_stack import FlightStack
+from params.schema import ParamSchema
+from params.store import ParamStore
+from simlink.contract.scenario import load_scenario
+from simlink.contract.wire import FrameParser, Mavlink2Encoder
+from simlink.hil_sensors import SensorFrames
+from simlink.simulator import Simulator
+steps = int(sys.argv[1])
+scenario = replace(load_scenario("smesc-tune"), duration_s=steps * 1e-3)
+perf = time.perf_counter
+best = None
+for _ in range(3):
+    store = ParamStore(ParamSchema.load())
+    store.set("SMESC_EN", 1)
+    sim, stack = Simulator(scenario), FlightStack(store, scenario, log_steps=steps)
+    frames = SensorFrames(sim)
+    sim_enc, ap_enc = Mavlink2Encoder(1, 0), Mavlink2Encoder(1, 1)
+    frames_background = getattr(frames, "background", None)
+    sim_parser, ap_parser = FrameParser(), FrameParser()
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    times = [array("d", bytes(8 * steps)) for _ in range(4)]
+    sc, sb, ac, ab = times
+    datagram = frames.datagram(sim_enc)
+    for i in range(steps):
+        t0 = perf()
+        state, sensor, gps, _ = decode_sim_datagram(ap_parser, datagram, mav)
+        answer = ap_enc.encode_hil_actuator_controls(stack.control_step(state, sensor, gps))
+        t1 = perf()
+        stack.finish_step()
+        t2 = perf()
+        reply = sim_parser.parse_actuator_controls(answer)
+        sim.step(reply.controls[:4], bool(reply.mode & 128))
+        datagram = frames.datagram(sim_enc)
+        t3 = perf()
+        sim.background()
+        if frames_background is not None:
+            frames_background(sim_enc)
+        t4 = perf()
+        ac[i], ab[i], sc[i], sb[i] = t1 - t0, t2 - t1, t3 - t2, t4 - t3
+    best = times if best is None else [array("d", map(min, a, b)) for a, b in zip(best, times)]
+print(*(sum(t) / steps * 1e6 for t in best), sim.flight_sha256())
+"""
+
+
+def run_split(tree: Path, steps: int = 20000) -> tuple[float, float, float, float]:
+    """Microseconds per step: simulator critical path and background, autopilot critical
+    path and background (the in-process split of :data:`SPLIT`)."""
+    done = subprocess.run([sys.executable, "-c", SPLIT, str(steps)], env=dict(os.environ, PYTHONPATH=str(tree)),
+                          cwd=tempfile.gettempdir(), check=True, capture_output=True, text=True)
+    fields = done.stdout.split()
+    return tuple(float(v) for v in fields[-5:-1])
+
+
 def run_inprocess(tree: Path) -> float:
     done = subprocess.run([sys.executable, "-c", INPROCESS], env=dict(os.environ, PYTHONPATH=str(tree)),
                           cwd=tempfile.gettempdir(), check=True, capture_output=True, text=True)
@@ -84,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="measure the SMESC tuning flight instead of --tuner fixed")
     parser.add_argument("--inprocess", action="store_true",
                         help="measure the per-step work in one process (us per step)")
+    parser.add_argument("--split", action="store_true",
+                        help="measure each side's critical path and background work in one process "
+                             "(smesc-tune on the sensors, SMESC on; us per step)")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="ab-trees-") as root:
         trees = []
@@ -100,6 +168,11 @@ def main(argv: list[str] | None = None) -> int:
                     if args.inprocess:
                         results[i].append(run_inprocess(tree))
                         continue
+                    if args.split:
+                        sim, sim_bg, ap, ap_bg = run_split(tree)
+                        results[i].append(sim + ap)
+                        splits[i].append((sim, sim_bg, ap, ap_bg))
+                        continue
                     rtf, split = run_once(tree, args.smesc)
                     results[i].append(rtf)
                     splits[i].append(split)
@@ -109,12 +182,18 @@ def main(argv: list[str] | None = None) -> int:
                                 str(tree)], check=False)
     if args.inprocess:
         flight, unit = "in-process paper-step, us per step:", " us"
+    elif args.split:
+        flight, unit = "in-process smesc-tune (SMESC on), critical path us per step:", " us"
     else:
         flight = "SMESC tuning flight" if args.smesc else "quad-sitl --tuner fixed"
         unit = "x"
     for rev, values, split in zip(args.revisions, results, splits):
         per_step = ""
-        if split:
+        if split and args.split:
+            sim, sim_bg, ap, ap_bg = (statistics.median(s[j] for s in split) for j in range(4))
+            per_step = (f"; simulator {sim:.1f} us (background {sim_bg:.1f}), autopilot {ap:.1f} us "
+                        f"(background {ap_bg:.1f})")
+        elif split:
             sim, ap, link = (statistics.median(s[j] for s in split) for j in range(3))
             per_step = f"; per step (medians): simulator {sim:.1f} us, autopilot {ap:.1f} us, link {link:.1f} us"
         print(f"{rev}: {flight} median {statistics.median(values):.1f}{unit}  "
