@@ -52,12 +52,12 @@ def decode_sim_datagram(parser: FrameParser, data: bytes, mav: mavlink.MAVLink):
     the usual shapes by the direct decoders, anything else by the general parser (HIL_GPS, 10
     times a second, by pymavlink). Messages a datagram lacks are None; a HIL_SENSOR or HIL_GPS
     of another time than the step's (its first message's) is dropped."""
+    sensor = parser.parse_sensor_frame(data)      # (the sensor mode's, the default, first)
+    if sensor is not None:
+        return None, sensor, None, 0
     pair = parser.parse_sim_frame(data)
     if pair is not None:
         return pair[0], pair[1], None, 0
-    sensor = parser.parse_sensor_frame(data)
-    if sensor is not None:
-        return None, sensor, None, 0
     state = sensor = gps = None
     other = 0
     for frame in parser.parse(data):
@@ -136,7 +136,11 @@ class SimLinkClient:
             self._send_heartbeat(now)
 
     def on_readable(self) -> int:
-        """Drain the socket: answer every complete sim frame; returns how many were answered."""
+        """Read the socket up to the first complete sim frame and answer it (dropping what is
+        foreign, incomplete or late on the way, at most ``MAX_DATAGRAMS_PER_WAKEUP``); returns
+        how many were answered (0 or 1). One frame per wake-up: the lockstep never has two
+        waiting, and a re-sent one is read at the next wake-up, so the step's bookkeeping ends
+        without another read that would find the socket empty (an exception per step)."""
         before = self.counters.replies
         perf = time.perf_counter
         sock = self.sock
@@ -184,6 +188,7 @@ class SimLinkClient:
             stack.finish_step()
             if self.after_step is not None:
                 self.after_step(t_us)
+            break
         return self.counters.replies - before
 
     def active(self) -> bool:
