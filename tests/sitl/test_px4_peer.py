@@ -77,22 +77,28 @@ def test_the_peer_flies_the_captures_offboard_phases_as_px4_did():
     parser = mavlink.MAVLink(None)
     received: list[tuple[float, object]] = []       # (capture time, message)
     with Px4Peer(sock.getsockname()[1], speed_factor=SPEED) as peer:
-        start_wall = time.monotonic()
+        # the capture's client frames are replayed on the peer's simulated clock (its t_us), and
+        # what comes back is stamped with it: a loaded machine slows the peer, not the replay's
+        # timing as the peer sees it
+        start_us = peer.t_us
         peer.mark()
         altitude_at = {}
+
+        def capture_time() -> float:
+            return t0 + (peer.t_us - start_us) * 1e-6
+
         for t, frame in frames:
-            due = start_wall + (t - t0) / SPEED
             while True:                              # keep reading while waiting to send
                 try:
                     data = sock.recv(65535)
-                    now = t0 + (time.monotonic() - start_wall) * SPEED
+                    now = capture_time()
                     received += [(now, m) for m in parser.parse_buffer(data) or []]
                     continue
                 except BlockingIOError:
                     pass
-                if time.monotonic() >= due:
+                if capture_time() >= t:
                     break
-                time.sleep(0.0005)
+                time.sleep(0.0005)      # (a poll: the condition is the peer's simulated time)
             for name, when in starts.items():
                 if name not in altitude_at and when <= t:
                     altitude_at[name] = peer.altitude_m
