@@ -30,9 +30,6 @@ import numpy as np
 
 from autopilot.mavlink.signing import SigningKeyError, load_key
 from autopilot.sitl.supervisor import STOP_TIMEOUT_S, Child, Supervisor
-from autopilot.tuning.batch_eval import AXES
-from autopilot.tuning.cli import ProgressBar, pso_report, tune_params_file
-from autopilot.tuning.pso import PsoConfig
 from autopilot.tuning.report import (
     axis_metrics,
     estimator_metrics,
@@ -208,6 +205,11 @@ def run_sitl(config: SitlConfig) -> dict:
         print(f"quad-sitl: PSO {args.pso_swarm} x {args.pso_iters} on {scenario.name}",
               file=sys.stderr, flush=True)
         pso_scenario = load_scenario(scenario_path)
+        # (imported here: the batch evaluator and PSO are a sixth of quad-sitl's start-up,
+        # and only --tuner pso needs them)
+        from autopilot.core.control import AXES
+        from autopilot.tuning.cli import ProgressBar, pso_report, tune_params_file
+        from autopilot.tuning.pso import PsoConfig
         config = PsoConfig(swarm_size=args.pso_swarm, iterations=args.pso_iters,
                            seed=scenario.seed + 1000)
         # on the loop the flight flies: the sensors unless --state (or the scenario says so)
