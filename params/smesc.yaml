@@ -145,11 +145,12 @@ parameters:
           long: >-
             Length of one altitude window. With SMESC_ALT_SHAPE = 1 (the default) a window
             is one climb and return: the climb of SMESC_EXC_ALT is held and scored for its
-            first half, the ramp back fills the next three eighths and the vehicle rests for
-            the last eighth; with 0, the set-point steps by SMESC_EXC_ALT at the window's
+            first half, the ramp back fills the next five twelfths and the vehicle rests for
+            the last twelfth; with 0, the set-point steps by SMESC_EXC_ALT at the window's
             start and the whole window is scored. Keep it a whole multiple of SMESC_WIN_YAW,
-            and both multiples of SMESC_WIN_T / 2, so that yaw and altitude steps stay apart
-            (the altitude steps one SMESC_WIN_T after a yaw step).
+            and both multiples of SMESC_WIN_T / 2, so that the climbs and the ramps' ends
+            fall on roll or pitch steps, outside the roll/pitch windows' tails (the climb
+            steps one SMESC_WIN_T after a yaw step).
         type: float
         default: 6.0
         min: 0.5
@@ -217,7 +218,7 @@ parameters:
             1 (default), climb and return: each altitude window opens with a climb of
             SMESC_EXC_ALT from the altitude the vehicle holds, held and scored for the first
             half of SMESC_WIN_ALT; the set-point then ramps back down (its rate fed forward)
-            and rests for the last eighth before the next climb. A climb is braked by
+            and rests for the last twelfth before the next climb. A climb is braked by
             gravity and a ramp descent needs little braking, so the steps can be as large
             as the climbs the gains are for, and the vehicle never goes below the altitude
             it was set to hold. 0, steps: the set-point flips between +-A/2 around the

@@ -26,12 +26,17 @@ The schedule (every axis has its own clock; all enabled axes run in parallel)::
   the climb is as large as the climbs the gains are for (4 m; docs/smesc.md), and a ramp
   descent is one a vehicle short of thrust can still brake. The first climb starts from
   hover and is measured.
-* **Steps never coincide.** The axes step at least a quarter of a roll window apart, so one
-  axis's step transient (and the motor headroom it uses) is not inside another axis's step
-  transient: the cost of an axis
-  is that axis's response, not the coupling of two steps (roll and pitch stepped together
-  cross-couple through the Euler kinematics and the shared motors; an altitude step takes
-  the collective to its limits and leaves yaw no headroom).
+* **No step lands in another axis's tail.** A window's cost extrapolates its last quarter
+  (the tail) over the rest of a 10 s step, about 36 times its weight (roll/pitch), so a
+  transient there that another axis caused is the window's noise. Roll steps at 0 and
+  pitch at T/2 (never together: they cross-couple through the Euler kinematics and the
+  shared motors), so their tails are [3T/4, T) and [T/4, T/2); yaw steps with them, at 0
+  and T/2 alternately (1.5 s windows), and altitude's climbs, the starts and the ends of
+  its return ramps all fall on roll or pitch steps. Yaw stays 0.5 s or more from a climb
+  (a climb takes the collective near its limits and leaves yaw no headroom). Measured on
+  the sensor loop at PSO's gains: with yaw at T/4 (its steps at the start of the roll and
+  pitch tails) and the ramp ending at T/4, roll's ln J noise was 0.36, pitch's 0.37;
+  docs/smesc.md.
 * **The cost predicts the evaluation cost.** J is the normalized ISE of eq. (15) over the
   whole window, from the step to the next one, so what a gain set does after the rise —
   overshoot, the slow integral tail — is in its cost. Windows are long enough for that
@@ -66,12 +71,14 @@ TAIL_FRACTION = 0.25            # the last quarter of a window estimates the set
 LAW_BY_PARAM = {0: "classic", 1: "paper-eq20"}
 PROGRESS_UNKNOWN = 255          # COMMAND_ACK.progress when there is no update cap
 # when each axis first steps, in roll/pitch windows (SMESC_WIN_T) after the session start:
-# with the default windows (1 s roll/pitch, 2 s yaw and altitude) no two steps are closer
-# than a quarter window, and yaw steps a full second away from altitude's steps (an
-# altitude step takes the collective near its limits, which leaves yaw no headroom)
-STEP_OFFSETS = {"roll": 0.0, "pitch": 0.5, "yaw": 0.25, "altitude": 1.25}
+# with the default windows (1 s roll/pitch, 1.5 s yaw, 6 s altitude) every step, climb and
+# ramp start/end falls on a roll or pitch step, never in a roll/pitch window's tail (its
+# last quarter, which the cost extrapolates), roll and pitch never step together, and yaw
+# steps at least 0.5 s from a climb (which takes the collective near its limits)
+STEP_OFFSETS = {"roll": 0.0, "pitch": 0.5, "yaw": 0.0, "altitude": 1.0}
 CLIMB_SCORED = 0.5              # a climb window: the climb held and scored for this fraction,
-CLIMB_REST = 0.125              # then the ramp back, ending this fraction before the next climb
+CLIMB_REST = 1 / 12             # then the ramp back, ending this fraction before the next climb
+#                                 (0.5 s of 6 s: the ramp ends on a pitch step)
 RAMP_TICK_US = 20_000           # the return ramp's staircase tick (50 Hz)
 WINDOW_PARAMS = {"roll": "SMESC_WIN_T", "pitch": "SMESC_WIN_T", "yaw": "SMESC_WIN_YAW",
                  "altitude": "SMESC_WIN_ALT"}

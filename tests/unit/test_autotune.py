@@ -173,21 +173,37 @@ def test_excitation_staggered_per_axis_and_off_outside_the_session():
     assert session.excite(end + DT_US, base) == base
 
 
-def test_steps_of_different_axes_never_coincide_with_the_default_windows():
+def test_no_step_lands_in_another_axis_tail_with_the_default_windows():
+    """A window's tail (its last quarter) is extrapolated over the 10 s horizon: no other
+    axis's step, climb or ramp start/end may fall inside a roll/pitch/yaw tail (measured on
+    the sensor loop: with yaw steps at the tails' starts, roll's ln J noise was 0.36)."""
     store = ParamStore(ParamSchema.load())
     session = SmescAutotune(store, 0)
-    steps = {}
-    for clock in session._clocks:
-        steps[clock.axis] = {clock.first_us + k * clock.period_us for k in range(60)}
     horizon = 30_000_000
-    for x in AXES:
-        for y in AXES:
-            if x >= y:
+    events, tails = {}, {}
+    for clock in session._clocks:
+        starts = [clock.first_us + k * clock.period_us for k in range(60)
+                  if clock.first_us + k * clock.period_us < horizon]
+        events[clock.axis] = set(starts)
+        if clock.axis == "altitude":
+            scored = int(CLIMB_SCORED * clock.period_us)
+            events["altitude"] |= {t + scored for t in starts}        # the ramp starts
+            events["altitude"] |= {t + clock.period_us - int(CLIMB_REST * clock.period_us)
+                                   for t in starts}                   # the ramp ends
+        else:
+            tails[clock.axis] = [(t + clock.period_us - clock.period_us // 4, t + clock.period_us)
+                                 for t in starts]
+    for x, spans in tails.items():
+        for y, times in events.items():
+            if y == x:
                 continue
-            gap = min(abs(p - q) for p in steps[x] for q in steps[y] if p < horizon and q < horizon)
-            assert gap >= 0.25 * store.get("SMESC_WIN_T") * 1e6 - 1, (x, y)
-    # yaw never steps within a second of an altitude step (the collective takes yaw's headroom)
-    gap = min(abs(p - q) for p in steps["yaw"] for q in steps["altitude"] if p < horizon and q < horizon)
+            assert not any(lo < t < hi for lo, hi in spans for t in times), (x, y)
+    # roll and pitch never step together (they cross-couple through the Euler kinematics)
+    assert not events["roll"] & events["pitch"]
+    # yaw never steps within 0.5 s of a climb (the collective takes yaw's headroom)
+    alt = next(clock for clock in session._clocks if clock.axis == "altitude")
+    climbs = {alt.first_us + k * alt.period_us for k in range(6)}
+    gap = min(abs(p - q) for p in events["yaw"] for q in climbs if q < horizon)
     assert gap >= 0.5e6
 
 
