@@ -57,7 +57,8 @@ def test_smesc_tuned_gains_beat_the_defaults_on_a_fresh_seed(procs, tmp_path):
     print("validation ISE (seed 99):", ise)
     assert len(better) >= 3 and {"roll", "pitch", "yaw"} <= set(better), ise
     # the cost curve descends visibly: the best roll/pitch window costs at most 70 % of the
-    # first (measured 0.62-0.63 on the sensors, 0.45-0.47 on the paper's state model: the
+    # first (measured 0.56-0.60 on the sensors since the schedule keeps other axes out of the
+    # roll/pitch tails, 0.62-0.63 before; 0.45-0.47 on the paper's state model: the
     # defaults start about 2x above PSO's ISE, so no more than ~0.5 is there to gain, and in
     # 60 s SMESC gets less far on the sensors, README)
     for axis in ("roll", "pitch"):
