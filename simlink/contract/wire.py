@@ -315,27 +315,18 @@ class Mavlink2Encoder:
     ) -> bytes:
         return self._frame(self._hc_hsq, MSG_ID_HIL_STATE_QUATERNION, _tab, _hsq_payload(msg))
 
-    # (the two per-step encoders below have _frame written out: one call each per step)
     def encode_hil_sensor(
         self, msg: HilSensor, _pack=_S_SENS.pack,
-        _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]], _crc=_mcrf4xx, _crcpack=_CRC_PACK,
+        _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]],
     ) -> bytes:
         payload = _pack(*msg[:]).rstrip(b"\x00") or b"\x00"  # msg[:] -> exact tuple: faster *-call
-        seq = self.seq
-        self.seq = (seq + 1) & 0xFF
-        key = len(payload) << 8 | seq
-        try:
-            hdr, crc = self._hc_sens[key]
-        except KeyError:
-            hdr, crc = self._header(self._hc_sens, MSG_ID_HIL_SENSOR, key)
-        crc = _crc(payload, crc)
-        return hdr + payload + _crcpack((crc >> 8) ^ _tab[crc & 0xFF])
+        return self._frame(self._hc_sens, MSG_ID_HIL_SENSOR, _tab, payload)
 
     def encode_hil_actuator_controls(
         self,
         msg: HilActuatorControls,
         _pack=_S_ACT.pack,
-        _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]], _crc=_mcrf4xx, _crcpack=_CRC_PACK,
+        _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]],
     ) -> bytes:
         t, c, mode, flags = msg
         c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12, c13, c14, c15 = c
@@ -343,15 +334,7 @@ class Mavlink2Encoder:
             t, flags, c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11, c12, c13, c14, c15,
             mode,
         ).rstrip(b"\x00") or b"\x00"
-        seq = self.seq
-        self.seq = (seq + 1) & 0xFF
-        key = len(payload) << 8 | seq
-        try:
-            hdr, crc = self._hc_act[key]
-        except KeyError:
-            hdr, crc = self._header(self._hc_act, MSG_ID_HIL_ACTUATOR_CONTROLS, key)
-        crc = _crc(payload, crc)
-        return hdr + payload + _crcpack((crc >> 8) ^ _tab[crc & 0xFF])
+        return self._frame(self._hc_act, MSG_ID_HIL_ACTUATOR_CONTROLS, _tab, payload)
 
     def encode_sim_datagram(
         self,
@@ -557,25 +540,19 @@ class FrameParser:
         self.frames_ok += 2
         return hsq, sensor
 
-    # (the two one-frame paths below are _plain_frame_crc_at and the payload decoder written
+    # (the two one-frame paths below: _plain_frame_crc_at and the payload decoder written
     # out, one call per step on each side of the lockstep; tested against parse())
     def parse_sensor_frame(
         self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]], _bytes=bytes,
-        _crc=_mcrf4xx, _unpack=_SENS_UNPACK, _unpack_from=_SENS_UNPACK_FROM, _cls=HilSensor,
+        _check=_plain_frame_crc_at, _unpack=_SENS_UNPACK, _unpack_from=_SENS_UNPACK_FROM, _cls=HilSensor,
         _tnew=_tnew,
     ) -> HilSensor | None:
         """A datagram of exactly one unsigned, valid HIL_SENSOR (the sensor mode's usual
         frame): the message; anything else: None."""
         if type(d) is not _bytes:
             return None
-        n = len(d)
-        if n < 12 or d[0] != 0xFD or d[2] or d[7] != 107 or d[8] or d[9]:
-            return None
-        c = 10 + d[1]
-        if c + 2 != n:
-            return None
-        crc = _crc(d[1:c], 0xFFFF)
-        if (crc >> 8) ^ _tab[crc & 0xFF] != d[c] | d[c + 1] << 8:
+        c = _check(d, 0, len(d), 107, _tab, True)
+        if c is None:
             return None
         self.frames_ok += 1
         if c < 75:
@@ -584,21 +561,15 @@ class FrameParser:
 
     def parse_actuator_controls(
         self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]], _bytes=bytes,
-        _crc=_mcrf4xx, _unpack=_ACT_UNPACK, _unpack_from=_ACT_UNPACK_FROM, _cls=HilActuatorControls,
+        _check=_plain_frame_crc_at, _unpack=_ACT_UNPACK, _unpack_from=_ACT_UNPACK_FROM, _cls=HilActuatorControls,
         _tnew=_tnew,
     ) -> HilActuatorControls | None:
         """A datagram of exactly one unsigned, valid HIL_ACTUATOR_CONTROLS: the message;
         anything else: None."""
         if type(d) is not _bytes:
             return None
-        n = len(d)
-        if n < 12 or d[0] != 0xFD or d[2] or d[7] != 93 or d[8] or d[9]:
-            return None
-        c = 10 + d[1]
-        if c + 2 != n:
-            return None
-        crc = _crc(d[1:c], 0xFFFF)
-        if (crc >> 8) ^ _tab[crc & 0xFF] != d[c] | d[c + 1] << 8:
+        c = _check(d, 0, len(d), 93, _tab, True)
+        if c is None:
             return None
         self.frames_ok += 1
         t = _unpack(d[10:c].ljust(81, b"\x00")) if c < 91 else _unpack_from(d, 10)
