@@ -72,67 +72,19 @@ print(best / scenario.step_count * 1e6)
 """
 
 
-# runs inside the revision's tree: the critical-path split of tools/bench.py's
-# critical_path() without the flight log (smesc-tune on the sensors, SMESC on, each step's
-# fastest of 3 identical flights), for revisions with and without the simulator's sensor
-# background work
-SPLIT = """
-import sys, time, tempfile
-from array import array
-from dataclasses import replace
-from pymavlink.dialects.v20 import common as mavlink
-from autopilot.mavlink.simlink_client import decode_sim_datagram
-from autopilot.vehicle.flight_stack import FlightStack
-from params.schema import ParamSchema
-from params.store import ParamStore
-from simlink.contract.scenario import load_scenario
-from simlink.contract.wire import FrameParser, Mavlink2Encoder
-from simlink.hil_sensors import SensorFrames
-from simlink.simulator import Simulator
-steps = int(sys.argv[1])
-scenario = replace(load_scenario("smesc-tune"), duration_s=steps * 1e-3)
-perf = time.perf_counter
-best = None
-for _ in range(3):
-    store = ParamStore(ParamSchema.load())
-    store.set("SMESC_EN", 1)
-    sim, stack = Simulator(scenario), FlightStack(store, scenario, log_steps=steps)
-    frames = SensorFrames(sim)
-    sim_enc, ap_enc = Mavlink2Encoder(1, 0), Mavlink2Encoder(1, 1)
-    frames_background = getattr(frames, "background", None)
-    sim_parser, ap_parser = FrameParser(), FrameParser()
-    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    times = [array("d", bytes(8 * steps)) for _ in range(4)]
-    sc, sb, ac, ab = times
-    datagram = frames.datagram(sim_enc)
-    for i in range(steps):
-        t0 = perf()
-        state, sensor, gps, _ = decode_sim_datagram(ap_parser, datagram, mav)
-        answer = ap_enc.encode_hil_actuator_controls(stack.control_step(state, sensor, gps))
-        t1 = perf()
-        stack.finish_step()
-        t2 = perf()
-        reply = sim_parser.parse_actuator_controls(answer)
-        sim.step(reply.controls[:4], bool(reply.mode & 128))
-        datagram = frames.datagram(sim_enc)
-        t3 = perf()
-        sim.background()
-        if frames_background is not None:
-            frames_background(sim_enc)
-        t4 = perf()
-        ac[i], ab[i], sc[i], sb[i] = t1 - t0, t2 - t1, t3 - t2, t4 - t3
-    best = times if best is None else [array("d", map(min, a, b)) for a, b in zip(best, times)]
-print(*(sum(t) / steps * 1e6 for t in best), sim.flight_sha256())
-"""
-
-
 def run_split(tree: Path, steps: int = 20000) -> tuple[float, float, float, float]:
     """Microseconds per step: simulator critical path and background, autopilot critical
-    path and background (the in-process split of :data:`SPLIT`)."""
-    done = subprocess.run([sys.executable, "-c", SPLIT, str(steps)], env=dict(os.environ, PYTHONPATH=str(tree)),
+    path and background (:func:`tools.lockstep_split.critical_path`, this tree's kernel, run
+    on the revision's product code, without the flight log)."""
+    # (run_path: the kernel file as __main__, with the revision's tree, not this tools/, on
+    # the import path)
+    path = str(REPO / "tools" / "lockstep_split.py")
+    kernel = f"import runpy, sys; sys.argv[1:] = ['{steps}']; runpy.run_path({path!r}, run_name='__main__')"
+    done = subprocess.run([sys.executable, "-c", kernel], env=dict(os.environ, PYTHONPATH=str(tree)),
                           cwd=tempfile.gettempdir(), check=True, capture_output=True, text=True)
-    fields = done.stdout.split()
-    return tuple(float(v) for v in fields[-5:-1])
+    split = json.loads(done.stdout.splitlines()[-1])
+    return (split["sim_us"], split["sim_background_us"], split["autopilot_us"],
+            split["autopilot_background_us"])
 
 
 def run_inprocess(tree: Path) -> float:

@@ -39,6 +39,7 @@ from params.store import ParamStore
 from simlink.contract.poller import Poller
 from simlink.contract.scenario import load_scenario
 from tools import bench_codec, bench_params
+from tools.lockstep_split import critical_path
 
 
 def run_sitl(args: list[str], out: Path, timeout_s: float = 3600.0) -> dict:
@@ -148,69 +149,6 @@ def estimator_cost(duration_s: float, repeats: int) -> dict:
         state_best = min(state_best, (perf() - t0) / len(frames))
     return {"sensors_us": best * 1e6, "state_us": state_best * 1e6, "steps": len(inputs),
             "gps_fixes": sum(gps is not None for _, gps in inputs)}
-
-
-def critical_path(steps: int, repeats: int = 1) -> dict:
-    """One process, no sockets: the Python work of a lockstep step split as the two processes
-    do it (SMESC on, smesc-tune, on the sensors as quad-sitl flies it): what must happen
-    between receiving and sending on each side (the lockstep's critical path) and what each
-    side does while it waits for the other; the autopilot's share includes the flight log
-    (ULog at its rates, to a file), also shown alone. With ``repeats`` > 1 the same flight is
-    flown that many times and each step's fastest time is kept (the code's cost, not the
-    machine's other work: the flights are identical)."""
-    from array import array
-
-    from pymavlink.dialects.v20 import common as mavlink
-
-    from autopilot.logger.flight_log import FlightLogger
-    from autopilot.logger.log_directory import LogDirectory
-    from autopilot.main import log_info
-    from autopilot.mavlink.simlink_client import decode_sim_datagram
-    from autopilot.vehicle.flight_stack import FlightStack
-    from simlink.contract.wire import FrameParser, Mavlink2Encoder
-    from simlink.hil_sensors import SensorFrames
-    from simlink.simulator import Simulator
-
-    scenario = replace(load_scenario("smesc-tune"), duration_s=steps * 1e-3)
-    perf = time.perf_counter
-    best = None
-    for _ in range(repeats):
-        store = ParamStore(ParamSchema.load())
-        store.set("SMESC_EN", 1)
-        sim, stack = Simulator(scenario), FlightStack(store, scenario, log_steps=steps)
-        frames = SensorFrames(sim)
-        logger = FlightLogger(stack, store, LogDirectory(tempfile.mkdtemp(prefix="bench-ulog-")),
-                              log_info(1), 1)
-        sim_enc, ap_enc = Mavlink2Encoder(1, 0), Mavlink2Encoder(1, 1)
-        sim_parser, ap_parser = FrameParser(), FrameParser()
-        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-        times = [array("d", bytes(8 * steps)) for _ in range(5)]
-        sim_crit, sim_bg, ap_crit, ap_bg, log_bg = times
-        datagram = frames.datagram(sim_enc)
-        for i in range(steps):
-            t0 = perf()
-            state, sensor, gps, _ = decode_sim_datagram(ap_parser, datagram, mav)
-            answer = ap_enc.encode_hil_actuator_controls(stack.control_step(state, sensor, gps))
-            t1 = perf()
-            stack.finish_step()
-            t_log = perf()
-            logger.on_step(sensor.time_usec)
-            t2 = perf()
-            reply = sim_parser.parse_actuator_controls(answer)
-            sim.step(reply.controls[:4], bool(reply.mode & 128))
-            datagram = frames.datagram(sim_enc)
-            t3 = perf()
-            sim.background()           # as quad-sim does after sending
-            frames.background(sim_enc)
-            t4 = perf()
-            ap_crit[i], ap_bg[i], log_bg[i] = t1 - t0, t2 - t1, t2 - t_log
-            sim_crit[i], sim_bg[i] = t3 - t2, t4 - t3
-        logger.close()
-        best = times if best is None else [array("d", map(min, a, b)) for a, b in zip(best, times)]
-    scale = 1e6 / steps
-    sim_crit, sim_bg, ap_crit, ap_bg, log_bg = (sum(t) * scale for t in best)
-    return {"sim_us": sim_crit, "sim_background_us": sim_bg, "autopilot_us": ap_crit,
-            "autopilot_background_us": ap_bg, "flight_log_us": log_bg}
 
 
 def udp_ceiling(steps: int, busy_poll: bool) -> float:
