@@ -540,40 +540,32 @@ class FrameParser:
         self.frames_ok += 2
         return hsq, sensor
 
-    # (the two one-frame paths below: _plain_frame_crc_at and the payload decoder written
-    # out, one call per step on each side of the lockstep; tested against parse())
+    # (the lockstep's one-frame paths, one call per step on each side; tested against parse())
     def parse_sensor_frame(
-        self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]], _bytes=bytes,
-        _check=_plain_frame_crc_at, _unpack=_SENS_UNPACK, _unpack_from=_SENS_UNPACK_FROM, _cls=HilSensor,
-        _tnew=_tnew,
+        self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_SENSOR]], _decode=_decode_hil_sensor,
     ) -> HilSensor | None:
         """A datagram of exactly one unsigned, valid HIL_SENSOR (the sensor mode's usual
         frame): the message; anything else: None."""
-        if type(d) is not _bytes:
-            return None
-        c = _check(d, 0, len(d), 107, _tab, True)
-        if c is None:
-            return None
-        self.frames_ok += 1
-        if c < 75:
-            return _tnew(_cls, _unpack(d[10:c].ljust(65, b"\x00")))
-        return _tnew(_cls, _unpack_from(d, 10))
+        return self._one_frame(d, MSG_ID_HIL_SENSOR, _tab, _decode)
 
     def parse_actuator_controls(
-        self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]], _bytes=bytes,
-        _check=_plain_frame_crc_at, _unpack=_ACT_UNPACK, _unpack_from=_ACT_UNPACK_FROM, _cls=HilActuatorControls,
-        _tnew=_tnew,
+        self, d: bytes, _tab=_EXTRA_TABLES[CRC_EXTRA[MSG_ID_HIL_ACTUATOR_CONTROLS]],
+        _decode=_decode_hil_actuator_controls,
     ) -> HilActuatorControls | None:
         """A datagram of exactly one unsigned, valid HIL_ACTUATOR_CONTROLS: the message;
         anything else: None."""
+        return self._one_frame(d, MSG_ID_HIL_ACTUATOR_CONTROLS, _tab, _decode)
+
+    def _one_frame(self, d: bytes, msg_id: int, tab, decode, _bytes=bytes, _check=_plain_frame_crc_at):
+        """``decode`` of the payload of ``d`` if ``d`` is exactly one unsigned, valid frame of
+        ``msg_id`` (< 256); else None."""
         if type(d) is not _bytes:
             return None
-        c = _check(d, 0, len(d), 93, _tab, True)
+        c = _check(d, 0, len(d), msg_id, tab, True)
         if c is None:
             return None
         self.frames_ok += 1
-        t = _unpack(d[10:c].ljust(81, b"\x00")) if c < 91 else _unpack_from(d, 10)
-        return _tnew(_cls, (t[0], t[2:18], t[18], t[1]))
+        return decode(d, 10, c)
 
     def _reject(self, counter: str) -> None:
         setattr(self, counter, getattr(self, counter) + 1)
