@@ -28,9 +28,13 @@ os.environ.setdefault("QUAD_SITL_BUSY_POLL_MS", "0")
 
 def pytest_collection_modifyitems(config, items):
     """Tests marked ``heavy`` (the suite's longest, see pyproject's markers) run first, the
-    longest first (``heavy(SECONDS)``, their wall time here; 15 unless given): under
-    ``pytest -n`` (``--dist load`` deals the tests out in order) each worker starts on one
-    of them, and the short tests fill the end instead of a long one running alone at the end."""
+    longest first (``heavy(SECONDS)``, their wall time here; 15 unless given), so the short
+    tests fill the end instead of a long one running alone at the end. Under ``pytest -n``
+    the workers share the queue by ``--dist worksteal`` (pyproject's addopts): each starts on
+    an even share, in this order, and a worker that runs out takes half of the longest queue
+    left. (With ``--dist load`` the last chunks dealt out stayed on one worker: a clean-clone
+    run ended on one worker's paced flights while the other core idled, 543 s; the same
+    tree with worksteal, 387 s: docs/performance.md.)"""
     def seconds(item):
         marker = item.get_closest_marker("heavy")
         return 0.0 if marker is None else float(marker.args[0] if marker.args else 15.0)
