@@ -5,8 +5,9 @@ The client's own frames of the capture's offboard phases (attitude targets with 
 OFFBOARD switch, ±6° roll steps, the z-only position target followed by thrust-ignored attitude
 targets, the offboard loss) are sent to the peer at the capture's pace (compressed by the
 peer's speed factor, so simulated time matches), and what the peer does is held against what
-PX4 did. The capture is not in the repository: the test is skipped, visibly, without it
-(``PX4_CAPTURES`` names its folder; default ../shared/px4-captures).
+PX4 did. The client's frames of those phases and the capture's phase starts are cut into
+tests/data (tests/data/README.md says how), so every clone runs it; ``PX4_CAPTURES`` names a
+folder with the whole capture to replay from instead.
 """
 
 from __future__ import annotations
@@ -24,10 +25,13 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.testing.px4_gcs_peer import MODE_LOITER, MODE_OFFBOARD, MODE_POSCTL, Px4Peer, load_px4_params
 
-CAPTURES = Path(os.environ.get("PX4_CAPTURES",
-                               Path(__file__).resolve().parents[3] / "shared" / "px4-captures"))
-TLOG = CAPTURES / "px4_sih_gcs.tlog"
-EVENTS = CAPTURES / "px4_sih_gcs.events.jsonl"
+DATA = Path(__file__).resolve().parents[1] / "data"
+if "PX4_CAPTURES" in os.environ:
+    TLOG = Path(os.environ["PX4_CAPTURES"]) / "px4_sih_gcs.tlog"
+    EVENTS = Path(os.environ["PX4_CAPTURES"]) / "px4_sih_gcs.events.jsonl"
+else:
+    TLOG = DATA / "px4_sih_gcs_client_offboard.tlog"     # the capture's client, these phases
+    EVENTS = DATA / "px4_sih_gcs_phases.jsonl"           # the capture's phase starts
 SPEED = 4.0
 FIRST_PHASE, LAST_PHASE = "offboard_prestream", "loiter_after_offboard_loss"
 
@@ -66,7 +70,6 @@ def test_the_peers_params_are_the_captures():
                      "MC_ORBIT_YAW_MOD", "MC_SLOW_MAP_HVEL", "MC_SLOW_MAP_VVEL", "MC_SLOW_MAP_YAWR"]
 
 
-@pytest.mark.skipif(not TLOG.is_file(), reason=f"no PX4 capture at {CAPTURES} (PX4_CAPTURES)")
 def test_the_peer_flies_the_captures_offboard_phases_as_px4_did():
     starts = _phases()
     t0, t_end = starts[FIRST_PHASE], starts[LAST_PHASE] + 0.5
