@@ -12,15 +12,30 @@ from simlink.contract.px4 import (
 
 LANDED_ALTITUDE_M = 0.08
 LANDED_SPEED_M_S = 0.15
+# once landed, the vehicle stays landed until it is clearly off the ground (PX4's land detector
+# latches too, and releases on a climb): the estimate's noise at touchdown (barometer, vertical
+# speed) must not flip "landed" between the ON_GROUND a ground station saw and its disarm
+RELEASE_ALTITUDE_M = 0.25
+RELEASE_SPEED_M_S = 0.4
 
 
 class LandDetector:
     """Mixed into :class:`~autopilot.vehicle.commander.Commander`, whose state it uses."""
 
+    _landed_latch = False
+
     def landed(self) -> bool:
+        """Landed when low (< 8 cm) and still (< 0.15 m/s); then until higher than 25 cm or
+        faster than 0.4 m/s vertically."""
         est = self.estimate
-        return (est is not None and est.altitude_m < LANDED_ALTITUDE_M
-                and abs(est.velocity_ned_m_s[2]) < LANDED_SPEED_M_S)
+        if est is None:
+            return False
+        altitude, speed = est.altitude_m, abs(est.velocity_ned_m_s[2])
+        if self._landed_latch:
+            self._landed_latch = altitude < RELEASE_ALTITUDE_M and speed < RELEASE_SPEED_M_S
+        else:
+            self._landed_latch = altitude < LANDED_ALTITUDE_M and speed < LANDED_SPEED_M_S
+        return self._landed_latch
 
     def _landing(self) -> bool:
         return (self.mode == "land" or (self.mode == "rtl" and self.rtl_phase == "land")

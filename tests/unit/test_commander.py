@@ -438,3 +438,22 @@ def test_orbit_is_refused_outside_the_fence_and_on_the_ground():
     assert events[-1] == "Orbit is outside geofence"
     assert commander.start_orbit(0.0, 0.0, 3.0, 5.0, None, None, None) == ACCEPTED
     assert commander.set_mode("orbit") == DENIED          # only DO_ORBIT gives it its circle
+
+
+def test_landed_latches_through_touchdown_noise_and_releases_on_a_climb(flying):
+    """The land detector latches (as PX4's): the estimate's noise at touchdown (9 cm, 0.2 m/s:
+    outside the 8 cm / 0.15 m/s entry) does not turn a landed vehicle back into a flying one,
+    so a disarm sent on the ON_GROUND a ground station saw is accepted; a climb releases it."""
+    commander, _ = flying
+    run(commander, 0.2, altitude=0.3)
+    assert not commander.landed()
+    run(commander, 0.2, altitude=0.0)
+    assert commander.landed()
+    run(commander, 0.05, altitude=0.09, velocity=(0.0, 0.0, 0.2))     # the noise at touchdown
+    assert commander.landed()
+    assert commander.disarm() == ACCEPTED
+    assert commander.arm() == ACCEPTED
+    run(commander, 0.05, altitude=0.3, velocity=(0.0, 0.0, -0.5))     # climbing away
+    assert not commander.landed()
+    run(commander, 0.05, altitude=0.09, velocity=(0.0, 0.0, 0.2))     # not low and still yet
+    assert not commander.landed()
